@@ -1,0 +1,24 @@
+# VIRDAS-ROS: every target sets up whatever is missing first (tools/setup.sh is idempotent).
+VENV ?= .venv
+PYTHON := $(VENV)/bin/python
+PYTEST_ARGS ?=
+
+.PHONY: setup test demo bench clean help
+
+help:
+	@echo "make demo   run the main job (sets up first)"
+	@echo "make test   run the test suite (sets up first)"
+	@echo "make setup  create $(VENV), install pinned wheels, build virdas_msgs, install virdas_ros"
+	@echo "make clean  remove build/ and out/ (keeps $(VENV))"
+
+setup:
+	@bash tools/setup.sh
+
+test: setup
+	$(PYTHON) -m pytest $(PYTEST_ARGS)
+
+demo: setup
+	$(VENV)/bin/virdas demo
+
+clean:
+	rm -rf build out

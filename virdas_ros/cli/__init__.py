@@ -1,0 +1,1 @@
+"""The `virdas` command line: one module per subcommand."""

@@ -1,0 +1,1 @@
+"""Pure numpy core of VIRDAS-ROS: nothing under this package imports rclpy."""

@@ -1,0 +1,1 @@
+"""rclpy nodes of the VIRDAS-ROS graph, one node per module."""
