@@ -1,0 +1,1 @@
+"""Glue shared by the rclpy nodes and commands: message conversion, QoS, node entry points."""

@@ -1,0 +1,1 @@
+"""Test support: isolated rclpy contexts and spinning until a condition holds."""
