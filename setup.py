@@ -22,6 +22,13 @@ setup(
     entry_points={
         "console_scripts": [
             "virdas = virdas_ros.cli.main:main",
+            "virdas_tracker_driver = virdas_ros.nodes.tracker_driver:main",
+            "virdas_glove_driver = virdas_ros.nodes.glove_driver:main",
+            "virdas_bag_player = virdas_ros.nodes.bag_player:main",
+            "virdas_session_recorder = virdas_ros.nodes.session_recorder:main",
+            "virdas_constraint_manager = virdas_ros.nodes.constraint_manager:main",
+            "virdas_stiffness_controller = virdas_ros.nodes.stiffness_controller:main",
+            "virdas_physics = virdas_ros.nodes.physics:main",
         ],
     },
 )

@@ -18,6 +18,9 @@ from virdas_ros.core.errors import VirdasError
 SUBCOMMAND_MODULES = {
     "topic": "virdas_ros.cli.topic",
     "analyze": "virdas_ros.cli.analyze",
+    "bag": "virdas_ros.cli.bag",
+    "run": "virdas_ros.cli.run",
+    "demo": "virdas_ros.cli.demo",
 }
 
 

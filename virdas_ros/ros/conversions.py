@@ -1,0 +1,76 @@
+"""Conversions between geometry_msgs messages and numpy arrays (metres, xyzw quaternions)."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, Wrench
+
+from virdas_ros.core.errors import InputError
+
+# A quaternion whose norm is further than this from 1 is rejected rather than normalised.
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+def point_to_array(point: Point | Vector3) -> np.ndarray:
+    return np.array([point.x, point.y, point.z], dtype=float)
+
+
+def array_to_point(values) -> Point:
+    x, y, z = (float(v) for v in values)
+    return Point(x=x, y=y, z=z)
+
+
+def array_to_vector3(values) -> Vector3:
+    x, y, z = (float(v) for v in values)
+    return Vector3(x=x, y=y, z=z)
+
+
+def quaternion_to_array(quaternion: Quaternion) -> np.ndarray:
+    return np.array([quaternion.x, quaternion.y, quaternion.z, quaternion.w], dtype=float)
+
+
+def array_to_quaternion(values_xyzw) -> Quaternion:
+    x, y, z, w = (float(v) for v in values_xyzw)
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def pose_to_arrays(pose: Pose, what: str = "pose") -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) [m] and unit quaternion (4,) xyzw of a Pose, validated.
+
+    Raises:
+        InputError: a non-finite value, or a quaternion whose norm is not within
+            QUATERNION_NORM_TOLERANCE of 1 (a small deviation is normalised).
+    """
+    position_m = point_to_array(pose.position)
+    quaternion_xyzw = quaternion_to_array(pose.orientation)
+    if not (np.all(np.isfinite(position_m)) and np.all(np.isfinite(quaternion_xyzw))):
+        raise InputError(f"{what}: non-finite value in position {position_m.tolist()} "
+                         f"or orientation {quaternion_xyzw.tolist()}")
+    norm = float(np.linalg.norm(quaternion_xyzw))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise InputError(f"{what}: orientation is not a unit quaternion (norm {norm:.6g})")
+    return position_m, quaternion_xyzw / norm
+
+
+def arrays_to_pose(position_m, quaternion_xyzw) -> Pose:
+    return Pose(position=array_to_point(position_m), orientation=array_to_quaternion(quaternion_xyzw))
+
+
+def arrays_to_twist(linear_m_per_s, angular_rad_per_s) -> Twist:
+    return Twist(linear=array_to_vector3(linear_m_per_s), angular=array_to_vector3(angular_rad_per_s))
+
+
+def twist_to_arrays(twist: Twist) -> tuple[np.ndarray, np.ndarray]:
+    return point_to_array(twist.linear), point_to_array(twist.angular)
+
+
+def arrays_to_wrench(force_n, torque_nm) -> Wrench:
+    return Wrench(force=array_to_vector3(force_n), torque=array_to_vector3(torque_nm))
+
+
+def wrench_to_arrays(wrench: Wrench, what: str = "wrench") -> tuple[np.ndarray, np.ndarray]:
+    force_n = point_to_array(wrench.force)
+    torque_nm = point_to_array(wrench.torque)
+    if not (np.all(np.isfinite(force_n)) and np.all(np.isfinite(torque_nm))):
+        raise InputError(f"{what}: non-finite force {force_n.tolist()} or torque {torque_nm.tolist()}")
+    return force_n, torque_nm

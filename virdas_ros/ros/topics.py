@@ -1,0 +1,28 @@
+"""Default topic names and QoS of the VIRDAS-ROS graph (each can be remapped with --ros-args -r)."""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+SCENE_FRAME = "world"
+
+HAND_POSE = "/hand/pose"                  # geometry_msgs/PoseStamped, tracker driver
+GLOVE_JOINT_STATES = "/glove/joint_states"  # sensor_msgs/JointState [rad], glove driver
+GLOVE_GRASP = "/glove/grasp"              # virdas_msgs/GraspState, glove driver
+JOINT_SPECS = "/assembly/joint_specs"     # virdas_msgs/JointSpecArray, latched, constraint manager
+ASSEMBLY_EVENTS = "/assembly/events"      # virdas_msgs/AssemblyEvent, every node that raises events
+STIFFNESS_STATE = "/assembly/stiffness"   # virdas_msgs/StiffnessState, stiffness controller
+HAND_WRENCH = "/hand/wrench"              # geometry_msgs/WrenchStamped, frame_id = held part (its COM frame)
+PART_STATES = "/parts/states"             # virdas_msgs/PartStateArray, physics
+PART_CONTACTS = "/parts/contacts"         # virdas_msgs/ContactConstraintArray, physics
+MARKERS = "/visualization/markers"        # visualization_msgs/MarkerArray, physics
+CLOCK = "/clock"                          # rosgraph_msgs/Clock
+
+# Streams: reliable so that the recorder loses nothing, a deep queue for 1 kHz bursts.
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+)
+# Latched state (joint specs, scene): a late subscriber gets the last message.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
