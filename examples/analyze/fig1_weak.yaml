@@ -1,6 +1,6 @@
 # The paper's Fig. 1: block r2 in the slot of r1.
-# Mate a-a' (floor), mate b-b' (slot wall), align c-c' (end faces)  ->  fixed; here c-c' is weak: prismatic.
-# Make c-c' weak (see fig1_weak.yaml) and the joint stays prismatic along the slot.
+# Mate a-a' (floor), mate b-b' (slot wall), align c-c' (end faces) marked weak.
+# Weak constraints take no part in the joint: r1 -> r2 is prismatic along the slot.
 parts:
   r1: {position: [0.0, 0.0, 0.0], orientation: [0.0, 0.0, 0.0, 1.0]}
   r2: {position: [0.05, 0.025, 0.02], orientation: [0.0, 0.0, 0.0, 1.0]}   # block 0.1 x 0.05 x 0.04 m, frame at its centre

@@ -1,0 +1,84 @@
+"""DOF analysis of an assembly file: the joint of every constrained part pair."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from virdas_ros.core.assembly import load_assembly
+from virdas_ros.core.dof import JointResult, Tolerances
+from virdas_ros.core.errors import InputError
+
+EPILOG = """\
+The file schema is in docs/assembly-schema.md. Exit status: 0 when every pair is
+consistent, 1 when a pair has a conflict or an empty range (reported, not an
+error), 2 for bad input (one error line on stderr)."""
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "analyze", help=__doc__.splitlines()[0], description=__doc__, epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("file", metavar="FILE", help="assembly YAML file")
+    parser.add_argument("--json", action="store_true", help="print only JSON (a list, one object per part pair)")
+    defaults = Tolerances()
+    parser.add_argument("--tol-distance", type=float, default=defaults.distance_m, metavar="METRES",
+                        help=f"a constraint holds within this distance (default {defaults.distance_m:g} m)")
+    parser.add_argument("--tol-angle", type=float, default=defaults.angle_rad, metavar="RADIANS",
+                        help=f"a constraint holds within this angle (default {defaults.angle_rad:g} rad)")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    tolerances = _tolerances(args.tol_distance, args.tol_angle)
+    results = load_assembly(args.file).analyze(tolerances)
+    if args.json:
+        print(json.dumps([r.to_dict() for r in results], indent=2))
+    else:
+        print(format_results(results, args.file))
+    return 0 if all(r.ok for r in results) else 1
+
+
+def _tolerances(distance_m: float, angle_rad: float) -> Tolerances:
+    for label, value in (("--tol-distance", distance_m), ("--tol-angle", angle_rad)):
+        if not math.isfinite(value) or value <= 0:
+            raise InputError(f"{label}: expected a positive number, got {value}")
+    return Tolerances(distance_m=distance_m, angle_rad=angle_rad)
+
+
+def format_results(results: list[JointResult], source: str) -> str:
+    """Readable text: one block per part pair."""
+    if not results:
+        return f"{source}: no constraints, nothing to analyse"
+    return "\n\n".join(_format_pair(r) for r in results)
+
+
+def _format_pair(result: JointResult) -> str:
+    data = result.to_dict()
+    lines = [f"{result.parent} -> {result.child}: {result.joint}  "
+             f"rotation {data['rotation']}  translation {data['translation']}  DOF {result.dof}"]
+    if "axis" in data:
+        lines.append(f"  axis      point {_vec(data['axis']['point'])} m, direction {_vec(data['axis']['direction'])}")
+    if "plane" in data:
+        lines.append(f"  plane     point {_vec(data['plane']['point'])} m, normal {_vec(data['plane']['normal'])}")
+    if "center" in data:
+        lines.append(f"  centre    {_vec(data['center'])} m")
+    if "relative" in data:
+        lines.append(f"  relative  position {_vec(data['relative']['position'])} m, "
+                     f"orientation {_vec(data['relative']['orientation'])} (xyzw)")
+    for key, unit in (("rotation", "rad"), ("translation", "m")):
+        if key in data.get("limits", {}):
+            low, high = data["limits"][key]
+            lines.append(f"  {key + ' range':<9} [{low:.6g}, {high:.6g}] {unit}")
+    strong = ", ".join(f"{n} ({m['rotation']} {m['translation']}, {m['dof']} DOF)" for n, m in data["constraints"].items())
+    lines.append(f"  strong    {strong or 'none'}")
+    if result.weak:
+        lines.append(f"  weak      {', '.join(result.weak)} (positioning aids, not in the joint)")
+    lines += [f"  {f.kind}: {f.message}" for f in result.findings]
+    return "\n".join(lines)
+
+
+def _vec(values: list[float]) -> str:
+    return "[" + ", ".join(f"{(0.0 if abs(v) < 1e-12 else v):.6g}" for v in values) + "]"
