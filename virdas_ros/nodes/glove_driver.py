@@ -1,0 +1,143 @@
+"""Glove driver node: publishes finger JointState [rad] and GraspState (flexion with hysteresis) from a relay, a file or a script."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from virdas_msgs.msg import GraspState
+from virdas_ros.core.errors import InputError
+from virdas_ros.core.grasp import (
+    DEFAULT_JOINT_NAMES,
+    JOINT_UNITS,
+    GraspDetector,
+    SyntheticGlove,
+    joint_positions_to_rad,
+    load_glove_csv,
+)
+from virdas_ros.core.trajectory import motion_time_s
+from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.topics import GLOVE_GRASP, GLOVE_JOINT_STATES, STREAM_QOS
+
+SOURCES = ("relay", "file", "synthetic")
+RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def seconds_to_time(time_s: float) -> Time:
+    total_ns = int(round(time_s * 1e9))
+    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+
+
+class GloveDriver(Node):
+    """Publishes ``/glove/joint_states`` and ``/glove/grasp``; see docs/bags-and-drivers.md."""
+
+    def __init__(self, *, context=None, node_name: str = "glove_driver", **kwargs) -> None:
+        super().__init__(node_name, context=context, **kwargs)
+        self.source = self._choice("source", "synthetic", SOURCES)
+        self.frame_id = self.declare_parameter("frame_id", "glove").value
+        self.rate_hz = float(self.declare_parameter("rate_hz", 100.0).value)
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
+            raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
+        self.stamp_source = self._choice("stamp_source", "receive", ("receive", "device"))
+        self.loop = bool(self.declare_parameter("loop", False).value)
+        self.input_unit = self._choice("input_unit", "rad", tuple(JOINT_UNITS))
+        flexion_joints = self.declare_parameter("flexion_joints", Parameter.Type.STRING_ARRAY).value or ()
+        self.detector = GraspDetector(
+            close_threshold_rad=float(self.declare_parameter("close_threshold_rad", 1.0).value),
+            open_threshold_rad=float(self.declare_parameter("open_threshold_rad", 0.6).value),
+            flexion_joints=tuple(flexion_joints),
+        )
+        self.published_count = 0
+        self.rejected_count = 0
+        self.joint_publisher = self.create_publisher(JointState, GLOVE_JOINT_STATES, STREAM_QOS)
+        self.grasp_publisher = self.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
+        self.start_time_s: float | None = None
+        if self.source == "relay":
+            input_topic = self.declare_parameter("input_topic", "/glove/raw_joint_states").value
+            self.create_subscription(JointState, input_topic, self._on_relay, RELAY_QOS)
+            self.get_logger().info(f"relaying JointState [{self.input_unit}] from {input_topic}")
+            return
+        if self.source == "file":
+            path = self.declare_parameter("file", "").value
+            if not path:
+                raise InputError("parameter file must name a glove CSV when source is 'file'")
+            self.glove = load_glove_csv(path, unit=self.input_unit)
+        else:
+            self.glove = SyntheticGlove(
+                grasp_time_s=float(self.declare_parameter("grasp_time_s", 1.0).value),
+                release_time_s=float(self.declare_parameter("release_time_s", 5.0).value),
+                joint_names=tuple(self.declare_parameter("joint_names", list(DEFAULT_JOINT_NAMES)).value),
+                open_rad=float(self.declare_parameter("open_rad", 0.1).value),
+                closed_rad=float(self.declare_parameter("closed_rad", 1.4).value),
+                total_duration_s=float(self.declare_parameter("duration_s", 6.0).value),
+            )
+        self.create_timer(1.0 / self.rate_hz, self._on_timer)
+
+    def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
+        value = self.declare_parameter(name, default).value
+        if value not in choices:
+            raise InputError(f"parameter {name} must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def _publish(self, names: list[str], positions_rad: np.ndarray, stamp, velocities=(), efforts=()) -> None:
+        flexion_rad = self.detector.flexion_rad(names, positions_rad)  # validates before anything is sent
+        grasping = self.detector.update(flexion_rad)
+        joints = JointState()
+        joints.header.stamp = stamp
+        joints.header.frame_id = self.frame_id
+        joints.name = list(names)
+        joints.position = [float(v) for v in positions_rad]
+        joints.velocity = [float(v) for v in velocities]
+        joints.effort = [float(v) for v in efforts]
+        grasp = GraspState()
+        grasp.header = joints.header
+        grasp.grasping = grasping
+        grasp.flexion_rad = flexion_rad
+        grasp.close_threshold_rad = self.detector.close_threshold_rad
+        grasp.open_threshold_rad = self.detector.open_threshold_rad
+        self.joint_publisher.publish(joints)
+        self.grasp_publisher.publish(grasp)
+        self.published_count += 1
+
+    def _on_relay(self, message: JointState) -> None:
+        try:
+            if len(message.position) != len(message.name):
+                raise InputError(f"{len(message.name)} joint names but {len(message.position)} positions")
+            positions_rad = joint_positions_to_rad(list(message.position), self.input_unit)
+            velocities = joint_positions_to_rad(list(message.velocity), self.input_unit)
+            stamp = message.header.stamp if self.stamp_source == "device" else self.get_clock().now().to_msg()
+            self._publish(list(message.name), positions_rad, stamp, velocities, list(message.effort))
+        except InputError as error:
+            self.rejected_count += 1
+            self.get_logger().warning(f"rejected joint state from relay (#{self.rejected_count}): {error}",
+                                      throttle_duration_sec=1.0)
+
+    def _on_timer(self) -> None:
+        now = self.get_clock().now()
+        if self.start_time_s is None:
+            self.start_time_s = now.nanoseconds * 1e-9
+        elapsed_s = now.nanoseconds * 1e-9 - self.start_time_s
+        if self.source == "file" and not self.loop and elapsed_s > self.glove.duration_s:
+            return
+        duration_s = self.glove.duration_s
+        motion_s = motion_time_s(elapsed_s, duration_s, self.loop)
+        stamp = now.to_msg()
+        if self.source == "file" and self.stamp_source == "device":
+            laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
+            stamp = seconds_to_time(float(self.glove.times_s[0]) + laps * duration_s + motion_s)
+        self._publish(list(self.glove.joint_names), self.glove.positions_at(motion_s), stamp)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(GloveDriver, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

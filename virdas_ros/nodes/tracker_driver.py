@@ -1,0 +1,160 @@
+"""Tracker driver node: publishes the hand pose (PoseStamped, metres, z up) from a relay, a file or a synthetic motion."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, TransformStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from virdas_ros.core.errors import InputError
+from virdas_ros.core.trajectory import (
+    SYNTHETIC_MOTIONS,
+    ApproachInsertMotion,
+    CircleMotion,
+    FrameConversion,
+    Motion,
+    TrajectoryMotion,
+    load_trajectory,
+    motion_time_s,
+)
+from virdas_ros.ros.conversions import array_to_point, array_to_quaternion
+from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.topics import HAND_POSE, SCENE_FRAME, STREAM_QOS
+
+SOURCES = ("relay", "file", "synthetic")
+STAMP_SOURCES = ("receive", "device")
+INPUT_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
+# Best effort matches both reliable and best-effort publishers (mocap bridges use either).
+RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def seconds_to_time(time_s: float) -> Time:
+    total_ns = int(round(time_s * 1e9))
+    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+
+
+class TrackerDriver(Node):
+    """Publishes ``/hand/pose``; see docs/bags-and-drivers.md for every parameter."""
+
+    def __init__(self, *, context=None, node_name: str = "tracker_driver", **kwargs) -> None:
+        super().__init__(node_name, context=context, **kwargs)
+        self.source = self._choice("source", "synthetic", SOURCES)
+        self.frame_id = self.declare_parameter("frame_id", SCENE_FRAME).value
+        self.rate_hz = float(self.declare_parameter("rate_hz", 100.0).value)
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
+            raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
+        self.stamp_source = self._choice("stamp_source", "receive", STAMP_SOURCES)
+        self.loop = bool(self.declare_parameter("loop", False).value)
+        self.conversion = FrameConversion.from_names(
+            position_unit=self.declare_parameter("position_unit", "m").value,
+            axis_convention=self.declare_parameter("axis_convention", "z_up").value,
+            axis_matrix=self.declare_parameter("axis_matrix", Parameter.Type.DOUBLE_ARRAY).value,
+            position_scale=float(self.declare_parameter("position_scale", 1.0).value),
+        )
+        self.published_count = 0
+        self.rejected_count = 0
+        self.publisher = self.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
+        self.motion: Motion | None = None
+        self.start_time_s: float | None = None
+        if self.source == "relay":
+            input_topic = self.declare_parameter("input_topic", "/mocap/pose").value
+            input_type = self._choice("input_type", "PoseStamped", tuple(INPUT_TYPES))
+            self.create_subscription(INPUT_TYPES[input_type], input_topic, self._on_relay, RELAY_QOS)
+            self.get_logger().info(f"relaying {input_type} from {input_topic} to {HAND_POSE}")
+            return
+        if self.source == "file":
+            path = self.declare_parameter("file", "").value
+            if not path:
+                raise InputError("parameter file must name a TUM or CSV trajectory when source is 'file'")
+            self.trajectory = load_trajectory(path)
+            self.motion = TrajectoryMotion(self.trajectory)
+        else:
+            self.motion = self._synthetic_motion()
+        self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        self.get_logger().info(f"publishing {self.source} poses on {HAND_POSE} at {self.rate_hz} Hz "
+                               f"({self.motion.duration_s:.3f} s{' looped' if self.loop else ''})")
+
+    def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
+        value = self.declare_parameter(name, default).value
+        if value not in choices:
+            raise InputError(f"parameter {name} must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def _synthetic_motion(self) -> Motion:
+        name = self._choice("motion", "approach_insert", tuple(SYNTHETIC_MOTIONS))
+        if name == "circle":
+            return CircleMotion(
+                center_m=tuple(self.declare_parameter("center_m", [0.0, 0.0, 0.10]).value),
+                radius_m=float(self.declare_parameter("radius_m", 0.05).value),
+                period_s=float(self.declare_parameter("period_s", 4.0).value),
+            )
+        defaults = ApproachInsertMotion()
+        return ApproachInsertMotion(
+            start_m=tuple(self.declare_parameter("start_m", list(defaults.start_m)).value),
+            end_m=tuple(self.declare_parameter("end_m", list(defaults.end_m)).value),
+            move_start_s=float(self.declare_parameter("move_start_s", defaults.move_start_s).value),
+            move_duration_s=float(self.declare_parameter("move_duration_s", defaults.move_duration_s).value),
+            total_duration_s=float(self.declare_parameter("duration_s", defaults.total_duration_s).value),
+        )
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish(self, position_m: np.ndarray, quaternion_xyzw: np.ndarray, stamp: Time) -> None:
+        message = PoseStamped()
+        message.header.stamp = stamp
+        message.header.frame_id = self.frame_id
+        message.pose.position = array_to_point(position_m)
+        message.pose.orientation = array_to_quaternion(quaternion_xyzw)
+        self.publisher.publish(message)
+        self.published_count += 1
+
+    def _on_relay(self, message: PoseStamped | TransformStamped) -> None:
+        if isinstance(message, TransformStamped):
+            t, q = message.transform.translation, message.transform.rotation
+        else:
+            t, q = message.pose.position, message.pose.orientation
+        try:
+            position_m, quaternion_xyzw = self.conversion.apply([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
+        except InputError as error:
+            self.rejected_count += 1
+            self.get_logger().warning(f"rejected pose from relay (#{self.rejected_count}): {error}",
+                                      throttle_duration_sec=1.0)
+            return
+        stamp = message.header.stamp if self.stamp_source == "device" else self.get_clock().now().to_msg()
+        self._publish(position_m, quaternion_xyzw, stamp)
+
+    def _on_timer(self) -> None:
+        now_s = self._now_s()
+        if self.start_time_s is None:
+            self.start_time_s = now_s
+        elapsed_s = now_s - self.start_time_s
+        duration_s = self.motion.duration_s
+        if not self.loop and elapsed_s > duration_s and self.source == "file":
+            return  # a file plays once unless looped; synthetic motions hold their last pose
+        motion_s = motion_time_s(elapsed_s, duration_s, self.loop)
+        position_src, quaternion_src = self.motion.pose_at(motion_s)
+        if self.source == "file":
+            position_m, quaternion_xyzw = self.conversion.apply(position_src, quaternion_src)
+        else:
+            position_m, quaternion_xyzw = position_src, quaternion_src  # synthetic: already metres, z up
+        if self.stamp_source == "device" and self.source == "file":
+            laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
+            stamp = seconds_to_time(self.trajectory.start_s + laps * duration_s + motion_s)
+        else:
+            stamp = self.get_clock().now().to_msg()
+        self._publish(position_m, quaternion_xyzw, stamp)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(TrackerDriver, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
