@@ -45,7 +45,8 @@ def _tolerances(distance_m: float, angle_rad: float) -> Tolerances:
     for label, value in (("--tol-distance", distance_m), ("--tol-angle", angle_rad)):
         if not math.isfinite(value) or value <= 0:
             raise InputError(f"{label}: expected a positive number, got {value}")
-    return Tolerances(distance_m=distance_m, angle_rad=angle_rad)
+    return Tolerances(distance_m=distance_m, angle_rad=angle_rad,
+                      consistency_distance_m=distance_m, consistency_angle_rad=angle_rad)
 
 
 def format_results(results: list[JointResult], source: str) -> str:

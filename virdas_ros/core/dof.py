@@ -97,14 +97,24 @@ class Constraint:
 class Tolerances:
     """Tolerances of the analysis.
 
-    ``distance_m`` and ``angle_rad``: a constraint holds when its residual distance and angle
-    are within these. ``rank``: relative singular value below which a row direction counts as
-    dependent (also used for the structural tests of ``classify``), dimensionless.
+    ``distance_m`` and ``angle_rad``: a constraint holds at the given pose when its residual
+    distance and angle are within these. ``consistency_distance_m``/``consistency_angle_rad``:
+    constraints can hold together when the positioning solver brings every residual within these
+    (kept tight when the pose tolerances are loose, as in capture). ``rank``: relative singular
+    value below which a row direction counts as dependent (also used for the structural tests of
+    ``classify``), dimensionless.
     """
 
     distance_m: float = 1e-6
     angle_rad: float = 1e-6
     rank: float = 1e-6
+    consistency_distance_m: float = 1e-6
+    consistency_angle_rad: float = 1e-6
+
+    @property
+    def consistency(self) -> Tolerances:
+        """The consistency tolerances as pose tolerances (for ``Residual.holds``)."""
+        return Tolerances(self.consistency_distance_m, self.consistency_angle_rad, self.rank)
 
 
 @dataclass(frozen=True)
@@ -733,12 +743,15 @@ def _position(strong, weak, scene, child, tolerances) -> tuple[np.ndarray, list[
     findings: list[Finding] = []
     if not violated:
         delta = solve_child_pose(strong, scene, child, frame)
+        polished = residuals(strong, _features_after(scene, child, delta))
+        if not all(r.holds(tolerances.consistency) for r in polished.values()):
+            findings.append(_no_configuration(strong, _features_after(scene, child, delta), tolerances.consistency))
     else:
         delta, reached = _search(strong, weak, scene, child, frame, tolerances)
         if reached:
             findings += [_not_at_pose(name, given[name]) for name in violated]
         else:
-            findings.append(_no_configuration(strong, _features_after(scene, child, delta), tolerances))
+            findings.append(_no_configuration(strong, _features_after(scene, child, delta), tolerances.consistency))
     at = residuals(weak, _features_after(scene, child, delta))
     findings += [_weak_unsatisfied(c.name, at[c.name]) for c in weak if not at[c.name].holds(tolerances)]
     return delta, findings
@@ -748,7 +761,7 @@ def _search(strong, weak, scene, child, frame, tolerances) -> tuple[np.ndarray, 
     for group in (strong + weak, strong):
         delta = solve_child_pose(group, scene, child, frame)
         at = residuals(group, _features_after(scene, child, delta))
-        if all(r.holds(tolerances) for r in at.values()):
+        if all(r.holds(tolerances.consistency) for r in at.values()):
             return delta, True
     return delta, False
 
