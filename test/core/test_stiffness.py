@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.core.errors import InputError, PhysicsError, StiffnessError
+from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.point_mass import RigidBodySim
 from virdas_ros.core.stiffness import (
@@ -301,7 +301,7 @@ def _hold_against_a_step(mass_kg: float, timestep_s: float, stiffness: float, cl
 
 def test_clamp_keeps_a_ten_gram_part_stable_at_ten_milliseconds() -> None:
     # 1000 N/m on 10 g at h = 10 ms: C h^2 / m = 10 > 4, so the explicit spring diverges
-    with pytest.raises(PhysicsError, match="non-finite"):
+    with pytest.raises(StiffnessError, match="non-finite wrench for part 'light'.*the coupling has diverged"):
         _hold_against_a_step(0.01, 0.01, 1000.0, clamp=False, steps=2000)
     body, state = _hold_against_a_step(0.01, 0.01, 1000.0, clamp=False, steps=20)
     assert np.linalg.norm(body.position_m) > 1.0  # 5 cm commanded, metres after 20 steps

@@ -720,10 +720,15 @@ class StiffnessController:
                                      config.clamp_enabled)
         torque_gains = clamp_coupling(grasp.torque.current[space], config.damping_ratio, grasp.inertia_min_kgm2,
                                       timestep_s, config.clamp_enabled)
-        spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
-        force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[:3])
-        torque_world_nm = (torsion_torque_nm(torque_gains.stiffness, twist_error_world_rad)
-                           + torque_gains.damping * (hand_angular_velocity - twist[3:]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
+            force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[:3])
+            torque_world_nm = (torsion_torque_nm(torque_gains.stiffness, twist_error_world_rad)
+                               + torque_gains.damping * (hand_angular_velocity - twist[3:]))
+        if not (np.all(np.isfinite(force_world_n)) and np.all(np.isfinite(torque_world_nm))):
+            raise StiffnessError(f"non-finite wrench for part {grasp.part_name!r} (elongation "
+                                 f"{elongation_world_m.tolist()} m, stiffness {force_gains.stiffness:g} N/m): "
+                                 "the coupling has diverged")
 
         events: list[StiffnessEvent] = []
         spring_norm = float(np.linalg.norm(spring_force))
