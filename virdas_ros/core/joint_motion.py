@@ -1,0 +1,400 @@
+"""Joints of Table 1 as geometry: anchor frames, constraint rows and errors, free-motion twist bases.
+
+Conventions. A joint joins a parent (a part, or "world") and a child. When the joint forms,
+one *anchor frame* is placed in the scene (``anchor_frame_world``) and attached twice: rigidly
+to the parent (``parent_anchor2world``) and rigidly to the child (``child_anchor2world``). The
+two copies coincide at formation, so every joint coordinate (translation along the axis,
+rotation about it, in-plane distance) is 0 there, and ranges are measured from that pose
+(the DOF analysis measures its limits from the analysed configuration in the same way).
+
+Anchor axes: ``z`` is the joint axis (revolute, prismatic, cylindrical) or the plane normal
+(planar, cylinder_plane, sphere_plane); for cylinder_plane ``x`` is the cylinder axis.
+
+Twists are 6-vectors ``(omega, v)`` in the scene frame: angular velocity [rad/s] and the
+velocity [m/s] of the material point at the child anchor's origin. Constraint *rows* (m, 6)
+act on the relative twist of the child w.r.t. the parent (the parent's material point at the
+same place) and the *errors* (m,) are the matching position-level violations [m or rad],
+so that ``d(errors)/dt = rows @ relative_twist`` to first order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from virdas_ros.core.errors import InputError
+
+WORLD = "world"
+REALIZABLE_JOINT_TYPES: tuple[str, ...] = (
+    "fixed", "revolute", "prismatic", "cylindrical", "spherical", "planar", "cylinder_plane", "sphere_plane",
+)
+# Joint types that carry a rotation coordinate about anchor z (or anchor x for cylinder_plane).
+ROTATION_COORDINATE_TYPES = frozenset({"revolute", "cylindrical", "cylinder_plane"})
+# Joint types that carry a translation coordinate along anchor z.
+AXIAL_COORDINATE_TYPES = frozenset({"prismatic", "cylindrical"})
+# Joint types whose translation range bounds the in-plane distance from the formation point.
+PLANE_COORDINATE_TYPES = frozenset({"planar", "cylinder_plane", "sphere_plane"})
+# Degrees of freedom of each type.
+JOINT_DOF: dict[str, int] = {
+    "fixed": 0, "revolute": 1, "prismatic": 1, "cylindrical": 2, "spherical": 3,
+    "planar": 3, "cylinder_plane": 4, "sphere_plane": 5,
+}
+# An axis and a plane normal closer than this to perpendicular are accepted (cylinder_plane), rad.
+PERPENDICULAR_TOLERANCE_RAD = 1e-3
+
+
+def _vector3(value, what: str) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape != (3,) or not np.all(np.isfinite(array)):
+        raise InputError(f"{what}: expected 3 finite numbers, got {np.asarray(value).tolist()!r}")
+    return array
+
+
+def _unit3(value, what: str) -> np.ndarray:
+    array = _vector3(value, what)
+    norm = float(np.linalg.norm(array))
+    if norm < 1e-12:
+        raise InputError(f"{what}: expected a non-zero direction, got {array.tolist()}")
+    return array / norm
+
+
+def _range(value, what: str) -> tuple[float, float] | None:
+    """``None`` (unlimited) or a (lower, upper) pair with lower <= upper."""
+    if value is None:
+        return None
+    low, high = (float(v) for v in value)
+    if not (np.isfinite(low) and np.isfinite(high)):
+        raise InputError(f"{what}: expected finite [lower, upper], got {[low, high]}")
+    if low > high:
+        return None  # the message convention: lower > upper means unlimited
+    return (low, high)
+
+
+@dataclass(frozen=True)
+class JointDef:
+    """A joint to realize, in the scene frame (metres, unit directions, radians).
+
+    Only the fields its type needs are used: ``axis_point_m``/``axis_direction`` (revolute,
+    prismatic, cylindrical, cylinder_plane), ``plane_point_m``/``plane_normal`` (planar,
+    cylinder_plane, sphere_plane), ``center_m`` (spherical, sphere_plane). Ranges are
+    (lower, upper) or None for unlimited; see the module docstring for their zero.
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    axis_point_m: np.ndarray | None = None
+    axis_direction: np.ndarray | None = None
+    plane_point_m: np.ndarray | None = None
+    plane_normal: np.ndarray | None = None
+    center_m: np.ndarray | None = None
+    translation_range_m: tuple[float, float] | None = None
+    rotation_range_rad: tuple[float, float] | None = None
+
+    @staticmethod
+    def make(name: str, type: str, parent: str, child: str, *, axis_point_m=None, axis_direction=None,
+             plane_point_m=None, plane_normal=None, center_m=None, translation_range_m=None,
+             rotation_range_rad=None) -> JointDef:
+        """Build a checked JointDef; raise InputError naming the joint and the bad field."""
+        what = f"joint {name!r}"
+        if not isinstance(name, str) or not name:
+            raise InputError(f"joint: expected a non-empty name, got {name!r}")
+        if type not in REALIZABLE_JOINT_TYPES:
+            raise InputError(f"{what}: type {type!r} cannot be realized; expected one of {', '.join(REALIZABLE_JOINT_TYPES)}")
+        if not parent or not child:
+            raise InputError(f"{what}: parent and child must be named, got {parent!r}, {child!r}")
+        if parent == child:
+            raise InputError(f"{what}: parent and child are the same part {child!r}")
+        if child == WORLD:
+            raise InputError(f"{what}: the child cannot be {WORLD!r}")
+        needs_axis = type in ("revolute", "prismatic", "cylindrical", "cylinder_plane")
+        needs_plane = type in ("planar", "cylinder_plane", "sphere_plane")
+        needs_center = type in ("spherical", "sphere_plane")
+
+        def need(value, label: str, unit: bool):
+            if value is None:
+                raise InputError(f"{what}: a {type} joint needs {label}")
+            return _unit3(value, f"{what} {label}") if unit else _vector3(value, f"{what} {label}")
+
+        axis_point = need(axis_point_m, "axis_point", False) if needs_axis else None
+        axis_dir = need(axis_direction, "axis_direction", True) if needs_axis else None
+        normal = need(plane_normal, "plane_normal", True) if needs_plane else None
+        if needs_plane:
+            fallback = axis_point if axis_point is not None else center_m
+            plane_point = need(plane_point_m if plane_point_m is not None else fallback, "plane_point", False)
+        else:
+            plane_point = None
+        center = need(center_m, "center", False) if needs_center else None
+        if type == "cylinder_plane":
+            cosine = abs(float(axis_dir @ normal))
+            if cosine > np.sin(PERPENDICULAR_TOLERANCE_RAD):
+                raise InputError(f"{what}: the cylinder axis must lie parallel to the plane "
+                                 f"(axis . normal = {cosine:.3g})")
+            axis_dir = axis_dir - (axis_dir @ normal) * normal
+            axis_dir /= np.linalg.norm(axis_dir)
+        return JointDef(
+            name, type, parent, child, axis_point, axis_dir, plane_point, normal, center,
+            _range(translation_range_m, f"{what} translation range"),
+            _range(rotation_range_rad, f"{what} rotation range"),
+        )
+
+
+def perpendicular_basis(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,) completing the unit ``direction`` (3,) to a right-handed frame."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x_axis = np.cross(helper, direction)
+    x_axis /= np.linalg.norm(x_axis)
+    return x_axis, np.cross(direction, x_axis)
+
+
+def _frame(origin_m: np.ndarray, z_axis: np.ndarray | None, x_hint: np.ndarray | None = None) -> np.ndarray:
+    anchor2world = np.eye(4)
+    anchor2world[:3, 3] = origin_m
+    if z_axis is not None:
+        if x_hint is None:
+            x_axis, y_axis = perpendicular_basis(z_axis)
+        else:
+            x_axis = x_hint - (x_hint @ z_axis) * z_axis
+            x_axis /= np.linalg.norm(x_axis)
+            y_axis = np.cross(z_axis, x_axis)
+        anchor2world[:3, :3] = np.column_stack([x_axis, y_axis, z_axis])
+    return anchor2world
+
+
+def anchor_frame_world(joint: JointDef, child_com_world_m: np.ndarray) -> np.ndarray:
+    """The joint's anchor frame (4, 4) in the scene frame at formation.
+
+    Origin: on the axis or plane, at the foot of the child's centre of mass
+    ``child_com_world_m`` (3,) [m] (fixed: the COM itself; spherical and sphere_plane: the centre).
+    """
+    com = np.asarray(child_com_world_m, dtype=float)
+    if joint.type == "fixed":
+        return _frame(com, None)
+    if joint.type == "spherical":
+        return _frame(joint.center_m, None)
+    if joint.type in ("revolute", "prismatic", "cylindrical"):
+        axis = joint.axis_direction
+        foot = joint.axis_point_m + ((com - joint.axis_point_m) @ axis) * axis
+        return _frame(foot, axis)
+    if joint.type == "planar":
+        normal = joint.plane_normal
+        foot = com - ((com - joint.plane_point_m) @ normal) * normal
+        return _frame(foot, normal)
+    if joint.type == "cylinder_plane":
+        axis = joint.axis_direction
+        foot = joint.axis_point_m + ((com - joint.axis_point_m) @ axis) * axis
+        return _frame(foot, joint.plane_normal, x_hint=axis)
+    if joint.type == "sphere_plane":
+        return _frame(joint.center_m, joint.plane_normal)
+    raise InputError(f"joint {joint.name!r}: type {joint.type!r} has no anchor frame")
+
+
+def rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) [rad] of a rotation matrix (3, 3) (axis times angle, angle in [0, pi])."""
+    cosine = np.clip((np.trace(rotation) - 1.0) * 0.5, -1.0, 1.0)
+    angle = float(np.arccos(cosine))
+    skew = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
+    if angle < 1e-6:
+        return 0.5 * skew
+    if np.pi - angle < 1e-4:
+        # near pi: the axis from the symmetric part
+        axis = np.sqrt(np.maximum((np.diag(rotation) + 1.0) * 0.5, 0.0))
+        index = int(np.argmax(axis))
+        signs = np.sign(rotation[index] + rotation[:, index])
+        signs[index] = 1.0
+        axis = axis * np.where(signs == 0, 1.0, signs)
+        return angle * axis / np.linalg.norm(axis)
+    return angle / (2.0 * np.sin(angle)) * skew
+
+
+def rotation_matrix(rotation_vector_rad: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a rotation vector (3,) [rad] (Rodrigues)."""
+    angle = float(np.linalg.norm(rotation_vector_rad))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = rotation_vector_rad / angle
+    skew = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * skew + (1.0 - np.cos(angle)) * (skew @ skew)
+
+
+def joint_coordinates(joint_type: str, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray) -> dict[str, float]:
+    """Joint coordinates measured from formation: ``translation_m`` along z (axial types),
+    ``rotation_rad`` about z (x for cylinder_plane), ``plane_distance_m`` in the plane (plane types)."""
+    rotation_p = parent_anchor2world[:3, :3]
+    rotation_c = child_anchor2world[:3, :3]
+    offset_world = child_anchor2world[:3, 3] - parent_anchor2world[:3, 3]
+    offset_anchor = rotation_p.T @ offset_world
+    coordinates: dict[str, float] = {}
+    if joint_type in AXIAL_COORDINATE_TYPES:
+        coordinates["translation_m"] = float(offset_anchor[2])
+    if joint_type in PLANE_COORDINATE_TYPES:
+        coordinates["plane_distance_m"] = float(np.hypot(offset_anchor[0], offset_anchor[1]))
+    if joint_type in ("revolute", "cylindrical"):
+        x_c = rotation_p.T @ rotation_c[:, 0]
+        coordinates["rotation_rad"] = float(np.arctan2(x_c[1], x_c[0]))
+    elif joint_type == "cylinder_plane":
+        # rotation of the child about its own cylinder axis (its x): the parent's z seen from the child
+        z_p_in_c = rotation_c.T @ rotation_p[:, 2]
+        coordinates["rotation_rad"] = float(np.arctan2(z_p_in_c[1], z_p_in_c[2]))
+    return coordinates
+
+
+def equality_rows(joint_type: str, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Errors (m,) [m or rad] and rows (m, 6) of the joint's bilateral constraints (module docstring)."""
+    rotation_p = parent_anchor2world[:3, :3]
+    rotation_c = child_anchor2world[:3, :3]
+    x_p, y_p, z_p = rotation_p[:, 0], rotation_p[:, 1], rotation_p[:, 2]
+    offset_world = child_anchor2world[:3, 3] - parent_anchor2world[:3, 3]
+    errors: list[float] = []
+    rows: list[np.ndarray] = []
+    zero = np.zeros(3)
+
+    def translation(direction: np.ndarray) -> None:
+        errors.append(float(direction @ offset_world))
+        rows.append(np.concatenate([zero, direction]))
+
+    def rotation_lock() -> None:
+        error_world = rotation_vector(rotation_c @ rotation_p.T)
+        for axis in np.eye(3):
+            errors.append(float(error_world @ axis))
+            rows.append(np.concatenate([axis, zero]))
+
+    def axis_alignment() -> None:
+        misalignment = np.cross(z_p, rotation_c[:, 2])
+        for direction in (x_p, y_p):
+            errors.append(float(direction @ misalignment))
+            rows.append(np.concatenate([direction, zero]))
+
+    if joint_type == "fixed":
+        rotation_lock()
+        for axis in np.eye(3):
+            translation(axis)
+    elif joint_type == "revolute":
+        axis_alignment()
+        for axis in np.eye(3):
+            translation(axis)
+    elif joint_type == "prismatic":
+        rotation_lock()
+        translation(x_p)
+        translation(y_p)
+    elif joint_type == "cylindrical":
+        axis_alignment()
+        translation(x_p)
+        translation(y_p)
+    elif joint_type == "spherical":
+        for axis in np.eye(3):
+            translation(axis)
+    elif joint_type == "planar":
+        axis_alignment()
+        translation(z_p)
+    elif joint_type == "cylinder_plane":
+        cylinder_axis_c = rotation_c[:, 0]
+        errors.append(float(cylinder_axis_c @ z_p))
+        direction = np.cross(cylinder_axis_c, z_p)
+        rows.append(np.concatenate([direction, zero]))
+        translation(z_p)
+    elif joint_type == "sphere_plane":
+        translation(z_p)
+    else:
+        raise InputError(f"joint type {joint_type!r} has no constraint rows")
+    if not rows:
+        return np.zeros(0), np.zeros((0, 6))
+    return np.asarray(errors), np.asarray(rows)
+
+
+def limit_rows(joint: JointDef, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray,
+               margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Violations (k,) and rows (k, 6) of the joint's active range limits, as one-sided constraints.
+
+    A row is returned when a coordinate is within ``margin`` of (or beyond) a bound; its error is
+    the signed distance into the allowed range (negative: violated), and the row is oriented so
+    that a positive ``rows @ relative_twist`` moves back into the range.
+    """
+    coordinates = joint_coordinates(joint.type, parent_anchor2world, child_anchor2world)
+    rotation_p = parent_anchor2world[:3, :3]
+    errors: list[float] = []
+    rows: list[np.ndarray] = []
+    zero = np.zeros(3)
+    if joint.translation_range_m is not None:
+        low, high = joint.translation_range_m
+        if "translation_m" in coordinates:
+            q = coordinates["translation_m"]
+            z_p = rotation_p[:, 2]
+            if q - low <= margin:
+                errors.append(q - low)
+                rows.append(np.concatenate([zero, z_p]))
+            if high - q <= margin:
+                errors.append(high - q)
+                rows.append(np.concatenate([zero, -z_p]))
+        if "plane_distance_m" in coordinates:
+            r = coordinates["plane_distance_m"]
+            offset = child_anchor2world[:3, 3] - parent_anchor2world[:3, 3]
+            in_plane = offset - (offset @ rotation_p[:, 2]) * rotation_p[:, 2]
+            if r > 1e-12:
+                radial = in_plane / r
+                if high - r <= margin:
+                    errors.append(high - r)
+                    rows.append(np.concatenate([zero, -radial]))
+                if low > 0 and r - low <= margin:
+                    errors.append(r - low)
+                    rows.append(np.concatenate([zero, radial]))
+    if joint.rotation_range_rad is not None and "rotation_rad" in coordinates:
+        low, high = joint.rotation_range_rad
+        theta = coordinates["rotation_rad"]
+        axis = rotation_p[:, 2] if joint.type != "cylinder_plane" else child_anchor2world[:3, 0]
+        if theta - low <= margin:
+            errors.append(theta - low)
+            rows.append(np.concatenate([axis, zero]))
+        if high - theta <= margin:
+            errors.append(high - theta)
+            rows.append(np.concatenate([-axis, zero]))
+    if not rows:
+        return np.zeros(0), np.zeros((0, 6))
+    return np.asarray(errors), np.asarray(rows)
+
+
+def free_twist_basis(joint_type: str, anchor2world: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (6, k) of the joint's free relative twists at the anchor origin (scene frame)."""
+    rows = equality_rows(joint_type, anchor2world, anchor2world)[1]
+    return null_space(rows)
+
+
+def null_space(rows: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+    """Orthonormal basis (n, k) of the null space of ``rows`` (m, n)."""
+    n = rows.shape[1] if rows.ndim == 2 and rows.size else 6
+    if rows.size == 0:
+        return np.eye(n)
+    _, singular, vt = np.linalg.svd(rows)
+    rank = int(np.sum(singular > tolerance * max(1.0, singular[0])))
+    return vt[rank:].T
+
+
+def shift_rows(rows: np.ndarray, from_point_m: np.ndarray, to_point_m: np.ndarray) -> np.ndarray:
+    """Rows (m, 6) acting on twists at ``from_point_m`` rewritten to act on twists at ``to_point_m``.
+
+    With ``v_from = v_to + omega x (from - to)``: ``(r_w, r_v) -> (r_w + (from - to) x r_v, r_v)``.
+    """
+    if rows.size == 0:
+        return rows.reshape(0, 6)
+    lever = np.asarray(from_point_m, dtype=float) - np.asarray(to_point_m, dtype=float)
+    shifted = rows.copy()
+    shifted[:, :3] += np.cross(lever, rows[:, 3:])
+    return shifted
+
+
+def project_twist(twist: np.ndarray, constraint_rows: np.ndarray, length_scale_m: float = 0.1) -> np.ndarray:
+    """The twist (6,) nearest to ``twist`` (6,) that satisfies ``constraint_rows @ t = 0``.
+
+    Nearness is measured with rotations weighted by ``length_scale_m`` (metres per radian),
+    so that the result does not depend on the unit of length.
+    """
+    twist = np.asarray(twist, dtype=float)
+    if constraint_rows.size == 0:
+        return twist.copy()
+    weight = np.array([length_scale_m] * 3 + [1.0] * 3)
+    scaled_rows = constraint_rows / weight  # rows acting on the weighted twist
+    basis = null_space(scaled_rows)
+    weighted = weight * twist
+    return (basis @ (basis.T @ weighted)) / weight

@@ -1,0 +1,403 @@
+"""Scene files (YAML): schema validation into plain dataclasses, lengths converted to metres.
+
+The format is documented in docs/scene-format.md. This module reads no meshes and imports no
+physics: mass properties from meshes are filled in by ``virdas_ros.physics.scene_loader``.
+Every problem raises SceneError with a message naming the file and the culprit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from virdas_ros.core.errors import ConstraintError, InputError, SceneError
+from virdas_ros.core.features import pose_to_matrix
+from virdas_ros.core.joint_motion import WORLD, JointDef
+
+# Metres per unit of length.
+LENGTH_UNITS: dict[str, float] = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "um": 1e-6, "in": 0.0254}
+FRICTION_MODELS: dict[str, int] = {"none": 0, "infinite": 1, "coulomb": 2}
+COLLISION_SHAPES = ("hull", "box", "cylinder", "sphere", "compound", "mesh", "none")
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off")
+
+TOP_KEYS = ("format", "name", "description", "units", "gravity_m_s2", "timestep_s", "ground", "defaults",
+            "parts", "features", "constraints", "joints")
+DEFAULT_KEYS = ("friction", "restitution", "friction_model", "max_assembly_force_n", "density_kg_m3")
+PART_KEYS = ("name", "mesh", "units", "fixed", "mass_kg", "density_kg_m3", "com", "inertia_kg_m2",
+             "friction", "restitution", "friction_model", "pose", "collision", "max_assembly_force_n", "color_rgba")
+POSE_KEYS = ("position", "orientation")
+GROUND_KEYS = ("enabled", "height_m", "friction", "restitution")
+COLLISION_KEYS = ("shape", "size", "center", "radius", "height", "boxes", "meshes")
+BOX_KEYS = ("size", "position", "orientation")
+JOINT_KEYS = ("name", "type", "parent", "child", "axis_point", "axis_direction", "plane_point", "plane_normal",
+              "center", "translation_range_m", "rotation_range_rad")
+
+
+@dataclass(frozen=True)
+class BoxPiece:
+    """One box of a compound collision shape: full edge lengths (3,) [m], pose piece2part (4, 4) [m]."""
+
+    size_m: np.ndarray
+    piece2part: np.ndarray
+
+
+@dataclass(frozen=True)
+class CollisionSpec:
+    """The collision shape of a part, in the part frame [m].
+
+    ``hull``: convex hull of the mesh; ``box``/``cylinder``/``sphere``: a primitive, its size
+    taken from the mesh bounds when not given (cylinder axis along part z); ``compound``: boxes
+    and/or convex mesh pieces; ``mesh``: the exact triangles (fixed parts only); ``none``.
+    """
+
+    shape: str = "hull"
+    size_m: np.ndarray | None = None
+    center_m: np.ndarray | None = None
+    radius_m: float | None = None
+    height_m: float | None = None
+    boxes: tuple[BoxPiece, ...] = ()
+    mesh_paths: tuple[Path, ...] = ()
+
+
+@dataclass(frozen=True)
+class PartSpec:
+    """A part as the scene file gives it; None where the mesh must supply the value.
+
+    ``mesh_scale``: metres per mesh-file unit. ``com_part_m`` (3,) [m] in the part frame;
+    ``inertia_kg_m2`` (3, 3) about the COM, part-frame axes. ``part2world`` (4, 4) [m].
+    """
+
+    name: str
+    mesh_path: Path
+    mesh_scale: float
+    fixed: bool
+    mass_kg: float | None
+    density_kg_m3: float | None
+    com_part_m: np.ndarray | None
+    inertia_kg_m2: np.ndarray | None
+    friction: float
+    restitution: float
+    friction_model: int
+    part2world: np.ndarray
+    collision: CollisionSpec
+    max_assembly_force_n: float | None
+    color_rgba: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class GroundSpec:
+    """A ground plane z = ``height_m`` [m] (it is the part named "world" of the joints)."""
+
+    enabled: bool = True
+    height_m: float = 0.0
+    friction: float = 0.6
+    restitution: float = 0.0
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A validated scene. ``features``/``constraints``: the assembly-schema sections, unchanged."""
+
+    name: str
+    source: str
+    gravity_m_s2: np.ndarray
+    timestep_s: float | None
+    ground: GroundSpec
+    parts: tuple[PartSpec, ...]
+    features: Mapping = field(default_factory=dict)
+    constraints: Mapping = field(default_factory=dict)
+    joints: tuple[JointDef, ...] = ()
+    max_assembly_force_n: float | None = None
+
+    def part(self, name: str) -> PartSpec:
+        for part in self.parts:
+            if part.name == name:
+                return part
+        raise SceneError(f"{self.source}: no part named {name!r}; parts are {', '.join(p.name for p in self.parts)}")
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return tuple(part.name for part in self.parts)
+
+
+def read_scene_file(path: str | Path) -> tuple[dict, Path]:
+    """Read a scene YAML file into a mapping; a missing file or malformed YAML raises SceneError."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(f"{path}: no such scene file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise SceneError(f"{path}: cannot read the scene file: {error}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise SceneError(f"{path}: malformed YAML{where}: {getattr(error, 'problem', None) or error}") from None
+    if not isinstance(data, Mapping):
+        raise SceneError(f"{path}: expected a mapping at the top of the scene file, got {_type_name(data)}")
+    return dict(data), path
+
+
+def load_scene_spec(path: str | Path) -> SceneSpec:
+    """Read and validate a scene file (no meshes are read); mesh paths are resolved against its folder."""
+    data, path = read_scene_file(path)
+    return parse_scene(data, source=str(path), base_dir=path.parent)
+
+
+def parse_scene(data: Mapping, source: str = "scene", base_dir: str | Path = ".") -> SceneSpec:
+    """Validate already-loaded scene data; every error message starts with ``source``."""
+    try:
+        return _parse_scene(data, source, Path(base_dir))
+    except SceneError as error:
+        raise SceneError(f"{source}: {error}") from None
+    except (InputError, ConstraintError) as error:
+        raise SceneError(f"{source}: {error}") from None
+
+
+def _type_name(value: object) -> str:
+    return {list: "a list", str: "a string", type(None): "nothing", dict: "a mapping"}.get(type(value), type(value).__name__)
+
+
+def _mapping(value: object, what: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise SceneError(f"{what}: expected a mapping, got {_type_name(value)}")
+    return value
+
+
+def _known(value: Mapping, allowed: tuple[str, ...], what: str) -> None:
+    unknown = [key for key in value if key not in allowed]
+    if unknown:
+        raise SceneError(f"{what}: unknown key {unknown[0]!r}; expected one of {', '.join(allowed)}")
+
+
+def _number(value: object, what: str, *, positive: bool = False, non_negative: bool = False,
+            unit_interval: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(f"{what}: expected a number, got {value!r}")
+    number = float(value)
+    if not np.isfinite(number):
+        raise SceneError(f"{what}: expected a finite number, got {value!r}")
+    if positive and number <= 0:
+        raise SceneError(f"{what}: expected a positive number, got {value!r}")
+    if non_negative and number < 0:
+        raise SceneError(f"{what}: expected a number >= 0, got {value!r}")
+    if unit_interval and not 0.0 <= number <= 1.0:
+        raise SceneError(f"{what}: expected a number in [0, 1], got {value!r}")
+    return number
+
+
+def _numbers(value: object, count: int, what: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != count:
+        raise SceneError(f"{what}: expected a list of {count} numbers, got {value!r}")
+    return np.array([_number(v, what) for v in value])
+
+
+def _length_unit(value: object, what: str) -> float:
+    if value not in LENGTH_UNITS:
+        raise SceneError(f"{what}: unknown length unit {value!r}; expected one of {', '.join(LENGTH_UNITS)}")
+    return LENGTH_UNITS[value]
+
+
+def _friction_model(value: object, what: str) -> int:
+    if isinstance(value, int) and not isinstance(value, bool) and value in FRICTION_MODELS.values():
+        return int(value)
+    if value in FRICTION_MODELS:
+        return FRICTION_MODELS[value]
+    raise SceneError(f"{what}: expected one of {', '.join(FRICTION_MODELS)} (or 0, 1, 2), got {value!r}")
+
+
+def _pose(value: object, what: str) -> np.ndarray:
+    if value is None:
+        return np.eye(4)
+    pose = _mapping(value, what)
+    _known(pose, POSE_KEYS, what)
+    position = _numbers(pose.get("position", [0.0, 0.0, 0.0]), 3, f"{what} position")
+    orientation = _numbers(pose.get("orientation", [0.0, 0.0, 0.0, 1.0]), 4, f"{what} orientation (xyzw)")
+    return pose_to_matrix(position, orientation, what)
+
+
+def _parse_scene(data: Mapping, source: str, base_dir: Path) -> SceneSpec:
+    top = _mapping(data, "the scene")
+    _known(top, TOP_KEYS, "the scene")
+    scene_scale = _length_unit(top.get("units", "m"), "units")
+    gravity = _numbers(top.get("gravity_m_s2", [0.0, 0.0, -9.81]), 3, "gravity_m_s2")
+    timestep = top.get("timestep_s")
+    timestep_s = None if timestep is None else _number(timestep, "timestep_s", positive=True)
+    ground = _parse_ground(top.get("ground"))
+    defaults = _mapping(top.get("defaults") or {}, "defaults")
+    _known(defaults, DEFAULT_KEYS, "defaults")
+    raw_parts = top.get("parts")
+    if not isinstance(raw_parts, list) or not raw_parts:
+        raise SceneError(f"parts: expected a non-empty list of parts, got {_type_name(raw_parts)}")
+    parts: list[PartSpec] = []
+    for index, raw in enumerate(raw_parts):
+        part = _parse_part(raw, index, scene_scale, defaults, base_dir)
+        if part.name in (p.name for p in parts):
+            raise SceneError(f"part {part.name!r}: the name is used twice")
+        parts.append(part)
+    names = {part.name for part in parts}
+    features = top.get("features") or {}
+    constraints = top.get("constraints") or {}
+    _check_assembly_sections(features, constraints, parts)
+    joints = tuple(_parse_joint(raw, index, names) for index, raw in enumerate(top.get("joints") or []))
+    if len({joint.name for joint in joints}) != len(joints):
+        raise SceneError("joints: joint names must be unique")
+    default_force = defaults.get("max_assembly_force_n")
+    return SceneSpec(
+        name=str(top.get("name", Path(source).stem)), source=source, gravity_m_s2=gravity, timestep_s=timestep_s,
+        ground=ground, parts=tuple(parts), features=features, constraints=constraints, joints=joints,
+        max_assembly_force_n=None if default_force is None else _number(default_force, "defaults max_assembly_force_n", positive=True),
+    )
+
+
+def _parse_ground(value: object) -> GroundSpec:
+    if value is None or value is True:
+        return GroundSpec()
+    if value is False:
+        return GroundSpec(enabled=False)
+    ground = _mapping(value, "ground")
+    _known(ground, GROUND_KEYS, "ground")
+    enabled = ground.get("enabled", True)
+    if not isinstance(enabled, bool):
+        raise SceneError(f"ground enabled: expected true or false, got {enabled!r}")
+    return GroundSpec(
+        enabled=enabled,
+        height_m=_number(ground.get("height_m", 0.0), "ground height_m"),
+        friction=_number(ground.get("friction", 0.6), "ground friction", non_negative=True),
+        restitution=_number(ground.get("restitution", 0.0), "ground restitution", unit_interval=True),
+    )
+
+
+def _parse_part(raw: object, index: int, scene_scale: float, defaults: Mapping, base_dir: Path) -> PartSpec:
+    body = _mapping(raw, f"parts[{index}]")
+    name = body.get("name")
+    if not isinstance(name, str) or not name or name == WORLD:
+        raise SceneError(f"parts[{index}]: expected a name (a non-empty string other than {WORLD!r}), got {name!r}")
+    what = f"part {name!r}"
+    _known(body, PART_KEYS, what)
+    mesh = body.get("mesh")
+    if not isinstance(mesh, str) or not mesh:
+        raise SceneError(f"{what}: expected 'mesh: <file>', got {mesh!r}")
+    mesh_path = (base_dir / mesh) if not Path(mesh).is_absolute() else Path(mesh)
+    if mesh_path.suffix.lower() not in MESH_SUFFIXES:
+        raise SceneError(f"{what}: mesh {mesh!r} has an unsupported suffix; expected one of {', '.join(MESH_SUFFIXES)}")
+    scale = _length_unit(body["units"], f"{what} units") if "units" in body else scene_scale
+    fixed = body.get("fixed", False)
+    if not isinstance(fixed, bool):
+        raise SceneError(f"{what} fixed: expected true or false, got {fixed!r}")
+    mass = body.get("mass_kg")
+    density = body.get("density_kg_m3", None if mass is not None else defaults.get("density_kg_m3"))
+    mass_kg = None if mass is None else _number(mass, f"{what} mass_kg", positive=True)
+    density_kg_m3 = None if density is None else _number(density, f"{what} density_kg_m3", positive=True)
+    if mass is not None and "density_kg_m3" in body:
+        raise SceneError(f"{what}: give mass_kg or density_kg_m3, not both")
+    if not fixed and mass_kg is None and density_kg_m3 is None:
+        raise SceneError(f"{what}: a free part needs mass_kg or density_kg_m3")
+    com = None if body.get("com") is None else _numbers(body["com"], 3, f"{what} com") * scale
+    inertia = None if body.get("inertia_kg_m2") is None else _inertia(body["inertia_kg_m2"], what)
+    friction = _number(body.get("friction", defaults.get("friction", 0.5)), f"{what} friction", non_negative=True)
+    restitution = _number(body.get("restitution", defaults.get("restitution", 0.0)), f"{what} restitution", unit_interval=True)
+    friction_model = _friction_model(body.get("friction_model", defaults.get("friction_model", "coulomb")), f"{what} friction_model")
+    force = body.get("max_assembly_force_n", defaults.get("max_assembly_force_n"))
+    max_force = None if force is None else _number(force, f"{what} max_assembly_force_n", positive=True)
+    color = body.get("color_rgba", [0.7, 0.7, 0.75, 1.0])
+    color_rgba = tuple(float(c) for c in _numbers(color, 4, f"{what} color_rgba"))
+    collision = _parse_collision(body.get("collision"), what, scale, fixed, base_dir)
+    return PartSpec(name, mesh_path, scale, fixed, mass_kg, density_kg_m3, com, inertia, friction, restitution,
+                    friction_model, _pose(body.get("pose"), f"{what} pose"), collision, max_force, color_rgba)
+
+
+def _inertia(value: object, what: str) -> np.ndarray:
+    """[ixx, iyy, izz, ixy, ixz, iyz] (kg m^2, about the COM, part axes) to a (3, 3) SPD tensor."""
+    ixx, iyy, izz, ixy, ixz, iyz = _numbers(value, 6, f"{what} inertia_kg_m2 [ixx, iyy, izz, ixy, ixz, iyz]")
+    tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    eigenvalues = np.linalg.eigvalsh(tensor)
+    if eigenvalues[0] <= 0:
+        raise SceneError(f"{what} inertia_kg_m2: the tensor is not positive definite (eigenvalues {eigenvalues.tolist()})")
+    a, b, c = eigenvalues
+    if c > a + b + 1e-12 * c:
+        raise SceneError(f"{what} inertia_kg_m2: principal moments {eigenvalues.tolist()} violate the triangle inequality")
+    return tensor
+
+
+def _parse_collision(value: object, what: str, scale: float, fixed: bool, base_dir: Path) -> CollisionSpec:
+    if value is None:
+        return CollisionSpec()
+    if isinstance(value, str):
+        value = {"shape": value}
+    body = _mapping(value, f"{what} collision")
+    _known(body, COLLISION_KEYS, f"{what} collision")
+    shape = body.get("shape", "hull")
+    if shape not in COLLISION_SHAPES:
+        raise SceneError(f"{what} collision shape: expected one of {', '.join(COLLISION_SHAPES)}, got {shape!r}")
+    if shape == "mesh" and not fixed:
+        raise SceneError(f"{what} collision shape 'mesh' (exact triangles) is only for fixed parts; use hull or compound")
+    where = f"{what} collision"
+    size = None if body.get("size") is None else _numbers(body["size"], 3, f"{where} size") * scale
+    center = None if body.get("center") is None else _numbers(body["center"], 3, f"{where} center") * scale
+    radius = None if body.get("radius") is None else _number(body["radius"], f"{where} radius", positive=True) * scale
+    height = None if body.get("height") is None else _number(body["height"], f"{where} height", positive=True) * scale
+    boxes: list[BoxPiece] = []
+    for index, raw in enumerate(body.get("boxes") or []):
+        box = _mapping(raw, f"{where} boxes[{index}]")
+        _known(box, BOX_KEYS, f"{where} boxes[{index}]")
+        box_size = _numbers(box.get("size"), 3, f"{where} boxes[{index}] size") * scale
+        if np.any(box_size <= 0):
+            raise SceneError(f"{where} boxes[{index}] size: expected positive edge lengths, got {box_size.tolist()}")
+        position = _numbers(box.get("position", [0, 0, 0]), 3, f"{where} boxes[{index}] position") * scale
+        orientation = _numbers(box.get("orientation", [0, 0, 0, 1]), 4, f"{where} boxes[{index}] orientation")
+        boxes.append(BoxPiece(box_size, pose_to_matrix(position, orientation, f"{where} boxes[{index}]")))
+    meshes = tuple((base_dir / m) for m in (body.get("meshes") or []))
+    if shape == "compound" and not boxes and not meshes:
+        raise SceneError(f"{where}: a compound shape needs boxes or meshes")
+    return CollisionSpec(shape, size, center, radius, height, tuple(boxes), meshes)
+
+
+def _check_assembly_sections(features: object, constraints: object, parts: list[PartSpec]) -> None:
+    """Validate ``features`` and ``constraints`` with the constraint manager's own loader."""
+    from scipy.spatial.transform import Rotation
+
+    try:
+        from virdas_ros.core.assembly import parse_assembly  # the assembly schema's owner
+    except ImportError:  # pragma: no cover - the loader is another module's; check the shape only
+        _mapping(features, "features")
+        _mapping(constraints, "constraints")
+        return
+    poses = {}
+    for part in parts:
+        orientation = Rotation.from_matrix(part.part2world[:3, :3]).as_quat().tolist()
+        poses[part.name] = {"position": part.part2world[:3, 3].tolist(), "orientation": orientation}
+    try:
+        parse_assembly({"parts": poses, "features": features or None, "constraints": constraints or None}, "assembly sections")
+    except ConstraintError as error:
+        raise SceneError(str(error)) from None
+
+
+def _parse_joint(raw: object, index: int, part_names: set[str]) -> JointDef:
+    body = _mapping(raw, f"joints[{index}]")
+    name = body.get("name", f"joint_{index}")
+    what = f"joint {name!r}"
+    _known(body, JOINT_KEYS, what)
+    for key in ("parent", "child"):
+        value = body.get(key)
+        if value != WORLD and value not in part_names:
+            raise SceneError(f"{what}: unknown {key} part {value!r}; parts are {', '.join(sorted(part_names))} (or {WORLD!r})")
+
+    def vector(key: str):
+        return None if body.get(key) is None else _numbers(body[key], 3, f"{what} {key}")
+
+    def pair(key: str):
+        return None if body.get(key) is None else tuple(_numbers(body[key], 2, f"{what} {key}"))
+
+    return JointDef.make(
+        str(name), body.get("type"), body["parent"], body["child"],
+        axis_point_m=vector("axis_point"), axis_direction=vector("axis_direction"),
+        plane_point_m=vector("plane_point"), plane_normal=vector("plane_normal"), center_m=vector("center"),
+        translation_range_m=pair("translation_range_m"), rotation_range_rad=pair("rotation_range_rad"),
+    )
