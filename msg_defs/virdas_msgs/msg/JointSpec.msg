@@ -1,5 +1,6 @@
 # A kinematic joint between two parts, read off the DOF analysis of their strong constraints
-# (paper Table 1). Geometry is in the frame named by the enclosing array's header (the scene frame).
+# (paper Table 1). Geometry is in the PARENT part's frame (the scene frame when the parent is
+# "world"), so that it stays valid while the parent moves.
 
 # R4 T4
 string TYPE_FIXED = fixed
@@ -42,7 +43,7 @@ float64 translation_upper_m         # [m]
 float64 rotation_lower_rad          # [rad] about axis_direction
 float64 rotation_upper_rad          # [rad]
 
-geometry_msgs/Pose child2parent     # child pose in the parent frame when the joint formed ([m], unit quaternion)
+geometry_msgs/Pose child2parent     # child part frame in the parent part frame when the joint formed ([m], unit quaternion)
 string[] constraints                # names of the strong constraints that form this joint
 string[] weak_constraints           # names of weak constraints on this pair (positioning only)
 string[] redundant_constraints      # strong constraints that removed no further freedom
