@@ -1,0 +1,217 @@
+"""Bag player node: publishes the topics of an MCAP recording on their recorded timing (rate, loop, offset, filter, remap, /clock, pause)."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import SetBool, Trigger
+
+from virdas_ros.bag.playback import PlaybackClock, parse_remaps
+from virdas_ros.bag.qos import playback_qos
+from virdas_ros.bag.reader import BagReader
+from virdas_ros.core.errors import BagError, InputError, VirdasError
+from virdas_ros.ros.messages import message_type_from_name
+from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.topics import CLOCK
+
+# Sleep at most this long at a time, so that stop requests are honoured promptly.
+MAX_SLEEP_S = 0.1
+
+
+class BagPlayer(Node):
+    """Plays ``bag``; pause and resume with the services ``~/pause``, ``~/resume``,
+    ``~/toggle_paused`` (std_srvs/Trigger) and ``~/set_paused`` (std_srvs/SetBool).
+
+    Topics whose message type is not installed are reported and skipped; the rest play.
+    ``on_finished`` is called from the playback thread when a non-looping playback ends.
+    """
+
+    def __init__(self, *, context=None, node_name: str = "bag_player",
+                 on_finished: Callable[[], None] | None = None, **kwargs) -> None:
+        super().__init__(node_name, context=context, **kwargs)
+        path = self.declare_parameter("bag", "").value
+        if not path:
+            raise InputError("parameter bag must name an MCAP file")
+        rate = float(self.declare_parameter("rate", 1.0).value)
+        self.loop = bool(self.declare_parameter("loop", False).value)
+        start_offset_s = float(self.declare_parameter("start_offset_s", 0.0).value)
+        if start_offset_s < 0.0:
+            raise InputError(f"parameter start_offset_s must be >= 0, got {start_offset_s}")
+        wanted = self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or []
+        remaps = parse_remaps(self.declare_parameter("remap", Parameter.Type.STRING_ARRAY).value or [])
+        self.clock_hz = float(self.declare_parameter("clock_hz", 0.0).value)
+        start_paused = bool(self.declare_parameter("start_paused", False).value)
+        self.on_finished = on_finished
+
+        self.reader = BagReader(path)
+        scan = self.reader.scan()
+        for problem in scan.problems:
+            self.get_logger().warning(f"{problem}")
+        if not scan.complete:
+            self.get_logger().warning(f"{path} is incomplete: playing its readable part "
+                                      f"({scan.message_count} messages)")
+        if scan.start_ns is None:
+            raise BagError(f"{path} holds no readable messages")
+        self.bag_start_ns = scan.start_ns + int(start_offset_s * 1e9)
+        self.bag_end_ns = scan.end_ns
+        wanted = {t if t.startswith("/") else "/" + t for t in wanted}
+        unknown = wanted - set(scan.topics)
+        if unknown:
+            self.get_logger().warning(f"requested topics not in the bag: {', '.join(sorted(unknown))}")
+        self.skipped_topics: dict[str, str] = {}
+        self._topic_publishers = {}
+        for topic, record in scan.topics.items():
+            if wanted and topic not in wanted:
+                continue
+            if record.serialization_format != "cdr":
+                self.skipped_topics[topic] = f"serialization format {record.serialization_format!r} is not cdr"
+            else:
+                try:
+                    message_type = message_type_from_name(record.type_name)
+                except VirdasError as error:
+                    self.skipped_topics[topic] = str(error)
+                    message_type = None
+                if message_type is not None:
+                    self._topic_publishers[topic] = self.create_publisher(
+                        message_type, remaps.get(topic, topic), playback_qos(record.offered_qos_profiles))
+            if topic in self.skipped_topics:
+                self.get_logger().error(f"skipping topic {topic} ({record.message_count} messages): "
+                                        f"{self.skipped_topics[topic]}")
+        if not self._topic_publishers:
+            raise BagError(f"nothing to play in {path}: no topic of an installed message type "
+                           f"(skipped: {', '.join(self.skipped_topics) or 'none'})")
+        self.clock_publisher = (self.create_publisher(Clock, CLOCK, QoSProfile(depth=10))
+                                if self.clock_hz > 0.0 else None)
+        self.playback_clock = PlaybackClock(rate, self.bag_start_ns, paused=start_paused)
+        self.published_count = 0
+        self.loops_done = 0
+        self.finished = threading.Event()
+        self.error: str | None = None
+        self._stop = threading.Event()
+        for name, handler in (("pause", self._pause), ("resume", self._resume),
+                              ("toggle_paused", self._toggle)):
+            self.create_service(Trigger, f"~/{name}", handler)
+        self.create_service(SetBool, "~/set_paused", self._set_paused)
+        self.get_logger().info(f"playing {len(self._topic_publishers)} topics from {path} at rate {rate}"
+                               f"{' (paused: call ~/resume or press space)' if start_paused else ''}")
+        self._thread = threading.Thread(target=self._play, name="bag_player", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ pause control
+
+    def _pause(self, request, response):
+        response.success = self.playback_clock.pause()
+        response.message = "paused" if response.success else "already paused"
+        return response
+
+    def _resume(self, request, response):
+        response.success = self.playback_clock.resume()
+        response.message = "resumed" if response.success else "was not paused"
+        return response
+
+    def _toggle(self, request, response):
+        response.success = True
+        response.message = "paused" if self.playback_clock.toggle() else "resumed"
+        return response
+
+    def _set_paused(self, request, response):
+        changed = self.playback_clock.pause() if request.data else self.playback_clock.resume()
+        response.success = True
+        response.message = ("paused" if request.data else "resumed") + ("" if changed else " (no change)")
+        return response
+
+    def toggle_paused(self) -> bool:
+        paused = self.playback_clock.toggle()
+        self.get_logger().info("paused" if paused else "resumed")
+        return paused
+
+    # ------------------------------------------------------------------ playback thread
+
+    def _publish_clock(self) -> None:
+        if self.clock_publisher is not None:
+            message = Clock()
+            now_ns = self.playback_clock.now_ns()
+            message.clock.sec, message.clock.nanosec = divmod(now_ns, 1_000_000_000)
+            self.clock_publisher.publish(message)
+
+    def _wait_until(self, bag_time_ns: int) -> bool:
+        """Sleep until ``bag_time_ns`` is due, publishing /clock meanwhile; False if stopped."""
+        clock_period_ns = int(1e9 / self.clock_hz) if self.clock_hz > 0 else None
+        while not self._stop.is_set():
+            self.playback_clock.changed.clear()
+            remaining_ns = self.playback_clock.wall_until_ns(bag_time_ns)
+            if remaining_ns is not None and remaining_ns <= 0:
+                return True
+            sleep_ns = MAX_SLEEP_S * 1e9 if remaining_ns is None else min(remaining_ns, MAX_SLEEP_S * 1e9)
+            if clock_period_ns is not None:
+                due_ns = self._next_clock_wall_ns - self._monotonic_ns()
+                if due_ns <= 0:
+                    self._publish_clock()
+                    self._next_clock_wall_ns += clock_period_ns
+                    if self._next_clock_wall_ns < self._monotonic_ns():
+                        self._next_clock_wall_ns = self._monotonic_ns() + clock_period_ns
+                    continue
+                sleep_ns = min(sleep_ns, due_ns)
+            self.playback_clock.changed.wait(sleep_ns / 1e9)
+        return False
+
+    @staticmethod
+    def _monotonic_ns() -> int:
+        return time.monotonic_ns()
+
+    def _play(self) -> None:
+        self._next_clock_wall_ns = self._monotonic_ns()
+        try:
+            while not self._stop.is_set():
+                self.playback_clock.reset(self.bag_start_ns)
+                for message in self.reader.ordered_messages(list(self._topic_publishers), start_ns=self.bag_start_ns):
+                    if not self._wait_until(message.log_time_ns):
+                        return
+                    self._topic_publishers[message.topic].publish(message.data)
+                    self.published_count += 1
+                self.loops_done += 1
+                if not self.loop:
+                    break
+        except Exception as error:  # noqa: BLE001 - reported, never a silent thread death
+            self.error = f"playback stopped: {error}"
+            self.get_logger().error(self.error)
+        finally:
+            for problem in self.reader.problems:
+                self.get_logger().debug(problem)
+            self.finished.set()
+            if self.on_finished is not None and not self._stop.is_set():
+                self.on_finished()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.playback_clock.changed.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=2.0)
+
+    def destroy_node(self) -> None:
+        self.stop()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    import rclpy
+
+    from virdas_ros.bag.keyboard import keyboard_toggle
+
+    def make_player() -> BagPlayer:
+        player = BagPlayer(on_finished=lambda: rclpy.try_shutdown())
+        keyboard_toggle(player.toggle_paused)
+        return player
+
+    return run_node(make_player, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

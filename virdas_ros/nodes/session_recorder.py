@@ -1,0 +1,146 @@
+"""Session recorder node: records chosen topics, or all as they appear, into a rosbag2-compatible MCAP file."""
+
+from __future__ import annotations
+
+import datetime as dt
+import re
+import sys
+import time
+from functools import partial
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from virdas_ros.bag.qos import dump_offered_qos, recording_qos
+from virdas_ros.bag.writer import DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, BagWriter
+from virdas_ros.core.errors import InputError, VirdasError
+from virdas_ros.ros.messages import message_type_from_name
+from virdas_ros.ros.node_main import run_node
+
+
+def default_output_name() -> str:
+    return f"session_{dt.datetime.now():%Y_%m_%d-%H_%M_%S}.mcap"
+
+
+class SessionRecorder(Node):
+    """Subscribes (raw CDR, no deserialization) and writes every message with its receive time.
+
+    Topics are found by a discovery timer, so with ``all`` a topic that appears later is
+    recorded from its first discovered publisher on. The file is finalized by
+    :meth:`close` (called by ``destroy_node``, hence on SIGINT and SIGTERM through the
+    Jazzy main idiom); after SIGKILL it is readable up to the last flush, at most
+    ``flush_period_s`` old.
+    """
+
+    def __init__(self, *, context=None, node_name: str = "session_recorder", **kwargs) -> None:
+        super().__init__(node_name, context=context, **kwargs)
+        self.output = self.declare_parameter("output", "").value or default_output_name()
+        self.requested_topics = [self._absolute(t) for t in
+                                 (self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or [])]
+        self.record_all = bool(self.declare_parameter("all", False).value)
+        exclude = self.declare_parameter("exclude", "").value
+        try:
+            self.exclude = re.compile(exclude) if exclude else None
+        except re.error as error:
+            raise InputError(f"parameter exclude is not a valid regular expression: {error}") from None
+        self.include_hidden = bool(self.declare_parameter("include_hidden_topics", False).value)
+        discovery_period_s = float(self.declare_parameter("discovery_period_s", 0.2).value)
+        flush_period_s = float(self.declare_parameter("flush_period_s", DEFAULT_FLUSH_PERIOD_S).value)
+        if not self.requested_topics and not self.record_all:
+            raise InputError("nothing to record: give parameter topics (a list) or set all:=true")
+        if not (discovery_period_s > 0 and flush_period_s > 0):
+            raise InputError("parameters discovery_period_s and flush_period_s must be > 0 [s]")
+        self.writer = BagWriter(
+            self.output,
+            compression=self.declare_parameter("compression", "lz4").value,
+            chunk_size_bytes=int(self.declare_parameter("chunk_size_bytes", DEFAULT_CHUNK_SIZE_BYTES).value),
+            flush_period_s=flush_period_s,
+            overwrite=bool(self.declare_parameter("overwrite", False).value),
+        )
+        self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.received_counts: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._skipped: set[str] = set()
+        self._own_topics = {f"{self.get_fully_qualified_name()}/{s}" for s in ("transition_event",)}
+        self.create_timer(discovery_period_s, self.discover)
+        self.create_timer(flush_period_s, self.writer.flush_if_due)
+        self.discover()
+        what = "all topics" if self.record_all else ", ".join(self.requested_topics)
+        self.get_logger().info(f"recording {what} to {self.output}")
+
+    @staticmethod
+    def _absolute(topic: str) -> str:
+        return topic if topic.startswith("/") else "/" + topic
+
+    def _wanted(self, topic: str) -> bool:
+        if topic in self._own_topics:
+            return False
+        if self.exclude is not None and self.exclude.search(topic):
+            return False
+        if topic in self.requested_topics:
+            return True
+        if not self.record_all:
+            return False
+        hidden = any(part.startswith("_") for part in topic.split("/"))
+        return self.include_hidden or not hidden
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that has a publisher and is not recorded yet."""
+        if self.writer.closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._channels or topic in self._skipped or not self._wanted(topic):
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # its QoS is unknown until a publisher exists
+            type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f"topic {topic} has several types {types}; recording {type_name}")
+            try:
+                message_type = message_type_from_name(type_name)
+            except VirdasError as error:
+                self._skipped.add(topic)
+                self.get_logger().error(f"not recording {topic}: {error}")
+                continue
+            profiles = [info.qos_profile for info in publishers]
+            channel_id = self.writer.add_topic(topic, type_name, dump_offered_qos(profiles))
+            self._channels[topic] = channel_id
+            self.received_counts[topic] = 0
+            self.create_subscription(message_type, topic, partial(self._on_message, topic, channel_id),
+                                     recording_qos(profiles), raw=True)
+            self.get_logger().info(f"subscribed to {topic} [{type_name}]")
+
+    def _on_message(self, topic: str, channel_id: int, data: bytes, info: dict) -> None:
+        if self.writer.closed:
+            return
+        log_time_ns = (self.get_clock().now().nanoseconds if self._use_sim_time
+                       else info.get("received_timestamp") or time.time_ns())
+        self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns)
+        self.received_counts[topic] += 1
+
+    @property
+    def recorded_topics(self) -> list[str]:
+        return sorted(self._channels)
+
+    def close(self) -> None:
+        """Finalize the file (metadata, summary); safe to call more than once."""
+        if not self.writer.closed:
+            self.writer.close()
+            text = f"recorded {self.writer.message_count} messages on {len(self._channels)} topics to {self.output}"
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after a signal the context is shut down and /rosout is gone
+                print(f"[session_recorder] {text}", file=sys.stderr)
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SessionRecorder, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
