@@ -1,0 +1,232 @@
+"""What the hand grasps and how the grasped part may move: nearest part in reach, joint free motion at the COM, frames."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.core.errors import InputError
+from virdas_ros.core.joint_motion import WORLD, JointDef, anchor_frame_world, free_twist_basis, null_space
+from virdas_ros.core.stiffness import FreeMotion, as_unit_quaternion, as_vector3
+
+FREE_JOINT_TYPE = "free"
+"""A JointSpec of this type leaves the part free: it neither constrains nor restricts it."""
+UNKNOWN_JOINT_TYPE = "other"
+"""A motion space that is none of Table 1: the part is constrained, its free motion unknown."""
+BASIS_TOLERANCE = 1e-9
+"""Singular values below this (relative to max(1, largest)) count as zero when a span is computed."""
+
+
+# -- grasp selection --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GraspCandidate:
+    """A part the hand might grasp: its name, centre of mass ``com_world_m`` (3,) [m], and whether it is fixed."""
+
+    name: str
+    com_world_m: np.ndarray
+    fixed: bool = False
+
+
+@dataclass(frozen=True)
+class GraspChoice:
+    """Outcome of :func:`select_grasp_part`; ``part_name`` None means nothing was in reach (not an error).
+
+    ``distance_m``: hand to the chosen COM (NaN without a choice); ``nearest_name`` and
+    ``nearest_distance_m``: the nearest movable part whatever the radius (None / inf without any).
+    """
+
+    part_name: str | None
+    distance_m: float
+    nearest_name: str | None
+    nearest_distance_m: float
+
+    @property
+    def success(self) -> bool:
+        return self.part_name is not None
+
+
+def select_grasp_part(hand_position_m: object, candidates: Iterable[GraspCandidate], radius_m: float) -> GraspChoice:
+    """The movable part whose COM is nearest the hand position (3,) [m], if within ``radius_m`` [m].
+
+    Fixed parts are never chosen. Ties go to the alphabetically first name, so the choice
+    does not depend on message order.
+    """
+    hand = as_vector3(hand_position_m, "hand_position_m")
+    radius = float(radius_m)
+    if not (math.isfinite(radius) and radius > 0.0):
+        raise InputError(f"radius_m must be finite and > 0, got {radius_m!r}")
+    best: tuple[float, str] | None = None
+    for candidate in candidates:
+        if candidate.fixed:
+            continue
+        distance = float(np.linalg.norm(as_vector3(candidate.com_world_m, f"part {candidate.name!r} com") - hand))
+        if best is None or (distance, candidate.name) < best:
+            best = (distance, candidate.name)
+    if best is None:
+        return GraspChoice(None, math.nan, None, math.inf)
+    distance, name = best
+    if distance <= radius:
+        return GraspChoice(name, distance, name, distance)
+    return GraspChoice(None, math.nan, name, distance)
+
+
+# -- frames -----------------------------------------------------------------------------------
+
+
+def world_to_part(vector_world: object, part_quat_xyzw: object) -> np.ndarray:
+    """A free vector (3,) (force N, torque N m, ...) from world axes into the axes of a part (unit quaternion xyzw, part to world)."""
+    vector = as_vector3(vector_world, "vector_world")
+    return Rotation.from_quat(as_unit_quaternion(part_quat_xyzw, "part")).inv().apply(vector)
+
+
+def mass_class_code(class_index: int) -> int:
+    """A signed mass-class index as the uint8 of ``StiffnessState.mass_class``: two's complement (read it back as int8).
+
+    Class indices are negative below 1 kg (10 g is -8), which a uint8 cannot hold directly.
+    """
+    index = int(class_index)
+    if not -128 <= index <= 127:
+        raise InputError(f"mass class {index} does not fit an int8 (-128..127)")
+    return index & 0xFF
+
+
+# -- joints and free motion -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JointGeometry:
+    """A joint as a JointSpec gives it: geometry in the PARENT part's frame (the scene frame for "world").
+
+    Points in metres, directions unit (zero where the type has none).
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    axis_point_parent_m: np.ndarray
+    axis_direction_parent: np.ndarray
+    plane_point_parent_m: np.ndarray
+    plane_normal_parent: np.ndarray
+    center_parent_m: np.ndarray
+
+    def involves(self, part_name: str) -> bool:
+        return part_name in (self.parent, self.child)
+
+    def other(self, part_name: str) -> str:
+        return self.parent if part_name == self.child else self.child
+
+
+def is_constrained_by_joints(part_name: str, joints: Iterable[JointGeometry]) -> bool:
+    """True when the part is the parent or child of any joint whose type is not "free"."""
+    return any(joint.involves(part_name) and joint.type != FREE_JOINT_TYPE for joint in joints)
+
+
+def joint_in_world(joint: JointGeometry, parent2world: tuple[object, object] | None) -> JointDef:
+    """The joint as a checked :class:`JointDef` in the scene frame; ``parent2world`` = (position (3,) m, quat xyzw), None for "world"."""
+    if parent2world is None:
+        rotation, origin = Rotation.identity(), np.zeros(3)
+    else:
+        origin = as_vector3(parent2world[0], f"joint {joint.name!r} parent position")
+        rotation = Rotation.from_quat(as_unit_quaternion(parent2world[1], f"joint {joint.name!r} parent"))
+
+    def point(value: np.ndarray) -> np.ndarray:
+        return rotation.apply(np.asarray(value, dtype=float)) + origin
+
+    def direction(value: np.ndarray) -> np.ndarray | None:
+        vector = np.asarray(value, dtype=float)
+        return rotation.apply(vector) if float(np.linalg.norm(vector)) > 0.0 else None
+
+    return JointDef.make(
+        joint.name, joint.type, joint.parent, joint.child,
+        axis_point_m=point(joint.axis_point_parent_m), axis_direction=direction(joint.axis_direction_parent),
+        plane_point_m=point(joint.plane_point_parent_m), plane_normal=direction(joint.plane_normal_parent),
+        center_m=point(joint.center_parent_m),
+    )
+
+
+def _span_rows(vectors: np.ndarray) -> np.ndarray:
+    """Orthonormal rows (r, n) spanning the columns of ``vectors`` (n, k)."""
+    if vectors.size == 0:
+        return np.zeros((0, vectors.shape[0]))
+    left, singular, _ = np.linalg.svd(vectors, full_matrices=False)
+    rank = int(np.sum(singular > BASIS_TOLERANCE * max(1.0, float(singular[0]))))
+    return left[:, :rank].T
+
+
+@dataclass(frozen=True)
+class PartMotion:
+    """How the grasped part may move: ``constrained`` (constrained space), ``free_motion`` (None = unrestricted or unknown).
+
+    ``warnings``: joints whose geometry could not be used, one line each.
+    """
+
+    constrained: bool
+    free_motion: FreeMotion | None
+    warnings: tuple[str, ...] = ()
+
+
+def part_motion(
+    part_name: str,
+    com_world_m: object,
+    joints: Iterable[JointGeometry],
+    part_poses: Mapping[str, tuple[object, object]],
+    grounded: Iterable[str] = (),
+    in_contact: bool = False,
+) -> PartMotion:
+    """Constrained space and the free motion (world frame, at the COM ``com_world_m`` (3,) m) of a part.
+
+    ``part_poses``: part frame to world (position (3,) m, quat xyzw) of the joints' parents;
+    ``grounded``: fixed part names ("world" always is); ``in_contact``: PartState.constrained.
+
+    Only joints to the ground or to a fixed part restrict the free motion: a joint to a
+    movable part lets that part come along. Their free twists (Table 1) are moved to the
+    COM and intersected; the translation basis spans the COM velocities of the free twists
+    (a hinge lets the COM move on its circle) and the rotation basis their angular
+    velocities. ``free_motion`` is None when no joint restricts the part, when a
+    restricting joint is of type "other", or when its geometry is unusable (see warnings).
+    """
+    com = as_vector3(com_world_m, "com_world_m")
+    grounded_names = set(grounded) | {WORLD}
+    joints = list(joints)
+    constrained = bool(in_contact) or is_constrained_by_joints(part_name, joints)
+    complements: list[np.ndarray] = []
+    warnings: list[str] = []
+    unknown = False
+    for joint in joints:
+        if not joint.involves(part_name) or joint.type == FREE_JOINT_TYPE:
+            continue
+        if joint.other(part_name) not in grounded_names:
+            continue
+        if joint.type == UNKNOWN_JOINT_TYPE:
+            unknown = True
+            continue
+        try:
+            parent2world = None if joint.parent == WORLD else part_poses.get(joint.parent)
+            if joint.parent != WORLD and parent2world is None:
+                raise InputError(f"joint {joint.name!r}: no pose known for parent {joint.parent!r}")
+            definition = joint_in_world(joint, parent2world)
+            anchor2world = anchor_frame_world(definition, com)
+            twists = free_twist_basis(definition.type, anchor2world)  # (6, k): (omega, v at the anchor)
+        except InputError as error:
+            warnings.append(str(error))
+            unknown = True
+            continue
+        lever = com - anchor2world[:3, 3]
+        at_com = twists.copy()
+        if twists.size:
+            at_com[3:] = twists[3:] + np.cross(twists[:3].T, lever).T
+        rows = _span_rows(at_com)
+        complements.append(np.eye(6) - rows.T @ rows)
+    if unknown or not complements:
+        return PartMotion(constrained, None, tuple(warnings))
+    free_twists = null_space(np.vstack(complements), BASIS_TOLERANCE)  # (6, k) at the COM
+    return PartMotion(constrained, FreeMotion(translation_basis_world=_span_rows(free_twists[3:]).reshape(-1, 3),
+                                              rotation_basis_world=_span_rows(free_twists[:3]).reshape(-1, 3)),
+                      tuple(warnings))
