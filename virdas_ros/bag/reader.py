@@ -83,6 +83,31 @@ class ScanResult:
         return max(ends) if ends else None
 
 
+def resolve_bag_path(path: str | Path) -> Path:
+    """The MCAP file of ``path``: the file itself, or the one file of a rosbag2 bag directory."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    names: list[str] = []
+    metadata_path = path / "metadata.yaml"
+    if metadata_path.is_file():
+        import yaml
+
+        try:
+            info = yaml.safe_load(metadata_path.read_text(encoding="utf-8")) or {}
+            names = list(info.get("rosbag2_bagfile_information", {}).get("relative_file_paths", []))
+        except (OSError, yaml.YAMLError, AttributeError) as error:
+            raise BagError(f"cannot read {metadata_path}: {error}") from None
+    if not names:
+        names = sorted(p.name for p in path.glob("*.mcap"))
+    if len(names) != 1:
+        raise BagError(f"bag directory {path} holds {len(names)} storage files ({', '.join(names) or 'none'}); "
+                       "expected exactly one .mcap file")
+    if not names[0].endswith(".mcap"):
+        raise BagError(f"bag directory {path} stores {names[0]!r}; only the mcap storage is supported")
+    return path / names[0]
+
+
 class BagReader:
     """A sequential, validating reader of one MCAP file.
 
@@ -94,7 +119,7 @@ class BagReader:
     """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
+        self.path = resolve_bag_path(path)
         if not self.path.is_file():
             raise BagError(f"bag {str(self.path)!r} does not exist or is not a file")
         try:
