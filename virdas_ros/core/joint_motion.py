@@ -44,6 +44,20 @@ JOINT_DOF: dict[str, int] = {
 PERPENDICULAR_TOLERANCE_RAD = 1e-3
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of 3-vectors, (3,) x (3,) or row-wise (m, 3) x (3,) / (m, 3); faster than np.cross for small arrays."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.ndim == 1 and b.ndim == 1:
+        return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    a2, b2 = np.atleast_2d(a), np.atleast_2d(b)
+    out = np.empty((max(len(a2), len(b2)), 3))
+    out[:, 0] = a2[:, 1] * b2[:, 2] - a2[:, 2] * b2[:, 1]
+    out[:, 1] = a2[:, 2] * b2[:, 0] - a2[:, 0] * b2[:, 2]
+    out[:, 2] = a2[:, 0] * b2[:, 1] - a2[:, 1] * b2[:, 0]
+    return out
+
+
 def _vector3(value, what: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.all(np.isfinite(array)):
@@ -144,9 +158,9 @@ class JointDef:
 def perpendicular_basis(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (3,) completing the unit ``direction`` (3,) to a right-handed frame."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x_axis = np.cross(helper, direction)
+    x_axis = cross3(helper, direction)
     x_axis /= np.linalg.norm(x_axis)
-    return x_axis, np.cross(direction, x_axis)
+    return x_axis, cross3(direction, x_axis)
 
 
 def _frame(origin_m: np.ndarray, z_axis: np.ndarray | None, x_hint: np.ndarray | None = None) -> np.ndarray:
@@ -158,7 +172,7 @@ def _frame(origin_m: np.ndarray, z_axis: np.ndarray | None, x_hint: np.ndarray |
         else:
             x_axis = x_hint - (x_hint @ z_axis) * z_axis
             x_axis /= np.linalg.norm(x_axis)
-            y_axis = np.cross(z_axis, x_axis)
+            y_axis = cross3(z_axis, x_axis)
         anchor2world[:3, :3] = np.column_stack([x_axis, y_axis, z_axis])
     return anchor2world
 
@@ -209,6 +223,27 @@ def rotation_vector(rotation: np.ndarray) -> np.ndarray:
     return angle / (2.0 * np.sin(angle)) * skew
 
 
+def quaternion_from_matrix(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (4,) xyzw of a rotation matrix (3, 3) (Shepperd's method, w >= 0)."""
+    m = rotation
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0.0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = np.array([(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s])
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = np.array([0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s])
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = np.array([(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s])
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = np.array([(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s])
+    if q[3] < 0:
+        q = -q
+    return q / np.linalg.norm(q)
+
+
 def rotation_matrix(rotation_vector_rad: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of a rotation vector (3,) [rad] (Rodrigues)."""
     angle = float(np.linalg.norm(rotation_vector_rad))
@@ -241,67 +276,52 @@ def joint_coordinates(joint_type: str, parent_anchor2world: np.ndarray, child_an
     return coordinates
 
 
+# Number of rotation rows (they come first) in ``equality_rows`` of each joint type.
+ROTATION_ROW_COUNT: dict[str, int] = {
+    "fixed": 3, "revolute": 2, "prismatic": 3, "cylindrical": 2, "spherical": 0,
+    "planar": 2, "cylinder_plane": 1, "sphere_plane": 0,
+}
+_ROW_COUNT: dict[str, int] = {
+    "fixed": 6, "revolute": 5, "prismatic": 5, "cylindrical": 4, "spherical": 3,
+    "planar": 3, "cylinder_plane": 2, "sphere_plane": 1,
+}
+_EYE3 = np.eye(3)
+
+
 def equality_rows(joint_type: str, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Errors (m,) [m or rad] and rows (m, 6) of the joint's bilateral constraints (module docstring)."""
+    """Errors (m,) [m or rad] and rows (m, 6) of the joint's bilateral constraints (module docstring).
+
+    Rotation rows come first (``ROTATION_ROW_COUNT``), translation rows after.
+    """
+    count = _ROW_COUNT.get(joint_type)
+    if count is None:
+        raise InputError(f"joint type {joint_type!r} has no constraint rows")
     rotation_p = parent_anchor2world[:3, :3]
     rotation_c = child_anchor2world[:3, :3]
-    x_p, y_p, z_p = rotation_p[:, 0], rotation_p[:, 1], rotation_p[:, 2]
     offset_world = child_anchor2world[:3, 3] - parent_anchor2world[:3, 3]
-    errors: list[float] = []
-    rows: list[np.ndarray] = []
-    zero = np.zeros(3)
-
-    def translation(direction: np.ndarray) -> None:
-        errors.append(float(direction @ offset_world))
-        rows.append(np.concatenate([zero, direction]))
-
-    def rotation_lock() -> None:
-        error_world = rotation_vector(rotation_c @ rotation_p.T)
-        for axis in np.eye(3):
-            errors.append(float(error_world @ axis))
-            rows.append(np.concatenate([axis, zero]))
-
-    def axis_alignment() -> None:
-        misalignment = np.cross(z_p, rotation_c[:, 2])
-        for direction in (x_p, y_p):
-            errors.append(float(direction @ misalignment))
-            rows.append(np.concatenate([direction, zero]))
-
-    if joint_type == "fixed":
-        rotation_lock()
-        for axis in np.eye(3):
-            translation(axis)
-    elif joint_type == "revolute":
-        axis_alignment()
-        for axis in np.eye(3):
-            translation(axis)
-    elif joint_type == "prismatic":
-        rotation_lock()
-        translation(x_p)
-        translation(y_p)
-    elif joint_type == "cylindrical":
-        axis_alignment()
-        translation(x_p)
-        translation(y_p)
-    elif joint_type == "spherical":
-        for axis in np.eye(3):
-            translation(axis)
-    elif joint_type == "planar":
-        axis_alignment()
-        translation(z_p)
-    elif joint_type == "cylinder_plane":
+    rows = np.zeros((count, 6))
+    errors = np.empty(count)
+    n_rotation = ROTATION_ROW_COUNT[joint_type]
+    if joint_type in ("fixed", "prismatic"):  # rotation locked
+        rows[:3, :3] = _EYE3
+        errors[:3] = rotation_vector(rotation_c @ rotation_p.T)
+    elif n_rotation == 2:  # the child's z stays parallel to the parent's z
+        misalignment = cross3(rotation_p[:, 2], rotation_c[:, 2])
+        rows[:2, :3] = rotation_p[:, :2].T
+        errors[:2] = rotation_p[:, :2].T @ misalignment
+    elif joint_type == "cylinder_plane":  # the cylinder axis (child x) stays in the plane (normal parent z)
         cylinder_axis_c = rotation_c[:, 0]
-        errors.append(float(cylinder_axis_c @ z_p))
-        direction = np.cross(cylinder_axis_c, z_p)
-        rows.append(np.concatenate([direction, zero]))
-        translation(z_p)
-    elif joint_type == "sphere_plane":
-        translation(z_p)
-    else:
-        raise InputError(f"joint type {joint_type!r} has no constraint rows")
-    if not rows:
-        return np.zeros(0), np.zeros((0, 6))
-    return np.asarray(errors), np.asarray(rows)
+        errors[0] = cylinder_axis_c @ rotation_p[:, 2]
+        rows[0, :3] = cross3(cylinder_axis_c, rotation_p[:, 2])
+    if joint_type in ("fixed", "revolute", "spherical"):
+        directions = _EYE3
+    elif joint_type in ("prismatic", "cylindrical"):
+        directions = rotation_p[:, :2].T
+    else:  # plane joints: no motion along the normal
+        directions = rotation_p[:, 2:3].T
+    rows[n_rotation:, 3:] = directions
+    errors[n_rotation:] = directions @ offset_world
+    return errors, rows
 
 
 def limit_rows(joint: JointDef, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray,
@@ -312,6 +332,8 @@ def limit_rows(joint: JointDef, parent_anchor2world: np.ndarray, child_anchor2wo
     the signed distance into the allowed range (negative: violated), and the row is oriented so
     that a positive ``rows @ relative_twist`` moves back into the range.
     """
+    if joint.translation_range_m is None and joint.rotation_range_rad is None:
+        return np.zeros(0), np.zeros((0, 6))
     coordinates = joint_coordinates(joint.type, parent_anchor2world, child_anchor2world)
     rotation_p = parent_anchor2world[:3, :3]
     errors: list[float] = []
@@ -380,7 +402,7 @@ def shift_rows(rows: np.ndarray, from_point_m: np.ndarray, to_point_m: np.ndarra
         return rows.reshape(0, 6)
     lever = np.asarray(from_point_m, dtype=float) - np.asarray(to_point_m, dtype=float)
     shifted = rows.copy()
-    shifted[:, :3] += np.cross(lever, rows[:, 3:])
+    shifted[:, :3] += cross3(lever, rows[:, 3:])
     return shifted
 
 

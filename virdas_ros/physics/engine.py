@@ -1,0 +1,675 @@
+"""The physics engine interface and its PyBullet implementation (joints, contacts, guard, modes).
+
+Interface (dm_control style): ``step(n)``, ``time``, ``timestep``, ``get_state()`` /
+``set_state()``, plus the inputs of the assembly loop (``apply_wrench``, ``set_joints``,
+``command_displacement``) and its outputs (``part_states``, ``contacts``). A diverging step
+is not an exception: it is rolled back and reported in the ``StepResult``.
+
+Frames: the scene frame is the world; a part's *COM frame* has the part (mesh) frame's axes
+and its origin at the centre of mass; poses are (position [m], quaternion xyzw).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import pybullet
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.core.contacts import ContactTracker, MeshFeatures, classify_contact, combine_friction
+from virdas_ros.core.errors import InputError, PhysicsError
+from virdas_ros.core.joint_motion import (
+    WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, quaternion_from_matrix, rotation_matrix, shift_rows,
+)
+from virdas_ros.physics.bodies import Body, create_body
+from virdas_ros.physics.joints import (
+    JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver, joint_anchor_poses,
+    joint_errors,
+)
+from virdas_ros.physics.scene_loader import LoadedScene
+
+MODES = ("physical", "geometric")
+DEFAULT_TIMESTEP_S = 1e-3
+
+
+@dataclass(frozen=True)
+class GuardLimits:
+    """A state beyond these is "exploding" and is rolled back: speed [m/s], spin [rad/s], distance from the origin [m]."""
+
+    max_speed_m_s: float = 50.0
+    max_spin_rad_s: float = 2000.0
+    max_distance_m: float = 100.0
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Outcome of ``step``. ``rolled_back``: the state diverged and was restored (``message`` says why,
+    ``parts`` which). ``joint_error_m``/``joint_error_rad``: largest joint violation after the step."""
+
+    ok: bool
+    time_s: float
+    steps: int
+    rolled_back: bool = False
+    message: str = ""
+    parts: tuple[str, ...] = ()
+    joint_error_m: float = 0.0
+    joint_error_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class JointChanges:
+    """Names of the joints added, changed (ranges only, anchors kept) and removed by ``set_joints``."""
+
+    added: tuple[str, ...] = ()
+    changed: tuple[str, ...] = ()
+    removed: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class PartState:
+    """One part: COM frame pose in the scene frame, twist in the scene frame."""
+
+    name: str
+    position_m: np.ndarray
+    quaternion_xyzw: np.ndarray
+    linear_m_s: np.ndarray
+    angular_rad_s: np.ndarray
+    fixed: bool
+    constrained: bool
+
+
+@dataclass(frozen=True)
+class EngineState:
+    """A snapshot for ``set_state``: time [s] and, per part in ``names`` order, COM-frame
+    positions (n, 3) [m], quaternions (n, 4) xyzw, linear (n, 3) [m/s] and angular (n, 3) [rad/s] velocities."""
+
+    time_s: float
+    names: tuple[str, ...]
+    positions_m: np.ndarray
+    quaternions_xyzw: np.ndarray
+    linear_m_s: np.ndarray
+    angular_rad_s: np.ndarray
+
+
+@dataclass(frozen=True)
+class ContactRecord:
+    """A contact record (paper 1.2); vectors in the scene frame. See virdas_msgs/ContactConstraint."""
+
+    id: int
+    master: str
+    slave: str
+    type: int
+    position_m: np.ndarray
+    edge_master: np.ndarray
+    edge_slave: np.ndarray
+    normal: np.ndarray
+    restitution: float
+    friction_model: int
+    friction_coefficient: float
+    penetration_m: float
+    normal_force_n: float
+    exact: bool
+
+
+@dataclass(frozen=True)
+class ContactSet:
+    """The current contact records and the ids that appeared and disappeared since the last call."""
+
+    records: tuple[ContactRecord, ...]
+    added: frozenset[int]
+    removed: frozenset[int]
+
+    @property
+    def changed(self) -> bool:
+        return bool(self.added or self.removed)
+
+
+class PhysicsEngine(Protocol):
+    """What the node needs from a physics engine."""
+
+    @property
+    def time(self) -> float: ...
+    @property
+    def timestep(self) -> float: ...
+    @property
+    def part_names(self) -> tuple[str, ...]: ...
+    def step(self, steps: int = 1) -> StepResult: ...
+    def get_state(self) -> EngineState: ...
+    def set_state(self, state: EngineState) -> None: ...
+    def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None: ...
+    def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None: ...
+    def set_joints(self, joints: Iterable[JointDef]) -> JointChanges: ...
+    def part_states(self) -> list[PartState]: ...
+    def contacts(self) -> ContactSet: ...
+
+
+def _vector(value, what: str) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape != (3,):
+        raise PhysicsError(f"{what}: expected shape (3,), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise PhysicsError(f"{what}: non-finite value {array.tolist()}")
+    return array
+
+
+def _same_geometry(a: JointDef, b: JointDef, tolerance: float = 1e-9) -> bool:
+    if (a.type, a.parent, a.child) != (b.type, b.parent, b.child):
+        return False
+    for name in ("axis_point_m", "axis_direction", "plane_point_m", "plane_normal", "center_m"):
+        x, y = getattr(a, name), getattr(b, name)
+        if (x is None) != (y is None) or (x is not None and not np.allclose(x, y, atol=tolerance)):
+            return False
+    return True
+
+
+class BulletEngine:
+    """PyBullet (DIRECT) engine for one scene.
+
+    Args:
+        scene: the loaded scene.
+        timestep_s: the physics step [s]; default the scene's, else 1 ms.
+        joint_design: "projection" (design B) or "chain" (design A), see virdas_ros.physics.joints.
+        mode: "physical" (forces, dynamics) or "geometric" (parts follow commanded displacements
+            within their joints' free motion, no dynamics).
+        collision_override: replace every part's collision shape (benchmarks), e.g. "hull".
+        contact_tolerance_m: contact points farther apart than this are not contacts [m].
+    """
+
+    def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = "projection",
+                 mode: str = "physical", collision_override: str | None = None, guard: GuardLimits = GuardLimits(),
+                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50):
+        if joint_design not in JOINT_DESIGNS:
+            raise PhysicsError(f"joint_design {joint_design!r}: expected one of {', '.join(JOINT_DESIGNS)}")
+        timestep = timestep_s if timestep_s is not None else (scene.spec.timestep_s or DEFAULT_TIMESTEP_S)
+        if not (isinstance(timestep, (int, float)) and math.isfinite(timestep) and 0 < timestep <= 0.1):
+            raise PhysicsError(f"timestep_s {timestep!r}: expected a number in (0, 0.1]")
+        self.scene = scene
+        self.joint_design = joint_design
+        self.guard = guard
+        self.contact_tolerance_m = contact_tolerance_m
+        self._timestep = float(timestep)
+        self._time = 0.0
+        self._mode = "physical"
+        self.mode = mode
+        self.client = pybullet.connect(pybullet.DIRECT)
+        client = self.client
+        pybullet.setGravity(*scene.spec.gravity_m_s2.tolist(), physicsClientId=client)
+        pybullet.setPhysicsEngineParameter(fixedTimeStep=self._timestep, numSolverIterations=solver_iterations,
+                                           numSubSteps=0, physicsClientId=client)
+        self.ground_id = -1
+        if scene.spec.ground.enabled:
+            plane = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=client)
+            self.ground_id = pybullet.createMultiBody(0, plane, -1, [0, 0, scene.spec.ground.height_m], physicsClientId=client)
+            pybullet.changeDynamics(self.ground_id, -1, lateralFriction=scene.spec.ground.friction,
+                                    restitution=scene.spec.ground.restitution, physicsClientId=client)
+        self.bodies: list[Body] = [create_body(client, part, collision_override) for part in scene.parts]
+        self._index = {body.name: i for i, body in enumerate(self.bodies)}
+        self._by_id = {body.body_id: body.name for body in self.bodies}
+        self._dynamic = [i for i, body in enumerate(self.bodies) if not body.fixed]
+        self._surface = {part.name: (part.spec.friction_model, part.spec.friction, part.spec.restitution) for part in scene.parts}
+        self._features: dict[str, MeshFeatures] = {}
+        self._states = self._read_all()
+        self._last_good = self._states.copy()
+        self._joints: dict[str, JointRecord] = {}
+        self._projection = ProjectionSolver()
+        self._chains = ChainBuilder(client)
+        self._wrenches: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._displacements: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._tracker = ContactTracker()
+        self._last_report = ProjectionReport()
+        if scene.spec.joints:
+            self.set_joints(scene.spec.joints)
+
+    # --- the small interface -------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self._time
+
+    @property
+    def timestep(self) -> float:
+        return self._timestep
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return tuple(body.name for body in self.bodies)
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        if value not in MODES:
+            raise PhysicsError(f"mode {value!r}: expected one of {', '.join(MODES)}")
+        if value == "geometric" and getattr(self, "_states", None) is not None:
+            self._states.linear[:] = 0.0
+            self._states.angular[:] = 0.0
+            self._write(self._dynamic)
+        self._mode = value
+
+    @property
+    def joints(self) -> dict[str, JointDef]:
+        return {name: record.joint for name, record in self._joints.items()}
+
+    def close(self) -> None:
+        if self.client is not None and pybullet.isConnected(self.client):
+            pybullet.disconnect(self.client)
+        self.client = None
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def index_of(self, part: str, what: str = "part") -> int:
+        try:
+            return self._index[part]
+        except KeyError:
+            raise PhysicsError(f"{what}: unknown part {part!r}; parts are {', '.join(self._index)}") from None
+
+    # --- state I/O ---------------------------------------------------------------------------
+    def _read_all(self) -> BodyStates:
+        n = len(self.bodies)
+        states = BodyStates(np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
+        for i in range(n):
+            self._read(states, i)
+        return states
+
+    def _read(self, states: BodyStates, i: int) -> None:
+        body_id = self.bodies[i].body_id
+        position, quaternion = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=self.client)
+        linear, angular = pybullet.getBaseVelocity(body_id, physicsClientId=self.client)
+        states.positions[i] = position
+        states.rotations[i] = np.reshape(pybullet.getMatrixFromQuaternion(quaternion, physicsClientId=self.client), (3, 3))
+        states.linear[i] = linear
+        states.angular[i] = angular
+
+    def _write(self, indices: Iterable[int], states: BodyStates | None = None) -> None:
+        states = self._states if states is None else states
+        for i in indices:
+            body_id = self.bodies[i].body_id
+            quaternion = quaternion_from_matrix(states.rotations[i])
+            pybullet.resetBasePositionAndOrientation(body_id, states.positions[i].tolist(), quaternion.tolist(),
+                                                     physicsClientId=self.client)
+            pybullet.resetBaseVelocity(body_id, states.linear[i].tolist(), states.angular[i].tolist(),
+                                       physicsClientId=self.client)
+
+    def _com2world(self, i: int, states: BodyStates | None = None) -> tuple[np.ndarray, np.ndarray]:
+        states = self._states if states is None else states
+        rotation = states.rotations[i] @ self.bodies[i].principal2part[:3, :3].T
+        return states.positions[i].copy(), rotation
+
+    def part2world(self, part: str) -> np.ndarray:
+        """The part (mesh) frame in the scene frame, (4, 4)."""
+        i = self.index_of(part)
+        return self._states.pose(i) @ self.bodies[i].part2principal
+
+    def com2world(self, part: str) -> np.ndarray:
+        """The part's COM frame (part axes, origin at the COM) in the scene frame, (4, 4)."""
+        position, rotation = self._com2world(self.index_of(part))
+        pose = np.eye(4)
+        pose[:3, :3], pose[:3, 3] = rotation, position
+        return pose
+
+    def part_states(self) -> list[PartState]:
+        constrained = self._constrained_parts()
+        result = []
+        for i, body in enumerate(self.bodies):
+            position, rotation = self._com2world(i)
+            result.append(PartState(body.name, position, Rotation.from_matrix(rotation).as_quat(),
+                                    self._states.linear[i].copy(), self._states.angular[i].copy(),
+                                    body.fixed, body.fixed or body.name in constrained))
+        return result
+
+    def _constrained_parts(self) -> set[str]:
+        names = set()
+        for record in self._joints.values():
+            names.update({record.joint.parent, record.joint.child})
+        names.update(self._contact_parts)
+        return names
+
+    _contact_parts: frozenset[str] = frozenset()
+
+    def get_state(self) -> EngineState:
+        names, positions, quaternions = [], [], []
+        for i, body in enumerate(self.bodies):
+            position, rotation = self._com2world(i)
+            names.append(body.name)
+            positions.append(position)
+            quaternions.append(Rotation.from_matrix(rotation).as_quat())
+        return EngineState(self._time, tuple(names), np.array(positions), np.array(quaternions),
+                           self._states.linear.copy(), self._states.angular.copy())
+
+    def set_state(self, state: EngineState) -> None:
+        """Restore a snapshot from ``get_state`` (same parts); joints keep their anchors."""
+        if tuple(state.names) != self.part_names:
+            raise PhysicsError(f"set_state: the snapshot's parts {list(state.names)} differ from the scene's {list(self.part_names)}")
+        arrays = (state.positions_m, state.quaternions_xyzw, state.linear_m_s, state.angular_rad_s)
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            raise PhysicsError("set_state: the snapshot holds non-finite values")
+        for i, body in enumerate(self.bodies):
+            if body.fixed:
+                continue
+            rotation_com = Rotation.from_quat(state.quaternions_xyzw[i]).as_matrix()
+            self._states.rotations[i] = rotation_com @ body.principal2part[:3, :3]
+            self._states.positions[i] = state.positions_m[i]
+            self._states.linear[i] = state.linear_m_s[i]
+            self._states.angular[i] = state.angular_rad_s[i]
+        self._time = float(state.time_s)
+        self._write(self._dynamic)
+        self._resync_chains()
+        self._last_good = self._states.copy()
+
+    # --- inputs ------------------------------------------------------------------------------
+    def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None:
+        """Add a force [N] and torque [N m] (scene frame) at the part's COM for the next step."""
+        i = self.index_of(part, "apply_wrench")
+        force = _vector(force_world_n, f"apply_wrench {part!r} force")
+        torque = _vector(torque_world_nm, f"apply_wrench {part!r} torque")
+        previous = self._wrenches.get(i, (np.zeros(3), np.zeros(3)))
+        self._wrenches[i] = (previous[0] + force, previous[1] + torque)
+
+    def apply_wrench_com(self, part: str, force_com_n, torque_com_nm) -> None:
+        """``apply_wrench`` with force and torque given in the part's COM frame (the hand-wrench convention)."""
+        i = self.index_of(part, "apply_wrench")
+        _, rotation = self._com2world(i)
+        self.apply_wrench(part, rotation @ _vector(force_com_n, f"apply_wrench {part!r} force"),
+                          rotation @ _vector(torque_com_nm, f"apply_wrench {part!r} torque"))
+
+    def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
+        """Geometric mode: move the part by this much (scene frame, rotation about its COM) at the next
+        step, within its joints' free motion."""
+        i = self.index_of(part, "command_displacement")
+        translation = _vector(translation_world_m, f"command_displacement {part!r} translation")
+        rotation = _vector(rotation_world_rad, f"command_displacement {part!r} rotation")
+        previous = self._displacements.get(i, (np.zeros(3), np.zeros(3)))
+        self._displacements[i] = (previous[0] + translation, previous[1] + rotation)
+
+    # --- joints ------------------------------------------------------------------------------
+    def validate_joint(self, joint: JointDef) -> None:
+        """Raise PhysicsError if the joint names an unknown part or joins two fixed parts."""
+        for role, part in (("parent", joint.parent), ("child", joint.child)):
+            if part != WORLD and part not in self._index:
+                raise PhysicsError(f"joint {joint.name!r}: unknown {role} part {part!r}; parts are {', '.join(self._index)}")
+        if self.bodies[self._index[joint.child]].fixed and (joint.parent == WORLD or self.bodies[self._index[joint.parent]].fixed):
+            raise PhysicsError(f"joint {joint.name!r}: both {joint.parent!r} and {joint.child!r} are fixed; nothing can move")
+
+    def set_joints(self, joints: Iterable[JointDef]) -> JointChanges:
+        """Make the engine's joints exactly ``joints``: add new ones, keep or update existing ones, remove the rest.
+
+        Validated first: a bad joint raises PhysicsError and nothing changes.
+        """
+        joints = list(joints)
+        names = [joint.name for joint in joints]
+        if len(set(names)) != len(names):
+            raise PhysicsError(f"set_joints: duplicate joint names in {names}")
+        for joint in joints:
+            self.validate_joint(joint)
+        wanted = {joint.name: joint for joint in joints}
+        removed = [name for name in self._joints if name not in wanted]
+        for name in removed:
+            self.remove_joint(name)
+        added, changed = [], []
+        for joint in joints:
+            record = self._joints.get(joint.name)
+            if record is not None and _same_geometry(record.joint, joint):
+                if record.joint != joint:
+                    record.joint = joint  # ranges changed: keep the anchors
+                    if record.chain is not None:
+                        self._chains.remove(record.chain)
+                        record.chain = self._chains.build(record, self._states, self.bodies)
+                    changed.append(joint.name)
+                continue
+            if record is not None:
+                self.remove_joint(joint.name)
+                changed.append(joint.name)
+            else:
+                added.append(joint.name)
+            self.add_joint(joint)
+        return JointChanges(tuple(added), tuple(changed), tuple(removed))
+
+    def add_joint(self, joint: JointDef) -> None:
+        """Form a joint at the parts' current poses (state carried over: no jump)."""
+        self.validate_joint(joint)
+        if joint.name in self._joints:
+            raise PhysicsError(f"joint {joint.name!r} exists already")
+        child = self._index[joint.child]
+        parent = None if joint.parent == WORLD else self._index[joint.parent]
+        anchor2world = anchor_frame_world(joint, self._states.positions[child])
+        parent_pose = self._states.pose(parent)
+        record = JointRecord(joint, parent, child, np.linalg.inv(parent_pose) @ anchor2world,
+                             np.linalg.inv(self._states.pose(child)) @ anchor2world)
+        if self.joint_design == "chain":
+            record.chain = self._chains.build(record, self._states, self.bodies)
+        self._joints[joint.name] = record
+        self._set_collision(record, enabled=False)
+
+    def remove_joint(self, name: str) -> None:
+        record = self._joints.pop(name, None)
+        if record is None:
+            raise PhysicsError(f"remove_joint: no joint named {name!r}")
+        if record.chain is not None:
+            self._chains.remove(record.chain)
+        if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index} for r in self._joints.values()):
+            self._set_collision(record, enabled=True)
+
+    def _set_collision(self, record: JointRecord, enabled: bool) -> None:
+        """No contacts between the faces a joint mates: filter the pair (the world is the ground plane)."""
+        child_id = self.bodies[record.child_index].body_id
+        parent_id = self.ground_id if record.parent_index is None else self.bodies[record.parent_index].body_id
+        if parent_id >= 0:
+            pybullet.setCollisionFilterPair(parent_id, child_id, -1, -1, int(enabled), physicsClientId=self.client)
+
+    def joint_errors(self) -> dict[str, tuple[float, float]]:
+        """Current violation of every joint: (translation [m], rotation [rad])."""
+        return {name: joint_errors(record, self._states) for name, record in self._joints.items()}
+
+    def joint_coordinates(self, name: str) -> dict[str, float]:
+        """A joint's coordinates measured from its formation (see core.joint_motion.joint_coordinates)."""
+        record = self._joints.get(name)
+        if record is None:
+            raise PhysicsError(f"joint_coordinates: no joint named {name!r}")
+        parent_anchor, child_anchor = joint_anchor_poses(record, self._states)
+        return joint_coordinates(record.joint.type, parent_anchor, child_anchor)
+
+    def _resync_chains(self) -> None:
+        for record in self._joints.values():
+            if record.chain is not None:
+                self._chains.sync(record, record.chain, self._states)
+
+    # --- stepping ----------------------------------------------------------------------------
+    def step(self, steps: int = 1) -> StepResult:
+        """Advance ``steps`` timesteps; a diverging step is rolled back and ends the call early."""
+        if not isinstance(steps, int) or steps < 1:
+            raise PhysicsError(f"step: expected a positive number of steps, got {steps!r}")
+        for done in range(1, steps + 1):
+            if self._mode == "geometric":
+                self._step_geometric()
+            else:
+                self._step_physical()
+            bad = self._check_guard()
+            if bad is not None:
+                message, parts = bad
+                self._rollback()
+                return StepResult(False, self._time, done, True, message, parts)
+            self._time += self._timestep
+            self._last_good = self._states.copy()
+        return StepResult(True, self._time, steps, joint_error_m=self._last_report.after_m,
+                          joint_error_rad=self._last_report.after_rad)
+
+    def _step_physical(self) -> None:
+        client = self.client
+        for i, (force, torque) in self._wrenches.items():
+            body_id = self.bodies[i].body_id
+            pybullet.applyExternalForce(body_id, -1, force.tolist(), self._states.positions[i].tolist(),
+                                        pybullet.WORLD_FRAME, physicsClientId=client)
+            pybullet.applyExternalTorque(body_id, -1, torque.tolist(), pybullet.WORLD_FRAME, physicsClientId=client)
+        self._wrenches.clear()
+        self._displacements.clear()
+        pybullet.stepSimulation(physicsClientId=client)
+        for i in self._dynamic:
+            self._read(self._states, i)
+        if self.joint_design == "projection" and self._joints:
+            records = list(self._joints.values())
+            self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
+            jointed = {i for r in records for i in (r.parent_index, r.child_index) if i is not None and not self.bodies[i].fixed}
+            self._write(sorted(jointed))
+        else:
+            self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+
+    def _step_geometric(self) -> None:
+        """Move commanded parts within their joints' free motion; no dynamics."""
+        self._wrenches.clear()
+        for i, (translation, rotation) in self._displacements.items():
+            if self.bodies[i].fixed:
+                continue
+            records = [r for r in self._joints.values() if i in (r.parent_index, r.child_index)]
+            com = self._states.positions[i]
+            rows = []
+            for record in records:
+                parent_anchor = self._states.pose(record.parent_index) @ record.anchor2parent
+                child_anchor = self._states.pose(record.child_index) @ record.anchor2child
+                _, joint_rows = equality_rows(record.joint.type, parent_anchor, child_anchor)
+                if joint_rows.size:
+                    rows.append(shift_rows(joint_rows, child_anchor[:3, 3], com))
+            stacked = np.vstack(rows) if rows else np.zeros((0, 6))
+            twist = project_twist(np.concatenate([rotation, translation]), stacked, max(self.bodies[i].size_m, 1e-3))
+            self._states.rotations[i] = rotation_matrix(twist[:3]) @ self._states.rotations[i]
+            self._states.positions[i] = com + twist[3:]
+            if records:
+                for _ in range(3):  # remove the second-order drift of the finite motion, and clamp ranges
+                    self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep,
+                                                                 velocities=False, mobile={i})
+        self._displacements.clear()
+        self._states.linear[:] = 0.0
+        self._states.angular[:] = 0.0
+        self._write(self._dynamic)
+
+    def _check_guard(self) -> tuple[str, tuple[str, ...]] | None:
+        states = self._states
+        dynamic = self._dynamic
+        if not dynamic:
+            return None
+        total = float(np.sum(states.positions[dynamic]) + np.sum(states.linear[dynamic]) + np.sum(states.angular[dynamic])
+                      + np.sum(states.rotations[dynamic]))
+        speed2 = float(np.max(np.einsum("ij,ij->i", states.linear[dynamic], states.linear[dynamic])))
+        spin2 = float(np.max(np.einsum("ij,ij->i", states.angular[dynamic], states.angular[dynamic])))
+        distance2 = float(np.max(np.einsum("ij,ij->i", states.positions[dynamic], states.positions[dynamic])))
+        if (math.isfinite(total) and speed2 <= self.guard.max_speed_m_s ** 2 and spin2 <= self.guard.max_spin_rad_s ** 2
+                and distance2 <= self.guard.max_distance_m ** 2):
+            return None
+        finite = (np.isfinite(states.positions[dynamic]).all(axis=1) & np.isfinite(states.linear[dynamic]).all(axis=1)
+                  & np.isfinite(states.angular[dynamic]).all(axis=1) & np.isfinite(states.rotations[dynamic]).all(axis=(1, 2)))
+        if not finite.all():
+            names = tuple(self.bodies[dynamic[k]].name for k in np.flatnonzero(~finite))
+            return f"non-finite state of {', '.join(names)} at t = {self._time:.6f} s", names
+        speed = np.linalg.norm(states.linear[dynamic], axis=1)
+        spin = np.linalg.norm(states.angular[dynamic], axis=1)
+        distance = np.linalg.norm(states.positions[dynamic], axis=1)
+        exploding = (speed > self.guard.max_speed_m_s) | (spin > self.guard.max_spin_rad_s) | (distance > self.guard.max_distance_m)
+        if exploding.any():
+            k = int(np.flatnonzero(exploding)[0])
+            names = tuple(self.bodies[dynamic[j]].name for j in np.flatnonzero(exploding))
+            return (f"exploding state of {', '.join(names)} at t = {self._time:.6f} s "
+                    f"(speed {speed[k]:.3g} m/s, spin {spin[k]:.3g} rad/s, distance {distance[k]:.3g} m)"), names
+        return None
+
+    def _rollback(self) -> None:
+        self._states = self._last_good.copy()
+        self._wrenches.clear()
+        self._displacements.clear()
+        self._write(self._dynamic)
+        self._resync_chains()
+
+    # --- contacts ----------------------------------------------------------------------------
+    def _mesh_features(self, name: str) -> MeshFeatures:
+        if name not in self._features:
+            if name == WORLD:
+                self._features[name] = MeshFeatures.plane(self.scene.spec.ground.height_m)
+            else:
+                mesh = self.scene.part(name).mesh
+                self._features[name] = MeshFeatures.from_mesh(mesh.vertices, mesh.faces)
+        return self._features[name]
+
+    def _name_of(self, body_id: int) -> str | None:
+        if body_id == self.ground_id:
+            return WORLD
+        return self._by_id.get(body_id)
+
+    def contacts(self, refresh: bool = False) -> ContactSet:
+        """Contact records, classified against the meshes, with stable ids.
+
+        PyBullet reports the contacts found during the last step; ``refresh`` runs the collision
+        detection on the current poses first (after ``set_state``, or before any step).
+        """
+        if refresh:
+            pybullet.performCollisionDetection(physicsClientId=self.client)
+        found, keys = [], []
+        parts_in_contact = set()
+        for point in pybullet.getContactPoints(physicsClientId=self.client):
+            name_a, name_b = self._name_of(point[1]), self._name_of(point[2])
+            distance = point[8]
+            if name_a is None or name_b is None or distance > self.contact_tolerance_m:
+                continue
+            a2world = np.eye(4) if name_a == WORLD else self.part2world(name_a)
+            b2world = np.eye(4) if name_b == WORLD else self.part2world(name_b)
+            tolerance = self._classification_tolerance(name_a, name_b)
+            result = classify_contact(point[5], point[6], point[7], self._mesh_features(name_a), a2world,
+                                      self._mesh_features(name_b), b2world, tolerance)
+            master, slave = (name_a, name_b) if result.master == "a" else (name_b, name_a)
+            key = (master, slave, result.type, result.master_feature, result.slave_feature, result.exact)
+            found.append((result, master, slave, distance, point[9]))
+            keys.append(key)
+            parts_in_contact.update({name_a, name_b})
+        ids, added, removed = self._tracker.update(keys)
+        self._contact_parts = frozenset(parts_in_contact - {WORLD})
+        records = []
+        seen = set()
+        for contact_id, (result, master, slave, distance, force) in zip(ids, found):
+            if contact_id in seen:
+                continue  # the same feature pair reported twice (several manifold points)
+            seen.add(contact_id)
+            records.append(self._record(contact_id, result, master, slave, distance, force))
+        return ContactSet(tuple(records), frozenset(added), frozenset(removed))
+
+    def _classification_tolerance(self, name_a: str, name_b: str) -> float:
+        sizes = [self.bodies[self._index[n]].size_m for n in (name_a, name_b) if n != WORLD]
+        return float(min(1e-3, 0.02 * min(sizes))) if sizes else 1e-3
+
+    def _surface_of(self, name: str) -> tuple[int, float, float]:
+        if name == WORLD:
+            ground = self.scene.spec.ground
+            return 2, ground.friction, ground.restitution
+        return self._surface[name]
+
+    def _record(self, contact_id, result, master, slave, distance, force) -> ContactRecord:
+        model_m, mu_m, restitution_m = self._surface_of(master)
+        model_s, mu_s, restitution_s = self._surface_of(slave)
+        model, mu = combine_friction(model_m, mu_m, model_s, mu_s)
+        return ContactRecord(contact_id, master, slave, result.type, result.position_m, result.edge_master,
+                             result.edge_slave, result.normal, restitution_m * restitution_s, model, mu,
+                             float(distance), float(force), result.exact)
+
+
+def joint_def_from_fields(name: str, joint_type: str, parent: str, child: str, **fields) -> JointDef:
+    """A JointDef built from message-like fields, with InputError turned into PhysicsError."""
+    try:
+        return JointDef.make(name, joint_type, parent, child, **fields)
+    except InputError as error:
+        raise PhysicsError(str(error)) from None
+
+
+def make_engine(scene: LoadedScene, **options) -> BulletEngine:
+    """The engine factory the node uses (kept apart so tests can substitute a fake)."""
+    return BulletEngine(scene, **options)
+
+
+__all__: Sequence[str] = (
+    "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartState",
+    "PhysicsEngine", "StepResult", "make_engine", "joint_def_from_fields", "MODES",
+)

@@ -1,0 +1,390 @@
+"""The two joint designs: (B) post-step projection in numpy, (A) chains of light PyBullet links.
+
+Both start from a ``JointRecord``: the joint's anchor frame attached to the parent and to the
+child (``virdas_ros.core.joint_motion``). Design B ("projection") lets PyBullet step the parts
+freely and then removes, with one mass-weighted least-squares solve over all joints, the
+constrained part of the velocities (an impulse) and of the positions (a displacement): the
+post-stabilization of Cline and Pai. Design A ("chain") realizes each joint as a multibody of
+light massless-ish links with native prismatic/revolute/spherical joints between two
+JOINT_FIXED user constraints (to the parent and to the child), so PyBullet's own solver holds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.core.joint_motion import ROTATION_ROW_COUNT, JointDef, cross3, equality_rows, limit_rows, rotation_matrix
+from virdas_ros.physics.bodies import Body
+
+JOINT_DESIGNS = ("projection", "chain")
+
+
+@dataclass
+class BodyStates:
+    """States of all bodies, principal frames in the scene frame: positions (n, 3) [m],
+    rotations (n, 3, 3), linear (n, 3) [m/s] and angular (n, 3) [rad/s] velocities."""
+
+    positions: np.ndarray
+    rotations: np.ndarray
+    linear: np.ndarray
+    angular: np.ndarray
+
+    def pose(self, index: int | None) -> np.ndarray:
+        pose = np.eye(4)
+        if index is not None:
+            pose[:3, :3] = self.rotations[index]
+            pose[:3, 3] = self.positions[index]
+        return pose
+
+    def copy(self) -> BodyStates:
+        return BodyStates(self.positions.copy(), self.rotations.copy(), self.linear.copy(), self.angular.copy())
+
+
+@dataclass
+class JointRecord:
+    """A realized joint: ``anchor2parent`` (4, 4) in the parent's principal frame (the scene frame
+    when the parent is the world), ``anchor2child`` (4, 4) in the child's principal frame."""
+
+    joint: JointDef
+    parent_index: int | None
+    child_index: int
+    anchor2parent: np.ndarray
+    anchor2child: np.ndarray
+    chain: ChainHandle | None = None
+
+
+@dataclass
+class ChainHandle:
+    """PyBullet ids of one design-A joint: the chain multibody and its user constraints."""
+
+    body_id: int
+    constraint_ids: list[int]
+    link_types: list[int]
+
+
+@dataclass
+class ProjectionReport:
+    """Largest joint errors before and after a projection, translation [m] and rotation [rad]."""
+
+    before_m: float = 0.0
+    before_rad: float = 0.0
+    after_m: float = 0.0
+    after_rad: float = 0.0
+
+
+@dataclass
+class _Rows:
+    errors: np.ndarray
+    jacobian: np.ndarray  # (m, 6 * n_mobile), twist order (omega, v) per body at its COM
+    is_limit: np.ndarray  # (m,) bool
+    is_rotation: np.ndarray  # (m,) bool
+    columns: dict[int, int] = field(default_factory=dict)
+
+
+def joint_anchor_poses(record: JointRecord, states: BodyStates) -> tuple[np.ndarray, np.ndarray]:
+    """(parent_anchor2world, child_anchor2world), both (4, 4)."""
+    return states.pose(record.parent_index) @ record.anchor2parent, states.pose(record.child_index) @ record.anchor2child
+
+
+def joint_errors(record: JointRecord, states: BodyStates) -> tuple[float, float]:
+    """Largest translation [m] and rotation [rad] violation of one joint's bilateral constraints."""
+    parent_anchor, child_anchor = joint_anchor_poses(record, states)
+    errors, _ = equality_rows(record.joint.type, parent_anchor, child_anchor)
+    n_rotation = ROTATION_ROW_COUNT[record.joint.type]
+    translation_m = float(np.max(np.abs(errors[n_rotation:]), initial=0.0))
+    rotation_rad = float(np.max(np.abs(errors[:n_rotation]), initial=0.0))
+    return translation_m, rotation_rad
+
+
+class ProjectionSolver:
+    """Design B: velocity and position projection onto all joints at once (mass-weighted)."""
+
+    def __init__(self, limit_margin_m: float = 1e-4, regularization: float = 1e-10):
+        self.limit_margin_m = limit_margin_m
+        self.regularization = regularization
+
+    def _rows(self, records: list[JointRecord], states: BodyStates, bodies: list[Body],
+              mobile: set[int] | None) -> _Rows:
+        columns: dict[int, int] = {}
+        for record in records:
+            for index in (record.parent_index, record.child_index):
+                if index is not None and not bodies[index].fixed and (mobile is None or index in mobile):
+                    columns.setdefault(index, len(columns))
+        all_errors, all_rows, limits, rotation_flags, owners = [], [], [], [], []
+        for record in records:
+            parent_anchor, child_anchor = joint_anchor_poses(record, states)
+            errors, rows = equality_rows(record.joint.type, parent_anchor, child_anchor)
+            limit_errors, lim_rows = limit_rows(record.joint, parent_anchor, child_anchor, self.limit_margin_m)
+            stacked = np.vstack([rows, lim_rows]) if len(lim_rows) else rows
+            if len(stacked) == 0:
+                continue
+            flags = np.zeros(len(stacked), bool)
+            flags[:ROTATION_ROW_COUNT[record.joint.type]] = True
+            limit_flags = np.zeros(len(stacked), bool)
+            limit_flags[len(errors):] = True
+            all_errors.append(np.concatenate([errors, limit_errors]) if len(limit_errors) else errors)
+            limits.append(limit_flags)
+            rotation_flags.append(flags)
+            owners.append((record, stacked, child_anchor[:3, 3]))
+        m = sum(len(e) for e in all_errors)
+        jacobian = np.zeros((m, 6 * len(columns)))
+        row = 0
+        for record, stacked, origin in owners:
+            count = len(stacked)
+            for index, sign in ((record.child_index, 1.0), (record.parent_index, -1.0)):
+                if index is None or index not in columns:
+                    continue
+                lever = origin - states.positions[index]
+                block = np.empty((count, 6))
+                block[:, :3] = stacked[:, :3] + cross3(lever, stacked[:, 3:])
+                block[:, 3:] = stacked[:, 3:]
+                column = 6 * columns[index]
+                jacobian[row:row + count, column:column + 6] += sign * block
+            row += count
+        if m == 0:
+            return _Rows(np.zeros(0), jacobian, np.zeros(0, bool), np.zeros(0, bool), columns)
+        return _Rows(np.concatenate(all_errors), jacobian, np.concatenate(limits), np.concatenate(rotation_flags), columns)
+
+    @staticmethod
+    def _inverse_mass(columns: dict[int, int], states: BodyStates, bodies: list[Body]) -> np.ndarray:
+        """Block-diagonal inverse mass (6k, 6k) in the scene frame, twist order (omega, v)."""
+        inverse = np.zeros((6 * len(columns), 6 * len(columns)))
+        for index, column in columns.items():
+            rotation = states.rotations[index]
+            block = 6 * column
+            inverse[block:block + 3, block:block + 3] = (rotation * bodies[index].inverse_inertia_principal) @ rotation.T
+            inverse[block + 3:block + 6, block + 3:block + 6] = np.eye(3) * bodies[index].inverse_mass_per_kg
+        return inverse
+
+    def _solve(self, matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        scale = max(float(np.mean(np.diag(matrix))), 1e-30)
+        regularized = matrix + self.regularization * scale * np.eye(len(rhs))
+        try:
+            return np.linalg.solve(regularized, rhs)
+        except np.linalg.LinAlgError:
+            return np.linalg.lstsq(regularized, rhs, rcond=None)[0]
+
+    def project(self, records: list[JointRecord], states: BodyStates, bodies: list[Body], timestep_s: float,
+                velocities: bool = True, mobile: set[int] | None = None, measure: bool = False) -> ProjectionReport:
+        """Project ``states`` (modified in place) onto the joints; report errors before (and, with
+        ``measure``, after: it costs a second evaluation of all rows)."""
+        report = ProjectionReport()
+        if not records:
+            return report
+        rows = self._rows(records, states, bodies, mobile)
+        if rows.errors.size == 0:
+            return report
+        equality = ~rows.is_limit
+        report.before_m = float(np.max(np.abs(rows.errors[equality & ~rows.is_rotation]), initial=0.0))
+        report.before_rad = float(np.max(np.abs(rows.errors[equality & rows.is_rotation]), initial=0.0))
+        if not rows.columns:
+            return report
+        inverse_mass = self._inverse_mass(rows.columns, states, bodies)
+        order = sorted(rows.columns, key=rows.columns.get)
+        if velocities:
+            twist = np.concatenate([np.concatenate([states.angular[i], states.linear[i]]) for i in order])
+            relative = rows.jacobian @ twist
+            # one-sided limit rows: act only when the coordinate would leave the range this step
+            target = np.zeros_like(relative)
+            positive_error = np.maximum(rows.errors, 0.0)
+            active = equality | (relative * timestep_s + positive_error < 0.0)
+            target[rows.is_limit] = -positive_error[rows.is_limit] / timestep_s
+            impulse = np.zeros(0)
+            weighted = np.zeros((len(twist), 0))
+            for _ in range(2):
+                if not np.any(active):
+                    break
+                jac = rows.jacobian[active]
+                weighted = inverse_mass @ jac.T
+                impulse = self._solve(jac @ weighted, target[active] - relative[active])
+                pulling = rows.is_limit[active] & (impulse < 0)
+                if not np.any(pulling):
+                    break
+                active_indices = np.flatnonzero(active)
+                active[active_indices[pulling]] = False
+            twist = twist + weighted @ impulse
+            for index in order:
+                block = 6 * rows.columns[index]
+                states.angular[index] = twist[block:block + 3]
+                states.linear[index] = twist[block + 3:block + 6]
+        # positions: one Gauss-Newton step on the violated rows (equalities and crossed limits)
+        violated = equality | (rows.errors < 0.0)
+        jac = rows.jacobian[violated]
+        weighted = inverse_mass @ jac.T
+        multipliers = self._solve(jac @ weighted, -rows.errors[violated])
+        displacement = weighted @ multipliers
+        for index in order:
+            block = 6 * rows.columns[index]
+            states.rotations[index] = rotation_matrix(displacement[block:block + 3]) @ states.rotations[index]
+            states.positions[index] = states.positions[index] + displacement[block + 3:block + 6]
+        if not measure:
+            report.after_m, report.after_rad = float("nan"), float("nan")
+            return report
+        after = self._rows(records, states, bodies, mobile)
+        report.after_m = float(np.max(np.abs(after.errors[~after.is_limit & ~after.is_rotation]), initial=0.0))
+        report.after_rad = float(np.max(np.abs(after.errors[~after.is_limit & after.is_rotation]), initial=0.0))
+        return report
+
+
+# Design A: link sequences (joint type, axis in the anchor frame) per joint type.
+_X, _Y, _Z = [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]
+CHAIN_LINKS: dict[str, list[tuple[int, list[float]]]] = {
+    "fixed": [],
+    "revolute": [(pybullet.JOINT_REVOLUTE, _Z)],
+    "prismatic": [(pybullet.JOINT_PRISMATIC, _Z)],
+    "cylindrical": [(pybullet.JOINT_PRISMATIC, _Z), (pybullet.JOINT_REVOLUTE, _Z)],
+    "spherical": [(pybullet.JOINT_SPHERICAL, _Z)],
+    "planar": [(pybullet.JOINT_PRISMATIC, _X), (pybullet.JOINT_PRISMATIC, _Y), (pybullet.JOINT_REVOLUTE, _Z)],
+    "cylinder_plane": [(pybullet.JOINT_PRISMATIC, _X), (pybullet.JOINT_PRISMATIC, _Y),
+                       (pybullet.JOINT_REVOLUTE, _Z), (pybullet.JOINT_REVOLUTE, _X)],
+    "sphere_plane": [(pybullet.JOINT_PRISMATIC, _X), (pybullet.JOINT_PRISMATIC, _Y), (pybullet.JOINT_SPHERICAL, _Z)],
+}
+# Which link carries the translation and the rotation range (None: not supported by the chain).
+CHAIN_RANGE_LINKS: dict[str, tuple[int | None, int | None]] = {
+    "revolute": (None, 0), "prismatic": (0, None), "cylindrical": (0, 1), "cylinder_plane": (None, 3),
+}
+
+
+def _quaternion(rotation: np.ndarray) -> list[float]:
+    return Rotation.from_matrix(rotation).as_quat().tolist()
+
+
+def chain_coordinates(joint_type: str, parent_anchor: np.ndarray, child_anchor: np.ndarray) -> list:
+    """Joint positions of the chain links that put the last link on the child's anchor frame."""
+    rotation_p = parent_anchor[:3, :3]
+    offset = rotation_p.T @ (child_anchor[:3, 3] - parent_anchor[:3, 3])
+    relative = rotation_p.T @ child_anchor[:3, :3]
+    yaw = float(np.arctan2(relative[1, 0], relative[0, 0]))
+    if joint_type == "revolute":
+        return [yaw]
+    if joint_type == "prismatic":
+        return [offset[2]]
+    if joint_type == "cylindrical":
+        return [offset[2], yaw]
+    if joint_type == "spherical":
+        return [_quaternion(relative)]
+    if joint_type == "planar":
+        return [offset[0], offset[1], yaw]
+    if joint_type == "cylinder_plane":
+        remainder = rotation_matrix(np.array([0.0, 0.0, -yaw])) @ relative
+        return [offset[0], offset[1], yaw, float(np.arctan2(remainder[2, 1], remainder[1, 1]))]
+    if joint_type == "sphere_plane":
+        return [offset[0], offset[1], _quaternion(relative)]
+    return []
+
+
+class ChainBuilder:
+    """Design A: builds, re-synchronizes and removes chain multibodies."""
+
+    def __init__(self, client: int, link_mass_ratio: float = 0.02, max_force_n: float = 1e4):
+        self.client = client
+        self.link_mass_ratio = link_mass_ratio
+        self.max_force_n = max_force_n
+
+    def build(self, record: JointRecord, states: BodyStates, bodies: list[Body]) -> ChainHandle:
+        client = self.client
+        joint_type = record.joint.type
+        parent_anchor, child_anchor = joint_anchor_poses(record, states)
+        child = bodies[record.child_index]
+        parent = bodies[record.parent_index] if record.parent_index is not None else None
+        links = CHAIN_LINKS[joint_type]
+        constraint_ids: list[int] = []
+        if not links:  # fixed: one user constraint, no chain
+            # PyBullet fixes to the world only as the child (-1): then the part is the "parent" side
+            first, first_frame, second, second_frame = (
+                (parent.body_id, record.anchor2parent, child.body_id, record.anchor2child) if parent is not None
+                else (child.body_id, record.anchor2child, -1, record.anchor2parent))
+            constraint = pybullet.createConstraint(
+                first, -1, second, -1, pybullet.JOINT_FIXED, [0, 0, 0],
+                parentFramePosition=first_frame[:3, 3].tolist(), childFramePosition=second_frame[:3, 3].tolist(),
+                parentFrameOrientation=_quaternion(first_frame[:3, :3]),
+                childFrameOrientation=_quaternion(second_frame[:3, :3]), physicsClientId=client)
+            pybullet.changeConstraint(constraint, maxForce=self.max_force_n, physicsClientId=client)
+            return ChainHandle(-1, [constraint], [])
+        mass = max(self.link_mass_ratio * child.mass_kg, 1e-6)
+        size = max(child.size_m, 1e-3)
+        inertia = [mass * size * size / 6.0] * 3
+        dynamic_parent = parent is not None and not parent.fixed
+        chain_id = pybullet.createMultiBody(
+            baseMass=mass if dynamic_parent else 0.0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=-1,
+            basePosition=parent_anchor[:3, 3].tolist(), baseOrientation=_quaternion(parent_anchor[:3, :3]),
+            linkMasses=[mass] * len(links), linkCollisionShapeIndices=[-1] * len(links),
+            linkVisualShapeIndices=[-1] * len(links), linkPositions=[[0, 0, 0]] * len(links),
+            linkOrientations=[[0, 0, 0, 1]] * len(links), linkInertialFramePositions=[[0, 0, 0]] * len(links),
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * len(links), linkParentIndices=list(range(len(links))),
+            linkJointTypes=[t for t, _ in links], linkJointAxis=[a for _, a in links], physicsClientId=client)
+        for link in range(-1, len(links)):
+            if link >= 0 or dynamic_parent:
+                pybullet.changeDynamics(chain_id, link, localInertiaDiagonal=inertia, linearDamping=0.0,
+                                        angularDamping=0.0, jointDamping=0.0, physicsClientId=client)
+        for link, (link_type, _) in enumerate(links):
+            if link_type == pybullet.JOINT_SPHERICAL:
+                pybullet.setJointMotorControlMultiDof(chain_id, link, pybullet.POSITION_CONTROL, targetPosition=[0, 0, 0, 1],
+                                                      targetVelocity=[0, 0, 0], positionGain=0, velocityGain=0,
+                                                      force=[0, 0, 0], physicsClientId=client)
+            else:
+                pybullet.setJointMotorControl2(chain_id, link, pybullet.VELOCITY_CONTROL, force=0, physicsClientId=client)
+        translation_link, rotation_link = CHAIN_RANGE_LINKS.get(joint_type, (None, None))
+        for link, bounds in ((translation_link, record.joint.translation_range_m), (rotation_link, record.joint.rotation_range_rad)):
+            if link is not None and bounds is not None:
+                pybullet.changeDynamics(chain_id, link, jointLowerLimit=bounds[0], jointUpperLimit=bounds[1],
+                                        jointLimitForce=self.max_force_n, physicsClientId=client)
+        if dynamic_parent:
+            constraint_ids.append(pybullet.createConstraint(
+                parent.body_id, -1, chain_id, -1, pybullet.JOINT_FIXED, [0, 0, 0],
+                parentFramePosition=record.anchor2parent[:3, 3].tolist(), childFramePosition=[0, 0, 0],
+                parentFrameOrientation=_quaternion(record.anchor2parent[:3, :3]), physicsClientId=client))
+        constraint_ids.append(pybullet.createConstraint(
+            chain_id, len(links) - 1, child.body_id, -1, pybullet.JOINT_FIXED, [0, 0, 0],
+            parentFramePosition=[0, 0, 0], childFramePosition=record.anchor2child[:3, 3].tolist(),
+            childFrameOrientation=_quaternion(record.anchor2child[:3, :3]), physicsClientId=client))
+        for constraint in constraint_ids:
+            pybullet.changeConstraint(constraint, maxForce=self.max_force_n, physicsClientId=client)
+        handle = ChainHandle(chain_id, constraint_ids, [t for t, _ in links])
+        self.sync(record, handle, states)
+        return handle
+
+    def sync(self, record: JointRecord, handle: ChainHandle, states: BodyStates) -> None:
+        """Put the chain's base and links on the current parent and child poses and velocities."""
+        if handle.body_id < 0:
+            return
+        client = self.client
+        parent_anchor, child_anchor = joint_anchor_poses(record, states)
+        pybullet.resetBasePositionAndOrientation(handle.body_id, parent_anchor[:3, 3].tolist(),
+                                                 _quaternion(parent_anchor[:3, :3]), physicsClientId=client)
+        origin = child_anchor[:3, 3]
+        if record.parent_index is not None:
+            p = record.parent_index
+            parent_omega = states.angular[p]
+            parent_velocity_at_anchor = states.linear[p] + cross3(parent_omega, parent_anchor[:3, 3] - states.positions[p])
+            pybullet.resetBaseVelocity(handle.body_id, parent_velocity_at_anchor.tolist(), parent_omega.tolist(),
+                                       physicsClientId=client)
+            parent_velocity_at_origin = states.linear[p] + cross3(parent_omega, origin - states.positions[p])
+        else:
+            parent_omega = np.zeros(3)
+            parent_velocity_at_origin = np.zeros(3)
+        c = record.child_index
+        omega_rel = parent_anchor[:3, :3].T @ (states.angular[c] - parent_omega)
+        velocity_rel = parent_anchor[:3, :3].T @ (states.linear[c] + cross3(states.angular[c], origin - states.positions[c])
+                                                  - parent_velocity_at_origin)
+        coordinates = chain_coordinates(record.joint.type, parent_anchor, child_anchor)
+        for link, (link_type, value) in enumerate(zip(handle.link_types, coordinates)):
+            if link_type == pybullet.JOINT_SPHERICAL:
+                relative = Rotation.from_quat(value).as_matrix()
+                pybullet.resetJointStateMultiDof(handle.body_id, link, targetValue=list(value),
+                                                 targetVelocity=(relative.T @ omega_rel).tolist(), physicsClientId=client)
+                continue
+            axis = np.array(CHAIN_LINKS[record.joint.type][link][1])
+            speed = float(axis @ (velocity_rel if link_type == pybullet.JOINT_PRISMATIC else omega_rel))
+            pybullet.resetJointState(handle.body_id, link, targetValue=float(value), targetVelocity=speed,
+                                     physicsClientId=client)
+
+    def remove(self, handle: ChainHandle) -> None:
+        for constraint in handle.constraint_ids:
+            pybullet.removeConstraint(constraint, physicsClientId=self.client)
+        if handle.body_id >= 0:
+            pybullet.removeBody(handle.body_id, physicsClientId=self.client)
