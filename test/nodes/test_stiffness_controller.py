@@ -1,0 +1,318 @@
+"""The stiffness controller node in-process, against a fake physics, tracker and glove on the peg-in-hole scene."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from scipy.spatial.transform import Rotation
+
+from geometry_msgs.msg import WrenchStamped
+from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpec, JointSpecArray, PartState, PartStateArray
+from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
+from virdas_ros.core.errors import InputError, SceneError
+from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode, main
+from virdas_ros.ros.topics import (
+    ASSEMBLY_EVENTS,
+    CLOCK,
+    GLOVE_GRASP,
+    HAND_POSE,
+    HAND_WRENCH,
+    JOINT_SPECS,
+    LATCHED_QOS,
+    PART_STATES,
+    STIFFNESS_STATE,
+    STREAM_QOS,
+)
+
+SCENE = Path(__file__).resolve().parents[2] / "scenes" / "peg_in_hole.yaml"
+PEG_POSITION = (0.0, 0.0, 0.04)  # the peg's COM is its frame origin
+BLOCK_COM = (0.0, 0.0, 0.0075)
+IDENTITY = (0.0, 0.0, 0.0, 1.0)
+QUARTER_TURN_Z = tuple(Rotation.from_euler("z", 90, degrees=True).as_quat())
+
+
+def to_time(t_s: float) -> Time:
+    nanoseconds = int(round(t_s * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def force_of(wrench: WrenchStamped) -> np.ndarray:
+    return np.array([wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z])
+
+
+def is_zero(wrench: WrenchStamped) -> bool:
+    w = wrench.wrench
+    return all(v == 0.0 for v in (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+
+
+class Rig:
+    """The node under test with a fake tracker, glove and physics on one private graph."""
+
+    def __init__(self, ros_graph, table_path: Path, **parameters) -> None:
+        self.graph = ros_graph
+        self.table_path = table_path
+        overrides = [Parameter("scene", value=str(SCENE)), Parameter("experience_table", value=str(table_path))]
+        overrides += [Parameter(name, value=value) for name, value in parameters.items()]
+        self.node = ros_graph.add_node(StiffnessControllerNode(context=ros_graph.context, parameter_overrides=overrides))
+        rig = ros_graph.create_node("fake_rig")
+        self.hand_pub = rig.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
+        self.glove_pub = rig.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
+        self.parts_pub = rig.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
+        self.joints_pub = rig.create_publisher(JointSpecArray, JOINT_SPECS, LATCHED_QOS)
+        self.clock_pub = rig.create_publisher(Clock, CLOCK, 10)
+        self.wrenches: list[WrenchStamped] = []
+        self.states: list[StiffnessStateMsg] = []
+        self.events: list[AssemblyEvent] = []
+        rig.create_subscription(WrenchStamped, HAND_WRENCH, self.wrenches.append, STREAM_QOS)
+        rig.create_subscription(StiffnessStateMsg, STIFFNESS_STATE, self.states.append, STREAM_QOS)
+        rig.create_subscription(AssemblyEvent, ASSEMBLY_EVENTS, self.events.append, STREAM_QOS)
+        publishers = (self.hand_pub, self.glove_pub, self.parts_pub, self.joints_pub,
+                      self.node.wrench_publisher, self.node.state_publisher, self.node.event_publisher)
+        assert ros_graph.spin_until(lambda: all(p.get_subscription_count() > 0 for p in publishers), 10.0)
+        self.t_s = 1.0
+
+    def parts(self, peg_position=PEG_POSITION, peg_quat=IDENTITY, extra=()) -> None:
+        message = PartStateArray()
+        message.header.frame_id = "world"
+        message.parts = [
+            PartState(name="block", pose=PoseStamped().pose, com=Point(x=BLOCK_COM[0], y=BLOCK_COM[1], z=BLOCK_COM[2]),
+                      fixed=True),
+            PartState(name="peg", com=Point(x=peg_position[0], y=peg_position[1], z=peg_position[2])),
+            *extra,
+        ]
+        message.parts[1].pose.position = Point(x=peg_position[0], y=peg_position[1], z=peg_position[2])
+        message.parts[1].pose.orientation = Quaternion(x=peg_quat[0], y=peg_quat[1], z=peg_quat[2], w=peg_quat[3])
+        self.parts_pub.publish(message)
+        assert self.graph.spin_until(lambda: "peg" in self.node.part_states and np.allclose(
+            self.node.part_states["peg"].quat_xyzw, peg_quat) and np.allclose(
+            self.node.part_states["peg"].com_m, peg_position), 5.0)
+
+    def hand(self, position, quat=IDENTITY, dt_s: float = 0.001, frame_id: str = "world") -> WrenchStamped:
+        """Send one hand pose; return the one wrench it gives (same stamp)."""
+        self.t_s += dt_s
+        message = PoseStamped()
+        message.header.stamp, message.header.frame_id = to_time(self.t_s), frame_id
+        message.pose.position = Point(x=float(position[0]), y=float(position[1]), z=float(position[2]))
+        message.pose.orientation = Quaternion(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3]))
+        count = len(self.wrenches)
+        self.hand_pub.publish(message)
+        assert self.graph.spin_until(lambda: len(self.wrenches) > count, 5.0)
+        assert len(self.wrenches) == count + 1, "exactly one wrench per hand pose"
+        wrench = self.wrenches[-1]
+        assert wrench.header.stamp == message.header.stamp
+        return wrench
+
+    def glove(self, grasping: bool) -> None:
+        message = GraspState(grasping=grasping)
+        message.header.stamp = to_time(self.t_s)
+        self.glove_pub.publish(message)
+        assert self.graph.spin_until(lambda: self.node.glove_grasping == grasping, 5.0)
+
+    def events_of(self, kind: int) -> list[AssemblyEvent]:
+        return [event for event in self.events if event.kind == kind]
+
+    def grasp_peg(self, hand_position=(0.0, 0.0, 0.045)) -> None:
+        self.parts()
+        assert self.hand(hand_position).header.frame_id == ""
+        self.glove(True)
+        assert self.graph.spin_until(lambda: self.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
+        assert self.node.held == "peg"
+
+
+@pytest.fixture
+def rig(ros_graph, tmp_path):
+    return Rig(ros_graph, tmp_path / "table" / "experience.json")
+
+
+def test_grasp_picks_the_nearest_movable_part_and_the_force_is_expressed_in_the_part_frame(rig) -> None:
+    rig.parts(peg_quat=QUARTER_TURN_Z)
+    rig.hand((0.0, 0.0, 0.02))  # nearer the fixed block's COM (12.5 mm) than the peg's (20 mm)
+    rig.glove(True)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
+    grasped = rig.events_of(AssemblyEvent.KIND_GRASPED)[0]
+    assert list(grasped.parts) == ["peg"] and grasped.source == "stiffness_controller"
+    assert grasped.pose.position.z == pytest.approx(0.04)
+
+    wrench = rig.hand((0.01, 0.0, 0.02))  # 1 cm along world +x
+    assert wrench.header.frame_id == "peg"
+    force_part = force_of(wrench)
+    # the part frame is turned 90 deg about z, so world +x is part -y
+    assert force_part[1] < 0.0 and abs(force_part[0]) < 1e-9 * abs(force_part[1]) and abs(force_part[2]) < 1e-12
+    assert (wrench.wrench.torque.x, wrench.wrench.torque.y, wrench.wrench.torque.z) == pytest.approx((0, 0, 0), abs=1e-12)
+
+    assert rig.graph.spin_until(lambda: rig.states[-1].header.stamp == wrench.header.stamp, 5.0)
+    state = rig.states[-1]
+    assert state.grasped and state.part == "peg" and not state.constrained
+    assert np.array([state.mass_class], np.uint8).view(np.int8)[0] == -7  # 18 g: class floor(4 log10 0.0184)
+    assert state.force_stiffness_n_per_m > 0.0 and state.torque_stiffness_nm_per_rad > 0.0
+    assert state.force_damping_n_s_per_m > 0.0 and not state.clamp_active
+    assert state.commanded_displacement_m == pytest.approx(0.01)
+    assert state.band == StiffnessStateMsg.BAND_BELOW  # commanded 10 mm, the fake part did not move
+    assert state.rotation_band == StiffnessStateMsg.BAND_NOT_EVALUATED and math.isnan(state.rotation_ratio)
+    assert state.displacement_ratio == pytest.approx(0.0)
+    assert state.force_n == pytest.approx(np.linalg.norm(force_part)) and not state.hard_to_assemble
+    assert state.header.frame_id == "world"
+
+
+def test_glove_release_zeros_the_wrench_at_once_and_writes_the_table(rig) -> None:
+    assert any("not found" in warning for warning in rig.node.table_warnings)  # the table file does not exist yet
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.0, 0.01, 0.045)))
+    assert not rig.table_path.exists()
+    count = len(rig.wrenches)
+    rig.glove(False)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED) and len(rig.wrenches) > count, 5.0)
+    assert is_zero(rig.wrenches[-1]) and rig.wrenches[-1].header.frame_id == ""
+    assert "glove opened" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message
+    assert json.loads(rig.table_path.read_text())["format"] == "virdas-experience-table"
+    assert rig.graph.spin_until(lambda: not rig.states[-1].grasped, 5.0)
+    after = rig.hand((0.0, 0.02, 0.045))
+    assert is_zero(after) and after.header.frame_id == ""
+
+
+def test_tracker_silence_beyond_the_timeout_zeros_the_wrench(rig) -> None:
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    count = len(rig.wrenches)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)  # tracker stopped
+    assert len(rig.wrenches) == count + 1 and is_zero(rig.wrenches[-1]) and rig.wrenches[-1].header.frame_id == ""
+    assert "tracker has been silent" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message
+    assert rig.table_path.exists()
+    # the tracker comes back with the glove still closed: no force until a new grasp onset
+    assert is_zero(rig.hand((0.02, 0.0, 0.045)))
+    rig.glove(False)
+    rig.glove(True)
+    assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2, 5.0)
+
+
+def test_tracker_timeout_runs_on_the_simulated_clock(ros_graph, tmp_path) -> None:
+    rig = Rig(ros_graph, tmp_path / "experience.json", use_sim_time=True)
+    assert ros_graph.spin_until(lambda: rig.clock_pub.get_subscription_count() > 0, 5.0)
+    rig.clock_pub.publish(Clock(clock=to_time(10.0)))
+    assert ros_graph.spin_until(lambda: rig.node.get_clock().now().nanoseconds == 10_000_000_000, 5.0)
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    ros_graph.spin_for(0.3)  # wall time passes, simulated time does not: still held
+    assert rig.node.held == "peg" and not rig.events_of(AssemblyEvent.KIND_UNGRASPED)
+    rig.clock_pub.publish(Clock(clock=to_time(10.05)))
+    ros_graph.spin_for(0.1)
+    assert rig.node.held == "peg"
+    rig.clock_pub.publish(Clock(clock=to_time(10.2)))
+    assert ros_graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)
+    assert is_zero(rig.wrenches[-1])
+
+
+@pytest.mark.parametrize("position, quat, frame_id, reason", [
+    ((math.nan, 0.0, 0.045), IDENTITY, "world", "non-finite"),
+    ((0.01, 0.0, 0.045), (0.0, 0.0, 0.0, 2.0), "world", "not a unit quaternion"),
+    ((0.01, 0.0, 0.045), IDENTITY, "tracker", "expected 'world'"),
+])
+def test_bad_hand_pose_gives_no_force_and_the_node_keeps_working(rig, position, quat, frame_id, reason) -> None:
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    bad = rig.hand(position, quat, frame_id=frame_id)
+    assert is_zero(bad) and bad.header.frame_id == "peg"
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT), 5.0)
+    assert reason in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[0].message
+    assert rig.node.held == "peg"
+    good = rig.hand((0.02, 0.0, 0.045))
+    assert force_of(good)[0] > 0.0 and good.header.frame_id == "peg"
+
+
+def test_grasp_with_nothing_in_reach_is_rejected_and_a_later_grasp_works(rig) -> None:
+    rig.parts()
+    rig.hand((0.3, 0.0, 0.3))
+    rig.glove(True)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT), 5.0)
+    message = rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[0].message
+    assert "no part within 0.05 m" in message and "'peg'" in message
+    moved = rig.hand((0.0, 0.0, 0.05))  # into reach, glove still closed: not a grasp onset
+    assert is_zero(moved) and moved.header.frame_id == "" and rig.node.held is None
+    rig.glove(False)
+    rig.glove(True)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
+    assert force_of(rig.hand((0.0, 0.0, 0.06)))[2] > 0.0
+
+
+def test_grasp_before_any_hand_pose_waits_for_the_tracker(rig) -> None:
+    rig.parts()
+    rig.glove(True)
+    assert rig.node.held is None and rig.node.grasp_pending
+    first = rig.hand((0.0, 0.0, 0.045))
+    assert first.header.frame_id == "peg" and is_zero(first)  # grasped at this pose: spring unstretched
+    assert force_of(rig.hand((0.0, 0.0, 0.055)))[2] > 0.0
+
+
+def test_corrupt_table_file_is_logged_replaced_on_release(ros_graph, tmp_path) -> None:
+    table_path = tmp_path / "experience.json"
+    table_path.write_text("{not json")
+    rig = Rig(ros_graph, table_path)
+    assert any("corrupt" in warning for warning in rig.node.table_warnings)
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    rig.glove(False)
+    assert ros_graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)
+    assert json.loads(table_path.read_text())["format"] == "virdas-experience-table"
+
+
+def test_unknown_and_malformed_part_states_are_reported_once_and_ignored(rig) -> None:
+    ghost = PartState(name="ghost")
+    ghost.pose.orientation.w = 1.0
+    for _ in range(3):
+        rig.parts(extra=(ghost,))
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT), 5.0)
+    rig.graph.spin_for(0.05)
+    rejected = rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)
+    assert len(rejected) == 1 and "unknown part 'ghost'" in rejected[0].message
+    assert "ghost" not in rig.node.part_states
+    rig.grasp_peg()
+    nan_peg = PartStateArray(parts=[PartState(name="peg", com=Point(x=math.nan))])
+    nan_peg.parts[0].pose.orientation.w = 1.0
+    rig.parts_pub.publish(nan_peg)
+    assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)) == 2, 5.0)
+    assert "non-finite com" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[1].message
+    assert np.all(np.isfinite(force_of(rig.hand((0.01, 0.0, 0.045)))))
+
+
+def test_a_joint_puts_the_part_in_constrained_space_and_flags_wrong_direction_and_hard_assembly(rig) -> None:
+    spec = JointSpec(name="block__peg", type="prismatic", parent="block", child="peg",
+                     axis_point=Point(x=0.0, y=0.0, z=0.02), axis_direction=Vector3(x=0.0, y=0.0, z=1.0))
+    rig.joints_pub.publish(JointSpecArray(joints=[spec]))
+    assert rig.graph.spin_until(lambda: len(rig.node.joints) == 1, 5.0)
+    rig.grasp_peg()
+    assert rig.graph.spin_until(lambda: rig.states and rig.states[-1].constrained, 5.0)
+    wrench = rig.hand((0.4, 0.0, 0.045))  # 0.4 m sideways: across the prismatic axis, and far beyond 10 N
+    assert force_of(wrench)[0] > 0.0
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_WRONG_DIRECTION)
+                                and rig.events_of(AssemblyEvent.KIND_HARD_TO_ASSEMBLE), 5.0)
+    hard = rig.events_of(AssemblyEvent.KIND_HARD_TO_ASSEMBLE)[0]
+    assert list(hard.parts) == ["peg"] and hard.value > 10.0 and hard.pose.position.z == pytest.approx(0.04)
+    assert "maximum assembly force 10 N" in hard.message
+    assert rig.graph.spin_until(lambda: rig.states[-1].band == StiffnessStateMsg.BAND_WRONG_DIRECTION, 5.0)
+    assert rig.states[-1].hard_to_assemble and rig.states[-1].constrained
+
+
+def test_missing_or_unreadable_scene_is_a_one_line_error(ros_graph, tmp_path, capsys) -> None:
+    with pytest.raises(InputError, match="parameter scene is required"):
+        StiffnessControllerNode(context=ros_graph.context)
+    with pytest.raises(SceneError, match="nope.yaml"):
+        StiffnessControllerNode(context=ros_graph.context, parameter_overrides=[
+            Parameter("scene", value=str(tmp_path / "nope.yaml"))])
+    assert main(["stiffness_controller", "--ros-args", "-p", f"scene:={tmp_path / 'nope.yaml'}"]) == 2
+    assert "error:" in capsys.readouterr().err
+
+
+def test_shutdown_saves_the_table(ros_graph, tmp_path) -> None:
+    rig = Rig(ros_graph, tmp_path / "experience.json")
+    rig.grasp_peg()
+    rig.hand((0.01, 0.0, 0.045))
+    ros_graph.executor.remove_node(rig.node)
+    ros_graph.nodes.remove(rig.node)
+    rig.node.destroy_node()
+    assert (tmp_path / "experience.json").exists()

@@ -1,0 +1,399 @@
+"""Stiffness controller node: hand pose and grasp to a wrench on the held part (variable-stiffness spring); see docs/stiffness-node.md."""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
+from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
+from virdas_ros.core.errors import InputError, StiffnessError, VirdasError
+from virdas_ros.core.experience import ExperienceTable, default_table_path
+from virdas_ros.core.grasp_selection import (
+    GraspCandidate,
+    JointGeometry,
+    mass_class_code,
+    part_motion,
+    select_grasp_part,
+    world_to_part,
+)
+from virdas_ros.core.stiffness import (
+    ExperienceUpdated,
+    HardToAssemble,
+    StiffnessConfig,
+    StiffnessController,
+    StiffnessState,
+    WrongDirection,
+)
+from virdas_ros.physics.scene_loader import load_scene
+from virdas_ros.ros.conversions import arrays_to_pose, arrays_to_wrench, point_to_array, pose_to_arrays
+from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.topics import (
+    ASSEMBLY_EVENTS,
+    GLOVE_GRASP,
+    HAND_POSE,
+    HAND_WRENCH,
+    JOINT_SPECS,
+    LATCHED_QOS,
+    PART_STATES,
+    SCENE_FRAME,
+    STIFFNESS_STATE,
+    STREAM_QOS,
+)
+
+BAND_CODES = {
+    "not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
+    "in": StiffnessStateMsg.BAND_IN, "above": StiffnessStateMsg.BAND_ABOVE,
+    "wrong_direction": StiffnessStateMsg.BAND_WRONG_DIRECTION,
+}
+DEFAULT_TIMESTEP_S = 0.001
+
+
+@dataclass(frozen=True)
+class PartInfo:
+    """What the scene says about a part: mass [kg], inertia (3, 3) [kg m^2], maximum assembly force [N] (None: none)."""
+
+    mass_kg: float
+    inertia_kgm2: np.ndarray
+    max_force_n: float | None
+    fixed: bool
+
+
+@dataclass(frozen=True)
+class PartSample:
+    """The latest valid state of a part: part frame (position, quat xyzw), COM [m], twist (6,), flags."""
+
+    position_m: np.ndarray
+    quat_xyzw: np.ndarray
+    com_m: np.ndarray
+    twist: np.ndarray
+    fixed: bool
+    in_contact: bool
+
+
+def stamp_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class StiffnessControllerNode(Node):
+    """Subscribes hand pose, grasp, part states, joint specs; publishes the hand wrench, stiffness state, events."""
+
+    def __init__(self, *, context=None, node_name: str = "stiffness_controller", **kwargs) -> None:
+        super().__init__(node_name, context=context, **kwargs)
+        scene_path = self._param("scene", "", "path of the scene YAML file (required)")
+        if not scene_path:
+            raise InputError("parameter scene is required: give the scene file, e.g. -p scene:=scenes/peg_in_hole.yaml")
+        scene = load_scene(scene_path)
+        self.table_path = Path(self._param("experience_table", str(default_table_path()),
+                                           "path of the experience stiffness table (JSON); written on release and shutdown"))
+        self.grasp_radius_m = self._positive("grasp_radius_m", 0.05,
+                                             "on grasp onset, pick the movable part whose COM is nearest the hand within this radius [m]")
+        self.tracker_timeout_s = self._positive("tracker_timeout_s", 0.1,
+                                                "release the part when no valid hand pose arrived for this long [s, node clock]")
+        self.timestep_s = self._positive("timestep_s", scene.spec.timestep_s or DEFAULT_TIMESTEP_S,
+                                         "physics step the wrench acts over [s]; default the scene's timestep_s")
+        self.frame_id = self._param("frame_id", SCENE_FRAME, "scene frame: hand poses must be in it, outputs are stamped with it")
+        self.parts = {part.name: PartInfo(part.mass_kg, np.asarray(part.inertia_kg_m2), part.spec.max_assembly_force_n,
+                                          part.spec.fixed) for part in scene.parts}
+        self.table, self.table_warnings = ExperienceTable.load(self.table_path)
+        for warning in self.table_warnings:
+            self.get_logger().warning(warning)
+        self.controller = StiffnessController(self.table, StiffnessConfig(timestep_s=self.timestep_s))
+
+        self.part_states: dict[str, PartSample] = {}
+        self.joints: list[JointGeometry] = []
+        self.hand: tuple[np.ndarray, np.ndarray] | None = None
+        self.hand_stamp_s = -math.inf
+        self.hand_received_ns: int | None = None
+        self.glove_grasping = False
+        self.grasp_pending = False
+        self.held: str | None = None
+        self.hand_at_grasp_m = np.zeros(3)
+        self.rejected_count = 0
+        self._reported: set[str] = set()
+        self._destroyed = False
+
+        self.wrench_publisher = self.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+        self.state_publisher = self.create_publisher(StiffnessStateMsg, STIFFNESS_STATE, STREAM_QOS)
+        self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, STREAM_QOS)
+        self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
+        self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
+        self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS)
+        self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS)
+        self.create_timer(self.tracker_timeout_s / 4.0, self._on_timer)
+        self.get_logger().info(f"scene {scene.spec.name!r} ({len(self.parts)} parts), step {self.timestep_s:g} s, "
+                               f"table {self.table_path}")
+
+    # -- parameters ----------------------------------------------------------------------
+
+    def _param(self, name: str, default, description: str):
+        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+    def _positive(self, name: str, default: float, description: str) -> float:
+        value = float(self._param(name, float(default), description))
+        if not (math.isfinite(value) and value > 0.0):
+            raise InputError(f"parameter {name} must be finite and > 0, got {value}")
+        return value
+
+    # -- inputs --------------------------------------------------------------------------
+
+    def _on_hand_pose(self, message: PoseStamped) -> None:
+        stamp = message.header.stamp
+        try:
+            if message.header.frame_id not in ("", self.frame_id):
+                raise InputError(f"hand pose is in frame {message.header.frame_id!r}, expected {self.frame_id!r}")
+            hand = pose_to_arrays(message.pose, "hand pose")
+        except InputError as error:
+            self._reject(f"rejected hand pose: {error}; no force from it", stamp, throttle_s=0.5)
+            self._publish_zero_wrench(stamp)
+            return
+        self.hand, self.hand_stamp_s = hand, stamp_s(stamp)
+        self.hand_received_ns = self.get_clock().now().nanoseconds
+        if self.grasp_pending:
+            self._try_grasp(stamp)
+            self._publish_zero_wrench(stamp)  # the spring is unstretched at the grasp
+        elif self.held is not None:
+            self._update(stamp)
+        else:
+            self._publish_zero_wrench(stamp)
+
+    def _on_grasp(self, message: GraspState) -> None:
+        grasping = bool(message.grasping)
+        if grasping and not self.glove_grasping:
+            self.grasp_pending = True
+            if self._tracker_alive():
+                self._try_grasp(message.header.stamp)
+        elif not grasping and self.glove_grasping:
+            self.grasp_pending = False
+            if self.held is not None:
+                self._release("the glove opened", self._stamp_or_now(message.header.stamp))
+        self.glove_grasping = grasping
+
+    def _on_part_states(self, message: PartStateArray) -> None:
+        for state in message.parts:
+            if state.name not in self.parts:
+                self._reject_once(f"unknown:{state.name}", f"part state for unknown part {state.name!r} ignored; "
+                                  f"the scene has {', '.join(sorted(self.parts))}", message.header.stamp)
+                continue
+            try:
+                position_m, quat_xyzw = pose_to_arrays(state.pose, f"part {state.name!r} pose")
+                com_m = point_to_array(state.com)
+                twist = np.array([state.twist.linear.x, state.twist.linear.y, state.twist.linear.z,
+                                  state.twist.angular.x, state.twist.angular.y, state.twist.angular.z])
+                if not (np.all(np.isfinite(com_m)) and np.all(np.isfinite(twist))):
+                    raise InputError(f"part {state.name!r}: non-finite com {com_m.tolist()} or twist {twist.tolist()}")
+            except InputError as error:
+                self._reject_once(f"bad:{state.name}", f"rejected part state: {error}; keeping the previous one",
+                                  message.header.stamp)
+                continue
+            self.part_states[state.name] = PartSample(position_m, quat_xyzw, com_m, twist, bool(state.fixed),
+                                                      bool(state.constrained))
+
+    def _on_joint_specs(self, message: JointSpecArray) -> None:
+        joints = []
+        for spec in message.joints:
+            unknown = [name for name in (spec.parent, spec.child) if name != "world" and name not in self.parts]
+            if unknown:
+                self._reject(f"joint {spec.name!r} names unknown part(s) {unknown}; ignored", message.header.stamp)
+                continue
+            joints.append(JointGeometry(spec.name, spec.type, spec.parent, spec.child,
+                                        point_to_array(spec.axis_point), point_to_array(spec.axis_direction),
+                                        point_to_array(spec.plane_point), point_to_array(spec.plane_normal),
+                                        point_to_array(spec.center)))
+        self.joints = joints
+        self.get_logger().info(f"{len(joints)} joint(s): {', '.join(f'{j.name} ({j.type})' for j in joints) or 'none'}")
+
+    def _on_timer(self) -> None:
+        if self.held is not None and not self._tracker_alive():
+            silent_s = (self.get_clock().now().nanoseconds - (self.hand_received_ns or 0)) * 1e-9
+            self._release(f"the tracker has been silent for {silent_s:.3f} s (> {self.tracker_timeout_s:g} s)",
+                          self.get_clock().now().to_msg())
+
+    # -- grasp, update, release ----------------------------------------------------------
+
+    def _tracker_alive(self) -> bool:
+        if self.hand_received_ns is None:
+            return False
+        return (self.get_clock().now().nanoseconds - self.hand_received_ns) * 1e-9 <= self.tracker_timeout_s
+
+    def _try_grasp(self, stamp) -> None:
+        self.grasp_pending = False
+        hand_position_m, _ = self.hand
+        candidates = [GraspCandidate(name, sample.com_m, sample.fixed or self.parts[name].fixed)
+                      for name, sample in self.part_states.items()]
+        choice = select_grasp_part(hand_position_m, candidates, self.grasp_radius_m)
+        if not choice.success:
+            nearest = (f"nearest movable part {choice.nearest_name!r} is {choice.nearest_distance_m:.3f} m away"
+                       if choice.nearest_name else "no movable part state received yet")
+            self._reject(f"grasp at hand position {np.round(hand_position_m, 4).tolist()} m ignored: no part within "
+                         f"{self.grasp_radius_m:g} m ({nearest})", stamp)
+            return
+        name, info, sample = choice.part_name, self.parts[choice.part_name], self.part_states[choice.part_name]
+        motion = self._motion(name, sample)
+        try:
+            state = self.controller.grasp(name, info.mass_kg, info.inertia_kgm2, (sample.com_m, sample.quat_xyzw),
+                                          self.hand, motion.constrained, self.hand_stamp_s, info.max_force_n)
+        except VirdasError as error:
+            self._reject(f"grasp of {name!r} refused: {error}", stamp)
+            return
+        self.held, self.hand_at_grasp_m = name, hand_position_m.copy()
+        self._event(AssemblyEvent.KIND_GRASPED, stamp, f"grasped {name!r} ({choice.distance_m:.3f} m from the hand, "
+                    f"{'constrained' if motion.constrained else 'free'} space)", name, pose=sample)
+        self.get_logger().info(f"grasped {name!r}: Cf {state.force_stiffness_used_n_per_m:.4g} N/m "
+                               f"({state.force_source}), Cs {state.torque_stiffness_used_nm_per_rad:.4g} N m/rad")
+        self._publish_state(stamp, state, np.zeros(3), np.zeros(3))
+
+    def _motion(self, name: str, sample: PartSample):
+        grounded = {n for n, info in self.parts.items() if info.fixed}
+        grounded |= {n for n, s in self.part_states.items() if s.fixed}
+        poses = {n: (s.position_m, s.quat_xyzw) for n, s in self.part_states.items()}
+        motion = part_motion(name, sample.com_m, self.joints, poses, grounded, sample.in_contact)
+        for warning in motion.warnings:
+            self.get_logger().warning(f"free motion of {name!r} unknown: {warning}", throttle_duration_sec=1.0)
+        return motion
+
+    def _update(self, stamp) -> None:
+        name = self.held
+        sample = self.part_states[name]
+        motion = self._motion(name, sample)
+        try:
+            command = self.controller.update(self.hand_stamp_s, self.hand, (sample.com_m, sample.quat_xyzw),
+                                             sample.twist, motion.constrained, motion.free_motion, name)
+        except InputError as error:
+            self._reject(f"rejected update of {name!r}: {error}; no force from it", stamp, throttle_s=0.5)
+            self._publish_zero_wrench(stamp)
+            return
+        except StiffnessError as error:
+            self.get_logger().error(f"stiffness controller failed for {name!r}: {error}")
+            self._release(f"the controller failed ({error})", stamp, publish_wrench=False)
+            self._publish_zero_wrench(stamp)
+            return
+        wrench = WrenchStamped()
+        wrench.header.stamp, wrench.header.frame_id = stamp, name
+        wrench.wrench = arrays_to_wrench(world_to_part(command.force_world_n, sample.quat_xyzw),
+                                         world_to_part(command.torque_world_nm, sample.quat_xyzw))
+        self.wrench_publisher.publish(wrench)
+        self._publish_state(stamp, command.state, command.force_world_n, command.torque_world_nm)
+        for event in command.events:
+            self._core_event(event, stamp, sample)
+
+    def _release(self, reason: str, stamp, publish_wrench: bool = True) -> None:
+        name, self.held = self.held, None
+        self.controller.release()
+        if publish_wrench:
+            self._publish_zero_wrench(stamp)
+        self._save_table()
+        self._event(AssemblyEvent.KIND_UNGRASPED, stamp, f"released {name!r}: {reason}", name,
+                    pose=self.part_states.get(name))
+        self.get_logger().info(f"released {name!r}: {reason}")
+        self._publish_state(stamp, None, np.zeros(3), np.zeros(3))
+
+    def _save_table(self) -> None:
+        try:
+            self.table.save(self.table_path)
+        except (OSError, ValueError) as error:
+            self.get_logger().error(f"experience table not saved to {self.table_path}: {error}")
+
+    # -- outputs -------------------------------------------------------------------------
+
+    def _stamp_or_now(self, stamp):
+        return stamp if (stamp.sec or stamp.nanosec) else self.get_clock().now().to_msg()
+
+    def _publish_zero_wrench(self, stamp) -> None:
+        wrench = WrenchStamped()
+        wrench.header.stamp = stamp
+        wrench.header.frame_id = self.held or ""
+        self.wrench_publisher.publish(wrench)
+
+    def _publish_state(self, stamp, state: StiffnessState | None, force_world_n: np.ndarray,
+                       torque_world_nm: np.ndarray) -> None:
+        message = StiffnessStateMsg()
+        message.header.stamp, message.header.frame_id = stamp, self.frame_id
+        message.displacement_ratio = message.rotation_ratio = math.nan
+        message.band = message.rotation_band = StiffnessStateMsg.BAND_NOT_EVALUATED
+        if state is not None:
+            info = self.parts[state.part_name]
+            spring_force_n = state.force_stiffness_used_n_per_m * float(np.linalg.norm(state.elongation_world_m))
+            message.part, message.grasped, message.constrained = state.part_name, True, state.constrained
+            message.mass_class = mass_class_code(self.table.scheme.class_index(info.mass_kg))
+            message.force_stiffness_n_per_m = state.force_stiffness_used_n_per_m
+            message.torque_stiffness_nm_per_rad = state.torque_stiffness_used_nm_per_rad
+            message.force_damping_n_s_per_m = state.force_damping_n_s_per_m
+            message.torque_damping_nm_s_per_rad = state.torque_damping_nm_s_per_rad
+            message.clamp_active = state.force_clamp_active or state.torque_clamp_active
+            message.displacement_ratio, message.rotation_ratio = state.force_ratio, state.torque_ratio
+            message.band, message.rotation_band = BAND_CODES[state.force_band], BAND_CODES[state.torque_band]
+            message.commanded_displacement_m = float(np.linalg.norm(self.hand[0] - self.hand_at_grasp_m))
+            message.force_n = float(np.linalg.norm(force_world_n))
+            message.torque_nm = float(np.linalg.norm(torque_world_nm))
+            message.hard_to_assemble = info.max_force_n is not None and spring_force_n > info.max_force_n
+        self.state_publisher.publish(message)
+
+    def _core_event(self, event, stamp, sample: PartSample) -> None:
+        if isinstance(event, HardToAssemble):
+            text = (f"{event.part_name!r} is hard to assemble: spring force {event.force_norm_n:.3g} N exceeds "
+                    f"the maximum assembly force {event.max_force_n:.3g} N")
+            self.get_logger().warning(text)
+            self._event(AssemblyEvent.KIND_HARD_TO_ASSEMBLE, stamp, text, event.part_name, event.force_norm_n, sample)
+        elif isinstance(event, WrongDirection):
+            text = (f"{event.part_name!r} is blocked along the commanded {event.spring} direction "
+                    f"{np.round(event.commanded_direction_world, 3).tolist()} (free fraction {event.free_fraction:.2f}): "
+                    "change how the force is applied")
+            self.get_logger().warning(text)
+            self._event(AssemblyEvent.KIND_WRONG_DIRECTION, stamp, text, event.part_name, event.ratio, sample)
+        elif isinstance(event, ExperienceUpdated):
+            self.get_logger().info(f"experience updated: {event.part_name!r} {event.spring} stiffness "
+                                   f"{event.stiffness:.4g} ({'constrained' if event.constrained else 'free'} space)")
+
+    def _event(self, kind: int, stamp, text: str, part: str | None = None, value: float = math.nan,
+               pose: PartSample | None = None) -> None:
+        event = AssemblyEvent()
+        event.header.stamp, event.header.frame_id = stamp, self.frame_id
+        event.kind, event.source, event.message, event.value = kind, self.get_name(), text, float(value)
+        event.parts = [part] if part else []
+        if pose is not None:
+            event.pose = arrays_to_pose(pose.position_m, pose.quat_xyzw)
+        self.event_publisher.publish(event)
+
+    def _reject(self, text: str, stamp, throttle_s: float | None = None) -> None:
+        """Log a rejected input and raise a REJECTED_INPUT event; ``throttle_s`` for streams that may repeat at rate."""
+        self.rejected_count += 1
+        if throttle_s is None:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().warning(text, throttle_duration_sec=throttle_s)
+        self._event(AssemblyEvent.KIND_REJECTED_INPUT, self._stamp_or_now(stamp), text)
+
+    def _reject_once(self, key: str, text: str, stamp) -> None:
+        """Reject a recurring fault (one per part-state stream at 1 kHz) with one event and a throttled log."""
+        self.rejected_count += 1
+        if key not in self._reported:
+            self._reported.add(key)
+            self._event(AssemblyEvent.KIND_REJECTED_INPUT, self._stamp_or_now(stamp), text)
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
+
+    # -- shutdown ------------------------------------------------------------------------
+
+    def destroy_node(self) -> None:
+        if not self._destroyed:
+            self._destroyed = True
+            if self.held is not None:
+                self.controller.release()
+                self.held = None
+            self._save_table()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(StiffnessControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
