@@ -418,7 +418,8 @@ class BulletEngine:
         for joint in joints:
             record = self._joints.get(joint.name)
             if record is not None and _same_geometry(record.joint, joint):
-                if record.joint != joint:
+                if (record.joint.translation_range_m, record.joint.rotation_range_rad) != (
+                        joint.translation_range_m, joint.rotation_range_rad):
                     record.joint = joint  # ranges changed: keep the anchors
                     if record.chain is not None:
                         self._chains.remove(record.chain)
