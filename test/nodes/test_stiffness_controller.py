@@ -7,12 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3, WrenchStamped
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 
-from geometry_msgs.msg import WrenchStamped
 from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpec, JointSpecArray, PartState, PartStateArray
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 from virdas_ros.core.errors import InputError, SceneError
@@ -316,3 +315,17 @@ def test_shutdown_saves_the_table(ros_graph, tmp_path) -> None:
     ros_graph.nodes.remove(rig.node)
     rig.node.destroy_node()
     assert (tmp_path / "experience.json").exists()
+
+
+def test_non_increasing_stamp_and_unknown_joint_part_are_rejected(rig) -> None:
+    rig.joints_pub.publish(JointSpecArray(joints=[JointSpec(name="ghost__peg", type="fixed", parent="ghost", child="peg")]))
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT), 5.0)
+    assert "unknown part(s) ['ghost']" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[0].message
+    assert rig.node.joints == []
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    stale = rig.hand((0.02, 0.0, 0.045), dt_s=-0.0005)  # older than the previous sample
+    assert is_zero(stale) and stale.header.frame_id == "peg"
+    assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)) == 2, 5.0)
+    assert "previous time" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[1].message
+    assert force_of(rig.hand((0.02, 0.0, 0.045), dt_s=0.002))[0] > 0.0
