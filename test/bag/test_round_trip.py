@@ -71,8 +71,7 @@ def test_rosbags_reads_it_as_a_rosbag2_file(tmp_path: Path, bag_writer) -> None:
     assert [m.pose.position.z for _, m in got["/hand/pose"]] == [p.pose.position.z for p in poses]
     assert [m.flexion_rad for _, m in got["/glove/grasp"]] == [g.flexion_rad for g in grasps]
     assert got["/hand/pose"][0][0] == START_NS
-    # and the bytes rosbags re-serializes are the bytes rclpy wrote
-    from rclpy.serialization import serialize_message
-
-    assert bytes(store.serialize_cdr(got["/hand/pose"][3][1], "geometry_msgs/msg/PoseStamped")) == \
-        serialize_message(poses[3])
+    # and what rosbags re-serializes, rclpy reads as the original (bytes may differ: rclpy leaves
+    # CDR padding uninitialised)
+    again = bytes(store.serialize_cdr(got["/hand/pose"][3][1], "geometry_msgs/msg/PoseStamped"))
+    assert deserialize_message(again, PoseStamped) == poses[3]

@@ -193,3 +193,12 @@ def test_trajectory_validates_shapes() -> None:
         Trajectory([0.0, 1.0], np.zeros((2, 2)), np.tile([0, 0, 0, 1.0], (2, 1)))
     with pytest.raises(InputError, match="strictly increasing"):
         Trajectory([1.0, 0.0], np.zeros((2, 3)), np.tile([0, 0, 0, 1.0], (2, 1)))
+
+
+def test_file_times_are_kept_exactly_in_nanoseconds(tmp_path) -> None:
+    tum = tmp_path / "epoch.tum"
+    tum.write_text("1700000000.000000001 0 0 0 0 0 0 1\n1700000000.01 0 0 0 0 0 0 1\n")
+    assert load_trajectory(tum).times_ns.tolist() == [1_700_000_000_000_000_001, 1_700_000_000_010_000_000]
+    csv = tmp_path / "epoch.csv"
+    csv.write_text("time_ns,x,y,z,qx,qy,qz,qw\n1700000000000000001,0,0,0,0,0,0,1\n")
+    assert load_trajectory(csv).times_ns.tolist() == [1_700_000_000_000_000_001]

@@ -23,18 +23,22 @@ def _stamp(time_ns: int):
     return Time(sec=time_ns // 1_000_000_000, nanosec=time_ns % 1_000_000_000)
 
 
-def _seconds_to_ns(time_s: float) -> int:
-    if time_s < 0:
-        raise InputError(f"time {time_s} s is before the epoch; use a time offset to shift it")
-    return int(round(time_s * 1e9))
+def times_to_ns(times_s: np.ndarray, times_ns: np.ndarray | None, time_offset_s: float) -> list[int]:
+    """Sample times as integer ns since the epoch: the exact parsed ones when known, plus the offset."""
+    offset_ns = int(round(time_offset_s * 1e9))
+    base = times_ns.tolist() if times_ns is not None else [int(round(float(t) * 1e9)) for t in times_s]
+    result = [int(t) + offset_ns for t in base]
+    if result and min(result) < 0:
+        raise InputError(f"time {min(result) * 1e-9} s is before the epoch; use a time offset to shift it")
+    return result
 
 
 def pose_messages(trajectory: Trajectory, frame_id: str = "world", time_offset_s: float = 0.0) -> Iterator[tuple[int, object]]:
     """(time [ns], PoseStamped) per trajectory sample; header stamp = sample time + offset."""
     from geometry_msgs.msg import PoseStamped
 
-    for t_s, position_m, quaternion in zip(trajectory.times_s, trajectory.positions_m, trajectory.quaternions_xyzw):
-        time_ns = _seconds_to_ns(float(t_s) + time_offset_s)
+    times_ns = times_to_ns(trajectory.times_s, trajectory.times_ns, time_offset_s)
+    for time_ns, position_m, quaternion in zip(times_ns, trajectory.positions_m, trajectory.quaternions_xyzw):
         message = PoseStamped()
         message.header.stamp = _stamp(time_ns)
         message.header.frame_id = frame_id
@@ -45,15 +49,14 @@ def pose_messages(trajectory: Trajectory, frame_id: str = "world", time_offset_s
 
 
 def glove_messages(times_s: np.ndarray, joint_names: tuple[str, ...], positions_rad: np.ndarray,
-                   detector: GraspDetector, frame_id: str = "glove",
-                   time_offset_s: float = 0.0) -> Iterator[tuple[int, object, object]]:
+                   detector: GraspDetector, frame_id: str = "glove", time_offset_s: float = 0.0,
+                   times_ns: np.ndarray | None = None) -> Iterator[tuple[int, object, object]]:
     """(time [ns], JointState, GraspState) per glove sample, the grasp decided with hysteresis."""
     from sensor_msgs.msg import JointState
 
     from virdas_msgs.msg import GraspState
 
-    for t_s, positions in zip(times_s, positions_rad):
-        time_ns = _seconds_to_ns(float(t_s) + time_offset_s)
+    for time_ns, positions in zip(times_to_ns(times_s, times_ns, time_offset_s), positions_rad):
         joints = JointState()
         joints.header.stamp = _stamp(time_ns)
         joints.header.frame_id = frame_id
@@ -69,8 +72,8 @@ def glove_messages(times_s: np.ndarray, joint_names: tuple[str, ...], positions_
 def write_session(output: str | Path, trajectory: Trajectory | None, glove: tuple | None = None, *,
                   frame_id: str = "world", time_offset_s: float = 0.0, detector: GraspDetector | None = None,
                   hand_topic: str = HAND_POSE_TOPIC, overwrite: bool = False) -> int:
-    """Write hand poses and optionally glove samples ``(times_s, joint_names, positions_rad)`` as the
-    drivers would have published them (their QoS in the metadata); returns the message count."""
+    """Write hand poses and optionally glove samples ``(times_s, joint_names, positions_rad[, times_ns])``
+    as the drivers would have published them (their QoS in the metadata); returns the message count."""
     from rclpy.serialization import serialize_message
 
     from virdas_ros.bag.qos import dump_offered_qos
@@ -86,7 +89,9 @@ def write_session(output: str | Path, trajectory: Trajectory | None, glove: tupl
         if glove is not None:
             joint_channel = writer.add_topic(GLOVE_JOINT_STATES_TOPIC, "sensor_msgs/msg/JointState", qos_yaml)
             grasp_channel = writer.add_topic(GLOVE_GRASP_TOPIC, "virdas_msgs/msg/GraspState", qos_yaml)
-            for t, joints, grasp in glove_messages(*glove, detector or GraspDetector(), time_offset_s=time_offset_s):
+            times_s, joint_names, positions_rad, *exact = glove
+            for t, joints, grasp in glove_messages(times_s, joint_names, positions_rad, detector or GraspDetector(),
+                                                   time_offset_s=time_offset_s, times_ns=exact[0] if exact else None):
                 entries.append((t, joint_channel, serialize_message(joints)))
                 entries.append((t, grasp_channel, serialize_message(grasp)))
         entries.sort(key=lambda entry: (entry[0], entry[1]))
@@ -103,10 +108,10 @@ def import_recording(input_path: str | Path, output_path: str | Path, *, topic: 
     trajectory = load_trajectory(input_path)
     conversion = FrameConversion.from_names(position_unit=position_unit, axis_convention=axis_convention)
     positions_m, quaternions = conversion.apply(trajectory.positions_m, trajectory.quaternions_xyzw)
-    trajectory = Trajectory(trajectory.times_s, positions_m, quaternions)
+    trajectory = Trajectory(trajectory.times_s, positions_m, quaternions, trajectory.times_ns)
     glove = None
     if glove_path is not None:
         recording = load_glove_csv(glove_path, unit=glove_unit)
-        glove = (recording.times_s, recording.joint_names, recording.positions_rad)
+        glove = (recording.times_s, recording.joint_names, recording.positions_rad, recording.times_ns)
     return write_session(output_path, trajectory, glove, frame_id=frame_id, time_offset_s=time_offset_s,
                          hand_topic=topic, overwrite=overwrite)

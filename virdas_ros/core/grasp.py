@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.trajectory import read_csv_table, time_column
+from virdas_ros.core.trajectory import parse_time_ns, read_csv_table, time_column
 
 # Default joints of the synthetic glove: two flexion joints per finger [rad].
 DEFAULT_JOINT_NAMES = (
@@ -132,6 +132,7 @@ class GloveRecording:
     times_s: np.ndarray
     positions_rad: np.ndarray
     joint_names: tuple[str, ...]
+    times_ns: np.ndarray | None = None  # exact int64 times [ns] from the file's text
 
     @property
     def duration_s(self) -> float:
@@ -148,7 +149,7 @@ def load_glove_csv(path: str | Path, unit: str = "rad") -> GloveRecording:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"glove file {str(path)!r} does not exist")
-    header, values, line_numbers = read_csv_table(path, "glove CSV")
+    header, values, line_numbers, texts = read_csv_table(path, "glove CSV")
     time_index, time_scale = time_column(header, path)
     joint_indices = [i for i in range(len(header)) if i != time_index]
     if not joint_indices:
@@ -160,5 +161,6 @@ def load_glove_csv(path: str | Path, unit: str = "rad") -> GloveRecording:
         if times_s[i] <= times_s[i - 1]:
             raise InputError(f"{path}:{line_numbers[i]}: time {float(times_s[i])!r} is not after the previous "
                              f"sample's {float(times_s[i - 1])!r}; times must strictly increase")
+    times_ns = np.array([parse_time_ns(fields[time_index], time_scale) for fields in texts], dtype=np.int64)
     return GloveRecording(times_s, joint_positions_to_rad(values[:, joint_indices], unit),
-                          tuple(header[i] for i in joint_indices))
+                          tuple(header[i] for i in joint_indices), times_ns)

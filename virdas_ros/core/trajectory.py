@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from decimal import Decimal, InvalidOperation
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -102,6 +103,7 @@ class Trajectory:
     times_s: np.ndarray
     positions_m: np.ndarray
     quaternions_xyzw: np.ndarray
+    times_ns: np.ndarray | None = None  # exact int64 times [ns] when parsed from text, else None
 
     def __post_init__(self) -> None:
         times_s = np.asarray(self.times_s, dtype=float)
@@ -125,6 +127,11 @@ class Trajectory:
         if np.any(np.abs(norms - 1.0) > FILE_QUATERNION_NORM_TOLERANCE):
             index = int(np.argmax(np.abs(norms - 1.0)))
             raise InputError(f"trajectory: quaternion {index} is not unit (norm {norms[index]:.6g})")
+        if self.times_ns is not None:
+            times_ns = np.asarray(self.times_ns, dtype=np.int64)
+            if times_ns.shape != (n,):
+                raise InputError(f"trajectory: times_ns must have shape ({n},), got {times_ns.shape}")
+            object.__setattr__(self, "times_ns", times_ns)
         object.__setattr__(self, "times_s", times_s)
         object.__setattr__(self, "positions_m", positions_m)
         object.__setattr__(self, "quaternions_xyzw", quaternions_xyzw / norms[:, None])
@@ -181,6 +188,16 @@ def _is_float(text: str) -> bool:
     return True
 
 
+def parse_time_ns(text: str, scale_to_s: float = 1.0) -> int:
+    """A decimal time string as exact integer nanoseconds (floats lose ~0.2 us at epoch seconds)."""
+    try:
+        value = Decimal(text.strip())
+    except InvalidOperation:
+        raise ValueError(f"{text!r} is not a number") from None
+    nanoseconds = value * Decimal(10) ** 9 if scale_to_s == 1.0 else value * Decimal(repr(scale_to_s * 1e9))
+    return int(nanoseconds.to_integral_value())
+
+
 def _read_lines(path: Path) -> list[str]:
     try:
         return path.read_text(encoding="utf-8").splitlines()
@@ -188,7 +205,8 @@ def _read_lines(path: Path) -> list[str]:
         raise InputError(f"cannot read {path}: {error}") from None
 
 
-def _checked_trajectory(rows: list[list[float]], line_numbers: list[int], path: Path) -> Trajectory:
+def _checked_trajectory(rows: list[list[float]], line_numbers: list[int], path: Path,
+                        times_ns: list[int] | None = None) -> Trajectory:
     if not rows:
         raise InputError(f"{path}: no samples found")
     data = np.array(rows, dtype=float)
@@ -201,7 +219,7 @@ def _checked_trajectory(rows: list[list[float]], line_numbers: list[int], path: 
         if abs(norm - 1.0) > FILE_QUATERNION_NORM_TOLERANCE:
             raise InputError(f"{path}:{line_numbers[i]}: quaternion (qx qy qz qw) has norm {norm:.6g}; "
                              "expected a unit quaternion")
-    return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8])
+    return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8], times_ns)
 
 
 def load_tum(path: str | Path) -> Trajectory:
@@ -210,6 +228,7 @@ def load_tum(path: str | Path) -> Trajectory:
     expected = "8 numbers 't x y z qx qy qz qw'"
     rows: list[list[float]] = []
     line_numbers: list[int] = []
+    times_ns: list[int] = []
     for line_number, line in enumerate(_read_lines(path), start=1):
         text = line.split("#", 1)[0].strip()
         if not text:
@@ -218,18 +237,20 @@ def load_tum(path: str | Path) -> Trajectory:
         if len(fields) != 8:
             raise InputError(f"{path}:{line_number}: expected {expected}, got {len(fields)} fields")
         rows.append(_parse_numbers(fields, path, line_number, expected))
+        times_ns.append(parse_time_ns(fields[0]))
         line_numbers.append(line_number)
-    return _checked_trajectory(rows, line_numbers, path)
+    return _checked_trajectory(rows, line_numbers, path, times_ns)
 
 
-def read_csv_table(path: str | Path, what: str = "CSV file") -> tuple[list[str], np.ndarray, list[int]]:
-    """Read a numeric CSV with one header line: (column names, values (N, C), line numbers).
+def read_csv_table(path: str | Path, what: str = "CSV file") -> tuple[list[str], np.ndarray, list[int], list[list[str]]]:
+    """Read a numeric CSV with one header line: (column names, values (N, C), line numbers, field texts).
 
     Blank lines and lines starting with ``#`` are skipped.
     """
     path = Path(path)
     header: list[str] | None = None
     rows: list[list[float]] = []
+    texts: list[list[str]] = []
     line_numbers: list[int] = []
     for line_number, line in enumerate(_read_lines(path), start=1):
         text = line.strip()
@@ -245,11 +266,12 @@ def read_csv_table(path: str | Path, what: str = "CSV file") -> tuple[list[str],
             raise InputError(f"{path}:{line_number}: expected {len(header)} comma-separated values "
                              f"({', '.join(header)}), got {len(fields)}")
         rows.append(_parse_numbers(fields, path, line_number, f"{len(header)} numbers"))
+        texts.append(fields)
         line_numbers.append(line_number)
     if header is None:
         raise InputError(f"{path}: empty {what}")
     values = np.array(rows, dtype=float).reshape(len(rows), len(header))
-    return header, values, line_numbers
+    return header, values, line_numbers, texts
 
 
 def time_column(header: list[str], path: Path) -> tuple[int, float]:
@@ -266,7 +288,7 @@ def load_csv(path: str | Path) -> Trajectory:
     """Read a CSV trajectory with a header: a time column (``t`` [s] or ``time_ns``), ``x,y,z`` and
     ``qx,qy,qz,qw`` (or their aliases); other columns are ignored."""
     path = Path(path)
-    header, values, line_numbers = read_csv_table(path, "CSV trajectory")
+    header, values, line_numbers, texts = read_csv_table(path, "CSV trajectory")
     time_index, time_scale = time_column(header, path)
     header = [name.lower() for name in header]
 
@@ -280,7 +302,8 @@ def load_csv(path: str | Path) -> Trajectory:
     columns = [time_index] + find(POSITION_COLUMNS, "position") + find(QUATERNION_COLUMNS, "quaternion")
     rows = values[:, columns]
     rows[:, 0] *= time_scale
-    return _checked_trajectory(rows.tolist(), line_numbers, path)
+    times_ns = [parse_time_ns(fields[time_index], time_scale) for fields in texts]
+    return _checked_trajectory(rows.tolist(), line_numbers, path, times_ns)
 
 
 def load_trajectory(path: str | Path) -> Trajectory:
