@@ -1,0 +1,110 @@
+"""The physics node in-process: states, wrenches, joint specs, lockstep /clock, and rejected bad input."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, JointSpec, JointSpecArray, PartStateArray
+from virdas_ros.core.errors import InputError
+from virdas_ros.nodes.physics import PhysicsNode, _stamp
+from virdas_ros.ros.topics import ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_CONTACTS, PART_STATES, STREAM_QOS
+
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
+
+
+def physics_node(graph, scene: str = "hinge_slider", **parameters) -> PhysicsNode:
+    overrides = [Parameter("scene", value=str(SCENES / f"{scene}.yaml"))]
+    overrides += [Parameter(name, value=value) for name, value in parameters.items()]
+    return graph.add_node(PhysicsNode(context=graph.context, parameter_overrides=overrides))
+
+
+def listen(graph, node, message_type, topic, qos=STREAM_QOS):
+    received = []
+    node.create_subscription(message_type, topic, received.append, qos)
+    return received
+
+
+def wrench(part: str, fx: float = 0.0, fy: float = 0.0, fz: float = 0.0) -> WrenchStamped:
+    message = WrenchStamped()
+    message.header.frame_id = part
+    message.wrench.force.x, message.wrench.force.y, message.wrench.force.z = fx, fy, fz
+    return message
+
+
+def test_lockstep_steps_to_the_clock_and_a_wrench_moves_the_slider(ros_graph):
+    node = physics_node(ros_graph, use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    clock = helper.create_publisher(Clock, CLOCK, 10)
+    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and wrenches.get_subscription_count() > 0)
+    x_start = node.engine.com2world("slider")[0, 3]
+    for k in range(1, 6):
+        wrenches.publish(wrench("slider", fx=1.0))
+        ros_graph.spin_until(lambda: "slider" in node.wrenches, 2.0)
+        clock.publish(Clock(clock=_stamp(0.02 * k)))
+        assert ros_graph.spin_until(lambda: len(states) >= k, 5.0)
+    assert states[-1].header.stamp.sec == 0 and states[-1].header.stamp.nanosec == pytest.approx(1e8, abs=1)
+    slider = next(p for p in states[-1].parts if p.name == "slider")
+    assert slider.grasped and slider.constrained
+    assert slider.pose.position.x > x_start + 1e-4
+    assert node.engine.time == pytest.approx(0.1)
+
+
+def test_bad_wrenches_are_rejected_with_events_and_nothing_else_changes(ros_graph):
+    node = physics_node(ros_graph, use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
+    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: wrenches.get_subscription_count() > 0 and node.event_publisher.get_subscription_count() > 0)
+    wrenches.publish(wrench("slider", fx=math.nan))
+    wrenches.publish(wrench("ghost", fx=1.0))
+    assert ros_graph.spin_until(lambda: len(events) >= 2)
+    assert all(e.kind == AssemblyEvent.KIND_REJECTED_INPUT for e in events)
+    assert "non-finite" in events[0].message and events[0].parts == ["slider"]
+    assert "unknown part 'ghost'" in events[1].message
+    assert node.wrenches == {}
+
+
+def test_joint_specs_are_applied_and_an_unknown_part_is_rejected(ros_graph):
+    node = physics_node(ros_graph, use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
+    specs = helper.create_publisher(JointSpecArray, JOINT_SPECS, LATCHED_QOS)
+    good = JointSpec(name="rail__slider", type="prismatic", parent="rail", child="slider")
+    good.axis_point.x, good.axis_point.y, good.axis_point.z = 0.03, -0.03, 0.02
+    good.axis_direction.x = 1.0
+    good.translation_lower_m, good.translation_upper_m = 1.0, -1.0  # unlimited
+    bad = JointSpec(name="ghost__door", type="revolute", parent="ghost", child="door")
+    bad.axis_direction.z = 1.0
+    specs.publish(JointSpecArray(joints=[good, bad]))
+    assert ros_graph.spin_until(lambda: events and set(node.engine.joints) == {"rail__slider"}, 5.0)
+    assert events[0].kind == AssemblyEvent.KIND_REJECTED_INPUT
+    assert "joint 'ghost__door': unknown parent part 'ghost'" in events[0].message
+    assert node.engine.joints["rail__slider"].translation_range_m is None
+
+
+def test_free_running_publishes_states_and_contacts(ros_graph):
+    node = physics_node(ros_graph, scene="peg_in_hole", rate_hz=500.0, publish_rate_hz=50.0)
+    helper = ros_graph.create_node("helper")
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    contacts = listen(ros_graph, helper, ContactConstraintArray, PART_CONTACTS)
+    assert ros_graph.spin_until(lambda: len(states) >= 3 and contacts, 10.0)
+    assert {c.master for c in contacts[-1].contacts} | {c.slave for c in contacts[-1].contacts} <= {"block", "peg", "world"}
+    assert [p.name for p in states[-1].parts] == ["block", "peg"]
+    assert node.engine.time > 0.0
+
+
+def test_bad_parameters_raise_input_errors(ros_graph):
+    with pytest.raises(InputError, match="parameter scene"):
+        ros_graph.add_node(PhysicsNode(context=ros_graph.context))
+    with pytest.raises(InputError, match="parameter mode"):
+        physics_node(ros_graph, mode="magic")
+    with pytest.raises(InputError, match="exclude each other"):
+        physics_node(ros_graph, use_clock_lockstep=True, publish_clock=True)

@@ -1,0 +1,297 @@
+"""Physics node: steps the scene's engine, applies hand wrenches and joint specs, publishes states, contacts, markers, /clock."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from virdas_msgs.msg import AssemblyEvent, ContactConstraint, ContactConstraintArray, JointSpecArray, PartState, PartStateArray
+from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
+from virdas_ros.core.joint_motion import WORLD, JointDef
+from virdas_ros.physics.engine import MODES, BulletEngine, make_engine
+from virdas_ros.physics.joints import JOINT_DESIGNS
+from virdas_ros.physics.scene_loader import load_scene
+from virdas_ros.ros.conversions import array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, wrench_to_arrays
+from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.topics import (
+    ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
+    STREAM_QOS,
+)
+
+
+def _stamp(time_s: float) -> Time:
+    seconds = math.floor(time_s)
+    return Time(sec=int(seconds), nanosec=min(int(round((time_s - seconds) * 1e9)), 999_999_999))
+
+
+def _seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def joint_def_from_msg(spec) -> JointDef | None:
+    """A JointSpec as a JointDef; None for "free" (nothing to realize). Ranges with lower >= upper are unlimited."""
+    if spec.type == "free":
+        return None
+    def vector(v):
+        array = point_to_array(v)
+        return array if np.linalg.norm(array) > 0 else None
+    translation = (spec.translation_lower_m, spec.translation_upper_m)
+    rotation = (spec.rotation_lower_rad, spec.rotation_upper_rad)
+    try:
+        return JointDef.make(
+            spec.name, spec.type, spec.parent, spec.child,
+            axis_point_m=point_to_array(spec.axis_point), axis_direction=vector(spec.axis_direction),
+            plane_point_m=point_to_array(spec.plane_point), plane_normal=vector(spec.plane_normal),
+            center_m=point_to_array(spec.center),
+            translation_range_m=translation if translation[0] < translation[1] else None,
+            rotation_range_rad=rotation if rotation[0] < rotation[1] else None)
+    except InputError as error:
+        raise PhysicsError(str(error)) from None
+
+
+class PhysicsNode(Node):
+    """Runs a BulletEngine on ``scene`` at ``rate_hz``; see docs/scene-format.md and the module docstring.
+
+    Parameters: scene, rate_hz (1000), mode (physical|geometric), joint_design (projection|chain),
+    use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
+    wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
+    geometric_time_constant_s (0.05), max_steps_per_tick (100).
+    """
+
+    def __init__(self, *, context=None, node_name: str = "physics",
+                 engine_factory: Callable[..., BulletEngine] = make_engine, **kwargs) -> None:
+        super().__init__(node_name, context=context, **kwargs)
+        declare = lambda name, default: self.declare_parameter(name, default).value  # noqa: E731
+        scene_path = declare("scene", "")
+        rate_hz = float(declare("rate_hz", 1000.0))
+        mode = declare("mode", "physical")
+        design = declare("joint_design", "projection")
+        self.lockstep = bool(declare("use_clock_lockstep", False))
+        self.publish_clock = bool(declare("publish_clock", False))
+        publish_rate_hz = float(declare("publish_rate_hz", 100.0))
+        self.markers_period_s = 1.0 / max(float(declare("markers_rate_hz", 10.0)), 1e-3)
+        self.wrench_timeout_s = float(declare("wrench_timeout_s", 0.2))
+        self.geometric_stiffness = (float(declare("geometric_stiffness_n_per_m", 100.0)),
+                                    float(declare("geometric_stiffness_nm_per_rad", 1.0)))
+        self.geometric_time_constant_s = float(declare("geometric_time_constant_s", 0.05))
+        self.max_steps_per_tick = int(declare("max_steps_per_tick", 100))
+        if not scene_path:
+            raise InputError("parameter scene must name a scene file (docs/scene-format.md)")
+        if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 100_000.0):
+            raise InputError(f"parameter rate_hz must be in [10, 100000], got {rate_hz}")
+        if mode not in MODES:
+            raise InputError(f"parameter mode must be one of {', '.join(MODES)}, got {mode!r}")
+        if design not in JOINT_DESIGNS:
+            raise InputError(f"parameter joint_design must be one of {', '.join(JOINT_DESIGNS)}, got {design!r}")
+        if self.lockstep and self.publish_clock:
+            raise InputError("use_clock_lockstep and publish_clock exclude each other (the node would follow itself)")
+        self.scene = load_scene(scene_path)
+        self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design)
+        self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+        self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
+        self.contact_publisher = self.create_publisher(ContactConstraintArray, PART_CONTACTS, STREAM_QOS)
+        self.marker_publisher = self.create_publisher(MarkerArray, MARKERS, 10)
+        self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, STREAM_QOS)
+        self.clock_publisher = self.create_publisher(Clock, CLOCK, 10) if self.publish_clock else None
+        self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS)
+        self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
+        self.last_markers_s = -math.inf
+        self.steps_behind = 0
+        if self.lockstep:
+            self.create_subscription(Clock, CLOCK, self.on_clock, 10)
+        else:
+            self.wall_start_s = time.monotonic()
+            self.create_timer(1.0 / publish_rate_hz, self.on_tick)
+        self.get_logger().info(f"scene {self.scene.spec.name!r}: {len(self.engine.part_names)} parts, "
+                               f"{len(self.engine.joints)} joints, {rate_hz:g} Hz, {mode}, {design} joints")
+
+    # --- inputs ------------------------------------------------------------------------------
+    def on_wrench(self, message: WrenchStamped) -> None:
+        part = message.header.frame_id
+        try:
+            if part not in self.engine.part_names:
+                raise InputError(f"hand wrench names unknown part {part!r} in header.frame_id")
+            force_n, torque_nm = wrench_to_arrays(message.wrench, f"hand wrench on {part!r}")
+        except VirdasError as error:
+            self.reject(str(error), [part] if part else [])
+            return
+        self.wrenches[part] = (force_n, torque_nm, self.engine.time)
+
+    def on_joint_specs(self, message: JointSpecArray) -> None:
+        joints = []
+        for spec in message.joints:
+            try:
+                if spec.type == "other":
+                    raise PhysicsError(f"joint {spec.name!r}: type 'other' has no realization; the parts stay unjoined")
+                joint = joint_def_from_msg(spec)
+                if joint is None:
+                    continue
+                self.engine.validate_joint(joint)
+                joints.append(joint)
+            except VirdasError as error:
+                self.reject(str(error), [p for p in (spec.parent, spec.child) if p and p != WORLD])
+        try:
+            changes = self.engine.set_joints(joints)
+        except VirdasError as error:
+            self.reject(str(error), [])
+            return
+        if changes.added or changes.changed or changes.removed:
+            self.get_logger().info(f"joints added {list(changes.added)}, changed {list(changes.changed)}, "
+                                   f"removed {list(changes.removed)}")
+
+    def on_clock(self, message: Clock) -> None:
+        target_s = _seconds(message.clock)
+        steps = int(round((target_s - self.engine.time) / self.engine.timestep))
+        if steps > 0:
+            self.advance(steps)
+            self.publish_outputs()
+
+    def on_tick(self) -> None:
+        due = int((time.monotonic() - self.wall_start_s) / self.engine.timestep) - self.steps_done - self.steps_behind
+        steps = min(due, self.max_steps_per_tick)
+        if due > steps:  # cannot keep up: let the simulation run slower than real time
+            self.steps_behind += due - steps
+            self.get_logger().warning(f"physics behind real time by {self.steps_behind} steps", throttle_duration_sec=5.0)
+        if steps > 0:
+            self.advance(steps)
+            self.publish_outputs()
+
+    steps_done = 0
+
+    def advance(self, steps: int) -> None:
+        """Step the engine ``steps`` times, applying the held wrenches; rollbacks become events."""
+        for _ in range(steps):
+            self.apply_wrenches()
+            result = self.engine.step(1)
+            self.steps_done += 1
+            if result.rolled_back:
+                self.event(AssemblyEvent.KIND_ROLLBACK, f"rolled back: {result.message}", list(result.parts))
+                for part in result.parts:
+                    self.wrenches.pop(part, None)
+
+    def apply_wrenches(self) -> None:
+        now_s = self.engine.time
+        for part, (force_n, torque_nm, received_s) in list(self.wrenches.items()):
+            if now_s - received_s > self.wrench_timeout_s:
+                del self.wrenches[part]
+                continue
+            if self.engine.mode == "geometric":
+                rotation = self.engine.com2world(part)[:3, :3]
+                fraction = min(1.0, self.engine.timestep / self.geometric_time_constant_s)
+                self.engine.command_displacement(part, fraction * rotation @ force_n / self.geometric_stiffness[0],
+                                                 fraction * rotation @ torque_nm / self.geometric_stiffness[1])
+            else:
+                self.engine.apply_wrench_com(part, force_n, torque_nm)
+
+    # --- outputs -----------------------------------------------------------------------------
+    def publish_outputs(self) -> None:
+        stamp = _stamp(self.engine.time)
+        states = PartStateArray()
+        states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
+        for state in self.engine.part_states():
+            states.parts.append(PartState(
+                name=state.name, pose=arrays_to_pose(state.position_m, state.quaternion_xyzw),
+                twist=arrays_to_twist(state.linear_m_s, state.angular_rad_s), fixed=state.fixed,
+                constrained=state.constrained, grasped=state.name in self.wrenches))
+        self.state_publisher.publish(states)
+        contacts = self.engine.contacts()
+        if contacts.changed:
+            self.contact_publisher.publish(self.contact_message(contacts.records, stamp))
+        if self.clock_publisher is not None:
+            self.clock_publisher.publish(Clock(clock=stamp))
+        if self.engine.time - self.last_markers_s >= self.markers_period_s:
+            self.last_markers_s = self.engine.time
+            self.marker_publisher.publish(self.markers(stamp, contacts.records))
+
+    @staticmethod
+    def contact_message(records, stamp: Time) -> ContactConstraintArray:
+        message = ContactConstraintArray()
+        message.header.stamp, message.header.frame_id = stamp, SCENE_FRAME
+        for r in records:
+            message.contacts.append(ContactConstraint(
+                id=r.id, master=r.master, slave=r.slave, type=r.type, position=array_to_point(r.position_m),
+                edge_master=array_to_vector3(r.edge_master), edge_slave=array_to_vector3(r.edge_slave),
+                normal=array_to_vector3(r.normal), restitution=float(r.restitution), friction_model=r.friction_model,
+                friction_coefficient=float(min(r.friction_coefficient, 1e300)), penetration_m=float(r.penetration_m),
+                normal_force_n=float(r.normal_force_n)))
+        return message
+
+    def markers(self, stamp: Time, contact_records) -> MarkerArray:
+        markers = MarkerArray()
+        lifetime = Duration(sec=1)
+
+        def marker(namespace: str, marker_id: int, kind: int, rgba) -> Marker:
+            m = Marker(ns=namespace, id=marker_id, type=kind, action=Marker.ADD, lifetime=lifetime)
+            m.header.stamp, m.header.frame_id = stamp, SCENE_FRAME
+            m.color = ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
+            m.pose.orientation.w = 1.0
+            return m
+
+        for index, part in enumerate(self.scene.parts):
+            m = marker("parts", index, Marker.MESH_RESOURCE, part.spec.color_rgba)
+            part2world = self.engine.part2world(part.name)
+            m.pose = arrays_to_pose(part2world[:3, 3], Rotation.from_matrix(part2world[:3, :3]).as_quat())
+            m.mesh_resource = Path(part.spec.mesh_path).resolve().as_uri()
+            m.scale.x = m.scale.y = m.scale.z = float(part.spec.mesh_scale)
+            markers.markers.append(m)
+        for index, joint in enumerate(self.engine.joints.values()):
+            direction = joint.axis_direction if joint.axis_direction is not None else joint.plane_normal
+            origin = next((v for v in (joint.axis_point_m, joint.center_m, joint.plane_point_m) if v is not None),
+                          self.engine.com2world(joint.child)[:3, 3])
+            m = marker("joints", index, Marker.ARROW if direction is not None else Marker.SPHERE, (0.1, 0.9, 0.2, 1.0))
+            if direction is not None:
+                m.points = [array_to_point(origin), array_to_point(origin + 0.05 * direction)]
+                m.scale.x, m.scale.y, m.scale.z = 0.002, 0.004, 0.006
+            else:
+                m.pose.position = array_to_point(origin)
+                m.scale.x = m.scale.y = m.scale.z = 0.006
+            markers.markers.append(m)
+        contacts = marker("contacts", 0, Marker.SPHERE_LIST, (1.0, 0.2, 0.2, 1.0))
+        contacts.points = [array_to_point(r.position_m) for r in contact_records]
+        contacts.scale.x = contacts.scale.y = contacts.scale.z = 0.002
+        contacts.action = Marker.ADD if contacts.points else Marker.DELETE
+        markers.markers.append(contacts)
+        spring = marker("drag_spring", 0, Marker.LINE_LIST, (1.0, 0.8, 0.1, 1.0))
+        spring.scale.x = 0.001
+        for part, (force_n, _, _) in self.wrenches.items():
+            com2world = self.engine.com2world(part)
+            start = com2world[:3, 3]
+            spring.points += [array_to_point(start), array_to_point(start + com2world[:3, :3] @ force_n / self.geometric_stiffness[0])]
+        spring.action = Marker.ADD if spring.points else Marker.DELETE
+        markers.markers.append(spring)
+        return markers
+
+    def event(self, kind: int, message: str, parts: list[str]) -> None:
+        event = AssemblyEvent(kind=kind, source=self.get_name(), parts=parts, value=float("nan"), message=message)
+        event.header.stamp, event.header.frame_id = _stamp(self.engine.time), SCENE_FRAME
+        self.event_publisher.publish(event)
+        log = self.get_logger().warning if kind == AssemblyEvent.KIND_ROLLBACK else self.get_logger().error
+        log(message)
+
+    def reject(self, message: str, parts: list[str]) -> None:
+        self.event(AssemblyEvent.KIND_REJECTED_INPUT, f"rejected: {message}", parts)
+
+    def destroy_node(self) -> None:
+        self.engine.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda: PhysicsNode(), args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
