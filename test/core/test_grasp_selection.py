@@ -11,7 +11,6 @@ from virdas_ros.core.grasp_selection import (
     GraspCandidate,
     JointGeometry,
     is_constrained_by_joints,
-    mass_class_code,
     part_motion,
     select_grasp_part,
     world_to_part,
@@ -85,16 +84,6 @@ def test_world_to_part_inverts_the_part_rotation_for_random_rotations() -> None:
 def test_world_to_part_rejects_a_non_unit_quaternion() -> None:
     with pytest.raises(InputError, match="norm 1"):
         world_to_part([1, 0, 0], [0, 0, 0, 2])
-
-
-def test_mass_class_code_is_twos_complement() -> None:
-    assert mass_class_code(0) == 0 and mass_class_code(4) == 4
-    assert mass_class_code(-7) == 249 and np.array([mass_class_code(-7)], np.uint8).view(np.int8)[0] == -7
-    with pytest.raises(InputError, match="int8"):
-        mass_class_code(200)
-
-
-# -- joints -----------------------------------------------------------------------------------
 
 
 def test_constrained_by_any_non_free_joint_as_child_or_parent() -> None:

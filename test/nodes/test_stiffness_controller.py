@@ -148,7 +148,7 @@ def test_grasp_picks_the_nearest_movable_part_and_the_force_is_expressed_in_the_
     assert rig.graph.spin_until(lambda: rig.states[-1].header.stamp == wrench.header.stamp, 5.0)
     state = rig.states[-1]
     assert state.grasped and state.part == "peg" and not state.constrained
-    assert np.array([state.mass_class], np.uint8).view(np.int8)[0] == -7  # 18 g: class floor(4 log10 0.0184)
+    assert state.mass_class == -7  # 18 g: class floor(4 log10 0.0184)
     assert state.force_stiffness_n_per_m > 0.0 and state.torque_stiffness_nm_per_rad > 0.0
     assert state.force_damping_n_s_per_m > 0.0 and not state.clamp_active
     assert state.commanded_displacement_m == pytest.approx(0.01)

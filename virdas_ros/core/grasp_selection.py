@@ -85,17 +85,6 @@ def world_to_part(vector_world: object, part_quat_xyzw: object) -> np.ndarray:
     return Rotation.from_quat(as_unit_quaternion(part_quat_xyzw, "part")).inv().apply(vector)
 
 
-def mass_class_code(class_index: int) -> int:
-    """A signed mass-class index as the uint8 of ``StiffnessState.mass_class``: two's complement (read it back as int8).
-
-    Class indices are negative below 1 kg (10 g is -8), which a uint8 cannot hold directly.
-    """
-    index = int(class_index)
-    if not -128 <= index <= 127:
-        raise InputError(f"mass class {index} does not fit an int8 (-128..127)")
-    return index & 0xFF
-
-
 # -- joints and free motion -------------------------------------------------------------------
 
 

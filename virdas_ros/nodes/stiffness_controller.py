@@ -19,7 +19,6 @@ from virdas_ros.core.experience import ExperienceTable, default_table_path
 from virdas_ros.core.grasp_selection import (
     GraspCandidate,
     JointGeometry,
-    mass_class_code,
     part_motion,
     select_grasp_part,
     world_to_part,
@@ -322,7 +321,7 @@ class StiffnessControllerNode(Node):
             info = self.parts[state.part_name]
             spring_force_n = state.force_stiffness_used_n_per_m * float(np.linalg.norm(state.elongation_world_m))
             message.part, message.grasped, message.constrained = state.part_name, True, state.constrained
-            message.mass_class = mass_class_code(self.table.scheme.class_index(info.mass_kg))
+            message.mass_class = int(self.table.scheme.class_index(info.mass_kg))
             message.force_stiffness_n_per_m = state.force_stiffness_used_n_per_m
             message.torque_stiffness_nm_per_rad = state.torque_stiffness_used_nm_per_rad
             message.force_damping_n_s_per_m = state.force_damping_n_s_per_m
@@ -349,8 +348,10 @@ class StiffnessControllerNode(Node):
             self.get_logger().warning(text)
             self._event(AssemblyEvent.KIND_WRONG_DIRECTION, stamp, text, event.part_name, event.ratio, sample)
         elif isinstance(event, ExperienceUpdated):
-            self.get_logger().info(f"experience updated: {event.part_name!r} {event.spring} stiffness "
-                                   f"{event.stiffness:.4g} ({'constrained' if event.constrained else 'free'} space)")
+            text = (f"experience updated: {event.part_name!r} {event.spring} stiffness "
+                    f"{event.stiffness:.4g} ({'constrained' if event.constrained else 'free'} space)")
+            self.get_logger().info(text)
+            self._event(AssemblyEvent.KIND_EXPERIENCE_UPDATED, stamp, text, event.part_name, event.stiffness, sample)
 
     def _event(self, kind: int, stamp, text: str, part: str | None = None, value: float = math.nan,
                pose: PartSample | None = None) -> None:

@@ -12,6 +12,7 @@ uint8 KIND_UNGRASPED = 9
 uint8 KIND_ROLLBACK = 10            # physics state was non-finite or exploding and was rolled back
 uint8 KIND_REJECTED_INPUT = 11      # a malformed input was rejected (message says which)
 uint8 KIND_WRONG_DIRECTION = 12     # force applied the wrong way (part blocked along the command)
+uint8 KIND_EXPERIENCE_UPDATED = 13  # a settled stiffness updated the experience table (value: stiffness)
 
 std_msgs/Header header              # frame_id: the scene frame
 uint8 kind                          # KIND_*

@@ -37,7 +37,7 @@ geometry_msgs/Point plane_point     # [m] a point on the motion plane (planar, c
 geometry_msgs/Vector3 plane_normal  # unit plane normal; zero when not applicable
 geometry_msgs/Point center          # [m] sphere centre (spherical, sphere_plane)
 
-# Ranges; lower > upper means unlimited.
+# Ranges; -inf and +inf where unlimited.
 float64 translation_lower_m         # [m] along axis_direction (stroke), or in-plane radius lower bound
 float64 translation_upper_m         # [m]
 float64 rotation_lower_rad          # [rad] about axis_direction

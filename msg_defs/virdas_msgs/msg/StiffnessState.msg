@@ -9,7 +9,7 @@ std_msgs/Header header              # frame_id: the scene frame
 string part                         # held part; empty when nothing is held
 bool grasped
 bool constrained                    # constrained space (held by joints or contacts) vs free space
-uint8 mass_class                    # experience-table row used
+int16 mass_class                    # experience-table mass class used: floor(4 log10(m / 1 kg)), negative below 1 kg
 float64 force_stiffness_n_per_m     # Cf [N/m]
 float64 torque_stiffness_nm_per_rad # Cs [N m/rad]
 float64 force_damping_n_s_per_m     # [N s/m]

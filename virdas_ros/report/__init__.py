@@ -1,0 +1,1 @@
+"""Session reports: what happened in a recorded assembly session, as markdown, plots and pictures."""
