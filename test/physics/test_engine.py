@@ -48,15 +48,16 @@ def test_joint_formed_and_removed_mid_motion_keeps_the_velocity(scene_builder, d
     engine.close()
 
 
-def test_joint_formed_on_an_incompatible_velocity_keeps_the_free_part(scene_builder):
-    engine = BulletEngine(sliding_scene(scene_builder))
+@pytest.mark.parametrize("design,tolerance", [("projection", 1e-6), ("chain", 5e-3)])
+def test_joint_formed_on_an_incompatible_velocity_keeps_the_free_part(scene_builder, design, tolerance):
+    engine = BulletEngine(sliding_scene(scene_builder), joint_design=design)
     state = engine.get_state()
     linear = state.linear_m_s.copy()
     linear[1] = [0.2, 0.1, 0.0]
     engine.set_state(type(state)(0.0, state.names, state.positions_m, state.quaternions_xyzw, linear, state.angular_rad_s))
     engine.add_joint(JointDef.make("j", "prismatic", "rail", "slider", axis_point_m=[0, 0, 0.2], axis_direction=[1, 0, 0]))
     engine.step(1)
-    assert np.allclose(engine.part_states()[1].linear_m_s, [0.2, 0.0, 0.0], atol=1e-6)
+    assert np.allclose(engine.part_states()[1].linear_m_s, [0.2, 0.0, 0.0], atol=tolerance)
     engine.close()
 
 
@@ -161,11 +162,12 @@ def test_set_joints_reports_added_changed_removed(scene_builder):
     engine.close()
 
 
-def test_shipped_scenes_step_with_their_joints():
+@pytest.mark.parametrize("design,tolerance_m,tolerance_rad", [("projection", 1e-6, 1e-5), ("chain", 1e-3, 5e-3)])
+def test_shipped_scenes_step_with_their_joints(design, tolerance_m, tolerance_rad):
     for name in ("peg_in_hole", "hinge_slider", "mechanism"):
-        engine = BulletEngine(load_scene(SCENES_DIR / f"{name}.yaml"))
+        engine = BulletEngine(load_scene(SCENES_DIR / f"{name}.yaml"), joint_design=design)
         result = engine.step(100)
         assert result.ok, (name, result.message)
         for joint, (error_m, error_rad) in engine.joint_errors().items():
-            assert error_m < 1e-6 and error_rad < 1e-5, (name, joint)
+            assert error_m < tolerance_m and error_rad < tolerance_rad, (name, joint, error_m, error_rad)
         engine.close()

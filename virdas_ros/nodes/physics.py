@@ -20,7 +20,7 @@ from virdas_msgs.msg import AssemblyEvent, ContactConstraint, ContactConstraintA
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
 from virdas_ros.physics.engine import MODES, BulletEngine, make_engine
-from virdas_ros.physics.joints import JOINT_DESIGNS
+from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, wrench_to_arrays
 from virdas_ros.ros.node_main import run_node
@@ -63,7 +63,7 @@ def joint_def_from_msg(spec) -> JointDef | None:
 class PhysicsNode(Node):
     """Runs a BulletEngine on ``scene`` at ``rate_hz``; see docs/scene-format.md and the module docstring.
 
-    Parameters: scene, rate_hz (1000), mode (physical|geometric), joint_design (projection|chain),
+    Parameters: scene, rate_hz (1000), mode (physical|geometric), joint_design (chain|projection),
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100).
@@ -76,7 +76,7 @@ class PhysicsNode(Node):
         scene_path = declare("scene", "")
         rate_hz = float(declare("rate_hz", 1000.0))
         mode = declare("mode", "physical")
-        design = declare("joint_design", "projection")
+        design = declare("joint_design", DEFAULT_JOINT_DESIGN)
         self.lockstep = bool(declare("use_clock_lockstep", False))
         self.publish_clock = bool(declare("publish_clock", False))
         publish_rate_hz = float(declare("publish_rate_hz", 100.0))

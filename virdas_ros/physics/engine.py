@@ -27,7 +27,7 @@ from virdas_ros.core.joint_motion import (
 )
 from virdas_ros.physics.bodies import Body, create_body
 from virdas_ros.physics.joints import (
-    JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver, joint_anchor_poses,
+    DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver, joint_anchor_poses,
     joint_errors,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
@@ -172,14 +172,15 @@ class BulletEngine:
     Args:
         scene: the loaded scene.
         timestep_s: the physics step [s]; default the scene's, else 1 ms.
-        joint_design: "projection" (design B) or "chain" (design A), see virdas_ros.physics.joints.
+        joint_design: "chain" (design A, the default) or "projection" (design B, ~1e-7 m drift but
+            slower in Python), see virdas_ros.physics.joints and bench/physics_report.md.
         mode: "physical" (forces, dynamics) or "geometric" (parts follow commanded displacements
             within their joints' free motion, no dynamics).
         collision_override: replace every part's collision shape (benchmarks), e.g. "hull".
         contact_tolerance_m: contact points farther apart than this are not contacts [m].
     """
 
-    def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = "projection",
+    def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = DEFAULT_JOINT_DESIGN,
                  mode: str = "physical", collision_override: str | None = None, guard: GuardLimits = GuardLimits(),
                  contact_tolerance_m: float = 5e-4, solver_iterations: int = 50):
         if joint_design not in JOINT_DESIGNS:
@@ -550,6 +551,7 @@ class BulletEngine:
         self._states.linear[:] = 0.0
         self._states.angular[:] = 0.0
         self._write(self._dynamic)
+        self._resync_chains()
 
     def _check_guard(self) -> tuple[str, tuple[str, ...]] | None:
         states = self._states

@@ -21,6 +21,8 @@ from virdas_ros.core.joint_motion import ROTATION_ROW_COUNT, JointDef, cross3, e
 from virdas_ros.physics.bodies import Body
 
 JOINT_DESIGNS = ("projection", "chain")
+# Chosen by bench/physics_bench.py (see bench/physics_report.md): chain keeps up at 1 kHz on every shipped scene.
+DEFAULT_JOINT_DESIGN = "chain"
 
 
 @dataclass
