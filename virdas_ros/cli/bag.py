@@ -30,6 +30,8 @@ def add_parser(subparsers) -> None:
                       help="publish topic OLD as NEW")
     play.add_argument("--clock", nargs="?", type=float, const=40.0, default=0.0, metavar="HZ",
                       help="publish the bag time on /clock at HZ (default 40 when given)")
+    play.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
+                      help="wait S seconds before playing (lets subscribers discover the publishers)")
     play.add_argument("-p", "--start-paused", action="store_true",
                       help="start paused; resume with space, or the service ~/resume")
     play.set_defaults(func=run_play)
@@ -91,7 +93,7 @@ def run_play(args: argparse.Namespace) -> int:
 
     overrides = {"bag": str(args.file), "rate": args.rate, "loop": args.loop,
                  "start_offset_s": args.start_offset, "clock_hz": float(args.clock or 0.0),
-                 "start_paused": args.start_paused}
+                 "start_paused": args.start_paused, "delay_s": args.delay}
     if args.topics:
         overrides["topics"] = list(args.topics)
     if args.remap:

@@ -48,6 +48,9 @@ class BagPlayer(Node):
         remaps = parse_remaps(self.declare_parameter("remap", Parameter.Type.STRING_ARRAY).value or [])
         self.clock_hz = float(self.declare_parameter("clock_hz", 0.0).value)
         start_paused = bool(self.declare_parameter("start_paused", False).value)
+        self.delay_s = float(self.declare_parameter("delay_s", 0.0).value)
+        if self.delay_s < 0.0:
+            raise InputError(f"parameter delay_s must be >= 0, got {self.delay_s}")
         self.on_finished = on_finished
 
         self.reader = BagReader(path)
@@ -168,6 +171,9 @@ class BagPlayer(Node):
 
     def _play(self) -> None:
         self._next_clock_wall_ns = self._monotonic_ns()
+        if self.delay_s > 0.0 and self._stop.wait(self.delay_s):
+            self.finished.set()
+            return
         try:
             while not self._stop.is_set():
                 self.playback_clock.reset(self.bag_start_ns)

@@ -18,6 +18,10 @@ from virdas_ros.ros.messages import message_type_from_name
 from virdas_ros.ros.node_main import run_node
 
 
+# At most this many messages are taken per wake-up, so one flooding topic cannot starve the others.
+MAX_BURST = 1000
+
+
 def default_output_name() -> str:
     return f"session_{dt.datetime.now():%Y_%m_%d-%H_%M_%S}.mcap"
 
@@ -107,17 +111,25 @@ class SessionRecorder(Node):
             channel_id = self.writer.add_topic(topic, type_name, dump_offered_qos(profiles))
             self._channels[topic] = channel_id
             self.received_counts[topic] = 0
-            self.create_subscription(message_type, topic, partial(self._on_message, topic, channel_id),
-                                     recording_qos(profiles), raw=True)
+            subscription = self.create_subscription(
+                message_type, topic, lambda data, info: None, recording_qos(profiles), raw=True)
+            subscription.callback = partial(self._on_message, topic, channel_id, subscription)
             self.get_logger().info(f"subscribed to {topic} [{type_name}]")
 
-    def _on_message(self, topic: str, channel_id: int, data: bytes, info: dict) -> None:
-        if self.writer.closed:
-            return
-        log_time_ns = (self.get_clock().now().nanoseconds if self._use_sim_time
-                       else info.get("received_timestamp") or time.time_ns())
-        self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns)
-        self.received_counts[topic] += 1
+    def _on_message(self, topic: str, channel_id: int, subscription, data: bytes, info: dict) -> None:
+        """Write the message, then every message already waiting on the same subscription: one
+        executor wake-up (the costly part in rclpy) then serves a whole burst."""
+        taken = (data, info)
+        for _ in range(MAX_BURST):
+            if taken is None or self.writer.closed:
+                break
+            data, info = taken
+            log_time_ns = (self.get_clock().now().nanoseconds if self._use_sim_time
+                           else info.get("received_timestamp") or time.time_ns())
+            self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns)
+            self.received_counts[topic] += 1
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, True)
 
     @property
     def recorded_topics(self) -> list[str]:
