@@ -35,6 +35,8 @@ BENCH = REPO / "bench"
 SCENES = REPO / "scenes"
 DESIGNS = ("projection", "chain")
 RATES_HZ = (250, 500, 1000, 2000)
+# Real-time factor a design must reach on every shipped scene to be chosen for its accuracy.
+REAL_TIME_HEADROOM = 2.0
 CHILD_AT = np.array([0.0, 0.0, 0.5])
 
 
@@ -263,7 +265,22 @@ def main(argv: list[str] | None = None) -> int:
               "| collision shapes | cost [s/s] | final depth error [m] | seated |", "|---|---|---|---|"]
     for variant, (cost, error, ok) in shape_rows.items():
         lines.append(f"| {variant} | {f(cost)} | {f(error)} | {'yes' if ok else 'no'} |")
-    lines += ["", "## Choice", "", choose(design_rows, scene_rows, pareto), ""]
+    lines += ["", "## Choice", "", choose(design_rows, scene_rows, pareto), "",
+              "## Notes", "",
+              "- Design B's cost is Python: one row evaluation and one dense solve over all joints per step "
+              "(about 40-60 us per joint); PyBullet's own step is 30-300 us on these scenes. Solving per island "
+              "and vectorizing the rows by joint type are the obvious next steps if B's accuracy is wanted at 1 kHz "
+              "on large scenes.",
+              "- Design A's drift lives in the two JOINT_FIXED user constraints that tie each chain to its parts "
+              "(the native multibody joints are exact); it grows with the wrench and falls roughly linearly with "
+              "the rate. Light links (2 % of the child's mass) add a little inertia: a joint formed on a moving part "
+              "changes its velocity by ~1e-3 relative (tested), design B by none.",
+              "- Modelling only what is needed: jointed pairs have their collision filtered "
+              "(setCollisionFilterPair), and the hole is 16 boxes plus a plate instead of its triangle mesh: "
+              "cheaper and, unlike the exact concave mesh against a hull peg, the peg actually seats.",
+              "- The many-part scenes rest on the ground: their cost is mostly contact handling and the "
+              "per-part guard and state read-back in Python (~10 us per dynamic part per step).",
+              ""]
     report = "\n".join(lines)
     (BENCH / "physics_report.md").write_text(report, encoding="utf-8")
     print(report)
@@ -276,11 +293,12 @@ def choose(design_rows, scene_rows, pareto) -> str:
     worst_rad = {d: max(design_rows[d, t][1] for t in JOINT_DOF) for d in DESIGNS}
     slowest = {d: min(scene_rows[name, d][1] for name in ("peg_in_hole", "hinge_slider", "mechanism")) for d in DESIGNS}
     accurate = min(DESIGNS, key=lambda d: worst[d])
-    other = next(d for d in DESIGNS if d != accurate)
-    keeps_up = slowest[accurate] >= 1.0
-    chosen = accurate if keeps_up or slowest[other] < 1.0 else other
-    lines = [f"Rule: take the design with the smaller worst drift at 1 kHz if it runs at least in real time on every "
-             f"shipped scene at 1 kHz; otherwise the faster one.",
+    keeps_up = slowest[accurate] >= REAL_TIME_HEADROOM
+    faster = max(DESIGNS, key=lambda d: slowest[d])
+    chosen = accurate if keeps_up else faster
+    lines = [f"Rule: take the design with the smaller worst drift at 1 kHz if it runs at least {REAL_TIME_HEADROOM:g}x "
+             f"real time on every shipped scene at 1 kHz (headroom for the node's publishing and for the other nodes "
+             f"sharing the CPU, and for timing noise); otherwise the faster one.",
              f"Worst drift at 1 kHz: projection {worst['projection']:.2g} m / {worst_rad['projection']:.2g} rad, "
              f"chain {worst['chain']:.2g} m / {worst_rad['chain']:.2g} rad. Slowest shipped scene: "
              f"projection {slowest['projection']:.2f}x, chain {slowest['chain']:.2f}x real time.",
@@ -288,10 +306,9 @@ def choose(design_rows, scene_rows, pareto) -> str:
              f"{DEFAULT_JOINT_DESIGN!r}{'' if chosen == DEFAULT_JOINT_DESIGN else ' and disagrees with this run: revisit it'}. "
              "The other design stays selectable (engine argument / node parameter joint_design): projection where "
              "drift must stay below a micrometre (tight clearances, long chains) and the scene is small.",]
-    if chosen == "projection" and not keeps_up:
-        lines.append("Neither design keeps up on every scene at 1 kHz here; projection stays the default for its "
-                     "accuracy and the node runs the simulation slower than real time (it reports falling behind), "
-                     "or use rate_hz 500.")
+    if slowest[chosen] < 1.0:
+        lines.append("Even the chosen design is slower than real time on some scene in this run: the node then lets "
+                     "the simulation lag (it warns), or use a lower rate_hz.")
     return "\n".join(lines)
 
 
