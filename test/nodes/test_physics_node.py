@@ -80,14 +80,16 @@ def test_joint_specs_are_applied_and_an_unknown_part_is_rejected(ros_graph):
     good = JointSpec(name="rail__slider", type="prismatic", parent="rail", child="slider")
     good.axis_point.x, good.axis_point.y, good.axis_point.z = 0.03, -0.03, 0.02
     good.axis_direction.x = 1.0
-    good.translation_lower_m, good.translation_upper_m = 1.0, -1.0  # unlimited
+    good.translation_lower_m, good.translation_upper_m = -math.inf, 0.04  # one-sided stroke
+    good.rotation_lower_rad, good.rotation_upper_rad = -math.inf, math.inf  # unlimited
     bad = JointSpec(name="ghost__door", type="revolute", parent="ghost", child="door")
     bad.axis_direction.z = 1.0
     specs.publish(JointSpecArray(joints=[good, bad]))
     assert ros_graph.spin_until(lambda: events and set(node.engine.joints) == {"rail__slider"}, 5.0)
     assert events[0].kind == AssemblyEvent.KIND_REJECTED_INPUT
     assert "joint 'ghost__door': unknown parent part 'ghost'" in events[0].message
-    assert node.engine.joints["rail__slider"].translation_range_m is None
+    assert node.engine.joints["rail__slider"].translation_range_m == (-math.inf, 0.04)
+    assert node.engine.joints["rail__slider"].rotation_range_rad is None
 
 
 def test_free_running_publishes_states_and_contacts(ros_graph):

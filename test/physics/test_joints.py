@@ -111,3 +111,15 @@ def test_prismatic_stroke_holds(scene_builder, design):
         assert engine.step().ok
     assert engine.joint_coordinates(joint.name)["translation_m"] == pytest.approx(0.02, abs=1e-3)
     engine.close()
+
+
+@pytest.mark.parametrize("design", ["projection", "chain"])
+def test_one_sided_stroke_with_an_infinite_bound(scene_builder, design):
+    engine = BulletEngine(two_part_scene(scene_builder), joint_design=design)
+    joint = joint_of("prismatic", "world", translation_range_m=(-np.inf, 0.01))
+    engine.add_joint(joint)
+    for _ in range(300):
+        engine.apply_wrench("child", 2.0 * joint.axis_direction, [0, 0, 0])
+        assert engine.step().ok
+    assert engine.joint_coordinates(joint.name)["translation_m"] == pytest.approx(0.01, abs=1e-3)
+    engine.close()

@@ -74,14 +74,18 @@ def _unit3(value, what: str) -> np.ndarray:
 
 
 def _range(value, what: str) -> tuple[float, float] | None:
-    """``None`` (unlimited) or a (lower, upper) pair with lower <= upper."""
+    """``None`` (unlimited) or a (lower, upper) pair; -inf/+inf bound nothing on that side.
+
+    Both bounds infinite, or lower >= upper (the older "lower > upper" convention, and the
+    message default 0, 0), mean unlimited. NaN is an error.
+    """
     if value is None:
         return None
     low, high = (float(v) for v in value)
-    if not (np.isfinite(low) and np.isfinite(high)):
-        raise InputError(f"{what}: expected finite [lower, upper], got {[low, high]}")
-    if low > high:
-        return None  # the message convention: lower > upper means unlimited
+    if np.isnan(low) or np.isnan(high):
+        raise InputError(f"{what}: expected [lower, upper] without NaN, got {[low, high]}")
+    if low >= high or (np.isinf(low) and np.isinf(high)):
+        return None
     return (low, high)
 
 

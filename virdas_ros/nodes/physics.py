@@ -40,7 +40,10 @@ def _seconds(stamp: Time) -> float:
 
 
 def joint_def_from_msg(spec) -> JointDef | None:
-    """A JointSpec as a JointDef; None for "free" (nothing to realize). Ranges with lower >= upper are unlimited."""
+    """A JointSpec as a JointDef; None for "free" (nothing to realize).
+
+    Ranges: -inf/+inf are unbounded sides; lower >= upper (e.g. the message default 0, 0) is unlimited.
+    """
     if spec.type == "free":
         return None
     def vector(v):
@@ -54,8 +57,7 @@ def joint_def_from_msg(spec) -> JointDef | None:
             axis_point_m=point_to_array(spec.axis_point), axis_direction=vector(spec.axis_direction),
             plane_point_m=point_to_array(spec.plane_point), plane_normal=vector(spec.plane_normal),
             center_m=point_to_array(spec.center),
-            translation_range_m=translation if translation[0] < translation[1] else None,
-            rotation_range_rad=rotation if rotation[0] < rotation[1] else None)
+            translation_range_m=translation, rotation_range_rad=rotation)
     except InputError as error:
         raise PhysicsError(str(error)) from None
 

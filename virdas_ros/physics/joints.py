@@ -333,7 +333,8 @@ class ChainBuilder:
         translation_link, rotation_link = CHAIN_RANGE_LINKS.get(joint_type, (None, None))
         for link, bounds in ((translation_link, record.joint.translation_range_m), (rotation_link, record.joint.rotation_range_rad)):
             if link is not None and bounds is not None:
-                pybullet.changeDynamics(chain_id, link, jointLowerLimit=bounds[0], jointUpperLimit=bounds[1],
+                lower, upper = (float(np.clip(b, -1e6, 1e6)) for b in bounds)  # PyBullet needs finite limits
+                pybullet.changeDynamics(chain_id, link, jointLowerLimit=lower, jointUpperLimit=upper,
                                         jointLimitForce=self.max_force_n, physicsClientId=client)
         if dynamic_parent:
             constraint_ids.append(pybullet.createConstraint(
