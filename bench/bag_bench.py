@@ -162,6 +162,7 @@ def bench_replay(graph, rate_hz: float, seconds: float, playback_rates: list[flo
                 [sys.executable, "-m", "virdas_ros.cli.main", "bag", "play", str(bag), "--rate", str(playback_rate),
                  "--start-paused"], env=graph.env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             graph.spin_until(lambda: listener.count_publishers("/hand/pose") > 0 and resume.service_is_ready(), 30.0)
+            graph.spin_for(0.5)  # let the player's side of discovery match too (a late match delays sample 1)
             future = resume.call_async(Trigger.Request())
             graph.spin_until(future.done, 10.0)
             graph.spin_until(lambda: process.poll() is not None, seconds / playback_rate + 30)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import sys
 import threading
 import time
@@ -176,8 +177,10 @@ class BagPlayer(Node):
             return
         try:
             while not self._stop.is_set():
+                messages = self.reader.ordered_messages(list(self._topic_publishers), start_ns=self.bag_start_ns)
+                first = next(messages, None)  # the read-ahead happens before the clock starts
                 self.playback_clock.reset(self.bag_start_ns)
-                for message in self.reader.ordered_messages(list(self._topic_publishers), start_ns=self.bag_start_ns):
+                for message in itertools.chain([first] if first is not None else [], messages):
                     if not self._wait_until(message.log_time_ns):
                         return
                     self._topic_publishers[message.topic].publish(message.data)
