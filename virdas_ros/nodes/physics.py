@@ -39,25 +39,33 @@ def _seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def joint_def_from_msg(spec) -> JointDef | None:
-    """A JointSpec as a JointDef; None for "free" (nothing to realize).
+def joint_def_from_msg(spec, parent2world: np.ndarray | None = None) -> JointDef | None:
+    """A JointSpec as a scene-frame JointDef; None for "free" (nothing to realize).
 
-    Ranges: -inf/+inf are unbounded sides; lower >= upper (e.g. the message default 0, 0) is unlimited.
+    The spec's geometry is in its parent's frame; ``parent2world`` (4, 4) is the parent's pose
+    now (None for "world"). Ranges: -inf/+inf are unbounded sides; lower >= upper (e.g. the
+    message default 0, 0) is unlimited.
     """
     if spec.type == "free":
         return None
+    rotation = np.eye(3) if parent2world is None else parent2world[:3, :3]
+    origin = np.zeros(3) if parent2world is None else parent2world[:3, 3]
+
+    def point(v):
+        return rotation @ point_to_array(v) + origin
+
     def vector(v):
         array = point_to_array(v)
-        return array if np.linalg.norm(array) > 0 else None
+        return rotation @ array if np.linalg.norm(array) > 0 else None
     translation = (spec.translation_lower_m, spec.translation_upper_m)
-    rotation = (spec.rotation_lower_rad, spec.rotation_upper_rad)
+    rotation_range = (spec.rotation_lower_rad, spec.rotation_upper_rad)
     try:
         return JointDef.make(
             spec.name, spec.type, spec.parent, spec.child,
-            axis_point_m=point_to_array(spec.axis_point), axis_direction=vector(spec.axis_direction),
-            plane_point_m=point_to_array(spec.plane_point), plane_normal=vector(spec.plane_normal),
-            center_m=point_to_array(spec.center),
-            translation_range_m=translation, rotation_range_rad=rotation)
+            axis_point_m=point(spec.axis_point), axis_direction=vector(spec.axis_direction),
+            plane_point_m=point(spec.plane_point), plane_normal=vector(spec.plane_normal),
+            center_m=point(spec.center),
+            translation_range_m=translation, rotation_range_rad=rotation_range)
     except InputError as error:
         raise PhysicsError(str(error)) from None
 
@@ -121,6 +129,9 @@ class PhysicsNode(Node):
     # --- inputs ------------------------------------------------------------------------------
     def on_wrench(self, message: WrenchStamped) -> None:
         part = message.header.frame_id
+        if not part:  # the stiffness controller holds nothing: no hand force on any part
+            self.wrenches.clear()
+            return
         try:
             if part not in self.engine.part_names:
                 raise InputError(f"hand wrench names unknown part {part!r} in header.frame_id")
@@ -136,7 +147,10 @@ class PhysicsNode(Node):
             try:
                 if spec.type == "other":
                     raise PhysicsError(f"joint {spec.name!r}: type 'other' has no realization; the parts stay unjoined")
-                joint = joint_def_from_msg(spec)
+                if spec.parent != WORLD and spec.parent not in self.engine.part_names:
+                    raise PhysicsError(f"joint {spec.name!r}: unknown parent part {spec.parent!r}")
+                parent2world = None if spec.parent == WORLD else self.engine.part2world(spec.parent)
+                joint = joint_def_from_msg(spec, parent2world)
                 if joint is None:
                     continue
                 self.engine.validate_joint(joint)
@@ -202,10 +216,13 @@ class PhysicsNode(Node):
         states = PartStateArray()
         states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
         for state in self.engine.part_states():
+            # PartState.pose is the part frame (that of its mesh and features); com is the COM.
+            part2world = self.engine.part2world(state.name)
             states.parts.append(PartState(
-                name=state.name, pose=arrays_to_pose(state.position_m, state.quaternion_xyzw),
-                twist=arrays_to_twist(state.linear_m_s, state.angular_rad_s), fixed=state.fixed,
-                constrained=state.constrained, grasped=state.name in self.wrenches))
+                name=state.name,
+                pose=arrays_to_pose(part2world[:3, 3], Rotation.from_matrix(part2world[:3, :3]).as_quat()),
+                twist=arrays_to_twist(state.linear_m_s, state.angular_rad_s), com=array_to_point(state.position_m),
+                fixed=state.fixed, constrained=state.constrained, grasped=state.name in self.wrenches))
         self.state_publisher.publish(states)
         contacts = self.engine.contacts()
         if contacts.changed:
