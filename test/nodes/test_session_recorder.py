@@ -12,7 +12,10 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import JointState
 
 from virdas_msgs.msg import GraspState
@@ -56,11 +59,23 @@ def test_recorded_messages_read_back_equal_with_custom_types_and_qos(ros_graph, 
     assert reader.complete
     assert [deserialize_message(m.data, PoseStamped) for m in messages if m.topic == "/hand/pose"] == poses
     assert [deserialize_message(m.data, GraspState) for m in messages if m.topic == "/glove/grasp"] == grasps
-    with RosbagsReader(output) as bag:
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with RosbagsReader(output) as bag:  # rosbags checks every chunk's CRC
         qos = {c.topic: c.ext.offered_qos_profiles for c in bag.connections}
         assert qos["/glove/grasp"][0].durability.name == "TRANSIENT_LOCAL"
         assert qos["/hand/pose"][0].reliability.name == "RELIABLE"
-        assert sum(1 for _ in bag.messages()) == 60
+        for connection in bag.connections:
+            if connection.msgtype not in store.types:
+                store.register(get_types_from_msg(connection.msgdef.data, connection.msgtype))
+        decoded = [(c.topic, store.deserialize_cdr(raw, c.msgtype)) for c, _, raw in bag.messages()]
+    assert [m.pose.position.x for t, m in decoded if t == "/hand/pose"] == [p.pose.position.x for p in poses]
+    assert [(m.grasping, m.flexion_rad) for t, m in decoded if t == "/glove/grasp"] == [
+        (g.grasping, g.flexion_rad) for g in grasps]
+    with output.open("rb") as stream:
+        reader = make_reader(stream, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        by_mcap = [(d.channel.topic, d.decoded_message) for d in reader.iter_decoded_messages(log_time_order=False)]
+    assert [m.pose.position.x for t, m in by_mcap if t == "/hand/pose"] == [p.pose.position.x for p in poses]
+    assert [m.flexion_rad for t, m in by_mcap if t == "/glove/grasp"] == [g.flexion_rad for g in grasps]
 
 
 def test_all_discovers_topics_that_appear_later_and_honours_exclude(ros_graph, tmp_path) -> None:
