@@ -96,3 +96,12 @@ def test_relay_rejects_nan_poses_and_keeps_running(ros_graph) -> None:
     assert ros_graph.spin_until(lambda: (publisher.publish(good), len(received) > 0)[1], 10.0)
     assert all(m.pose.position.x == 0.5 for m in received)
     assert driver.rejected_count == 2
+
+
+def test_integer_numbers_are_accepted_and_wrong_types_are_clear_errors(ros_graph) -> None:
+    driver = make_driver(ros_graph, rate_hz=100, start_m=[0, 0, 1])
+    assert driver.rate_hz == 100.0 and driver.motion.start_m == (0.0, 0.0, 1.0)
+    with pytest.raises(InputError, match="parameter rate_hz must be a number, got 'fast'"):
+        TrackerDriver(context=ros_graph.context, parameter_overrides=[Parameter("rate_hz", value="fast")])
+    with pytest.raises(InputError, match="tracker_driver: Trying to set parameter 'source'"):
+        TrackerDriver(context=ros_graph.context, parameter_overrides=[Parameter("source", value=3)])

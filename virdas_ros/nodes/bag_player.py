@@ -8,6 +8,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -37,76 +39,86 @@ class BagPlayer(Node):
     def __init__(self, *, context=None, node_name: str = "bag_player",
                  on_finished: Callable[[], None] | None = None, **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
-        path = self.declare_parameter("bag", "").value
-        if not path:
-            raise InputError("parameter bag must name an MCAP file")
-        rate = float(self.declare_parameter("rate", 1.0).value)
-        self.loop = bool(self.declare_parameter("loop", False).value)
-        start_offset_s = float(self.declare_parameter("start_offset_s", 0.0).value)
-        if start_offset_s < 0.0:
-            raise InputError(f"parameter start_offset_s must be >= 0, got {start_offset_s}")
-        wanted = self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or []
-        remaps = parse_remaps(self.declare_parameter("remap", Parameter.Type.STRING_ARRAY).value or [])
-        self.clock_hz = float(self.declare_parameter("clock_hz", 0.0).value)
-        start_paused = bool(self.declare_parameter("start_paused", False).value)
-        self.delay_s = float(self.declare_parameter("delay_s", 0.0).value)
-        if self.delay_s < 0.0:
-            raise InputError(f"parameter delay_s must be >= 0, got {self.delay_s}")
-        self.on_finished = on_finished
+        try:
+            path = self.declare_parameter("bag", "").value
+            if not path:
+                raise InputError("parameter bag must name an MCAP file")
+            rate = self._number("rate", 1.0)
+            self.loop = bool(self.declare_parameter("loop", False).value)
+            start_offset_s = self._number("start_offset_s", 0.0)
+            if start_offset_s < 0.0:
+                raise InputError(f"parameter start_offset_s must be >= 0, got {start_offset_s}")
+            wanted = self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or []
+            remaps = parse_remaps(self.declare_parameter("remap", Parameter.Type.STRING_ARRAY).value or [])
+            self.clock_hz = self._number("clock_hz", 0.0)
+            start_paused = bool(self.declare_parameter("start_paused", False).value)
+            self.delay_s = self._number("delay_s", 0.0)
+            if self.delay_s < 0.0:
+                raise InputError(f"parameter delay_s must be >= 0, got {self.delay_s}")
+            self.on_finished = on_finished
 
-        self.reader = BagReader(path)
-        scan = self.reader.scan()
-        for problem in scan.problems:
-            self.get_logger().warning(f"{problem}")
-        if not scan.complete:
-            self.get_logger().warning(f"{path} is incomplete: playing its readable part "
-                                      f"({scan.message_count} messages)")
-        if scan.start_ns is None:
-            raise BagError(f"{path} holds no readable messages")
-        self.bag_start_ns = scan.start_ns + int(start_offset_s * 1e9)
-        self.bag_end_ns = scan.end_ns
-        wanted = {t if t.startswith("/") else "/" + t for t in wanted}
-        unknown = wanted - set(scan.topics)
-        if unknown:
-            self.get_logger().warning(f"requested topics not in the bag: {', '.join(sorted(unknown))}")
-        self.skipped_topics: dict[str, str] = {}
-        self._topic_publishers = {}
-        for topic, record in scan.topics.items():
-            if wanted and topic not in wanted:
-                continue
-            if record.serialization_format != "cdr":
-                self.skipped_topics[topic] = f"serialization format {record.serialization_format!r} is not cdr"
-            else:
-                try:
-                    message_type = message_type_from_name(record.type_name)
-                except VirdasError as error:
-                    self.skipped_topics[topic] = str(error)
-                    message_type = None
-                if message_type is not None:
-                    self._topic_publishers[topic] = self.create_publisher(
-                        message_type, remaps.get(topic, topic), playback_qos(record.offered_qos_profiles))
-            if topic in self.skipped_topics:
-                self.get_logger().error(f"skipping topic {topic} ({record.message_count} messages): "
-                                        f"{self.skipped_topics[topic]}")
-        if not self._topic_publishers:
-            raise BagError(f"nothing to play in {path}: no topic of an installed message type "
-                           f"(skipped: {', '.join(self.skipped_topics) or 'none'})")
-        self.clock_publisher = (self.create_publisher(Clock, CLOCK, QoSProfile(depth=10))
-                                if self.clock_hz > 0.0 else None)
-        self.playback_clock = PlaybackClock(rate, self.bag_start_ns, paused=start_paused)
-        self.published_count = 0
-        self.loops_done = 0
-        self.finished = threading.Event()
-        self.error: str | None = None
-        self._stop = threading.Event()
-        for name, handler in (("pause", self._pause), ("resume", self._resume),
-                              ("toggle_paused", self._toggle)):
-            self.create_service(Trigger, f"~/{name}", handler)
-        self.create_service(SetBool, "~/set_paused", self._set_paused)
-        self.get_logger().info(f"playing {len(self._topic_publishers)} topics from {path} at rate {rate}"
-                               f"{' (paused: call ~/resume or press space)' if start_paused else ''}")
-        self._thread = threading.Thread(target=self._play, name="bag_player", daemon=True)
-        self._thread.start()
+            self.reader = BagReader(path)
+            scan = self.reader.scan()
+            for problem in scan.problems:
+                self.get_logger().warning(f"{problem}")
+            if not scan.complete:
+                self.get_logger().warning(f"{path} is incomplete: playing its readable part "
+                                          f"({scan.message_count} messages)")
+            if scan.start_ns is None:
+                raise BagError(f"{path} holds no readable messages")
+            self.bag_start_ns = scan.start_ns + int(start_offset_s * 1e9)
+            self.bag_end_ns = scan.end_ns
+            wanted = {t if t.startswith("/") else "/" + t for t in wanted}
+            unknown = wanted - set(scan.topics)
+            if unknown:
+                self.get_logger().warning(f"requested topics not in the bag: {', '.join(sorted(unknown))}")
+            self.skipped_topics: dict[str, str] = {}
+            self._topic_publishers = {}
+            for topic, record in scan.topics.items():
+                if wanted and topic not in wanted:
+                    continue
+                if record.serialization_format != "cdr":
+                    self.skipped_topics[topic] = f"serialization format {record.serialization_format!r} is not cdr"
+                else:
+                    try:
+                        message_type = message_type_from_name(record.type_name)
+                    except VirdasError as error:
+                        self.skipped_topics[topic] = str(error)
+                        message_type = None
+                    if message_type is not None:
+                        self._topic_publishers[topic] = self.create_publisher(
+                            message_type, remaps.get(topic, topic), playback_qos(record.offered_qos_profiles))
+                if topic in self.skipped_topics:
+                    self.get_logger().error(f"skipping topic {topic} ({record.message_count} messages): "
+                                            f"{self.skipped_topics[topic]}")
+            if not self._topic_publishers:
+                raise BagError(f"nothing to play in {path}: no topic of an installed message type "
+                               f"(skipped: {', '.join(self.skipped_topics) or 'none'})")
+            self.clock_publisher = (self.create_publisher(Clock, CLOCK, QoSProfile(depth=10))
+                                    if self.clock_hz > 0.0 else None)
+            self.playback_clock = PlaybackClock(rate, self.bag_start_ns, paused=start_paused)
+            self.published_count = 0
+            self.loops_done = 0
+            self.finished = threading.Event()
+            self.error: str | None = None
+            self._stop = threading.Event()
+            for name, handler in (("pause", self._pause), ("resume", self._resume),
+                                  ("toggle_paused", self._toggle)):
+                self.create_service(Trigger, f"~/{name}", handler)
+            self.create_service(SetBool, "~/set_paused", self._set_paused)
+            self.get_logger().info(f"playing {len(self._topic_publishers)} topics from {path} at rate {rate}"
+                                   f"{' (paused: call ~/resume or press space)' if start_paused else ''}")
+            self._thread = threading.Thread(target=self._play, name="bag_player", daemon=True)
+            self._thread.start()
+        except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
+            raise InputError(f"{self.get_name()}: {error}") from None
+
+    def _number(self, name: str, default: float) -> float:
+        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
+        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"parameter {name} must be a number, got {value!r}")
+        return float(value)
 
     # ------------------------------------------------------------------ pause control
 

@@ -7,6 +7,8 @@ import sys
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -40,45 +42,55 @@ class GloveDriver(Node):
 
     def __init__(self, *, context=None, node_name: str = "glove_driver", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
-        self.source = self._choice("source", "synthetic", SOURCES)
-        self.frame_id = self.declare_parameter("frame_id", "glove").value
-        self.rate_hz = float(self.declare_parameter("rate_hz", 100.0).value)
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
-            raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
-        self.stamp_source = self._choice("stamp_source", "receive", ("receive", "device"))
-        self.loop = bool(self.declare_parameter("loop", False).value)
-        self.input_unit = self._choice("input_unit", "rad", tuple(JOINT_UNITS))
-        flexion_joints = self.declare_parameter("flexion_joints", Parameter.Type.STRING_ARRAY).value or ()
-        self.detector = GraspDetector(
-            close_threshold_rad=float(self.declare_parameter("close_threshold_rad", 1.0).value),
-            open_threshold_rad=float(self.declare_parameter("open_threshold_rad", 0.6).value),
-            flexion_joints=tuple(flexion_joints),
-        )
-        self.published_count = 0
-        self.rejected_count = 0
-        self.joint_publisher = self.create_publisher(JointState, GLOVE_JOINT_STATES, STREAM_QOS)
-        self.grasp_publisher = self.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
-        self.start_time_s: float | None = None
-        if self.source == "relay":
-            input_topic = self.declare_parameter("input_topic", "/glove/raw_joint_states").value
-            self.create_subscription(JointState, input_topic, self._on_relay, RELAY_QOS)
-            self.get_logger().info(f"relaying JointState [{self.input_unit}] from {input_topic}")
-            return
-        if self.source == "file":
-            path = self.declare_parameter("file", "").value
-            if not path:
-                raise InputError("parameter file must name a glove CSV when source is 'file'")
-            self.glove = load_glove_csv(path, unit=self.input_unit)
-        else:
-            self.glove = SyntheticGlove(
-                grasp_time_s=float(self.declare_parameter("grasp_time_s", 1.0).value),
-                release_time_s=float(self.declare_parameter("release_time_s", 5.0).value),
-                joint_names=tuple(self.declare_parameter("joint_names", list(DEFAULT_JOINT_NAMES)).value),
-                open_rad=float(self.declare_parameter("open_rad", 0.1).value),
-                closed_rad=float(self.declare_parameter("closed_rad", 1.4).value),
-                total_duration_s=float(self.declare_parameter("duration_s", 6.0).value),
+        try:
+            self.source = self._choice("source", "synthetic", SOURCES)
+            self.frame_id = self.declare_parameter("frame_id", "glove").value
+            self.rate_hz = self._number("rate_hz", 100.0)
+            if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
+                raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
+            self.stamp_source = self._choice("stamp_source", "receive", ("receive", "device"))
+            self.loop = bool(self.declare_parameter("loop", False).value)
+            self.input_unit = self._choice("input_unit", "rad", tuple(JOINT_UNITS))
+            flexion_joints = self.declare_parameter("flexion_joints", Parameter.Type.STRING_ARRAY).value or ()
+            self.detector = GraspDetector(
+                close_threshold_rad=self._number("close_threshold_rad", 1.0),
+                open_threshold_rad=self._number("open_threshold_rad", 0.6),
+                flexion_joints=tuple(flexion_joints),
             )
-        self.create_timer(1.0 / self.rate_hz, self._on_timer)
+            self.published_count = 0
+            self.rejected_count = 0
+            self.joint_publisher = self.create_publisher(JointState, GLOVE_JOINT_STATES, STREAM_QOS)
+            self.grasp_publisher = self.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
+            self.start_time_s: float | None = None
+            if self.source == "relay":
+                input_topic = self.declare_parameter("input_topic", "/glove/raw_joint_states").value
+                self.create_subscription(JointState, input_topic, self._on_relay, RELAY_QOS)
+                self.get_logger().info(f"relaying JointState [{self.input_unit}] from {input_topic}")
+                return
+            if self.source == "file":
+                path = self.declare_parameter("file", "").value
+                if not path:
+                    raise InputError("parameter file must name a glove CSV when source is 'file'")
+                self.glove = load_glove_csv(path, unit=self.input_unit)
+            else:
+                self.glove = SyntheticGlove(
+                    grasp_time_s=self._number("grasp_time_s", 1.0),
+                    release_time_s=self._number("release_time_s", 5.0),
+                    joint_names=tuple(self.declare_parameter("joint_names", list(DEFAULT_JOINT_NAMES)).value),
+                    open_rad=self._number("open_rad", 0.1),
+                    closed_rad=self._number("closed_rad", 1.4),
+                    total_duration_s=self._number("duration_s", 6.0),
+                )
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+        except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
+            raise InputError(f"{self.get_name()}: {error}") from None
+
+    def _number(self, name: str, default: float) -> float:
+        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
+        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"parameter {name} must be a number, got {value!r}")
+        return float(value)
 
     def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
         value = self.declare_parameter(name, default).value

@@ -8,6 +8,8 @@ import sys
 import time
 from functools import partial
 
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -38,39 +40,49 @@ class SessionRecorder(Node):
 
     def __init__(self, *, context=None, node_name: str = "session_recorder", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
-        self.output = self.declare_parameter("output", "").value or default_output_name()
-        self.requested_topics = [self._absolute(t) for t in
-                                 (self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or [])]
-        self.record_all = bool(self.declare_parameter("all", False).value)
-        exclude = self.declare_parameter("exclude", "").value
         try:
-            self.exclude = re.compile(exclude) if exclude else None
-        except re.error as error:
-            raise InputError(f"parameter exclude is not a valid regular expression: {error}") from None
-        self.include_hidden = bool(self.declare_parameter("include_hidden_topics", False).value)
-        discovery_period_s = float(self.declare_parameter("discovery_period_s", 0.2).value)
-        flush_period_s = float(self.declare_parameter("flush_period_s", DEFAULT_FLUSH_PERIOD_S).value)
-        if not self.requested_topics and not self.record_all:
-            raise InputError("nothing to record: give parameter topics (a list) or set all:=true")
-        if not (discovery_period_s > 0 and flush_period_s > 0):
-            raise InputError("parameters discovery_period_s and flush_period_s must be > 0 [s]")
-        self.writer = BagWriter(
-            self.output,
-            compression=self.declare_parameter("compression", "lz4").value,
-            chunk_size_bytes=int(self.declare_parameter("chunk_size_bytes", DEFAULT_CHUNK_SIZE_BYTES).value),
-            flush_period_s=flush_period_s,
-            overwrite=bool(self.declare_parameter("overwrite", False).value),
-        )
-        self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.received_counts: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-        self._skipped: set[str] = set()
-        self._own_topics = {f"{self.get_fully_qualified_name()}/{s}" for s in ("transition_event",)}
-        self.create_timer(discovery_period_s, self.discover)
-        self.create_timer(flush_period_s, self.writer.flush_if_due)
-        self.discover()
-        what = "all topics" if self.record_all else ", ".join(self.requested_topics)
-        self.get_logger().info(f"recording {what} to {self.output}")
+            self.output = self.declare_parameter("output", "").value or default_output_name()
+            self.requested_topics = [self._absolute(t) for t in
+                                     (self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or [])]
+            self.record_all = bool(self.declare_parameter("all", False).value)
+            exclude = self.declare_parameter("exclude", "").value
+            try:
+                self.exclude = re.compile(exclude) if exclude else None
+            except re.error as error:
+                raise InputError(f"parameter exclude is not a valid regular expression: {error}") from None
+            self.include_hidden = bool(self.declare_parameter("include_hidden_topics", False).value)
+            discovery_period_s = self._number("discovery_period_s", 0.2)
+            flush_period_s = self._number("flush_period_s", DEFAULT_FLUSH_PERIOD_S)
+            if not self.requested_topics and not self.record_all:
+                raise InputError("nothing to record: give parameter topics (a list) or set all:=true")
+            if not (discovery_period_s > 0 and flush_period_s > 0):
+                raise InputError("parameters discovery_period_s and flush_period_s must be > 0 [s]")
+            self.writer = BagWriter(
+                self.output,
+                compression=self.declare_parameter("compression", "lz4").value,
+                chunk_size_bytes=int(self.declare_parameter("chunk_size_bytes", DEFAULT_CHUNK_SIZE_BYTES).value),
+                flush_period_s=flush_period_s,
+                overwrite=bool(self.declare_parameter("overwrite", False).value),
+            )
+            self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
+            self.received_counts: dict[str, int] = {}
+            self._channels: dict[str, int] = {}
+            self._skipped: set[str] = set()
+            self._own_topics = {f"{self.get_fully_qualified_name()}/{s}" for s in ("transition_event",)}
+            self.create_timer(discovery_period_s, self.discover)
+            self.create_timer(flush_period_s, self.writer.flush_if_due)
+            self.discover()
+            what = "all topics" if self.record_all else ", ".join(self.requested_topics)
+            self.get_logger().info(f"recording {what} to {self.output}")
+        except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
+            raise InputError(f"{self.get_name()}: {error}") from None
+
+    def _number(self, name: str, default: float) -> float:
+        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
+        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"parameter {name} must be a number, got {value!r}")
+        return float(value)
 
     @staticmethod
     def _absolute(topic: str) -> str:

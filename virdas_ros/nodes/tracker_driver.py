@@ -8,6 +8,8 @@ import sys
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, TransformStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -44,41 +46,59 @@ class TrackerDriver(Node):
 
     def __init__(self, *, context=None, node_name: str = "tracker_driver", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
-        self.source = self._choice("source", "synthetic", SOURCES)
-        self.frame_id = self.declare_parameter("frame_id", SCENE_FRAME).value
-        self.rate_hz = float(self.declare_parameter("rate_hz", 100.0).value)
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
-            raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
-        self.stamp_source = self._choice("stamp_source", "receive", STAMP_SOURCES)
-        self.loop = bool(self.declare_parameter("loop", False).value)
-        self.conversion = FrameConversion.from_names(
-            position_unit=self.declare_parameter("position_unit", "m").value,
-            axis_convention=self.declare_parameter("axis_convention", "z_up").value,
-            axis_matrix=self.declare_parameter("axis_matrix", Parameter.Type.DOUBLE_ARRAY).value,
-            position_scale=float(self.declare_parameter("position_scale", 1.0).value),
-        )
-        self.published_count = 0
-        self.rejected_count = 0
-        self.publisher = self.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
-        self.motion: Motion | None = None
-        self.start_time_s: float | None = None
-        if self.source == "relay":
-            input_topic = self.declare_parameter("input_topic", "/mocap/pose").value
-            input_type = self._choice("input_type", "PoseStamped", tuple(INPUT_TYPES))
-            self.create_subscription(INPUT_TYPES[input_type], input_topic, self._on_relay, RELAY_QOS)
-            self.get_logger().info(f"relaying {input_type} from {input_topic} to {HAND_POSE}")
-            return
-        if self.source == "file":
-            path = self.declare_parameter("file", "").value
-            if not path:
-                raise InputError("parameter file must name a TUM or CSV trajectory when source is 'file'")
-            self.trajectory = load_trajectory(path)
-            self.motion = TrajectoryMotion(self.trajectory)
-        else:
-            self.motion = self._synthetic_motion()
-        self.create_timer(1.0 / self.rate_hz, self._on_timer)
-        self.get_logger().info(f"publishing {self.source} poses on {HAND_POSE} at {self.rate_hz} Hz "
-                               f"({self.motion.duration_s:.3f} s{' looped' if self.loop else ''})")
+        try:
+            self.source = self._choice("source", "synthetic", SOURCES)
+            self.frame_id = self.declare_parameter("frame_id", SCENE_FRAME).value
+            self.rate_hz = self._number("rate_hz", 100.0)
+            if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
+                raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
+            self.stamp_source = self._choice("stamp_source", "receive", STAMP_SOURCES)
+            self.loop = bool(self.declare_parameter("loop", False).value)
+            self.conversion = FrameConversion.from_names(
+                position_unit=self.declare_parameter("position_unit", "m").value,
+                axis_convention=self.declare_parameter("axis_convention", "z_up").value,
+                axis_matrix=self.declare_parameter("axis_matrix", Parameter.Type.DOUBLE_ARRAY).value,
+                position_scale=self._number("position_scale", 1.0),
+            )
+            self.published_count = 0
+            self.rejected_count = 0
+            self.publisher = self.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
+            self.motion: Motion | None = None
+            self.start_time_s: float | None = None
+            if self.source == "relay":
+                input_topic = self.declare_parameter("input_topic", "/mocap/pose").value
+                input_type = self._choice("input_type", "PoseStamped", tuple(INPUT_TYPES))
+                self.create_subscription(INPUT_TYPES[input_type], input_topic, self._on_relay, RELAY_QOS)
+                self.get_logger().info(f"relaying {input_type} from {input_topic} to {HAND_POSE}")
+                return
+            if self.source == "file":
+                path = self.declare_parameter("file", "").value
+                if not path:
+                    raise InputError("parameter file must name a TUM or CSV trajectory when source is 'file'")
+                self.trajectory = load_trajectory(path)
+                self.motion = TrajectoryMotion(self.trajectory)
+            else:
+                self.motion = self._synthetic_motion()
+            self.create_timer(1.0 / self.rate_hz, self._on_timer)
+            self.get_logger().info(f"publishing {self.source} poses on {HAND_POSE} at {self.rate_hz} Hz "
+                                   f"({self.motion.duration_s:.3f} s{' looped' if self.loop else ''})")
+        except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
+            raise InputError(f"{self.get_name()}: {error}") from None
+
+    def _number(self, name: str, default: float) -> float:
+        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
+        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"parameter {name} must be a number, got {value!r}")
+        return float(value)
+
+    def _numbers(self, name: str, default: list[float]) -> tuple[float, ...]:
+        """A numeric array parameter that also accepts integers (``start_m:=[0, 0, 1]``)."""
+        values = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+        if isinstance(values, (str, bytes, bool, int, float)) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            raise InputError(f"parameter {name} must be a list of numbers, got {values!r}")
+        return tuple(float(v) for v in values)
 
     def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
         value = self.declare_parameter(name, default).value
@@ -90,17 +110,17 @@ class TrackerDriver(Node):
         name = self._choice("motion", "approach_insert", tuple(SYNTHETIC_MOTIONS))
         if name == "circle":
             return CircleMotion(
-                center_m=tuple(self.declare_parameter("center_m", [0.0, 0.0, 0.10]).value),
-                radius_m=float(self.declare_parameter("radius_m", 0.05).value),
-                period_s=float(self.declare_parameter("period_s", 4.0).value),
+                center_m=self._numbers("center_m", [0.0, 0.0, 0.10]),
+                radius_m=self._number("radius_m", 0.05),
+                period_s=self._number("period_s", 4.0),
             )
         defaults = ApproachInsertMotion()
         return ApproachInsertMotion(
-            start_m=tuple(self.declare_parameter("start_m", list(defaults.start_m)).value),
-            end_m=tuple(self.declare_parameter("end_m", list(defaults.end_m)).value),
-            move_start_s=float(self.declare_parameter("move_start_s", defaults.move_start_s).value),
-            move_duration_s=float(self.declare_parameter("move_duration_s", defaults.move_duration_s).value),
-            total_duration_s=float(self.declare_parameter("duration_s", defaults.total_duration_s).value),
+            start_m=self._numbers("start_m", list(defaults.start_m)),
+            end_m=self._numbers("end_m", list(defaults.end_m)),
+            move_start_s=self._number("move_start_s", defaults.move_start_s),
+            move_duration_s=self._number("move_duration_s", defaults.move_duration_s),
+            total_duration_s=self._number("duration_s", defaults.total_duration_s),
         )
 
     def _now_s(self) -> float:
