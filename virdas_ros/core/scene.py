@@ -180,7 +180,10 @@ def _number(value: object, what: str, *, positive: bool = False, non_negative: b
             unit_interval: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise SceneError(f"{what}: expected a number, got {value!r}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond the float range (YAML 10**400)
+        number = float("inf")
     if not np.isfinite(number):
         raise SceneError(f"{what}: expected a finite number, got {value!r}")
     if positive and number <= 0:
@@ -199,7 +202,7 @@ def _numbers(value: object, count: int, what: str) -> np.ndarray:
 
 
 def _length_unit(value: object, what: str) -> float:
-    if value not in LENGTH_UNITS:
+    if not isinstance(value, str) or value not in LENGTH_UNITS:
         raise SceneError(f"{what}: unknown length unit {value!r}; expected one of {', '.join(LENGTH_UNITS)}")
     return LENGTH_UNITS[value]
 
@@ -207,7 +210,7 @@ def _length_unit(value: object, what: str) -> float:
 def _friction_model(value: object, what: str) -> int:
     if isinstance(value, int) and not isinstance(value, bool) and value in FRICTION_MODELS.values():
         return int(value)
-    if value in FRICTION_MODELS:
+    if isinstance(value, str) and value in FRICTION_MODELS:
         return FRICTION_MODELS[value]
     raise SceneError(f"{what}: expected one of {', '.join(FRICTION_MODELS)} (or 0, 1, 2), got {value!r}")
 
