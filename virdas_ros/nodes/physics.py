@@ -19,7 +19,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from virdas_msgs.msg import AssemblyEvent, ContactConstraint, ContactConstraintArray, JointSpecArray, PartState, PartStateArray
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
-from virdas_ros.physics.engine import MODES, BulletEngine, make_engine
+from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, make_engine
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, wrench_to_arrays
@@ -74,6 +74,7 @@ class PhysicsNode(Node):
     """Runs a BulletEngine on ``scene`` at ``rate_hz``; see docs/scene-format.md and the module docstring.
 
     Parameters: scene, rate_hz (1000), mode (physical|geometric), joint_design (chain|projection),
+    engine (bullet|reference: the RK4 reference integrator, scenes without contacts only),
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100).
@@ -87,6 +88,7 @@ class PhysicsNode(Node):
         rate_hz = float(declare("rate_hz", 1000.0))
         mode = declare("mode", "physical")
         design = declare("joint_design", DEFAULT_JOINT_DESIGN)
+        engine = declare("engine", "bullet")
         self.lockstep = bool(declare("use_clock_lockstep", False))
         self.publish_clock = bool(declare("publish_clock", False))
         publish_rate_hz = float(declare("publish_rate_hz", 100.0))
@@ -104,10 +106,13 @@ class PhysicsNode(Node):
             raise InputError(f"parameter mode must be one of {', '.join(MODES)}, got {mode!r}")
         if design not in JOINT_DESIGNS:
             raise InputError(f"parameter joint_design must be one of {', '.join(JOINT_DESIGNS)}, got {design!r}")
+        if engine not in ENGINES:
+            raise InputError(f"parameter engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         if self.lockstep and self.publish_clock:
             raise InputError("use_clock_lockstep and publish_clock exclude each other (the node would follow itself)")
         self.scene = load_scene(scene_path)
-        self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design)
+        engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
+        self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
         self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
         self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
         self.contact_publisher = self.create_publisher(ContactConstraintArray, PART_CONTACTS, STREAM_QOS)
@@ -124,7 +129,7 @@ class PhysicsNode(Node):
             self.wall_start_s = time.monotonic()
             self.create_timer(1.0 / publish_rate_hz, self.on_tick)
         self.get_logger().info(f"scene {self.scene.spec.name!r}: {len(self.engine.part_names)} parts, "
-                               f"{len(self.engine.joints)} joints, {rate_hz:g} Hz, {mode}, {design} joints")
+                               f"{len(self.engine.joints)} joints, {rate_hz:g} Hz, {mode}, {engine} engine, {design} joints")
 
     # --- inputs ------------------------------------------------------------------------------
     def on_wrench(self, message: WrenchStamped) -> None:

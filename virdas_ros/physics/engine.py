@@ -667,12 +667,25 @@ def joint_def_from_fields(name: str, joint_type: str, parent: str, child: str, *
         raise PhysicsError(str(error)) from None
 
 
-def make_engine(scene: LoadedScene, **options) -> BulletEngine:
-    """The engine factory the node uses (kept apart so tests can substitute a fake)."""
-    return BulletEngine(scene, **options)
+ENGINES = ("bullet", "reference")
+
+
+def make_engine(scene: LoadedScene, engine: str = "bullet", **options) -> PhysicsEngine:
+    """The engine factory the node uses (kept apart so tests can substitute a fake).
+
+    ``engine``: "bullet" (BulletEngine) or "reference" (the RK4 reference integrator,
+    virdas_ros.physics.reference_engine; scenes without contacts only).
+    """
+    if engine == "bullet":
+        return BulletEngine(scene, **options)
+    if engine == "reference":
+        from virdas_ros.physics.reference_engine import ReferenceEngine
+
+        return ReferenceEngine(scene, **options)
+    raise PhysicsError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
 
 
 __all__: Sequence[str] = (
     "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartState",
-    "PhysicsEngine", "StepResult", "make_engine", "joint_def_from_fields", "MODES",
+    "PhysicsEngine", "StepResult", "make_engine", "ENGINES", "joint_def_from_fields", "MODES",
 )
