@@ -20,7 +20,7 @@ import numpy as np
 from virdas_ros.bag.importer import write_session
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.grasp import GraspDetector, SyntheticGlove
-from virdas_ros.core.trajectory import ApproachInsertMotion, sample_motion
+from virdas_ros.core.trajectory import ApproachInsertMotion, WaypointMotion, sample_motion
 
 BAGS_DIR = Path(__file__).resolve().parent.parent / "bags"
 SESSION_START_S = 1_735_689_600.0  # 2025-01-01T00:00:00Z: fixed, so regenerated bags are identical
@@ -31,7 +31,7 @@ RATE_HZ = 100.0
 class Session:
     """One synthetic assembly session: the hand path and when the glove grasps and releases."""
 
-    motion: ApproachInsertMotion
+    motion: ApproachInsertMotion | WaypointMotion
     grasp_time_s: float
     release_time_s: float
     description: str
@@ -39,11 +39,13 @@ class Session:
 
 SESSIONS: dict[str, Session] = {
     # Peg in hole: start above the hole at 0.10 m, grasp, insert straight down along -z to 0.02 m, release.
+    # Peg in hole: grasp the peg standing beside the block, lift it, carry it over the hole
+    # (the insert is captured there), push it down into the hole, release.
     "peg_in_hole": Session(
-        ApproachInsertMotion(start_m=(0.0, 0.0, 0.10), end_m=(0.0, 0.0, 0.02),
-                             move_start_s=1.5, move_duration_s=3.0, total_duration_s=6.0),
-        grasp_time_s=1.0, release_time_s=5.0,
-        description="peg-in-hole: grasp at 0.10 m, insert along -z to 0.02 m, release"),
+        WaypointMotion(waypoints_m=((0.05, 0.0, 0.015), (0.05, 0.0, 0.055), (0.0, 0.0, 0.055), (0.0, 0.0, 0.022)),
+                       move_s=(1.0, 1.5, 2.0), hold_s=0.5, start_s=1.0, total_duration_s=8.5),
+        grasp_time_s=0.8, release_time_s=7.5,
+        description="peg-in-hole: grasp beside the block, lift, carry over the hole, insert, release"),
     # Slider: grasp the carriage at the origin region and push it 0.05 m along +x, then release.
     "slider": Session(
         ApproachInsertMotion(start_m=(0.0, 0.0, 0.03), end_m=(0.05, 0.0, 0.03),

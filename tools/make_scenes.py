@@ -17,7 +17,8 @@ import yaml
 MM = 1e-3  # metres per millimetre
 
 # Peg in a hole: 10 mm peg, 10.4 mm hole (0.4 mm diametral clearance), hole 10 mm deep,
-# block top face at z = 20 mm, the peg's lower end 5 mm above it.
+# block top face at z = 20 mm; the peg stands on the ground beside the block, so that it must
+# be picked up, carried over the hole (where the insert is captured) and pushed in.
 PEG_RADIUS_MM = 5.0
 PEG_LENGTH_MM = 30.0
 HOLE_RADIUS_MM = 5.2
@@ -26,7 +27,7 @@ HOLE_DEPTH_MM = 10.0
 RING_OUTER_RADIUS_MM = 20.0
 RING_BOXES = 16
 PLATE_MM = (60.0, 60.0, BLOCK_TOP_MM - HOLE_DEPTH_MM)
-PEG_START_GAP_MM = 5.0
+PEG_START_X_MM = 50.0
 
 
 def box(extents_mm, center_mm=(0.0, 0.0, 0.0)) -> trimesh.Trimesh:
@@ -72,12 +73,18 @@ def pose(position_m, orientation_xyzw=(0.0, 0.0, 0.0, 1.0)) -> dict:
     return {"position": [round(float(v), 9) for v in position_m], "orientation": [float(q) for q in orientation_xyzw]}
 
 
-def plane(part: str, point_m, normal) -> dict:
-    return {"part": part, "plane": {"point": [float(v) for v in point_m], "normal": [float(v) for v in normal]}}
+def plane(part: str, point_m, normal, capture_radius_m: float | None = None) -> dict:
+    feature = {"part": part, "plane": {"point": [float(v) for v in point_m], "normal": [float(v) for v in normal]}}
+    if capture_radius_m is not None:
+        feature["capture_radius"] = round(float(capture_radius_m), 9)
+    return feature
 
 
-def axis(part: str, point_m, direction) -> dict:
-    return {"part": part, "axis": {"point": [float(v) for v in point_m], "direction": [float(v) for v in direction]}}
+def axis(part: str, point_m, direction, capture_radius_m: float | None = None) -> dict:
+    feature = {"part": part, "axis": {"point": [float(v) for v in point_m], "direction": [float(v) for v in direction]}}
+    if capture_radius_m is not None:
+        feature["capture_radius"] = round(float(capture_radius_m), 9)
+    return feature
 
 
 def write_scene(path: Path, scene: dict, header: str) -> None:
@@ -94,11 +101,11 @@ def peg_in_hole(out: Path) -> None:
     peg_mesh = save(cylinder(PEG_RADIUS_MM, PEG_LENGTH_MM), meshes / "peg.stl")
     plate_box = {"size": list(PLATE_MM), "position": [0.0, 0.0, PLATE_MM[2] / 2]}
     ring = ring_boxes(HOLE_RADIUS_MM, RING_OUTER_RADIUS_MM, HOLE_DEPTH_MM, BLOCK_TOP_MM - HOLE_DEPTH_MM / 2, RING_BOXES)
-    peg_z_m = (BLOCK_TOP_MM + PEG_START_GAP_MM + PEG_LENGTH_MM / 2) * MM
+    peg_start_m = [PEG_START_X_MM * MM, 0.0, PEG_LENGTH_MM / 2 * MM]
     scene = {
         "format": "virdas-scene/1",
         "name": "peg_in_hole",
-        "description": (f"A {2 * PEG_RADIUS_MM:g} mm peg above a {2 * HOLE_RADIUS_MM:g} mm hole "
+        "description": (f"A {2 * PEG_RADIUS_MM:g} mm peg standing beside a {2 * HOLE_RADIUS_MM:g} mm hole "
                         f"({HOLE_DEPTH_MM:g} mm deep, block top at z = {BLOCK_TOP_MM:g} mm)."),
         "units": "mm",
         "gravity_m_s2": [0.0, 0.0, -9.81],
@@ -108,12 +115,15 @@ def peg_in_hole(out: Path) -> None:
         "parts": [
             {"name": "block", "mesh": block_mesh, "fixed": True, "pose": pose([0, 0, 0]),
              "collision": {"shape": "compound", "boxes": [plate_box, *ring]}, "color_rgba": [0.55, 0.6, 0.7, 1.0]},
-            {"name": "peg", "mesh": peg_mesh, "density_kg_m3": 7850.0, "pose": pose([0.0, 0.0, peg_z_m]),
+            {"name": "peg", "mesh": peg_mesh, "density_kg_m3": 7850.0, "pose": pose(peg_start_m),
              "collision": {"shape": "cylinder"}, "max_assembly_force_n": 10.0, "color_rgba": [0.85, 0.55, 0.2, 1.0]},
         ],
         "features": {
-            "hole_axis": axis("block", [0, 0, BLOCK_TOP_MM * MM], [0, 0, 1]),
-            "hole_bottom": plane("block", [0, 0, (BLOCK_TOP_MM - HOLE_DEPTH_MM) * MM], [0, 0, 1]),
+            # Capture radii: the insert is captured once the peg's centre is within 20 mm of the
+            # hole's mouth along the axis; the seat only over the hole's bottom face.
+            "hole_axis": axis("block", [0, 0, BLOCK_TOP_MM * MM], [0, 0, 1], capture_radius_m=0.020),
+            "hole_bottom": plane("block", [0, 0, (BLOCK_TOP_MM - HOLE_DEPTH_MM) * MM], [0, 0, 1],
+                                 capture_radius_m=HOLE_RADIUS_MM * MM),
             "peg_axis": axis("peg", [0, 0, 0], [0, 0, 1]),
             "peg_end": plane("peg", [0, 0, -PEG_LENGTH_MM / 2 * MM], [0, 0, -1]),
         },

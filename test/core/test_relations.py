@@ -42,7 +42,7 @@ def test_scene_files_with_a_list_of_parts_load():
     relations = load_relations("scenes/peg_in_hole.yaml")
     assert relations.rejected == []
     assert {"peg_insert", "peg_seat"} <= set(relations.constraints)
-    assert relations.part2scene["peg"][2, 3] == pytest.approx(0.04)
+    assert relations.part2scene["peg"][:3, 3] == pytest.approx([0.05, 0.0, 0.015])
 
 
 @pytest.mark.parametrize("text, match", [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -96,6 +97,11 @@ def test_peg_goes_into_the_hole():
     engine = BulletEngine(load_scene(SCENES_DIR / "peg_in_hole.yaml"))
     peg_half_length_m = 0.015
     hole_bottom_m = 0.010
+    # The scene's peg stands beside the block; start it 5 mm above the hole, on its axis.
+    state = engine.get_state()
+    positions_m = state.positions_m.copy()
+    positions_m[state.names.index("peg")] = [0.0, 0.0, 0.020 + 0.005 + peg_half_length_m]
+    engine.set_state(dataclasses.replace(state, positions_m=positions_m))
     for _ in range(1200):
         engine.apply_wrench("peg", [0.0, 0.0, -1.0], [0.0, 0.0, 0.0])
         assert engine.step().ok

@@ -141,7 +141,9 @@ def _parse_features(value: object, parts: dict[str, np.ndarray] | None) -> dict[
 def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None) -> Feature:
     what = f"feature {name!r}"
     body = _mapping(value, what, SceneError)
-    _known_keys(body, ("part", *FEATURE_KINDS), what, SceneError)
+    _known_keys(body, ("part", *FEATURE_KINDS, "capture_radius"), what, SceneError)
+    radius = body.get("capture_radius")
+    radius_m = None if radius is None else _number(radius, f"{what} capture_radius", SceneError)
     part = body.get("part")
     if not isinstance(part, str) or not part:
         raise SceneError(f"{what}: expected 'part: <part name>', got {part!r}")
@@ -152,7 +154,8 @@ def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None
         raise SceneError(f"{what}: expected exactly one of point, axis, plane, got {kinds or 'none'}")
     kind = kinds[0]
     if kind == "point":
-        return Feature.make(name, part, "point", _numbers(body["point"], 3, f"{what} point", SceneError))
+        return Feature.make(name, part, "point", _numbers(body["point"], 3, f"{what} point", SceneError),
+                            capture_radius_m=radius_m)
     label = "direction" if kind == "axis" else "normal"
     geometry = _mapping(body[kind], f"{what} {kind}", SceneError)
     _known_keys(geometry, ("point", label), f"{what} {kind}", SceneError)
@@ -161,7 +164,7 @@ def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None
             raise SceneError(f"{what} {kind}: missing {key!r}")
     point = _numbers(geometry["point"], 3, f"{what} point", SceneError)
     direction = _numbers(geometry[label], 3, f"{what} {label}", SceneError)
-    return Feature.make(name, part, kind, point, direction)
+    return Feature.make(name, part, kind, point, direction, capture_radius_m=radius_m)
 
 
 def _parse_constraints(value: object) -> dict[str, Constraint]:

@@ -27,7 +27,7 @@ from virdas_ros.core.dof import (
     Constraint, JointResult, Residual, Tolerances, analyze_pair, group_pairs, residuals, validate_constraint,
 )
 from virdas_ros.core.errors import ConstraintError, InputError
-from virdas_ros.core.features import Feature, SceneFeature, as_transform, as_vector3
+from virdas_ros.core.features import Feature, SceneFeature, as_transform, as_vector3, feature_reach_m
 
 EVENT_KINDS = ("captured", "released", "joint_formed", "joint_changed", "joint_removed", "redundant", "conflict")
 
@@ -133,7 +133,7 @@ class CaptureManager:
         now = residuals(list(self._constraints.values()), scene)
         changed: set[tuple[str, str]] = set()
         events = self._release(scene, now, forces, changed)
-        events += self._capture(now, changed)
+        events += self._capture(now, changed, scene)
         for pair in sorted(changed):
             events += self._rederive(pair)
         return events
@@ -178,11 +178,11 @@ class CaptureManager:
             events.append(self._event("released", name, f"constraint {name!r} released: {reason}"))
         return events
 
-    def _capture(self, now, changed) -> list[CaptureEvent]:
+    def _capture(self, now, changed, scene) -> list[CaptureEvent]:
         events = []
         within = Tolerances(distance_m=self._settings.capture_distance_m, angle_rad=self._settings.capture_angle_rad)
         for name in sorted(set(self._constraints) - self._active):
-            if not now[name].holds(within):
+            if not (now[name].holds(within) and self._within_reach(self._constraints[name], scene)):
                 self._disarmed.discard(name)
                 continue
             if name in self._disarmed:
@@ -199,6 +199,14 @@ class CaptureManager:
             changed.add(pair)
             events.append(self._event("captured", name, f"constraint {name!r} captured ({_describe(now[name])})"))
         return events
+
+    def _within_reach(self, constraint: Constraint, scene: Mapping[str, SceneFeature]) -> bool:
+        """True unless a feature with a capture radius is further away than that radius."""
+        for this, other in ((constraint.a, constraint.b), (constraint.b, constraint.a)):
+            radius_m = self._features[this].capture_radius_m
+            if radius_m is not None and feature_reach_m(scene[this], scene[other]) > radius_m:
+                return False
+        return True
 
     def _pull_off(self, constraint: Constraint, scene: Mapping[str, SceneFeature], forces) -> float:
         """Force (N) pulling the features of ``constraint`` apart, from the parts' relative force."""

@@ -91,6 +91,10 @@ class Feature:
 
     ``point_part`` (3,), metres: the point, a point on the axis, or a point on the plane.
     ``direction_part`` (3,), unit: the axis direction or the plane's outward normal; None for points.
+    ``capture_radius_m``: the feature's extent for capture, metres (None: unbounded). Planes and
+    axes are infinite in the DOF analysis, but a face or a hole has a size: a constraint on this
+    feature is captured only while the other feature's point lies within this radius of this
+    feature's point, measured in the plane (plane), along the axis (axis) or in space (point).
     """
 
     name: str
@@ -98,21 +102,28 @@ class Feature:
     kind: FeatureKind
     point_part: np.ndarray
     direction_part: np.ndarray | None = None
+    capture_radius_m: float | None = None
 
     @staticmethod
-    def make(name: str, part: str, kind: str, point: ArrayLike, direction: ArrayLike | None = None) -> Feature:
+    def make(name: str, part: str, kind: str, point: ArrayLike, direction: ArrayLike | None = None,
+             capture_radius_m: float | None = None) -> Feature:
         """Build a checked Feature; raise InputError naming the feature on bad geometry."""
         if kind not in FEATURE_KINDS:
             raise InputError(f"feature {name!r}: unknown kind {kind!r}; expected one of {', '.join(FEATURE_KINDS)}")
+        if capture_radius_m is not None:
+            capture_radius_m = float(capture_radius_m)
+            if not (np.isfinite(capture_radius_m) and capture_radius_m > 0):
+                raise InputError(f"feature {name!r}: capture_radius must be a positive number of metres, "
+                                 f"got {capture_radius_m}")
         point_part = as_vector3(point, f"feature {name!r} point")
         if kind == "point":
             if direction is not None:
                 raise InputError(f"feature {name!r}: a point has no direction")
-            return Feature(name, part, "point", point_part, None)
+            return Feature(name, part, "point", point_part, None, capture_radius_m)
         label = "direction" if kind == "axis" else "normal"
         if direction is None:
             raise InputError(f"feature {name!r}: {'an axis' if kind == 'axis' else 'a plane'} needs a {label}")
-        return Feature(name, part, kind, point_part, as_unit3(direction, f"feature {name!r} {label}"))
+        return Feature(name, part, kind, point_part, as_unit3(direction, f"feature {name!r} {label}"), capture_radius_m)
 
     def in_scene(self, part2scene: np.ndarray) -> SceneFeature:
         """Return this feature expressed in the scene frame; ``part2scene`` is (4, 4)."""
@@ -130,3 +141,14 @@ class SceneFeature:
     kind: FeatureKind
     point_scene: np.ndarray
     direction_scene: np.ndarray | None
+
+
+def feature_reach_m(feature: SceneFeature, other: SceneFeature) -> float:
+    """How far ``other``'s point lies from ``feature``'s point, in ``feature``'s own geometry [m]:
+    in the plane for a plane, along the axis for an axis, in space for a point."""
+    offset = other.point_scene - feature.point_scene
+    if feature.kind == "plane":
+        return float(np.linalg.norm(offset - offset.dot(feature.direction_scene) * feature.direction_scene))
+    if feature.kind == "axis":
+        return float(abs(offset.dot(feature.direction_scene)))
+    return float(np.linalg.norm(offset))

@@ -34,6 +34,16 @@ stable iff ``s / 2 < d < 2``) whenever damping is on, since ``d = 2 zeta sqrt(s)
 DAMPING_SAFETY_FACTOR = 1.0
 """Damping clamp ``D <= DAMPING_SAFETY_FACTOR * m / h`` (``d <= 1``, see above)."""
 
+DELAY_STIFFNESS_FACTOR = 0.25
+DELAY_DAMPING_FACTOR = 0.7
+"""Clamp for a coupling whose wrench reacts to the part's motion only after a delay tau (the
+part state's age plus the time the wrench is held; in a node graph this, not the physics step,
+is what limits stability). For ``m s^2 + (D s + C) exp(-s tau) = 0`` the delay acts to first
+order as negative damping ``C tau`` and as a lag on the damper: stability needs ``D > C tau``
+and ``D tau / m < 1``. ``C <= 0.25 m / tau^2`` with ``D = 2 zeta sqrt(C m)``, ``zeta = 0.7``,
+clamped to ``D <= 0.7 m / tau``, gives ``C tau = 0.25 m / tau < D = 0.7 m / tau`` and
+``D tau / m <= 0.7``. Checked against a delayed point-mass loop in the tests."""
+
 
 # -- boundary validation --------------------------------------------------------------------
 
@@ -391,6 +401,11 @@ class StiffnessConfig:
     orthogonal_cos_max: float = 0.5
     default_max_force_n: float = math.inf
     quat_norm_tolerance: float = QUAT_NORM_TOLERANCE
+    loop_delay_s: float = 0.0
+    """Transport delay of the loop (age of the part state the wrench is computed from, plus
+    message latency), seconds; 0 for a loop that runs in step with the physics. When set, the
+    clamp also keeps ``C <= 0.25 m / tau^2`` and ``D <= 0.7 m / tau`` with tau = the update
+    interval plus this delay (see DELAY_STIFFNESS_FACTOR)."""
 
     def __post_init__(self) -> None:
         for name in ("timestep_s", "window_s", "min_commanded_translation_m", "min_commanded_rotation_rad",
@@ -398,6 +413,8 @@ class StiffnessConfig:
             as_positive(getattr(self, name), name)
         if not (self.default_max_force_n > 0.0):
             raise InputError(f"default_max_force_n must be > 0 (inf = no limit), got {self.default_max_force_n!r}")
+        if not (math.isfinite(self.loop_delay_s) and self.loop_delay_s >= 0.0):
+            raise InputError(f"loop_delay_s must be >= 0, got {self.loop_delay_s!r}")
         if not (0.0 <= self.damping_ratio < 10.0):
             raise InputError(f"damping_ratio must be in [0, 10), got {self.damping_ratio!r}")
         if not (0.0 < self.band_low < 1.0 < self.band_high):
@@ -621,10 +638,8 @@ class StiffnessController:
         self._grasp = grasp
         zero = np.zeros(3)
         return self._state(grasp, time_s, self.config.timestep_s,
-                           clamp_coupling(grasp.force.current[grasp.constrained], self.config.damping_ratio, mass,
-                                          self.config.timestep_s, self.config.clamp_enabled),
-                           clamp_coupling(grasp.torque.current[grasp.constrained], self.config.damping_ratio,
-                                          inertia_min, self.config.timestep_s, self.config.clamp_enabled),
+                           self._coupling(grasp.force.current[grasp.constrained], mass, self.config.timestep_s),
+                           self._coupling(grasp.torque.current[grasp.constrained], inertia_min, self.config.timestep_s),
                            None, None, zero, zero)
 
     def release(self) -> PartHistory | None:
@@ -716,10 +731,8 @@ class StiffnessController:
         hand_velocity = (hand.position_m - grasp.hand_last.position_m) / dt_s
         hand_angular_velocity = rotation_displacement_rotvec(hand.quat_xyzw, grasp.hand_last.quat_xyzw) / dt_s
 
-        force_gains = clamp_coupling(grasp.force.current[space], config.damping_ratio, grasp.mass_kg, timestep_s,
-                                     config.clamp_enabled)
-        torque_gains = clamp_coupling(grasp.torque.current[space], config.damping_ratio, grasp.inertia_min_kgm2,
-                                      timestep_s, config.clamp_enabled)
+        force_gains = self._coupling(grasp.force.current[space], grasp.mass_kg, timestep_s)
+        torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kgm2, timestep_s)
         with np.errstate(over="ignore", invalid="ignore"):
             spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
             force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[:3])
@@ -754,15 +767,36 @@ class StiffnessController:
                                     config.free_fraction_min, config.orthogonal_cos_max)
         if config.tuning_enabled:
             events.extend(self._tune(grasp, history, "force", force_eval, time_s, dt_s,
-                                     stiffness_limit(grasp.mass_kg, timestep_s) if config.clamp_enabled else math.inf))
+                                     self._stiffness_limit(grasp.mass_kg, timestep_s)))
             events.extend(self._tune(grasp, history, "torque", torque_eval, time_s, dt_s,
-                                     stiffness_limit(grasp.inertia_min_kgm2, timestep_s) if config.clamp_enabled else math.inf))
+                                     self._stiffness_limit(grasp.inertia_min_kgm2, timestep_s)))
 
         grasp.t_last_s = time_s
         grasp.hand_last = hand
         state = self._state(grasp, time_s, timestep_s, force_gains, torque_gains, force_eval, torque_eval,
                             elongation_world_m, twist_error_world_rad)
         return WrenchCommand(force_world_n, torque_world_nm, state, tuple(events))
+
+    def _stiffness_limit(self, inertia: float, timestep_s: float) -> float:
+        """The largest stiffness the clamp lets through (inf when the clamp is off)."""
+        if not self.config.clamp_enabled:
+            return math.inf
+        limit = stiffness_limit(inertia, timestep_s)
+        if self.config.loop_delay_s > 0.0:
+            limit = min(limit, stiffness_limit(inertia, timestep_s + self.config.loop_delay_s, DELAY_STIFFNESS_FACTOR))
+        return limit
+
+    def _coupling(self, stiffness: float, inertia: float, timestep_s: float) -> CouplingGains:
+        """The stability clamp for the step h and, with a loop delay, for tau = h + delay."""
+        config = self.config
+        gains = clamp_coupling(stiffness, config.damping_ratio, inertia, timestep_s, config.clamp_enabled)
+        if config.clamp_enabled and config.loop_delay_s > 0.0:
+            delayed = clamp_coupling(gains.stiffness, config.damping_ratio, inertia, timestep_s + config.loop_delay_s,
+                                     True, DELAY_STIFFNESS_FACTOR, DELAY_DAMPING_FACTOR)
+            gains = CouplingGains(delayed.stiffness, min(gains.damping, delayed.damping),
+                                  gains.stiffness_clamped or delayed.stiffness_clamped,
+                                  gains.damping_clamped or delayed.damping_clamped)
+        return gains
 
     def _tune(self, grasp: _Grasp, history: PartHistory, kind: SpringKind, evaluation: BandEvaluation,
               time_s: float, dt_s: float, limit: float) -> list[StiffnessEvent]:

@@ -461,6 +461,51 @@ class ApproachInsertMotion:
 
 
 @dataclass(frozen=True)
+class WaypointMotion:
+    """Through ``waypoints_m`` (k, 3) in turn: hold ``hold_s`` at each, then a minimum-jerk move
+    of ``move_s`` to the next; hold the last until ``total_duration_s``. Orientation fixed.
+
+    Used for pick-and-place sessions: grasp beside the fixture, lift, carry over it, insert.
+    """
+
+    waypoints_m: tuple[tuple[float, float, float], ...]
+    move_s: tuple[float, ...]
+    hold_s: float = 0.5
+    start_s: float = 1.0
+    total_duration_s: float = 10.0
+    quaternion_xyzw: tuple[float, float, float, float] = IDENTITY_XYZW
+
+    def __post_init__(self) -> None:
+        points = np.asarray(self.waypoints_m, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2 or not np.all(np.isfinite(points)):
+            raise InputError(f"waypoints: need at least two finite [x, y, z] points [m], got {self.waypoints_m!r}")
+        if len(self.move_s) != len(points) - 1 or not all(m > 0 for m in self.move_s):
+            raise InputError(f"waypoints: need one positive move time per segment ({len(points) - 1}), got {self.move_s!r}")
+        if self.hold_s < 0 or self.start_s < 0 or self.total_duration_s < self._end_s():
+            raise InputError("waypoints: hold_s and start_s must be >= 0 and total_duration_s must cover every move")
+
+    def _end_s(self) -> float:
+        return self.start_s + sum(self.move_s) + self.hold_s * (len(self.move_s) - 1)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.total_duration_s)
+
+    def pose_at(self, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        points = np.asarray(self.waypoints_m, dtype=float)
+        t = time_s - self.start_s
+        position_m = points[0]
+        for index, move_s in enumerate(self.move_s):
+            if t <= 0.0:
+                break
+            s = float(minimum_jerk(t / move_s))
+            position_m = points[index] + s * (points[index + 1] - points[index])
+            t -= move_s + self.hold_s
+        q = np.asarray(self.quaternion_xyzw, dtype=float)
+        return np.array(position_m, dtype=float), q / np.linalg.norm(q)
+
+
+@dataclass(frozen=True)
 class CircleMotion:
     """A circle of ``radius_m`` about ``center_m`` in the horizontal plane, one turn per ``period_s``,
     the hand's x axis tangent to the path (yaw follows the motion)."""

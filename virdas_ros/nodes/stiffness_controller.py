@@ -104,7 +104,16 @@ class StiffnessControllerNode(Node):
         self.table, self.table_warnings = ExperienceTable.load(self.table_path)
         for warning in self.table_warnings:
             self.get_logger().warning(warning)
-        self.controller = StiffnessController(self.table, StiffnessConfig(timestep_s=self.timestep_s))
+        loop_delay_s = float(self._param(
+            "loop_delay_s", 0.02, "transport delay of the hand-part loop [s]: part-state age plus message latency; "
+            "the stability clamp keeps the coupling stable for it (0: the loop runs in step with the physics)"))
+        if not (math.isfinite(loop_delay_s) and loop_delay_s >= 0.0):
+            raise InputError(f"parameter loop_delay_s must be >= 0, got {loop_delay_s}")
+        self.gravity_compensation = bool(self._param(
+            "gravity_compensation", True, "add the held part's weight to the wrench, as a hand that carries it would"))
+        self.gravity_m_s2 = np.asarray(scene.spec.gravity_m_s2, dtype=float)
+        self.controller = StiffnessController(
+            self.table, StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s))
 
         self.part_states: dict[str, PartSample] = {}
         self.joints: list[JointGeometry] = []
@@ -276,7 +285,9 @@ class StiffnessControllerNode(Node):
             return
         wrench = WrenchStamped()
         wrench.header.stamp, wrench.header.frame_id = stamp, name
-        wrench.wrench = arrays_to_wrench(world_to_part(command.force_world_n, sample.quat_xyzw),
+        # The spring carries the assembly force; the hand also carries the part's weight.
+        carried_n = -self.parts[name].mass_kg * self.gravity_m_s2 if self.gravity_compensation else np.zeros(3)
+        wrench.wrench = arrays_to_wrench(world_to_part(command.force_world_n + carried_n, sample.quat_xyzw),
                                          world_to_part(command.torque_world_nm, sample.quat_xyzw))
         self.wrench_publisher.publish(wrench)
         self._publish_state(stamp, command.state, command.force_world_n, command.torque_world_nm)

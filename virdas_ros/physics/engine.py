@@ -69,6 +69,11 @@ class JointChanges:
     removed: tuple[str, ...] = ()
 
 
+# Joints whose mated faces are the only ones the pair can bring together: the pair's contacts
+# are switched off. Joints that slide along an axis (prismatic, cylindrical: T2) keep them,
+# since the slide ends on faces the joint does not mate (a hole's bottom, a rail's end).
+CONTACT_FREE_JOINTS = frozenset({"fixed", "revolute", "spherical", "planar", "cylinder_plane", "sphere_plane"})
+
 @dataclass(frozen=True)
 class PartState:
     """One part: COM frame pose in the scene frame, twist in the scene frame."""
@@ -449,7 +454,8 @@ class BulletEngine:
         if self.joint_design == "chain":
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
-        self._set_collision(record, enabled=False)
+        if joint.type in CONTACT_FREE_JOINTS:
+            self._set_collision(record, enabled=False)
 
     def remove_joint(self, name: str) -> None:
         record = self._joints.pop(name, None)
@@ -457,11 +463,17 @@ class BulletEngine:
             raise PhysicsError(f"remove_joint: no joint named {name!r}")
         if record.chain is not None:
             self._chains.remove(record.chain)
-        if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index} for r in self._joints.values()):
+        if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index}
+                   and r.joint.type in CONTACT_FREE_JOINTS for r in self._joints.values()):
             self._set_collision(record, enabled=True)
 
     def _set_collision(self, record: JointRecord, enabled: bool) -> None:
-        """No contacts between the faces a joint mates: filter the pair (the world is the ground plane)."""
+        """No contacts between the faces a joint mates: filter the pair (the world is the ground plane).
+
+        Only CONTACT_FREE_JOINTS filter the pair: PyBullet filters whole bodies, not faces, and
+        a joint that slides along an axis (a peg on the insert's cylindrical joint) must keep
+        meeting the faces it has not mated (the hole's bottom).
+        """
         child_id = self.bodies[record.child_index].body_id
         parent_id = self.ground_id if record.parent_index is None else self.bodies[record.parent_index].body_id
         if parent_id >= 0:

@@ -1,0 +1,134 @@
+"""The VIRDAS-ROS graph composed in one process: every node on one context and executor.
+
+``virdas run``, ``virdas demo`` and the end-to-end tests build the graph here. Each node is
+the same class its console script runs, talking to the others only through topics, so a
+composed session and one run as separate processes exercise the same code.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+MODES = ("physical", "geometric")
+
+
+@dataclass
+class GraphOptions:
+    """What to run. ``bag``: a recording of hand pose and glove (else synthetic drivers).
+
+    ``record``: an MCAP file for the whole session (every topic). ``duration_s``: stop after
+    this much wall time (default: the bag's length plus ``settle_s``). ``lockstep``: the
+    physics steps in lockstep with the player's /clock instead of on wall time.
+    """
+
+    scene: Path
+    bag: Path | None = None
+    mode: str = "physical"
+    record: Path | None = None
+    duration_s: float | None = None
+    settle_s: float = 1.0
+    rate: float = 1.0
+    lockstep: bool = False
+    physics_rate_hz: float | None = None
+    experience_table: Path | None = None
+    extra_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
+
+
+def _overrides(values: dict[str, object]) -> list[Parameter]:
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+class ComposedGraph:
+    """Builds the nodes of one session on ``context`` and spins them on one executor."""
+
+    def __init__(self, options: GraphOptions, context: Context) -> None:
+        from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
+        from virdas_ros.nodes.physics import PhysicsNode
+        from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
+
+        if options.mode not in MODES:
+            from virdas_ros.core.errors import InputError
+
+            raise InputError(f"mode must be one of {', '.join(MODES)}, got {options.mode!r}")
+        self.options = options
+        self.context = context
+        self.executor = SingleThreadedExecutor(context=context)
+        self.nodes: dict[str, Node] = {}
+        scene = str(options.scene)
+        extra = options.extra_parameters
+        sim_time = {"use_sim_time": True} if options.lockstep else {}
+
+        # The recorder first, so that it hears everything from the first message on.
+        if options.record is not None:
+            from virdas_ros.nodes.session_recorder import SessionRecorder
+
+            self._add("session_recorder", SessionRecorder, {
+                "output": str(options.record), "all": True, "overwrite": True, **extra.get("session_recorder", {})})
+        self._add("constraint_manager", ConstraintManagerNode, {"scene": scene, **extra.get("constraint_manager", {})})
+        stiffness = {"scene": scene, **sim_time}
+        if options.experience_table is not None:
+            stiffness["experience_table"] = str(options.experience_table)
+        self._add("stiffness_controller", StiffnessControllerNode, {**stiffness, **extra.get("stiffness_controller", {})})
+        physics = {"scene": scene, "mode": options.mode, "use_clock_lockstep": options.lockstep}
+        if options.physics_rate_hz is not None:
+            physics["rate_hz"] = float(options.physics_rate_hz)
+        self._add("physics", PhysicsNode, {**physics, **extra.get("physics", {})})
+        if options.bag is not None:
+            from virdas_ros.nodes.bag_player import BagPlayer
+
+            player = {"bag": str(options.bag), "rate": float(options.rate), "delay_s": 0.5}
+            if options.lockstep:
+                player["clock_hz"] = 200.0
+            self._add("bag_player", BagPlayer, {**player, **extra.get("bag_player", {})})
+        else:
+            from virdas_ros.nodes.glove_driver import GloveDriver
+            from virdas_ros.nodes.tracker_driver import TrackerDriver
+
+            self._add("tracker_driver", TrackerDriver, {"source": "synthetic", **extra.get("tracker_driver", {})})
+            self._add("glove_driver", GloveDriver, {"source": "synthetic", **extra.get("glove_driver", {})})
+
+    def _add(self, name: str, node_class: type, parameters: dict[str, object]) -> Node:
+        node = node_class(context=self.context, parameter_overrides=_overrides(parameters))
+        self.nodes[name] = node
+        self.executor.add_node(node)
+        return node
+
+    def planned_duration_s(self) -> float:
+        if self.options.duration_s is not None:
+            return float(self.options.duration_s)
+        player = self.nodes.get("bag_player")
+        if player is not None:
+            length_s = (player.bag_end_ns - player.bag_start_ns) * 1e-9 / max(self.options.rate, 1e-9)
+            return length_s + player.delay_s + self.options.settle_s
+        return 8.0
+
+    def run(self, progress: Callable[[float, float], None] | None = None) -> float:
+        """Spin until the planned duration has passed (wall time); returns the seconds spun."""
+        total_s = self.planned_duration_s()
+        started = time.monotonic()
+        next_progress = started
+        while self.context.ok():
+            elapsed_s = time.monotonic() - started
+            if elapsed_s >= total_s:
+                break
+            self.executor.spin_once(timeout_sec=0.01)
+            if progress is not None and time.monotonic() >= next_progress:
+                next_progress += 0.2
+                progress(min(elapsed_s, total_s), total_s)
+        return time.monotonic() - started
+
+    def close(self) -> None:
+        """Destroy the nodes in reverse order (the recorder last, so it finalizes its file)."""
+        for name in reversed(list(self.nodes)):
+            node = self.nodes[name]
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
