@@ -127,9 +127,13 @@ def _numbers(value: object, count: int, what: str, error: type[Exception]) -> li
 def _number(value: object, what: str, error: type[Exception]) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise error(f"{what}: expected a number, got {value!r}")
-    if not np.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond the float range (YAML 10**400)
+        number = float("inf")
+    if not np.isfinite(number):
         raise error(f"{what}: expected a finite number, got {value!r}")
-    return float(value)
+    return number
 
 
 def _parse_features(value: object, parts: dict[str, np.ndarray] | None) -> dict[str, Feature]:
