@@ -204,3 +204,38 @@ def test_the_physics_node_runs_the_reference_engine(ros_graph, tmp_path):
     assert ros_graph.spin_until(lambda: states, 5.0)
     assert physics.engine.time == pytest.approx(0.05)
     assert [p.name for p in states[-1].parts] == ["frame", "bob"]
+
+
+def test_the_batched_projection_equals_the_joint_by_joint_specification(rng):
+    """Design B's batched ProjectionSolver against LoopProjectionSolver, limits included, on all eight joint types."""
+    from scipy.spatial.transform import Rotation
+
+    from virdas_ros.physics.joints import LoopProjectionSolver, ProjectionSolver
+
+    engine = BulletEngine(load_scene(SCENES_DIR / "mechanism.yaml"), joint_design="projection")
+    records = list(engine._joints.values())
+    dynamic = engine._dynamic
+    limited_rows = 0
+    batched, loop = ProjectionSolver(), LoopProjectionSolver()
+    for trial in range(12):
+        states = engine._states.copy()
+        states.positions[dynamic] += rng.normal(size=(len(dynamic), 3)) * 0.03
+        states.rotations[dynamic] = Rotation.from_rotvec(rng.normal(size=(len(dynamic), 3)) * 1.0).as_matrix() @ states.rotations[dynamic]
+        states.linear[dynamic] = rng.normal(size=(len(dynamic), 3))
+        states.angular[dynamic] = rng.normal(size=(len(dynamic), 3)) * 5
+        limited_rows += int(np.sum(loop._rows(records, states, engine.bodies, None).is_limit))
+        a, b = states.copy(), states.copy()
+        report_a = loop.project(records, a, engine.bodies, 1e-3, measure=True)
+        report_b = batched.project(records, b, engine.bodies, 1e-3, measure=True)
+        for x, y in ((a.positions, b.positions), (a.rotations, b.rotations), (a.linear, b.linear), (a.angular, b.angular)):
+            assert np.allclose(x, y, atol=1e-10, rtol=1e-9)
+        assert report_b.before_m == pytest.approx(report_a.before_m, rel=1e-9)
+        assert report_b.after_rad == pytest.approx(report_a.after_rad, rel=1e-6, abs=1e-12)
+        mobile = {dynamic[trial % len(dynamic)]}
+        a, b = states.copy(), states.copy()
+        loop.project(records, a, engine.bodies, 1e-3, velocities=False, mobile=mobile)
+        batched.project(records, b, engine.bodies, 1e-3, velocities=False, mobile=mobile)
+        # rows of joints that do not touch the mobile part are zero: the regularized solve is ill-conditioned
+        assert np.allclose(a.positions, b.positions, atol=1e-6) and np.allclose(a.rotations, b.rotations, atol=1e-5)
+    assert limited_rows > 0, "no range limit was exercised"
+    engine.close()
