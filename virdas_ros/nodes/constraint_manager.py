@@ -89,6 +89,9 @@ class ConstraintManagerNode(Node):
     # -- inputs -------------------------------------------------------------------------------
 
     def _on_part_states(self, message: PartStateArray) -> None:
+        if message.header.stamp.sec < 0:  # rclpy Time refuses negative times
+            self._reject(f"part states rejected: negative stamp ({message.header.stamp.sec} s)")
+            return
         stamp_ns = Time.from_msg(message.header.stamp).nanoseconds
         poses = {}
         for state in message.parts:
@@ -116,15 +119,14 @@ class ConstraintManagerNode(Node):
 
     def _on_wrench(self, message: WrenchStamped) -> None:
         part = message.header.frame_id
+        if part in self._known_parts:
+            try:
+                force_part_n, _ = wrench_to_arrays(message.wrench, f"wrench on {part!r}")
+            except InputError as error:  # rejected: the last valid force stays
+                self._reject(str(error))
+                return
         self._force_world_n = {}
-        if not part:
-            return
-        if part not in self._known_parts:
-            return
-        try:
-            force_part_n, _ = wrench_to_arrays(message.wrench, f"wrench on {part!r}")
-        except InputError as error:
-            self._reject(str(error))
+        if not part or part not in self._known_parts:
             return
         quaternion_xyzw = self._part_quaternions.get(part, np.array([0.0, 0.0, 0.0, 1.0]))
         self._force_world_n = {part: Rotation.from_quat(quaternion_xyzw).apply(force_part_n)}
