@@ -20,5 +20,8 @@ test: setup
 demo: setup
 	$(VENV)/bin/virdas demo
 
+bench: setup
+	$(PYTHON) bench/run_all.py
+
 clean:
 	rm -rf build out
