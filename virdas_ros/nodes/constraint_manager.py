@@ -136,8 +136,11 @@ class ConstraintManagerNode(Node):
     def _handle(self, events: list[CaptureEvent], stamp: Time) -> None:
         joints_changed = False
         for event in events:
-            log = self.get_logger().warning if event.kind == "conflict" else self.get_logger().info
-            log(f"{event.kind}: {event.message}")
+            # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
+            if event.kind == "conflict":
+                self.get_logger().warning(f"{event.kind}: {event.message}")
+            else:
+                self.get_logger().info(f"{event.kind}: {event.message}")
             self._publish_event(
                 EVENT_KINDS[event.kind], parts=[event.parent, event.child],
                 constraints=list(event.constraints), joint_type=event.joint or "", message=event.message,

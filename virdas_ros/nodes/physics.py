@@ -300,8 +300,11 @@ class PhysicsNode(Node):
         event = AssemblyEvent(kind=kind, source=self.get_name(), parts=parts, value=float("nan"), message=message)
         event.header.stamp, event.header.frame_id = _stamp(self.engine.time), SCENE_FRAME
         self.event_publisher.publish(event)
-        log = self.get_logger().warning if kind == AssemblyEvent.KIND_ROLLBACK else self.get_logger().error
-        log(message)
+        # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
+        if kind == AssemblyEvent.KIND_ROLLBACK:
+            self.get_logger().warning(message)
+        else:
+            self.get_logger().error(message)
 
     def reject(self, message: str, parts: list[str]) -> None:
         self.event(AssemblyEvent.KIND_REJECTED_INPUT, f"rejected: {message}", parts)
