@@ -18,7 +18,7 @@ test: setup
 	$(PYTHON) -m pytest $(PYTEST_ARGS)
 
 demo: setup
-	$(VENV)/bin/virdas demo
+	$(VENV)/bin/virdas demo $(if $(OUT),--out $(OUT))
 
 bench: setup
 	$(PYTHON) bench/run_all.py

@@ -73,7 +73,13 @@ class ComposedGraph:
             self._add("session_recorder", SessionRecorder, {
                 "output": str(options.record), "all": True, "overwrite": True, **extra.get("session_recorder", {})})
         self._add("constraint_manager", ConstraintManagerNode, {"scene": scene, **extra.get("constraint_manager", {})})
-        stiffness = {"scene": scene, **sim_time}
+        # One thread runs every callback here, so a hand pose can wait behind a physics tick:
+        # the tracker timeout must cover that wait, or a busy moment would read as a dropout.
+        stiffness = {"scene": scene, "tracker_timeout_s": 0.3, **sim_time}
+        if options.mode == "geometric":
+            # No dynamics: no weight to carry, and a pure spring whose force over its stiffness is
+            # the displacement the hand asks for.
+            stiffness.update(gravity_compensation=False, damping_ratio=0.0)
         if options.experience_table is not None:
             stiffness["experience_table"] = str(options.experience_table)
         self._add("stiffness_controller", StiffnessControllerNode, {**stiffness, **extra.get("stiffness_controller", {})})

@@ -58,7 +58,7 @@ def test_shipped_bags_are_small_and_regenerate_identically() -> None:
     assert make_bags.main(["--check"]) == 0
 
 
-def test_peg_in_hole_bag_grasps_above_inserts_down_and_releases() -> None:
+def test_peg_in_hole_bag_grasps_beside_the_block_inserts_down_and_releases() -> None:
     reader = BagReader(REPOSITORY / "bags" / "peg_in_hole.mcap")
     poses, grasps = [], []
     for m in reader.messages():
@@ -66,9 +66,10 @@ def test_peg_in_hole_bag_grasps_above_inserts_down_and_releases() -> None:
             poses.append((m.log_time_ns, deserialize_message(m.data, PoseStamped).pose.position))
         elif m.topic == "/glove/grasp":
             grasps.append((m.log_time_ns, deserialize_message(m.data, GraspState).grasping))
-    assert (poses[0][1].x, poses[0][1].y, poses[0][1].z) == pytest.approx((0.0, 0.0, 0.10))
-    assert poses[-1][1].z == pytest.approx(0.02)
+    # Starts at the peg standing beside the block, ends 3 mm below its seat over the hole.
+    assert (poses[0][1].x, poses[0][1].y, poses[0][1].z) == pytest.approx((0.05, 0.0, 0.015))
+    assert (poses[-1][1].x, poses[-1][1].y, poses[-1][1].z) == pytest.approx((0.0, 0.0, 0.022))
     onset = next(t for t, g in grasps if g)
     release = next(t for t, g in grasps if t > onset and not g)
-    moving = [t for (t, p), (_, q) in zip(poses, poses[1:]) if abs(p.z - q.z) > 1e-9]
+    moving = [t for (t, p), (_, q) in zip(poses, poses[1:]) if abs(p.z - q.z) + abs(p.x - q.x) > 1e-9]
     assert onset < moving[0] and moving[-1] < release  # the hand moves only while grasping

@@ -45,7 +45,7 @@ def hand_pose_publisher(ros_graph):
 
 
 def test_topic_list_in_another_process_shows_this_graphs_topic(ros_graph, hand_pose_publisher):
-    returncode, stdout, _ = run_while_spinning(ros_graph, start_command(ros_graph, "list", "-t"))
+    returncode, stdout, _ = run_while_spinning(ros_graph, start_command(ros_graph, "list", "-t", "--spin-time", "4"))
     assert returncode == 0
     assert "/hand/pose [geometry_msgs/msg/PoseStamped]" in stdout.splitlines()
 
@@ -67,7 +67,7 @@ def test_topic_echo_count_prints_that_many_messages(ros_graph, hand_pose_publish
 
 
 def test_topic_info_counts_publishers(ros_graph, hand_pose_publisher):
-    returncode, stdout, _ = run_while_spinning(ros_graph, start_command(ros_graph, "info", "/hand/pose"))
+    returncode, stdout, _ = run_while_spinning(ros_graph, start_command(ros_graph, "info", "/hand/pose", "--spin-time", "4"))
     assert returncode == 0
     assert "Type: geometry_msgs/msg/PoseStamped" in stdout
     assert "Publisher count: 1" in stdout

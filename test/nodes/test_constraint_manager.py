@@ -38,6 +38,7 @@ def slot_scene(tmp_path):
 
 
 def start_manager(ros_graph, scene, **parameters):
+    parameters = {"capture_distance_m": 0.005, **parameters}  # the tests place parts a few mm apart
     overrides = [Parameter("scene", value=scene)] + [Parameter(k, value=v) for k, v in parameters.items()]
     return ros_graph.add_node(ConstraintManagerNode(context=ros_graph.context, parameter_overrides=overrides))
 

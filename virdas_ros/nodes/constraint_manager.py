@@ -50,7 +50,7 @@ class ConstraintManagerNode(Node):
         scene_path = self.declare_parameter("scene", "", _described("scene or assembly YAML file")).value
         settings = CaptureSettings(
             capture_distance_m=self.declare_parameter(
-                "capture_distance_m", 0.005, _described("features closer than this are captured [m]")).value,
+                "capture_distance_m", 0.001, _described("features closer than this are captured [m]")).value,
             capture_angle_rad=self.declare_parameter(
                 "capture_angle_rad", 0.05, _described("features more parallel than this are captured [rad]")).value,
             release_force_n=self.declare_parameter(

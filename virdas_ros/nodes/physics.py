@@ -16,7 +16,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from virdas_msgs.msg import AssemblyEvent, ContactConstraint, ContactConstraintArray, JointSpecArray, PartState, PartStateArray
+from virdas_msgs.msg import (
+    AssemblyEvent, ContactConstraint, ContactConstraintArray, JointSpecArray, PartState, PartStateArray, StiffnessState,
+)
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
 from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, make_engine
@@ -26,7 +28,7 @@ from virdas_ros.ros.conversions import array_to_point, array_to_vector3, arrays_
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
-    STREAM_QOS,
+    STIFFNESS_STATE, STREAM_QOS,
 )
 
 
@@ -114,6 +116,7 @@ class PhysicsNode(Node):
         engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
         self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
         self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+        self.geometric_goals: dict[str, tuple[np.ndarray, Rotation]] = {}
         self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
         self.contact_publisher = self.create_publisher(ContactConstraintArray, PART_CONTACTS, STREAM_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, MARKERS, 10)
@@ -121,6 +124,9 @@ class PhysicsNode(Node):
         self.clock_publisher = self.create_publisher(Clock, CLOCK, 10) if self.publish_clock else None
         self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS)
         self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
+        # Geometric mode turns the wrench back into the displacement the stiffness controller's
+        # spring asked for, so it divides by that spring's own stiffness when it knows it.
+        self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS)
         self.last_markers_s = -math.inf
         self.steps_behind = 0
         if self.lockstep:
@@ -136,6 +142,7 @@ class PhysicsNode(Node):
         part = message.header.frame_id
         if not part:  # the stiffness controller holds nothing: no hand force on any part
             self.wrenches.clear()
+            self.geometric_goals.clear()
             return
         try:
             if part not in self.engine.part_names:
@@ -145,6 +152,19 @@ class PhysicsNode(Node):
             self.reject(str(error), [part] if part else [])
             return
         self.wrenches[part] = (force_n, torque_nm, self.engine.time)
+        if self.engine.mode == "geometric":
+            # The spring asks for the displacement F / Cf (and tau / Cs): keep it as a goal pose
+            # that the part approaches, instead of re-applying the same wrench every step.
+            com2world = self.engine.com2world(part)
+            goal_m = com2world[:3, 3] + com2world[:3, :3] @ force_n / self.geometric_stiffness[0]
+            goal_rotation = Rotation.from_rotvec(com2world[:3, :3] @ torque_nm / self.geometric_stiffness[1]) \
+                * Rotation.from_matrix(com2world[:3, :3])
+            self.geometric_goals[part] = (goal_m, goal_rotation)
+
+    def on_stiffness_state(self, message: StiffnessState) -> None:
+        if (message.grasped and math.isfinite(message.force_stiffness_n_per_m) and message.force_stiffness_n_per_m > 0
+                and math.isfinite(message.torque_stiffness_nm_per_rad) and message.torque_stiffness_nm_per_rad > 0):
+            self.geometric_stiffness = (message.force_stiffness_n_per_m, message.torque_stiffness_nm_per_rad)
 
     def on_joint_specs(self, message: JointSpecArray) -> None:
         joints = []
@@ -208,10 +228,14 @@ class PhysicsNode(Node):
                 del self.wrenches[part]
                 continue
             if self.engine.mode == "geometric":
-                rotation = self.engine.com2world(part)[:3, :3]
+                goal = self.geometric_goals.get(part)
+                if goal is None:
+                    continue
+                com2world = self.engine.com2world(part)
                 fraction = min(1.0, self.engine.timestep / self.geometric_time_constant_s)
-                self.engine.command_displacement(part, fraction * rotation @ force_n / self.geometric_stiffness[0],
-                                                 fraction * rotation @ torque_nm / self.geometric_stiffness[1])
+                rotation_to_goal = (goal[1] * Rotation.from_matrix(com2world[:3, :3]).inv()).as_rotvec()
+                self.engine.command_displacement(part, fraction * (goal[0] - com2world[:3, 3]),
+                                                 fraction * rotation_to_goal)
             else:
                 self.engine.apply_wrench_com(part, force_n, torque_nm)
 

@@ -112,8 +112,11 @@ class StiffnessControllerNode(Node):
         self.gravity_compensation = bool(self._param(
             "gravity_compensation", True, "add the held part's weight to the wrench, as a hand that carries it would"))
         self.gravity_m_s2 = np.asarray(scene.spec.gravity_m_s2, dtype=float)
+        damping_ratio = float(self._param("damping_ratio", 0.7, "zeta of the coupling damping D = 2 zeta sqrt(C m); "
+                                          "0 for a pure spring (geometric mode)"))
         self.controller = StiffnessController(
-            self.table, StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s))
+            self.table, StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s,
+                                        damping_ratio=damping_ratio))
 
         self.part_states: dict[str, PartSample] = {}
         self.joints: list[JointGeometry] = []

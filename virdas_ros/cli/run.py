@@ -1,0 +1,86 @@
+"""Run the whole graph composed in one process: a scene, a recording (or synthetic input), MCAP."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "run", help="run the graph composed in one process on a scene",
+        description="Start every node of the graph in one process: the bag player (or synthetic tracker "
+        "and glove drivers), the constraint manager, the stiffness controller, the physics and, with "
+        "--record, the session recorder. Honours ROS_DOMAIN_ID.")
+    parser.add_argument("scene", type=Path, help="scene YAML file (docs/scene-format.md)")
+    parser.add_argument("--bag", type=Path, help="hand pose and glove recording to replay (default: synthetic input)")
+    parser.add_argument("--mode", choices=("physical", "geometric"), default="physical",
+                        help="physical: forces, joints, contacts, dynamics; geometric: parts follow the hand "
+                        "within their joints' free motion (default physical)")
+    parser.add_argument("--record", type=Path, help="record every topic of the session to this MCAP file")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop after S seconds (default: the bag's length plus 1 s, or 8 s)")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback rate of --bag (default 1)")
+    parser.add_argument("--physics-rate", type=float, metavar="HZ", help="physics step rate (default: the node's)")
+    parser.add_argument("--experience-table", type=Path, help="stiffness experience table (JSON)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = run_session(args.scene, bag=args.bag, mode=args.mode, record=args.record, duration_s=args.duration,
+                          rate=args.rate, physics_rate_hz=args.physics_rate,
+                          experience_table=args.experience_table, progress=not args.quiet)
+    for key, value in summary.items():
+        print(f"{key}: {value}")
+    return 0
+
+
+def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical", record: Path | None = None,
+                duration_s: float | None = None, rate: float = 1.0, physics_rate_hz: float | None = None,
+                experience_table: Path | None = None, progress: bool = True,
+                extra_parameters: dict | None = None) -> dict[str, str]:
+    """Run one composed session and return a summary: final joints and part positions."""
+    import rclpy
+    from rclpy.context import Context
+    from tqdm import tqdm
+
+    from virdas_ros.core.errors import VirdasError
+    from virdas_ros.graph import ComposedGraph, GraphOptions
+
+    options = GraphOptions(scene=Path(scene), bag=bag, mode=mode, record=record, duration_s=duration_s, rate=rate,
+                           physics_rate_hz=physics_rate_hz, experience_table=experience_table,
+                           extra_parameters=extra_parameters or {})
+    context = Context()
+    rclpy.init(context=context)
+    graph = None
+    try:
+        try:
+            graph = ComposedGraph(options, context)
+        except VirdasError:
+            raise
+        bar = tqdm(total=round(graph.planned_duration_s(), 1), unit="s", desc="session", disable=not progress,
+                   file=sys.stderr, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s")
+
+        def show(elapsed_s: float, total_s: float) -> None:
+            bar.n = round(elapsed_s, 1)
+            bar.refresh()
+
+        graph.run(show)
+        bar.n = bar.total
+        bar.close()
+        physics = graph.nodes["physics"]
+        summary = {
+            "joints": ", ".join(f"{name} ({joint.type})" for name, joint in sorted(physics.engine.joints.items())) or "none",
+        }
+        for name in physics.engine.part_names:
+            position_m = physics.engine.part2world(name)[:3, 3]
+            summary[f"{name} position [m]"] = "[" + ", ".join(f"{v:.5f}" for v in position_m) + "]"
+        if record is not None:
+            summary["recording"] = str(record)
+        return summary
+    finally:
+        if graph is not None:
+            graph.close()
+        rclpy.try_shutdown(context=context)
