@@ -389,7 +389,7 @@ def _parse_joint(raw: object, index: int, part_names: set[str]) -> JointDef:
     _known(body, JOINT_KEYS, what)
     for key in ("parent", "child"):
         value = body.get(key)
-        if value != WORLD and value not in part_names:
+        if not isinstance(value, str) or (value != WORLD and value not in part_names):
             raise SceneError(f"{what}: unknown {key} part {value!r}; parts are {', '.join(sorted(part_names))} (or {WORLD!r})")
 
     def vector(key: str):
