@@ -110,6 +110,10 @@ class JointDef:
     center_m: np.ndarray | None = None
     translation_range_m: tuple[float, float] | None = None
     rotation_range_rad: tuple[float, float] | None = None
+    child2parent: np.ndarray | None = None
+    """(4, 4) child part frame in the parent part frame that the DOF analysis found to satisfy the
+    constraints exactly; the engine forms the joint there when that is a small snap (None: where
+    the child is)."""
 
     @staticmethod
     def make(name: str, type: str, parent: str, child: str, *, axis_point_m=None, axis_direction=None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -39,6 +40,19 @@ def _stamp(time_s: float) -> Time:
 
 def _seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _pose_matrix(pose) -> np.ndarray | None:
+    """(4, 4) of a geometry_msgs/Pose; None for an unset (zero) or non-finite one."""
+    quaternion = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
+    position = point_to_array(pose.position)
+    norm = float(np.linalg.norm(quaternion))
+    if not (np.all(np.isfinite(position)) and np.isfinite(norm) and abs(norm - 1.0) < 1e-3):
+        return None
+    matrix = np.eye(4)
+    matrix[:3, :3] = Rotation.from_quat(quaternion / norm).as_matrix()
+    matrix[:3, 3] = position
+    return matrix
 
 
 def joint_def_from_msg(spec, parent2world: np.ndarray | None = None) -> JointDef | None:
@@ -176,6 +190,8 @@ class PhysicsNode(Node):
                     raise PhysicsError(f"joint {spec.name!r}: unknown parent part {spec.parent!r}")
                 parent2world = None if spec.parent == WORLD else self.engine.part2world(spec.parent)
                 joint = joint_def_from_msg(spec, parent2world)
+                if joint is not None:
+                    joint = dataclasses.replace(joint, child2parent=_pose_matrix(spec.child2parent))
                 if joint is None:
                     continue
                 self.engine.validate_joint(joint)

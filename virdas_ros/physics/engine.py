@@ -74,6 +74,10 @@ class JointChanges:
 # since the slide ends on faces the joint does not mate (a hole's bottom, a rail's end).
 CONTACT_FREE_JOINTS = frozenset({"fixed", "revolute", "spherical", "planar", "cylinder_plane", "sphere_plane"})
 
+# Largest correction (m, rad) from the current pose to the analysis' seated pose that a new
+# joint makes; larger differences mean the analysis and the engine disagree, so keep the pose.
+SNAP_LIMITS = (2.0e-3, np.radians(2.0))
+
 @dataclass(frozen=True)
 class PartState:
     """One part: COM frame pose in the scene frame, twist in the scene frame."""
@@ -447,15 +451,34 @@ class BulletEngine:
             raise PhysicsError(f"joint {joint.name!r} exists already")
         child = self._index[joint.child]
         parent = None if joint.parent == WORLD else self._index[joint.parent]
-        anchor2world = anchor_frame_world(joint, self._states.positions[child])
         parent_pose = self._states.pose(parent)
+        child_pose = self._seated_pose(joint, parent, child)
+        anchor2world = anchor_frame_world(joint, child_pose[:3, 3])
         record = JointRecord(joint, parent, child, np.linalg.inv(parent_pose) @ anchor2world,
-                             np.linalg.inv(self._states.pose(child)) @ anchor2world)
+                             np.linalg.inv(child_pose) @ anchor2world)
         if self.joint_design == "chain":
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
         if joint.type in CONTACT_FREE_JOINTS:
             self._set_collision(record, enabled=False)
+
+    def _seated_pose(self, joint: JointDef, parent: int | None, child: int) -> np.ndarray:
+        """The child's state pose at which the joint is formed: where the DOF analysis seated it
+        (``joint.child2parent``) if that is within SNAP_LIMITS of where it is, else where it is.
+
+        A relation is captured within a tolerance (a peg 0.8 mm above the hole's bottom); forming
+        the joint there would lock that gap in, so the joint's own correction closes it instead.
+        """
+        child_pose = self._states.pose(child)
+        if joint.child2parent is None:
+            return child_pose
+        parent_part2world = np.eye(4) if parent is None else self._states.pose(parent) @ self.bodies[parent].part2principal
+        seated = parent_part2world @ joint.child2parent @ np.linalg.inv(self.bodies[child].part2principal)
+        offset_m = float(np.linalg.norm(seated[:3, 3] - child_pose[:3, 3]))
+        angle_rad = float(Rotation.from_matrix(seated[:3, :3] @ child_pose[:3, :3].T).magnitude())
+        if offset_m <= SNAP_LIMITS[0] and angle_rad <= SNAP_LIMITS[1]:
+            return seated
+        return child_pose
 
     def remove_joint(self, name: str) -> None:
         record = self._joints.pop(name, None)
