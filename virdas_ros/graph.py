@@ -62,6 +62,7 @@ class ComposedGraph:
         self.context = context
         self.executor = SingleThreadedExecutor(context=context)
         self.nodes: dict[str, Node] = {}
+        self._parameters: dict[str, dict[str, object]] = {}
         scene = str(options.scene)
         extra = options.extra_parameters
         sim_time = {"use_sim_time": True} if options.lockstep else {}
@@ -103,6 +104,7 @@ class ComposedGraph:
 
     def _add(self, name: str, node_class: type, parameters: dict[str, object]) -> Node:
         node = node_class(context=self.context, parameter_overrides=_overrides(parameters))
+        self._parameters[name] = dict(parameters)
         self.nodes[name] = node
         self.executor.add_node(node)
         return node
@@ -130,6 +132,20 @@ class ComposedGraph:
                 next_progress += 0.2
                 progress(min(elapsed_s, total_s), total_s)
         return time.monotonic() - started
+
+    def spin_for(self, duration_s: float) -> None:
+        """Spin for a stretch of wall time (used by fault tests between injected faults)."""
+        deadline = time.monotonic() + duration_s
+        while self.context.ok() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def restart(self, name: str) -> Node:
+        """Destroy one node and start a fresh one with the same parameters (a crash and restart)."""
+        old = self.nodes[name]
+        parameters = {p.name: p.value for p in old.get_parameters(list(self._parameters[name]))}
+        self.executor.remove_node(old)
+        old.destroy_node()
+        return self._add(name, type(old), parameters)
 
     def close(self) -> None:
         """Destroy the nodes in reverse order (the recorder last, so it finalizes its file)."""

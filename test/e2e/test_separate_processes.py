@@ -1,0 +1,50 @@
+"""The same session run as separate processes gives the composed graph's result."""
+
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.launch import ProcessGraph
+from virdas_ros.report.session import read_session
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
+BAG = REPOSITORY / "bags" / "peg_in_hole.mcap"
+SEATED_PEG_POSITION_M = np.array([0.0, 0.0, 0.025])
+
+
+def test_the_peg_session_as_one_process_per_node_ends_assembled_like_the_composed_one(ros_graph, tmp_path):
+    record = tmp_path / "session.mcap"
+    scene = str(SCENE)
+    graph = ProcessGraph({
+        "session_recorder": {"output": str(record), "all": True},
+        "constraint_manager": {"scene": scene},
+        "stiffness_controller": {"scene": scene, "experience_table": str(tmp_path / "experience.json")},
+        "physics": {"scene": scene},
+        # The player waits until the other nodes have had time to start and discover each other.
+        "bag_player": {"bag": str(BAG), "delay_s": 4.0},
+    }, tmp_path / "logs", env=ros_graph.env())
+    graph.start()
+    try:
+        # The player exits when the recording has played; then give the graph a moment to settle.
+        player = next(p.process for p in graph.processes if p.name == "bag_player")
+        deadline = time.monotonic() + 60.0
+        while player.poll() is None and time.monotonic() < deadline:
+            ros_graph.spin_for(0.1)
+        assert player.poll() == 0, (tmp_path / "logs" / "bag_player.log").read_text()
+        ros_graph.spin_for(1.0)
+    finally:
+        codes = graph.stop()
+    assert all(code == 0 for code in codes.values()), {
+        name: (tmp_path / "logs" / f"{name}.log").read_text()[-2000:] for name, code in codes.items() if code}
+
+    session = read_session(record)
+    final_peg_m = session.part_positions_m["peg"][-1]
+    assert np.linalg.norm(final_peg_m - SEATED_PEG_POSITION_M) < 1.0e-3, final_peg_m
+    axis = Rotation.from_quat(session.part_quaternions_xyzw["peg"][-1]).apply([0.0, 0.0, 1.0])
+    assert axis[2] > np.cos(np.radians(1.0))
+    joints = [(e.kind, e.joint_type) for e in session.events if e.kind in ("joint_formed", "joint_changed")]
+    assert joints[:2] == [("joint_formed", "cylindrical"), ("joint_changed", "revolute")]
+    assert session.topic_counts["/hand/pose"] == 851

@@ -1,0 +1,56 @@
+"""Faults during a composed session: a constraint-manager restart, a tracker dropout."""
+
+from pathlib import Path
+
+import numpy as np
+
+from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.report.session import read_session
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
+BAG = REPOSITORY / "bags" / "peg_in_hole.mcap"
+
+
+def make_graph(ros_graph, tmp_path):
+    return ComposedGraph(GraphOptions(scene=SCENE, bag=BAG, record=tmp_path / "session.mcap",
+                                      experience_table=tmp_path / "experience.json"), ros_graph.context)
+
+
+def test_a_constraint_manager_restart_mid_session_changes_nothing_in_the_outcome(ros_graph, tmp_path):
+    graph = make_graph(ros_graph, tmp_path)
+    try:
+        graph.spin_for(4.0)  # the peg is carried over the block; nothing captured yet
+        graph.restart("constraint_manager")
+        graph.run()
+        peg_m = graph.nodes["physics"].engine.part2world("peg")[:3, 3]
+        joints = {n: j.type for n, j in graph.nodes["physics"].engine.joints.items()}
+    finally:
+        graph.close()
+    assert np.linalg.norm(peg_m - [0.0, 0.0, 0.025]) < 1.0e-3, peg_m
+    assert joints == {"block__peg": "revolute"}
+    session = read_session(tmp_path / "session.mcap")
+    assert session.topic_counts["/hand/pose"] == 851  # nothing lost across the restart
+
+
+def test_a_tracker_dropout_releases_the_part_at_once_and_the_session_goes_on(ros_graph, tmp_path):
+    graph = make_graph(ros_graph, tmp_path)
+    player = graph.nodes["bag_player"]
+    try:
+        graph.spin_for(3.5)  # grasped and lifted
+        player.toggle_paused()  # the tracker (and glove) fall silent
+        graph.spin_for(1.0)
+        player.toggle_paused()
+        graph.run()
+    finally:
+        graph.close()
+    session = read_session(tmp_path / "session.mcap")
+    kinds = [(e.time_s, e.kind, e.message) for e in session.events]
+    dropout = [t for t, kind, message in kinds if kind == "ungrasped" and "silent" in message]
+    assert dropout, kinds
+    # No stale force: after the release every wrench is zero until a new grasp.
+    after = (session.wrench_time_s > dropout[0] + 0.01) & (session.wrench_time_s < dropout[0] + 0.9)
+    assert np.all(session.wrench_force_norm_n[after] == 0.0)
+    # The session went on: the player finished and the physics kept publishing after the dropout.
+    assert session.part_time_s[-1] > dropout[0] + 3.0
+    assert session.topic_counts["/hand/pose"] == 851

@@ -1,0 +1,89 @@
+"""Start the graph as separate processes, one per node, like a launch file (launch is not on PyPI).
+
+Each node is its console script with ``--ros-args -p name:=value``; the processes share only
+the ROS domain. ``stop()`` sends SIGINT, as Ctrl-C would, so that the recorder finalizes its file.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+NODE_MODULES = {
+    "session_recorder": "virdas_ros.nodes.session_recorder",
+    "constraint_manager": "virdas_ros.nodes.constraint_manager",
+    "stiffness_controller": "virdas_ros.nodes.stiffness_controller",
+    "physics": "virdas_ros.nodes.physics",
+    "bag_player": "virdas_ros.nodes.bag_player",
+}
+
+
+def _value(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def ros_args(parameters: dict[str, object]) -> list[str]:
+    """``--ros-args -p k:=v ...`` for a parameter dictionary."""
+    arguments = ["--ros-args"]
+    for name, value in parameters.items():
+        arguments += ["-p", f"{name}:={_value(value)}"]
+    return arguments
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+
+
+class ProcessGraph:
+    """The graph of a session, one process per node, started in dependency order."""
+
+    def __init__(self, parameters: dict[str, dict[str, object]], log_dir: Path, env: dict[str, str] | None = None):
+        self.parameters = parameters
+        self.log_dir = Path(log_dir)
+        self.env = dict(os.environ if env is None else env)
+        self.processes: list[NodeProcess] = []
+
+    def start(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for name, module in NODE_MODULES.items():
+            if name not in self.parameters:
+                continue
+            log_path = self.log_dir / f"{name}.log"
+            log = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed with the process
+            command = [sys.executable, "-m", module, *ros_args(self.parameters[name])]
+            process = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+            self.processes.append(NodeProcess(name, process, log_path))
+
+    def poll(self) -> dict[str, int | None]:
+        return {p.name: p.process.poll() for p in self.processes}
+
+    def stop(self, timeout_s: float = 15.0) -> dict[str, int | None]:
+        """SIGINT every node (the recorder last), wait, then kill what is left; exit codes by node."""
+        for node in reversed(self.processes):
+            if node.name != "session_recorder" and node.process.poll() is None:
+                node.process.send_signal(signal.SIGINT)
+        for node in self.processes:
+            if node.name != "session_recorder":
+                self._wait(node, timeout_s)
+        for node in self.processes:
+            if node.name == "session_recorder" and node.process.poll() is None:
+                node.process.send_signal(signal.SIGINT)
+                self._wait(node, timeout_s)
+        return self.poll()
+
+    @staticmethod
+    def _wait(node: NodeProcess, timeout_s: float) -> None:
+        try:
+            node.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            node.process.kill()
+            node.process.wait()
