@@ -14,4 +14,5 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.section("hostile inputs tried")
     for name, count in sorted(COUNTS.items()):
         terminalreporter.write_line(f"{name:<48} {count:>6}")
-    terminalreporter.write_line(f"{'total':<48} {sum(COUNTS.values()):>6}")
+    total = sum(count for name, count in COUNTS.items() if "of which" not in name)
+    terminalreporter.write_line(f"{'total':<48} {total:>6}")

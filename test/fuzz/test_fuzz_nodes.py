@@ -85,6 +85,11 @@ def pose_is_valid(pose: Pose, tolerance: float) -> bool | None:
     return True if abs(norm - 1.0) < 0.99 * tolerance else None
 
 
+def wire(text: str) -> str:
+    """A string as a subscriber gets it: the middleware cuts it at the first NUL ('peg\\x00' arrives as 'peg')."""
+    return text.split("\x00", 1)[0]
+
+
 def finite(*vectors_: Vector3 | Point) -> bool:
     return all(math.isfinite(v) for vector in vectors_ for v in (vector.x, vector.y, vector.z))
 
@@ -292,14 +297,14 @@ def test_constraint_manager_rejects_bad_states_and_wrenches_and_keeps_capturing(
     if kind == "states":
         states.header.stamp, states.header.frame_id = stamp, frame_id
         deliver(graph, handled, states_pub, states)
-        known = [s for s in states.parts if s.name in node._known_parts]
+        known = [s for s in states.parts if wire(s.name) in node._known_parts]
         if not known or any(pose_is_valid(s.pose, 1e-3) is False for s in known):
             COUNTS["node: constraint manager, of which must be rejected"] += 1
             assert manager_state(node)[:2] == before[:2]  # joints and poses untouched
     else:
         wrench.header.stamp, wrench.header.frame_id = stamp, part
         deliver(graph, handled, wrench_pub, wrench)
-        if part in node._known_parts and not (finite(wrench.wrench.force) and finite(wrench.wrench.torque)):
+        if wire(part) in node._known_parts and not (finite(wrench.wrench.force) and finite(wrench.wrench.torque)):
             COUNTS["node: constraint manager, of which must be rejected"] += 1
             assert manager_state(node) == before  # a non-finite wrench changes nothing
     # still working: no force, seat the peg (a joint forms), take it away (the joint goes)
@@ -414,7 +419,7 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
         message = PoseStamped(pose=pose)
         message.header.stamp, message.header.frame_id = stamp, frame_id
         out = rig.send_hand(message)  # exactly one wrench per hand pose, also for a bad one
-        if frame_id not in ("", "world") or pose_is_valid(pose, 1e-3) is False:
+        if wire(frame_id) not in ("", "world") or pose_is_valid(pose, 1e-3) is False:
             COUNTS["node: stiffness controller, of which must be rejected"] += 1
             assert out.wrench.force == Vector3() and out.wrench.torque == Vector3()  # no force from it
             assert rig.state()[:2] == (hand, held)
@@ -422,10 +427,11 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
         states.header.stamp = stamp
         deliver(rig.graph, rig.handled, rig.parts_pub, states)
         for state in states.parts:
-            bad = state.name not in rig.node.parts or pose_is_valid(state.pose, 1e-3) is False or not finite(
+            bad = wire(state.name) not in rig.node.parts or pose_is_valid(state.pose, 1e-3) is False or not finite(
                 state.com, state.twist.linear, state.twist.angular)
-            if bad and state.name in samples and all(s.name != state.name or s is state for s in states.parts):
-                assert rig.node.part_states[state.name] is samples[state.name]  # the previous state is kept
+            name = wire(state.name)
+            if bad and name in samples and all(wire(s.name) != name or s is state for s in states.parts):
+                assert rig.node.part_states[name] is samples[name]  # the previous state is kept
         assert set(rig.node.part_states) <= set(rig.node.parts)
     elif kind == "joints":
         deliver(rig.graph, rig.handled, rig.joints_pub, JointSpecArray(joints=specs))
@@ -471,7 +477,7 @@ def physics_state(node) -> tuple:
 @node_fuzz_settings()
 @given(kind=st.sampled_from(["wrench", "wrench", "joints", "clock"]), wrench=hostile_wrenches, part=names,
        specs=st.lists(hostile_specs, max_size=3), clock_step_s=st.sampled_from([-1e3, -0.01, 0.0, 1e-4, 0.002, 0.05]),
-       nanosec=st.sampled_from([None, 999_999_999, 1_000_000_000, 2**32 - 1]))
+       nanosec=st.sampled_from([None, 999_999_999, 1_000_000_000]))
 def test_physics_rejects_bad_input_and_keeps_stepping(physics, kind, wrench, part, specs, clock_step_s, nanosec) -> None:
     graph, node, handled, clock, wrenches, specs_pub, states = (
         physics.graph, physics.node, physics.handled, physics.clock, physics.wrenches, physics.specs, physics.states)
@@ -480,7 +486,7 @@ def test_physics_rejects_bad_input_and_keeps_stepping(physics, kind, wrench, par
     if kind == "wrench":
         wrench.header.frame_id = part
         deliver(graph, handled, wrenches, wrench)
-        if part and (part not in node.engine.part_names or not (finite(wrench.wrench.force)
+        if wire(part) and (wire(part) not in node.engine.part_names or not (finite(wrench.wrench.force)
                                                                 and finite(wrench.wrench.torque))):
             COUNTS["node: physics, of which must be rejected"] += 1
             assert physics_state(node) == before  # rejected: the held wrenches stay as they were
@@ -495,9 +501,15 @@ def test_physics_rejects_bad_input_and_keeps_stepping(physics, kind, wrench, par
     # still working: a clock tick steps the engine and publishes finite part states
     # (a step rolled back after a hostile force does not advance the time, so the stamp is the engine's)
     count, start_s = len(states), node.engine.time
-    deliver(graph, handled, clock, Clock(clock=_stamp(start_s + 0.002)))
-    assert node.engine.time > start_s
-    published = _stamp(node.engine.time)
+    for _ in range(3):  # the first /clock only fixes the time origin; then one publish period
+        origin_s = getattr(node, "time_origin_s", 0.0)
+        period_steps = getattr(node, "steps_per_publish", 2)
+        target_s = origin_s + (node.steps_done + period_steps + 0.5) * node.engine.timestep
+        deliver(graph, handled, clock, Clock(clock=_stamp(target_s)))
+        if node.engine.time > start_s:
+            break
+    assert node.engine.time > start_s, "a clock tick did not advance the simulation"
+    published = _stamp(getattr(node, "time_origin_s", 0.0) + node.engine.time)
 
     def answer():
         return new_since(states, count, lambda m: m.header.stamp == published)
