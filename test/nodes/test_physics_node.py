@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
+from rclpy.time import Time
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -49,7 +50,9 @@ def test_lockstep_steps_to_the_clock_and_a_wrench_moves_the_slider(ros_graph):
         wrenches.publish(wrench("slider", fx=1.0))
         ros_graph.spin_until(lambda: "slider" in node.wrenches, 2.0)
         clock.publish(Clock(clock=_stamp(0.02 * k)))
-        assert ros_graph.spin_until(lambda: len(states) >= k, 5.0)
+        # States come on the publish grid (every 10 ms at the default 100 Hz), up to the clock.
+        assert ros_graph.spin_until(lambda: states and Time.from_msg(states[-1].header.stamp).nanoseconds
+                                    == round(0.02 * k * 1e9), 5.0)
     assert states[-1].header.stamp.sec == 0 and states[-1].header.stamp.nanosec == pytest.approx(1e8, abs=1)
     slider = next(p for p in states[-1].parts if p.name == "slider")
     assert slider.grasped and slider.constrained

@@ -21,6 +21,7 @@ SUBCOMMAND_MODULES = {
     "bag": "virdas_ros.cli.bag",
     "run": "virdas_ros.cli.run",
     "demo": "virdas_ros.cli.demo",
+    "replay": "virdas_ros.cli.replay",
 }
 
 

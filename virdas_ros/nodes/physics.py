@@ -42,6 +42,24 @@ def _seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+# Clock values above this [s] (about 11.6 days) are wall-clock times, not a simulated clock.
+ABSOLUTE_CLOCK_S = 1.0e6
+
+
+def load_replay_inputs(path: str) -> list[tuple[float, object]]:
+    """The hand wrenches and joint specs of a recorded session, by receive time [s], in order."""
+    from rclpy.serialization import deserialize_message
+
+    from virdas_ros.bag.reader import BagReader
+
+    types = {HAND_WRENCH: WrenchStamped, JOINT_SPECS: JointSpecArray}
+    inputs = sorted(((m.log_time_ns * 1e-9, deserialize_message(m.data, types[m.topic]))
+                     for m in BagReader(path).messages(topics=list(types))), key=lambda item: item[0])
+    if not inputs:
+        raise InputError(f"{path}: no {HAND_WRENCH} or {JOINT_SPECS} messages to re-simulate")
+    return inputs
+
+
 def _pose_matrix(pose) -> np.ndarray | None:
     """(4, 4) of a geometry_msgs/Pose; None for an unset (zero) or non-finite one."""
     quaternion = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
@@ -106,8 +124,13 @@ class PhysicsNode(Node):
         design = declare("joint_design", DEFAULT_JOINT_DESIGN)
         engine = declare("engine", "bullet")
         self.lockstep = bool(declare("use_clock_lockstep", False))
+        replay_inputs = declare("replay_inputs", "")
+        self.time_origin_s = 0.0  # scene time of engine time 0: the first /clock in lockstep
+        self.clock_started = False
+        self.replay_origin_fixed = bool(replay_inputs)
         self.publish_clock = bool(declare("publish_clock", False))
         publish_rate_hz = float(declare("publish_rate_hz", 100.0))
+        self.steps_per_publish = max(1, int(round(rate_hz / publish_rate_hz))) if publish_rate_hz > 0 else 1
         self.markers_period_s = 1.0 / max(float(declare("markers_rate_hz", 10.0)), 1e-3)
         self.wrench_timeout_s = float(declare("wrench_timeout_s", 0.2))
         self.geometric_stiffness = (float(declare("geometric_stiffness_n_per_m", 100.0)),
@@ -136,8 +159,19 @@ class PhysicsNode(Node):
         self.marker_publisher = self.create_publisher(MarkerArray, MARKERS, 10)
         self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, STREAM_QOS)
         self.clock_publisher = self.create_publisher(Clock, CLOCK, 10) if self.publish_clock else None
-        self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS)
-        self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
+        # Re-simulation: the wrenches and joint specs come from a recorded session, each applied at
+        # its recorded time on the recorded clock, so every run steps through the same inputs.
+        self.replay: list[tuple[float, object]] = []
+        if replay_inputs:
+            if not self.lockstep:
+                raise InputError("parameter replay_inputs needs use_clock_lockstep:=true (the recorded clock drives it)")
+            self.replay = load_replay_inputs(replay_inputs)
+            # Engine time 0 is the first recorded input, whatever clock message arrives first.
+            self.time_origin_s = self.replay[0][0]
+            self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {replay_inputs}")
+        else:
+            self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS)
+            self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
         self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS)
@@ -209,10 +243,19 @@ class PhysicsNode(Node):
 
     def on_clock(self, message: Clock) -> None:
         target_s = _seconds(message.clock)
-        steps = int(round((target_s - self.engine.time) / self.engine.timestep))
-        if steps > 0:
-            self.advance(steps)
+        if not self.clock_started:  # engine time 0 is the first clock: a recording's clock is absolute
+            self.clock_started = True
+            # A simulated clock that starts near zero is taken as it is; an absolute one (a
+            # recording's wall-clock time) is re-based so that engine time 0 is its first tick.
+            if not self.replay_origin_fixed and target_s > ABSOLUTE_CLOCK_S:
+                self.time_origin_s = target_s - self.engine.time
+        # Step in whole publish periods on a grid from the origin, so that the states of a
+        # re-simulation land on the same stamps however the clock messages happen to arrive.
+        due = int(math.floor((target_s - self.time_origin_s) / self.engine.timestep + 1e-6)) - self.steps_done
+        while due >= self.steps_per_publish:
+            self.advance(self.steps_per_publish)
             self.publish_outputs()
+            due -= self.steps_per_publish
 
     def on_tick(self) -> None:
         due = int((time.monotonic() - self.wall_start_s) / self.engine.timestep) - self.steps_done - self.steps_behind
@@ -229,6 +272,7 @@ class PhysicsNode(Node):
     def advance(self, steps: int) -> None:
         """Step the engine ``steps`` times, applying the held wrenches; rollbacks become events."""
         for _ in range(steps):
+            self.apply_replay_inputs()
             self.apply_wrenches()
             result = self.engine.step(1)
             self.steps_done += 1
@@ -236,6 +280,16 @@ class PhysicsNode(Node):
                 self.event(AssemblyEvent.KIND_ROLLBACK, f"rolled back: {result.message}", list(result.parts))
                 for part in result.parts:
                     self.wrenches.pop(part, None)
+
+    def apply_replay_inputs(self) -> None:
+        """Feed the recorded inputs whose time has come, in their recorded order."""
+        now_s = self.time_origin_s + self.engine.time + 1e-9
+        while self.replay and self.replay[0][0] <= now_s:
+            _, message = self.replay.pop(0)
+            if isinstance(message, JointSpecArray):
+                self.on_joint_specs(message)
+            else:
+                self.on_wrench(message)
 
     def apply_wrenches(self) -> None:
         now_s = self.engine.time
@@ -257,7 +311,7 @@ class PhysicsNode(Node):
 
     # --- outputs -----------------------------------------------------------------------------
     def publish_outputs(self) -> None:
-        stamp = _stamp(self.engine.time)
+        stamp = _stamp(self.time_origin_s + self.engine.time)
         states = PartStateArray()
         states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
         for state in self.engine.part_states():
@@ -338,7 +392,7 @@ class PhysicsNode(Node):
 
     def event(self, kind: int, message: str, parts: list[str]) -> None:
         event = AssemblyEvent(kind=kind, source=self.get_name(), parts=parts, value=float("nan"), message=message)
-        event.header.stamp, event.header.frame_id = _stamp(self.engine.time), SCENE_FRAME
+        event.header.stamp, event.header.frame_id = _stamp(self.time_origin_s + self.engine.time), SCENE_FRAME
         self.event_publisher.publish(event)
         # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
         if kind == AssemblyEvent.KIND_ROLLBACK:

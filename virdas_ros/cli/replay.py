@@ -1,0 +1,122 @@
+"""Re-simulate a recorded session: the physics in lockstep with its clock, fed its recorded inputs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "replay", help="re-simulate a recorded session's physics in lockstep and compare",
+        description="Plays a session recording's clock into the physics node in lockstep; the physics "
+        "takes the recorded hand wrenches and joint specs at their recorded times (not live ones), so every "
+        "re-simulation steps through the same inputs. Records the re-simulated part states and compares "
+        "them with the recording's.")
+    parser.add_argument("session", type=Path, help="a session recording (virdas run --record, virdas demo)")
+    parser.add_argument("--scene", type=Path, required=True, help="the session's scene")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="MCAP file for the re-simulated states")
+    parser.add_argument("--mode", choices=("physical", "geometric"), default="physical")
+    parser.add_argument("--rate", type=float, default=1.0, help="clock rate (default 1: real time)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    resimulate(args.session, args.scene, args.output, mode=args.mode, rate=args.rate)
+    difference = compare_part_states(args.session, args.output)
+    print(f"re-simulated part states: {args.output}")
+    print(f"largest difference from the recorded states at common stamps: {difference['max_m']:.3g} m "
+          f"over {difference['stamps']} stamps")
+    return 0
+
+
+def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physical", rate: float = 1.0,
+               context=None, clock_hz: float = 200.0, settle_s: float = 0.5) -> None:
+    """Run player (clock only), physics (lockstep, recorded inputs) and a recorder of /parts/states."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from virdas_ros.nodes.bag_player import BagPlayer
+    from virdas_ros.nodes.physics import PhysicsNode
+    from virdas_ros.nodes.session_recorder import SessionRecorder
+
+    own_context = context is None
+    if own_context:
+        context = Context()
+        rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+
+    def add(node_class, parameters):
+        node = node_class(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    try:
+        add(SessionRecorder, {"output": str(output), "topics": ["/parts/states"], "overwrite": True})
+        add(PhysicsNode, {"scene": str(scene), "mode": mode, "use_clock_lockstep": True,
+                          "replay_inputs": str(session)})
+        player = add(BagPlayer, {"bag": str(session), "topics": ["/hand/pose"], "remap": ["/hand/pose:=/replay/hand_pose"],
+                                 "clock_hz": clock_hz, "rate": rate, "delay_s": 1.0})
+        physics = nodes[1]
+        end_s = player.bag_end_ns * 1e-9 - 2.0 / physics.steps_per_publish / 1000.0 - 0.02
+        deadline = None
+        while context.ok():
+            executor.spin_once(timeout_sec=0.01)
+            if player.finished.is_set() and deadline is None:
+                deadline = time.monotonic() + 30.0  # the physics may still be working through the clock
+            if deadline is not None and (physics.time_origin_s + physics.engine.time >= end_s
+                                         or time.monotonic() > deadline):
+                break
+        settle_until = time.monotonic() + settle_s
+        while time.monotonic() < settle_until:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        for node in reversed(nodes):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        if own_context:
+            rclpy.try_shutdown(context=context)
+
+
+def part_state_series(path: Path) -> dict[int, dict[str, tuple]]:
+    """Part positions and quaternions by header stamp [ns] of each recorded PartStateArray."""
+    from rclpy.serialization import deserialize_message
+
+    from virdas_msgs.msg import PartStateArray
+    from virdas_ros.bag.reader import BagReader
+
+    series = {}
+    for m in BagReader(path).messages(topics=["/parts/states"]):
+        message = deserialize_message(m.data, PartStateArray)
+        stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        series[stamp_ns] = {p.name: (p.pose.position.x, p.pose.position.y, p.pose.position.z,
+                                     p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                                     p.pose.orientation.w) for p in message.parts}
+    return series
+
+
+def compare_part_states(a: Path, b: Path) -> dict[str, float]:
+    """Largest position difference [m] and count of stamps at which both recordings have states."""
+    first, second = part_state_series(a), part_state_series(b)
+    common = sorted(set(first) & set(second))
+    worst = 0.0
+    for stamp in common:
+        for name, pose in first[stamp].items():
+            if name in second[stamp]:
+                worst = max(worst, float(np.linalg.norm(np.subtract(pose[:3], second[stamp][name][:3]))))
+    return {"max_m": worst, "stamps": len(common)}
+
+
+if __name__ == "__main__":
+    from virdas_ros.cli.main import main
+
+    sys.exit(main(["replay", *sys.argv[1:]]))
