@@ -24,8 +24,10 @@ from virdas_ros.core.joint_motion import (
 from virdas_ros.physics.bodies import Body
 
 JOINT_DESIGNS = ("projection", "chain")
-# Chosen by bench/physics_bench.py (see bench/physics_report.md): chain keeps up at 1 kHz on every shipped scene.
-DEFAULT_JOINT_DESIGN = "chain"
+# Chosen by bench/run_all.py (see bench/report.md, "Choice"): under vigorous dragging of the mechanism only the
+# (batched) projection design holds the joints within 0.1 mm and 0.1 deg at 1 kHz; the chain design drifts by
+# millimetres at every rate. It costs more per step; the node lags and warns when it cannot keep up.
+DEFAULT_JOINT_DESIGN = "projection"
 
 
 @dataclass
