@@ -91,16 +91,38 @@ class ComposedGraph:
         if options.bag is not None:
             from virdas_ros.nodes.bag_player import BagPlayer
 
-            player = {"bag": str(options.bag), "rate": float(options.rate), "delay_s": 0.5}
+            # The player starts paused and plays once the recorder hears every topic: nothing lost.
+            player = {"bag": str(options.bag), "rate": float(options.rate), "start_paused": True}
             if options.lockstep:
                 player["clock_hz"] = 200.0
-            self._add("bag_player", BagPlayer, {**player, **extra.get("bag_player", {})})
+            player_node = self._add("bag_player", BagPlayer, {**player, **extra.get("bag_player", {})})
+            self._wait_for_recorder()
+            if player_node.playback_clock.resume():
+                player_node.get_logger().info("resumed: the graph is up")
         else:
             from virdas_ros.nodes.glove_driver import GloveDriver
             from virdas_ros.nodes.tracker_driver import TrackerDriver
 
             self._add("tracker_driver", TrackerDriver, {"source": "synthetic", **extra.get("tracker_driver", {})})
             self._add("glove_driver", GloveDriver, {"source": "synthetic", **extra.get("glove_driver", {})})
+
+    def _wait_for_recorder(self, timeout_s: float = 15.0, settle_s: float = 0.5) -> None:
+        """Spin until the recorder subscribes to every topic the graph's nodes publish."""
+        recorder = self.nodes.get("session_recorder")
+        if recorder is None:
+            return
+        published = set()
+        for name, node in self.nodes.items():
+            if name != "session_recorder":
+                published |= {topic for topic, _ in node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())}
+        wanted = {topic for topic in published if recorder._wanted(topic)}
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not wanted <= set(recorder._channels):
+            self.executor.spin_once(timeout_sec=0.02)
+        missing = wanted - set(recorder._channels)
+        if missing:
+            recorder.get_logger().warning(f"starting although not yet recording {sorted(missing)}")
+        self.spin_for(settle_s)  # let the new subscriptions match their publishers
 
     def _add(self, name: str, node_class: type, parameters: dict[str, object]) -> Node:
         node = node_class(context=self.context, parameter_overrides=_overrides(parameters))

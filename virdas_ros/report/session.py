@@ -75,7 +75,8 @@ class SessionData:
 def read_session(path: str | Path) -> SessionData:
     """Read the topics a session report needs; BagError if the file is not a readable MCAP."""
     from mcap.exceptions import McapError
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     path = Path(path)
     if not path.is_file():
@@ -90,13 +91,14 @@ def read_session(path: str | Path) -> SessionData:
     start_ns = None
     end_ns = 0
     try:
-        for item in read_ros2_messages(str(path)):
-            topic = item.channel.topic
-            t_ns = item.log_time_ns
+        stream = open(path, "rb")  # noqa: SIM115 - closed below
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, record, message in reader.iter_decoded_messages(log_time_order=True):
+            topic = channel.topic
+            t_ns = record.log_time
             start_ns = t_ns if start_ns is None else min(start_ns, t_ns)
             end_ns = max(end_ns, t_ns)
             counts[topic] += 1
-            message = item.ros_msg
             if topic == ASSEMBLY_EVENTS:
                 events.append(Event(t_ns, EVENT_KIND_NAMES.get(message.kind, str(message.kind)), message.source,
                                     list(message.parts), list(message.constraints), message.joint_type,
@@ -121,6 +123,9 @@ def read_session(path: str | Path) -> SessionData:
                 wrench_rows.append((t_ns, float(np.linalg.norm([f.x, f.y, f.z]))))
     except (McapError, ValueError, KeyError, EOFError, OSError) as error:
         raise BagError(f"{path}: cannot read the recording: {error}") from None
+    finally:
+        if "stream" in locals():
+            stream.close()
     if start_ns is None:
         raise BagError(f"{path}: the recording holds no messages")
 
