@@ -206,11 +206,16 @@ def test_the_physics_node_runs_the_reference_engine(ros_graph, tmp_path):
     assert [p.name for p in states[-1].parts] == ["frame", "bob"]
 
 
-def test_the_batched_projection_equals_the_joint_by_joint_specification(rng):
+@pytest.mark.parametrize("path", ["dense", "sparse"])
+def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, monkeypatch, path):
     """Design B's batched ProjectionSolver against LoopProjectionSolver, limits included, on all eight joint types."""
     from scipy.spatial.transform import Rotation
 
+    from virdas_ros.physics import joints
     from virdas_ros.physics.joints import LoopProjectionSolver, ProjectionSolver
+
+    if path == "sparse":
+        monkeypatch.setattr(joints, "SPARSE_ROWS", 0)
 
     engine = BulletEngine(load_scene(SCENES_DIR / "mechanism.yaml"), joint_design="projection")
     records = list(engine._joints.values())
@@ -236,6 +241,7 @@ def test_the_batched_projection_equals_the_joint_by_joint_specification(rng):
         loop.project(records, a, engine.bodies, 1e-3, velocities=False, mobile=mobile)
         batched.project(records, b, engine.bodies, 1e-3, velocities=False, mobile=mobile)
         # rows of joints that do not touch the mobile part are zero: the regularized solve is ill-conditioned
-        assert np.allclose(a.positions, b.positions, atol=1e-6) and np.allclose(a.rotations, b.rotations, atol=1e-5)
+        # and rank-deficient (8 rows on the 6 DOF of one part): LU factorizations differ at this level
+        assert np.allclose(a.positions, b.positions, atol=1e-5) and np.allclose(a.rotations, b.rotations, atol=1e-4)
     assert limited_rows > 0, "no range limit was exercised"
     engine.close()

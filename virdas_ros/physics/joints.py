@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet
+from scipy import sparse
+from scipy.sparse.linalg import spsolve
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.joint_motion import (
@@ -259,6 +261,8 @@ _DIRECTION_SLOT = {0: lambda s: s, 1: lambda s: 3 + s, 2: lambda s: 6, 3: lambda
 _MEASURE_SLOT = {0: 0, 1: 1, 2: 0, 3: 2, 4: 2}
 # limit candidates: the quantity a bound applies to
 _AXIAL, _PLANE, _ANGLE = 0, 1, 2
+# Above this many rows the projection works on sparse matrices (many independent joints: large scenes).
+SPARSE_ROWS = 96
 _EYE3_ROWS = np.eye(3)
 
 
@@ -471,7 +475,24 @@ class ProjectionSolver:
         weighted[:, :, 3:] = blocks[:, :, 3:] * plan.inverse_mass[None, :, None]
         return weighted.reshape(len(jacobian), 6 * k).T
 
-    def _solve(self, matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _sparse_weighted(plan: _Plan, states: BodyStates, jacobian: np.ndarray):
+        """M^-1 J^T (6k, m) and J (m, 6k) as sparse matrices (block-diagonal M^-1)."""
+        k = len(plan.order)
+        rotations = states.rotations[plan.order]
+        blocks = np.zeros((k, 6, 6))
+        blocks[:, :3, :3] = (rotations * plan.inverse_inertia_principal[:, None, :]) @ np.swapaxes(rotations, 1, 2)
+        blocks[:, 3:, 3:] = plan.inverse_mass[:, None, None] * np.eye(3)
+        inverse_mass = sparse.bsr_matrix((blocks, np.arange(k), np.arange(k + 1)), shape=(6 * k, 6 * k)).tocsr()
+        jac = sparse.csr_matrix(jacobian)
+        return (inverse_mass @ jac.T).tocsc(), jac
+
+    def _solve(self, matrix, rhs: np.ndarray) -> np.ndarray:
+        if sparse.issparse(matrix):
+            diagonal = matrix.diagonal()
+            scale = max(float(diagonal.mean()), 1e-30)
+            regularized = (matrix + self.regularization * scale * sparse.identity(len(rhs), format="csc")).tocsc()
+            return np.atleast_1d(spsolve(regularized, rhs))
         diagonal = np.diagonal(matrix)
         scale = max(float(diagonal.mean()), 1e-30)
         regularized = matrix.copy()
@@ -499,8 +520,18 @@ class ProjectionSolver:
             return report
         order = plan.order
         # M^-1 J^T and J M^-1 J^T of all rows once (the velocity step does not move the bodies): subsets index them
-        weighted_all = self._weighted(plan, states, rows.jacobian)
-        matrix_all = rows.jacobian @ weighted_all
+        if len(rows.errors) > SPARSE_ROWS:
+            weighted_all, jac_sparse = self._sparse_weighted(plan, states, rows.jacobian)
+            matrix_all = (jac_sparse @ weighted_all).tocsr()
+
+            def block(mask):
+                return matrix_all[mask][:, mask]
+        else:
+            weighted_all = self._weighted(plan, states, rows.jacobian)
+            matrix_all = rows.jacobian @ weighted_all
+
+            def block(mask):
+                return matrix_all[np.ix_(mask, mask)]
         if velocities:
             twist = np.hstack([states.angular[order], states.linear[order]]).reshape(-1)
             relative = rows.jacobian @ twist
@@ -513,7 +544,7 @@ class ProjectionSolver:
                 if not np.any(active):
                     break
                 weighted = weighted_all[:, active]
-                impulse = self._solve(matrix_all[np.ix_(active, active)], target[active] - relative[active])
+                impulse = self._solve(block(active), target[active] - relative[active])
                 correction = weighted @ impulse
                 pulling = rows.is_limit[active] & (impulse < 0)
                 if not np.any(pulling):
@@ -527,7 +558,7 @@ class ProjectionSolver:
         if violated.all():
             weighted, matrix = weighted_all, matrix_all
         else:
-            weighted, matrix = weighted_all[:, violated], matrix_all[np.ix_(violated, violated)]
+            weighted, matrix = weighted_all[:, violated], block(violated)
         displacement = (weighted @ self._solve(matrix, -rows.errors[violated])).reshape(-1, 6)
         states.rotations[order] = _batched_rotation_matrices(displacement[:, :3]) @ states.rotations[order]
         states.positions[order] = states.positions[order] + displacement[:, 3:]
