@@ -55,6 +55,7 @@ ENGINES = {
 DRIFT_TARGET_M, DRIFT_TARGET_RAD = 1e-4, math.radians(0.1)
 PERIOD_TARGET = 1e-6
 DRAG_DAMPING_1_S = 10.0
+HIGHER_IS_BETTER = {"ratio_to_clamp"}
 
 
 def new_engine(scene, label: str, timestep_s: float, iterations: int = 50, **extra):
@@ -691,10 +692,17 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
             if case.get("series_key"):
                 keys.insert(1, keys.pop(keys.index(case["series_key"])))
             lines += table(case["points"], keys) + [""]
-            front = pareto(case["points"], case["error_key"])
-            lines += ["Pareto front (" + case["error_label"] + "): " + ", ".join(
-                f"{p['engine']} {p['rate_hz']:.0f} Hz" + (f" {p['iterations']} it" if p["iterations"] not in (None, 50) else "")
-                for p in sorted(front, key=lambda p: p["cost_s_per_s"])) + ".", ""]
+            if case["error_key"] in HIGHER_IS_BETTER:
+                lines += [f"({case['error_label']}: larger is better; no Pareto front.)", ""]
+                continue
+            series = case.get("series_key")
+            for value in sorted({p[series] for p in case["points"]}) if series else [None]:
+                group = [p for p in case["points"] if series is None or p[series] == value]
+                front = pareto(group, case["error_key"])
+                lines += ["Pareto front (" + case["error_label"] + (f", {series.replace('_', ' ')} {value:g}" if series else "")
+                          + "): " + ", ".join(
+                              f"{p['engine']} {p['rate_hz']:.0f} Hz" + (f" {p['iterations']} it" if p["iterations"] not in (None, 50) else "")
+                              for p in sorted(front, key=lambda p: p["cost_s_per_s"])) + ".", ""]
         else:
             keys = sorted({k for row in case["rows"] for k in row}, key=lambda k: (k not in ("variant", "part"), k))
             lines += table(case["rows"], keys) + [""]
