@@ -58,7 +58,7 @@ class Rig:
         self.table_path = table_path
         overrides = [Parameter("scene", value=str(SCENE)), Parameter("experience_table", value=str(table_path))]
         # These tests check the spring itself: no weight carried, no delay clamp unless asked for.
-        parameters = {"gravity_compensation": False, "loop_delay_s": 0.0, **parameters}
+        parameters = {"gravity_compensation": False, "loop_delay_s": 0.0, "measure_loop_delay": False, **parameters}
         overrides += [Parameter(name, value=value) for name, value in parameters.items()]
         self.node = ros_graph.add_node(StiffnessControllerNode(context=ros_graph.context, parameter_overrides=overrides))
         rig = ros_graph.create_node("fake_rig")

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import math
+import time
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,6 +112,13 @@ class StiffnessControllerNode(Node):
             "the stability clamp keeps the coupling stable for it (0: the loop runs in step with the physics)"))
         if not (math.isfinite(loop_delay_s) and loop_delay_s >= 0.0):
             raise InputError(f"parameter loop_delay_s must be >= 0, got {loop_delay_s}")
+        self.loop_delay_s = loop_delay_s
+        self.measure_loop_delay = bool(self._param(
+            "measure_loop_delay", True, "clamp for the measured loop delay (part-state age plus interval) when it "
+            "exceeds loop_delay_s"))
+        self.part_states_received_s: float | None = None
+        self.part_state_interval_s = 0.01
+        self.delay_estimates: collections.deque[tuple[float, float]] = collections.deque()
         self.gravity_compensation = bool(self._param(
             "gravity_compensation", True, "add the held part's weight to the wrench, as a hand that carries it would"))
         self.gravity_m_s2 = np.asarray(scene.spec.gravity_m_s2, dtype=float)
@@ -188,6 +198,10 @@ class StiffnessControllerNode(Node):
         self.glove_grasping = grasping
 
     def _on_part_states(self, message: PartStateArray) -> None:
+        now_s = time.monotonic()
+        if self.part_states_received_s is not None:
+            self.part_state_interval_s = 0.9 * self.part_state_interval_s + 0.1 * (now_s - self.part_states_received_s)
+        self.part_states_received_s = now_s
         for state in message.parts:
             if state.name not in self.parts:
                 self._reject_once(f"unknown:{state.name}", f"part state for unknown part {state.name!r} ignored; "
@@ -270,10 +284,27 @@ class StiffnessControllerNode(Node):
             self.get_logger().warning(f"free motion of {name!r} unknown: {warning}", throttle_duration_sec=1.0)
         return motion
 
+    def measured_loop_delay_s(self) -> float:
+        """The loop's transport delay as measured now [s]: the age of the part state in hand plus
+        the part states' interval, never less than the ``loop_delay_s`` parameter; the largest of
+        the last second's estimates, so that one fast update does not loosen the clamp."""
+        now_s = time.monotonic()
+        age_s = 0.0 if self.part_states_received_s is None else now_s - self.part_states_received_s
+        estimate_s = max(self.loop_delay_s, age_s + self.part_state_interval_s)
+        self.delay_estimates.append((now_s, estimate_s))
+        while self.delay_estimates and self.delay_estimates[0][0] < now_s - 1.0:
+            self.delay_estimates.popleft()
+        return max(value for _, value in self.delay_estimates)
+
     def _update(self, stamp) -> None:
         name = self.held
         sample = self.part_states[name]
         motion = self._motion(name, sample)
+        # The clamp must hold for the delay this graph really has (separate processes, a busy
+        # machine), not only for the nominal one.
+        if self.measure_loop_delay:
+            self.controller.config = dataclasses.replace(self.controller.config,
+                                                         loop_delay_s=self.measured_loop_delay_s())
         try:
             command = self.controller.update(self.hand_stamp_s, self.hand, (sample.com_m, sample.quat_xyzw),
                                              sample.twist, motion.constrained, motion.free_motion, name)
