@@ -181,8 +181,9 @@ class BulletEngine:
     Args:
         scene: the loaded scene.
         timestep_s: the physics step [s]; default the scene's, else 1 ms.
-        joint_design: "chain" (design A, the default) or "projection" (design B, ~1e-7 m drift but
-            slower in Python), see virdas_ros.physics.joints and bench/physics_report.md.
+        joint_design: "projection" (design B, the default: ~1e-7 m drift, batched numpy) or "chain"
+            (design A: faster, but millimetres of drift), see virdas_ros.physics.joints, bench/report.md
+            and docs/benchmarks.md for the numbers behind the choice.
         mode: "physical" (forces, dynamics) or "geometric" (parts follow commanded displacements
             within their joints' free motion, no dynamics).
         collision_override: replace every part's collision shape (benchmarks), e.g. "hull".
