@@ -80,7 +80,7 @@ class ComposedGraph:
         if options.mode == "geometric":
             # No dynamics: no weight to carry, and a pure spring whose force over its stiffness is
             # the displacement the hand asks for.
-            stiffness.update(gravity_compensation=False, damping_ratio=0.0)
+            stiffness["mode"] = "geometric"
         if options.experience_table is not None:
             stiffness["experience_table"] = str(options.experience_table)
         self._add("stiffness_controller", StiffnessControllerNode, {**stiffness, **extra.get("stiffness_controller", {})})

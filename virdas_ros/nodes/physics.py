@@ -154,6 +154,7 @@ class PhysicsNode(Node):
         self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
         self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
         self.geometric_goals: dict[str, tuple[np.ndarray, Rotation]] = {}
+        self.geometric_grasp_poses: dict[str, np.ndarray] = {}
         self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
         self.contact_publisher = self.create_publisher(ContactConstraintArray, PART_CONTACTS, STREAM_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, MARKERS, 10)
@@ -191,6 +192,7 @@ class PhysicsNode(Node):
         if not part:  # the stiffness controller holds nothing: no hand force on any part
             self.wrenches.clear()
             self.geometric_goals.clear()
+            self.geometric_grasp_poses = {}
             return
         try:
             if part not in self.engine.part_names:
@@ -201,12 +203,16 @@ class PhysicsNode(Node):
             return
         self.wrenches[part] = (force_n, torque_nm, self.engine.time)
         if self.engine.mode == "geometric":
-            # The spring asks for the displacement F / Cf (and tau / Cs): keep it as a goal pose
-            # that the part approaches, instead of re-applying the same wrench every step.
+            # In geometric mode the stiffness controller sends F = Cf P0 and tau = Cs theta0 k0,
+            # measured from the part's pose at the grasp: the goal is that pose moved by F / Cf
+            # and turned by tau / Cs, which the part approaches within its joints' free motion.
             com2world = self.engine.com2world(part)
-            goal_m = com2world[:3, 3] + com2world[:3, :3] @ force_n / self.geometric_stiffness[0]
+            if part not in self.geometric_grasp_poses:
+                self.geometric_grasp_poses = {part: com2world.copy()}
+            at_grasp = self.geometric_grasp_poses[part]
+            goal_m = at_grasp[:3, 3] + com2world[:3, :3] @ force_n / self.geometric_stiffness[0]
             goal_rotation = Rotation.from_rotvec(com2world[:3, :3] @ torque_nm / self.geometric_stiffness[1]) \
-                * Rotation.from_matrix(com2world[:3, :3])
+                * Rotation.from_matrix(at_grasp[:3, :3])
             self.geometric_goals[part] = (goal_m, goal_rotation)
 
     def on_stiffness_state(self, message: StiffnessState) -> None:

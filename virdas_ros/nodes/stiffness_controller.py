@@ -123,10 +123,20 @@ class StiffnessControllerNode(Node):
             "gravity_compensation", True, "add the held part's weight to the wrench, as a hand that carries it would"))
         self.gravity_m_s2 = np.asarray(scene.spec.gravity_m_s2, dtype=float)
         damping_ratio = float(self._param("damping_ratio", 0.7, "zeta of the coupling damping D = 2 zeta sqrt(C m); "
-                                          "0 for a pure spring (geometric mode)"))
-        self.controller = StiffnessController(
-            self.table, StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s,
-                                        damping_ratio=damping_ratio))
+                                          "0 for a pure spring"))
+        self.mode = self._param("mode", "physical", "physical: the spring pulls the part (tuned, damped, clamped); "
+                                "geometric: F = Cf P0, Cf fixed, the physics moves the part by F / Cf = P0")
+        if self.mode not in ("physical", "geometric"):
+            raise InputError(f"parameter mode must be physical or geometric, got {self.mode!r}")
+        config = StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s, damping_ratio=damping_ratio)
+        if self.mode == "geometric":
+            # No dynamics: the wrench only carries the hand's displacement, so no tuning, no
+            # damping, no clamp and no weight; the physics divides it by the stiffness again.
+            config = dataclasses.replace(config, damping_ratio=0.0, tuning_enabled=False, clamp_enabled=False)
+            self.gravity_compensation = False
+            self.measure_loop_delay = False
+        self.part_at_grasp: tuple[np.ndarray, np.ndarray] | None = None
+        self.controller = StiffnessController(self.table, config)
 
         self.part_states: dict[str, PartSample] = {}
         self.joints: list[JointGeometry] = []
@@ -269,6 +279,7 @@ class StiffnessControllerNode(Node):
             self._reject(f"grasp of {name!r} refused: {error}", stamp)
             return
         self.held, self.hand_at_grasp_m = name, hand_position_m.copy()
+        self.part_at_grasp = (sample.com_m.copy(), sample.quat_xyzw.copy())
         self._event(AssemblyEvent.KIND_GRASPED, stamp, f"grasped {name!r} ({choice.distance_m:.3f} m from the hand, "
                     f"{'constrained' if motion.constrained else 'free'} space)", name, pose=sample)
         self.get_logger().info(f"grasped {name!r}: Cf {state.force_stiffness_used_n_per_m:.4g} N/m "
@@ -305,9 +316,12 @@ class StiffnessControllerNode(Node):
         if self.measure_loop_delay:
             self.controller.config = dataclasses.replace(self.controller.config,
                                                          loop_delay_s=self.measured_loop_delay_s())
+        # Geometric mode measures the spring from the part's pose at the grasp: F = Cf P0 exactly.
+        part_pose = self.part_at_grasp if self.mode == "geometric" else (sample.com_m, sample.quat_xyzw)
+        twist = np.zeros(6) if self.mode == "geometric" else sample.twist
         try:
-            command = self.controller.update(self.hand_stamp_s, self.hand, (sample.com_m, sample.quat_xyzw),
-                                             sample.twist, motion.constrained, motion.free_motion, name)
+            command = self.controller.update(self.hand_stamp_s, self.hand, part_pose,
+                                             twist, motion.constrained, motion.free_motion, name)
         except InputError as error:
             self._reject(f"rejected update of {name!r}: {error}; no force from it", stamp, throttle_s=0.5)
             self._publish_zero_wrench(stamp)
