@@ -1,0 +1,786 @@
+"""Graph latency: a hand pose entering at 1 kHz to the hand wrench and the part state leaving, composed and one process per node.
+
+Usage (the whole benchmark, about 5 minutes)::
+
+    .venv/bin/python bench/graph_latency.py [--duration 60] [--rates 100,1000] [--modes composed,separate]
+
+It writes ``bench/graph_latency.md`` (tables), ``bench/graph_latency.json`` (every figure) and
+``bench/graph_latency_cdf.png``. For each graph layout (``composed``: constraint manager,
+stiffness controller and physics on one executor in one process, as ``virdas run`` builds them;
+``separate``: one process per node, as ``virdas_ros.launch`` starts them) and each physics
+``publish_rate_hz``:
+
+- a driver process publishes ``/hand/pose`` at 1 kHz, each pose stamped with the wall clock
+  (``time.time_ns()``, CLOCK_REALTIME, shared by every process on the host) just before publishing;
+- this process grasps the peg (``/glove/grasp`` grasping=true) and, once the wrenches name the peg,
+  measures for ``--duration`` seconds;
+- (a) pose -> ``/hand/wrench`` with the same stamp, received here (exact match by stamp);
+- (b) pose -> the first ``/parts/states`` the physics published after it received that wrench,
+  received here. The physics and the stiffness controller run as their own classes with a thin
+  recording layer (receive times of wrenches, publish times of states, counts), written at exit;
+  their behaviour is unchanged.
+
+Internal: ``--child NODE`` runs one instrumented node (or the composed graph, or the driver) and
+is what the benchmark starts; it is not meant to be called by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
+OUT_DIR = REPOSITORY / "bench"
+RECORD_DIR_ENV = "VIRDAS_LATENCY_RECORD_DIR"
+POSE_RATE_HZ = 1000.0
+PEG_COM_M = np.array([0.05, 0.0, 0.015])   # the peg's centre of mass at rest (scenes/peg_in_hole.yaml)
+HAND_LIFT_M = 0.002                        # the hand holds the peg this high, swaying 1 mm vertically
+HAND_SWAY_M = 0.001
+HAND_SWAY_HZ = 0.5
+TARGET_P99_MS = {"composed": 1.0, "separate": 2.0}
+CDF_PERCENTS = sorted(set(np.linspace(0.0, 100.0, 201).tolist()) | {99.5, 99.9})  # the CDF kept in the JSON
+
+
+def cdf_points(latencies_ns) -> list[float]:
+    """The latency [ms] at each of CDF_PERCENTS; empty for no samples."""
+    values_ms = np.asarray(latencies_ns, dtype=float).ravel() * 1e-6
+    return np.percentile(values_ms, CDF_PERCENTS).tolist() if values_ms.size else []
+
+
+# --- pure helpers (tested in test/bench/test_graph_latency_helpers.py) ------------------------
+
+def stamp_to_ns(sec: int, nanosec: int) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def ns_to_stamp(time_ns: int) -> tuple[int, int]:
+    """Integer nanoseconds as (sec, nanosec)."""
+    return int(time_ns // 1_000_000_000), int(time_ns % 1_000_000_000)
+
+
+def latency_table(latencies_ns) -> dict[str, float]:
+    """count, p50, p99, max, mean [ms] of latencies [ns]; NaN figures for an empty input."""
+    values_ms = np.asarray(latencies_ns, dtype=float).ravel() * 1e-6
+    if values_ms.size == 0:
+        return {"count": 0, "p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan, "mean_ms": math.nan}
+    if not np.all(np.isfinite(values_ms)):
+        raise ValueError(f"latencies must be finite, got {int(np.sum(~np.isfinite(values_ms)))} non-finite value(s)")
+    return {"count": int(values_ms.size), "p50_ms": float(np.percentile(values_ms, 50)),
+            "p99_ms": float(np.percentile(values_ms, 99)), "max_ms": float(values_ms.max()),
+            "mean_ms": float(values_ms.mean())}
+
+
+@dataclass(frozen=True)
+class StampMatch:
+    """Latencies of the received messages whose stamp was sent, and what was lost or unexpected."""
+
+    latencies_ns: np.ndarray   # (matched,) receive time minus send time [ns], in send order
+    sent_stamps_ns: np.ndarray  # (matched,) the stamps that were matched
+    missing: int               # sent, never received
+    unexpected: int            # received, never sent (or outside the window)
+    duplicates: int            # received more than once (the first counts)
+
+
+def match_by_stamp(sent_ns, received) -> StampMatch:
+    """Match received messages to sent ones by exact stamp.
+
+    ``sent_ns``: (n,) stamps [ns], each also its send time. ``received``: (m, 2) rows of
+    (stamp [ns], receive time [ns]). The first receipt of a stamp counts.
+    """
+    sent = np.asarray(sent_ns, dtype=np.int64).ravel()
+    rows = np.asarray(received, dtype=np.int64).reshape(-1, 2)
+    if np.unique(sent).size != sent.size:
+        raise ValueError("sent stamps must be distinct: the match is by stamp")
+    stamps, first = np.unique(rows[:, 0], return_index=True)
+    duplicates = int(rows.shape[0] - stamps.size)
+    receive_ns = rows[first, 1]
+    found = np.isin(sent, stamps)
+    matched = sent[found]
+    index = np.searchsorted(stamps, matched)
+    return StampMatch(latencies_ns=receive_ns[index] - matched, sent_stamps_ns=matched,
+                      missing=int(sent.size - matched.size), unexpected=int(stamps.size - np.isin(stamps, sent).sum()),
+                      duplicates=duplicates)
+
+
+def first_at_or_after(event_ns, times_ns) -> np.ndarray:
+    """Index into sorted ``times_ns`` of the first time >= each event [ns]; len(times_ns) when none."""
+    times = np.asarray(times_ns, dtype=np.int64).ravel()
+    if times.size > 1 and np.any(np.diff(times) < 0):
+        raise ValueError("times_ns must be sorted (publish order)")
+    return np.searchsorted(times, np.asarray(event_ns, dtype=np.int64), side="left")
+
+
+def loss_counts(sent: int, received: int) -> dict[str, float]:
+    """Sent, received, lost and the lost fraction [%] of one hop."""
+    lost = int(sent) - int(received)
+    return {"sent": int(sent), "received": int(received), "lost": lost,
+            "lost_percent": 100.0 * lost / sent if sent else math.nan}
+
+
+def in_window(stamps_ns, start_ns: int, end_ns: int) -> np.ndarray:
+    """Boolean mask of stamps in [start, end)."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    return (stamps >= start_ns) & (stamps < end_ns)
+
+
+def markdown_table(header: list[str], rows: list[list[object]]) -> str:
+    """A Markdown table; floats with 3 significant decimals, NaN as a dash."""
+    def cell(value: object) -> str:
+        if isinstance(value, float):
+            return "-" if math.isnan(value) else f"{value:.3f}"
+        return str(value)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+# --- instrumented nodes (run in the children) ---------------------------------------------
+
+class _RecordingPublisher:
+    """A publisher that records (stamp [ns], publish time [ns]) before each publish."""
+
+    def __init__(self, publisher, rows: list[tuple[int, int]]) -> None:
+        self._publisher, self._rows = publisher, rows
+
+    def publish(self, message) -> None:
+        stamp = message.header.stamp
+        self._rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+        self._publisher.publish(message)
+
+    def __getattr__(self, name):
+        return getattr(self._publisher, name)
+
+
+def _record_path(name: str) -> Path | None:
+    directory = os.environ.get(RECORD_DIR_ENV)
+    return Path(directory) / f"{name}.npz" if directory else None
+
+
+def _instrumented_classes():
+    from virdas_ros.nodes.physics import PhysicsNode
+    from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
+
+    class RecordingPhysics(PhysicsNode):
+        """The physics node, recording when each wrench arrives and when each state array leaves."""
+
+        def __init__(self, *args, **kwargs) -> None:
+            self.wrench_rows: list[tuple[int, int]] = []
+            self.state_rows: list[tuple[int, int]] = []
+            self.tick_rows: list[tuple[int, int]] = []  # (duration [ns], steps) of each wall-time tick
+            super().__init__(*args, **kwargs)
+            self.state_publisher = _RecordingPublisher(self.state_publisher, self.state_rows)
+
+        def on_wrench(self, message) -> None:
+            stamp = message.header.stamp
+            self.wrench_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+            super().on_wrench(message)
+
+        def on_tick(self) -> None:
+            started_ns, steps_before = time.perf_counter_ns(), self.steps_done
+            super().on_tick()
+            self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
+
+        def destroy_node(self) -> None:
+            path = _record_path("physics")
+            if path is not None:
+                np.savez(path, wrench=np.array(self.wrench_rows, dtype=np.int64).reshape(-1, 2),
+                         state=np.array(self.state_rows, dtype=np.int64).reshape(-1, 2),
+                         tick=np.array(self.tick_rows, dtype=np.int64).reshape(-1, 2),
+                         steps_behind=self.steps_behind)
+            super().destroy_node()
+
+    class RecordingStiffness(StiffnessControllerNode):
+        """The stiffness controller, recording each hand pose it gets and each wrench it publishes."""
+
+        def __init__(self, *args, **kwargs) -> None:
+            self.pose_rows: list[tuple[int, int]] = []
+            self.pose_cost_ns: list[int] = []  # time spent in each hand-pose callback [ns]
+            self.published_rows: list[tuple[int, int]] = []
+            super().__init__(*args, **kwargs)
+            self.wrench_publisher = _RecordingPublisher(self.wrench_publisher, self.published_rows)
+
+        def _on_hand_pose(self, message) -> None:
+            stamp = message.header.stamp
+            self.pose_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+            started_ns = time.perf_counter_ns()
+            super()._on_hand_pose(message)
+            self.pose_cost_ns.append(time.perf_counter_ns() - started_ns)
+
+        def destroy_node(self) -> None:
+            path = _record_path("stiffness_controller")
+            if path is not None:
+                np.savez(path, pose=np.array(self.pose_rows, dtype=np.int64).reshape(-1, 2),
+                         pose_cost=np.array(self.pose_cost_ns, dtype=np.int64),
+                         wrench=np.array(self.published_rows, dtype=np.int64).reshape(-1, 2))
+            super().destroy_node()
+
+    return RecordingPhysics, RecordingStiffness
+
+
+def _patch_node_modules() -> None:
+    """Make the graph builders use the recording classes (same behaviour, plus timestamps)."""
+    import virdas_ros.nodes.physics as physics_module
+    import virdas_ros.nodes.stiffness_controller as stiffness_module
+
+    physics_module.PhysicsNode, stiffness_module.StiffnessControllerNode = _instrumented_classes()
+
+
+def _child_composed(args: list[str]) -> int:
+    """The graph of ComposedGraph without its drivers (the benchmark's driver feeds it), until SIGINT."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
+
+    from virdas_ros.graph import ComposedGraph, GraphOptions
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--publish-rate", type=float, required=True)
+    parser.add_argument("--experience-table", required=True)
+    options = parser.parse_args(args)
+    _patch_node_modules()
+    context = Context()
+    rclpy.init(context=context)
+    graph = ComposedGraph(GraphOptions(scene=SCENE, duration_s=1e9, experience_table=Path(options.experience_table),
+                                       extra_parameters={"physics": {"publish_rate_hz": options.publish_rate}}),
+                          context)
+    for name in ("tracker_driver", "glove_driver"):  # the benchmark's driver process replaces them
+        node = graph.nodes.pop(name)
+        graph.executor.remove_node(node)
+        node.destroy_node()
+    try:
+        graph.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        graph.close()
+        rclpy.try_shutdown(context=context)
+    return 0
+
+
+def _child_driver(args: list[str]) -> int:
+    """Publish /hand/pose at 1 kHz, stamped with time.time_ns() just before publishing, until SIGINT."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from virdas_ros.ros.topics import HAND_POSE, SCENE_FRAME, STREAM_QOS
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--rate", type=float, default=POSE_RATE_HZ)
+    options = parser.parse_args(args)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("latency_driver", context=context)
+    publisher = node.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
+    message = PoseStamped()
+    message.header.frame_id = SCENE_FRAME
+    message.pose.orientation.w = 1.0
+    period_ns = int(1e9 / options.rate)
+    stamps: list[int] = []
+    start_ns = next_ns = time.monotonic_ns()
+    last_stamp = 0
+    late = 0
+    while not stop:
+        wait_ns = next_ns - time.monotonic_ns()
+        if wait_ns > 0:
+            time.sleep(wait_ns * 1e-9)
+        elif wait_ns < -period_ns:
+            late += 1
+        t_s = (next_ns - start_ns) * 1e-9
+        message.pose.position.x, message.pose.position.y = float(PEG_COM_M[0]), float(PEG_COM_M[1])
+        message.pose.position.z = float(PEG_COM_M[2] + HAND_LIFT_M + HAND_SWAY_M * math.sin(2 * math.pi * HAND_SWAY_HZ * t_s))
+        stamp_ns = max(time.time_ns(), last_stamp + 1)  # distinct stamps, the send time to 1 ns
+        message.header.stamp.sec, message.header.stamp.nanosec = ns_to_stamp(stamp_ns)
+        publisher.publish(message)
+        stamps.append(stamp_ns)
+        last_stamp = stamp_ns
+        next_ns += period_ns
+    np.savez(options.out, stamps=np.array(stamps, dtype=np.int64), late=late)
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return 0
+
+
+def _child_node(name: str, args: list[str]) -> int:
+    from virdas_ros.ros.node_main import run_node
+
+    physics_class, stiffness_class = _instrumented_classes()
+    node_class = {"physics": physics_class, "stiffness_controller": stiffness_class}[name]
+    return run_node(lambda: node_class(), [sys.argv[0], *args])
+
+
+# --- the benchmark (parent) ---------------------------------------------------------------
+
+def _python() -> str:
+    return sys.executable
+
+
+class Probe:
+    """This process's node: grasps, receives wrenches and part states with their receive times."""
+
+    def __init__(self, context) -> None:
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.executors import SingleThreadedExecutor
+
+        from virdas_msgs.msg import GraspState, PartStateArray
+        from virdas_ros.ros.topics import GLOVE_GRASP, HAND_WRENCH, PART_STATES, STREAM_QOS
+
+        import rclpy
+
+        self.node = rclpy.create_node("latency_probe", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.wrenches: list[tuple[int, int]] = []
+        self.states: list[tuple[int, int]] = []
+        self.held = ""
+        self.grasp_type = GraspState
+        self.grasp_publisher = self.node.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
+        self.node.create_subscription(WrenchStamped, HAND_WRENCH, self._on_wrench, STREAM_QOS)
+        self.node.create_subscription(PartStateArray, PART_STATES, self._on_states, STREAM_QOS)
+
+    def _on_wrench(self, message) -> None:
+        now_ns = time.time_ns()
+        self.wrenches.append((stamp_to_ns(message.header.stamp.sec, message.header.stamp.nanosec), now_ns))
+        self.held = message.header.frame_id
+
+    def _on_states(self, message) -> None:
+        now_ns = time.time_ns()
+        self.states.append((stamp_to_ns(message.header.stamp.sec, message.header.stamp.nanosec), now_ns))
+
+    def grasp(self, grasping: bool) -> None:
+        message = self.grasp_type(grasping=grasping, flexion_rad=1.0 if grasping else 0.0)
+        message.header.stamp.sec, message.header.stamp.nanosec = ns_to_stamp(time.time_ns())
+        self.grasp_publisher.publish(message)
+
+    def spin_for(self, duration_s: float) -> None:
+        deadline = time.monotonic() + duration_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, condition, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
+
+def _cpu_s(process) -> float:
+    times = process.cpu_times()
+    return times.user + times.system
+
+
+def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path, env: dict[str, str],
+             probe: Probe, log, pose_rate_hz: float = POSE_RATE_HZ) -> dict:
+    """One measurement: start the graph and the driver, grasp, measure ``duration_s``, stop, analyse."""
+    import psutil
+
+    from virdas_ros.launch import ros_args
+
+    case = f"{layout}_{int(publish_rate_hz)}hz_poses_{int(pose_rate_hz)}hz"
+    record_dir = work / case
+    record_dir.mkdir(parents=True, exist_ok=True)
+    child_env = {**env, RECORD_DIR_ENV: str(record_dir)}
+    table = str(record_dir / "experience.json")
+    me = str(Path(__file__).resolve())
+    commands: dict[str, list[str]] = {}
+    if layout == "composed":
+        commands["graph"] = [_python(), me, "--child", "composed", "--publish-rate", str(publish_rate_hz),
+                             "--experience-table", table]
+    else:
+        scene = str(SCENE)
+        commands["constraint_manager"] = [_python(), "-m", "virdas_ros.nodes.constraint_manager",
+                                          *ros_args({"scene": scene})]
+        commands["stiffness_controller"] = [_python(), me, "--child", "stiffness_controller",
+                                            *ros_args({"scene": scene, "experience_table": table})]
+        commands["physics"] = [_python(), me, "--child", "physics",
+                               *ros_args({"scene": scene, "publish_rate_hz": publish_rate_hz})]
+    processes: dict[str, subprocess.Popen] = {}
+    logs = []
+    for name, command in commands.items():
+        handle = open(record_dir / f"{name}.log", "w", encoding="utf-8")  # noqa: SIM115 - closed below
+        logs.append(handle)
+        processes[name] = subprocess.Popen(command, env=child_env, stdout=handle, stderr=subprocess.STDOUT)
+    driver_out = record_dir / "driver.npz"
+    handle = open(record_dir / "driver.log", "w", encoding="utf-8")  # noqa: SIM115
+    logs.append(handle)
+    driver = subprocess.Popen([_python(), me, "--child", "driver", "--out", str(driver_out), "--rate", str(pose_rate_hz)],
+                              env=child_env,
+                              stdout=handle, stderr=subprocess.STDOUT)
+    probe.wrenches.clear()
+    probe.states.clear()
+    probe.held = ""
+    result: dict = {"layout": layout, "publish_rate_hz": publish_rate_hz, "pose_rate_hz_nominal": pose_rate_hz,
+                    "duration_s": duration_s}
+    try:
+        if not probe.spin_until(lambda: len(probe.wrenches) > 100 and len(probe.states) > 10, 60.0):
+            raise RuntimeError(f"{case}: the graph did not answer within 60 s (logs in {record_dir})")
+        for attempt in range(10):
+            probe.grasp(False)
+            probe.spin_for(0.2)
+            probe.grasp(True)
+            if probe.spin_until(lambda: probe.held == "peg", 2.0):
+                break
+        else:
+            raise RuntimeError(f"{case}: the stiffness controller never grasped the peg")
+        probe.spin_for(2.0)  # settle: the spring has lifted the peg, the loop-delay clamp has its estimate
+        watched = {name: psutil.Process(p.pid) for name, p in processes.items()}
+        watched["driver"] = psutil.Process(driver.pid)
+        watched["probe (this process)"] = psutil.Process(os.getpid())
+        cpu_start = {name: _cpu_s(p) for name, p in watched.items()}
+        psutil.cpu_percent(percpu=True)
+        start_ns = time.time_ns()
+        log(f"  {case}: measuring {duration_s:g} s")
+        probe.spin_for(duration_s)
+        end_ns = time.time_ns()
+        cpu_end = {name: _cpu_s(p) for name, p in watched.items()}
+        machine_percent = psutil.cpu_percent(percpu=True)
+        held_at_end = probe.held
+        # Stop the input, then let the graph drain its queues: what never arrives was dropped.
+        driver.send_signal(signal.SIGINT)
+        count, quiet_since = len(probe.wrenches), time.monotonic()
+        deadline = quiet_since + 15.0
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < 1.0:
+            probe.spin_for(0.1)
+            if len(probe.wrenches) != count:
+                count, quiet_since = len(probe.wrenches), time.monotonic()
+        probe.spin_for(0.3)
+    finally:
+        for process in [driver, *processes.values()]:
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        codes = {}
+        for name, process in [("driver", driver), *processes.items()]:
+            try:
+                codes[name] = process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                codes[name] = process.wait()
+        for handle in logs:
+            handle.close()
+    wall_s = (end_ns - start_ns) * 1e-9
+    result["exit_codes"] = codes
+    result["held_at_end"] = held_at_end
+    result["cpu_percent_of_one_core"] = {name: 100.0 * (cpu_end[name] - cpu_start[name]) / wall_s for name in watched}
+    result["machine_cpu_percent_per_core"] = machine_percent
+    result.update(analyse(record_dir, np.array(probe.wrenches, dtype=np.int64).reshape(-1, 2),
+                          np.array(probe.states, dtype=np.int64).reshape(-1, 2), start_ns, end_ns))
+    return result
+
+
+def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarray, start_ns: int, end_ns: int) -> dict:
+    """Latencies and losses of one case from the records of the driver, the nodes and the probe."""
+    driver = np.load(record_dir / "driver.npz")
+    physics = np.load(record_dir / "physics.npz")
+    stiffness = np.load(record_dir / "stiffness_controller.npz")
+    sent_all = driver["stamps"]
+    sent = sent_all[in_window(sent_all, start_ns, end_ns)]
+    controller_poses = stiffness["pose"][in_window(stiffness["pose"][:, 0], start_ns, end_ns)]
+    published = stiffness["wrench"][in_window(stiffness["wrench"][:, 0], start_ns, end_ns)]
+    at_physics = physics["wrench"][in_window(physics["wrench"][:, 0], start_ns, end_ns)]
+    at_probe = probe_wrenches[in_window(probe_wrenches[:, 0], start_ns, end_ns)]
+
+    wrench_at_probe = match_by_stamp(sent, at_probe)
+    wrench_at_physics = match_by_stamp(sent, at_physics)
+    pose_at_controller = match_by_stamp(sent, controller_poses)
+    wrench_published = match_by_stamp(sent, published)
+
+    # (b) the first state array the physics published after it received the wrench of a pose.
+    state_publish = physics["state"]  # (stamp [ns], publish time [ns]) in publish order
+    order = np.argsort(wrench_at_physics.sent_stamps_ns)
+    physics_receive_ns = wrench_at_physics.sent_stamps_ns[order] + wrench_at_physics.latencies_ns[order]
+    pose_ns = wrench_at_physics.sent_stamps_ns[order]
+    index = first_at_or_after(physics_receive_ns, state_publish[:, 1])
+    answered = index < state_publish.shape[0]
+    pose_ns, physics_receive_ns, index = pose_ns[answered], physics_receive_ns[answered], index[answered]
+    state_stamp_ns = state_publish[index, 0]
+    state_published_ns = state_publish[index, 1]
+    stamps, first = np.unique(probe_states[:, 0], return_index=True)
+    delivered = np.isin(state_stamp_ns, stamps)
+    state_received_ns = probe_states[first[np.searchsorted(stamps, state_stamp_ns[delivered])], 1]
+    states_in_window = state_publish[in_window(state_publish[:, 1], start_ns, end_ns)]
+    states_seen = np.isin(states_in_window[:, 0], probe_states[:, 0]).sum()
+
+    tick = physics["tick"] if "tick" in physics.files else np.zeros((0, 2), dtype=np.int64)
+    pose_cost = stiffness["pose_cost"]
+    cost = {
+        "controller_pose_callback": latency_table(pose_cost),
+        "controller_max_pose_rate_hz": float(1e9 / pose_cost.mean()) if pose_cost.size else math.nan,
+        "physics_ms_per_step": float(tick[:, 0].sum() / max(1, tick[:, 1].sum()) * 1e-6) if tick.size else math.nan,
+        "physics_tick": latency_table(tick[:, 0]) if tick.size else latency_table([]),
+    }
+    return {
+        "cost": cost,
+        "latency": {
+            "pose_to_controller": latency_table(pose_at_controller.latencies_ns),
+            "pose_to_wrench_at_probe": latency_table(wrench_at_probe.latencies_ns),
+            "pose_to_wrench_at_physics": latency_table(wrench_at_physics.latencies_ns),
+            "wrench_at_physics_to_state_published": latency_table(state_published_ns - physics_receive_ns),
+            "pose_to_state_published": latency_table(state_published_ns - pose_ns),
+            "pose_to_state_received": latency_table(state_received_ns - pose_ns[delivered]),
+        },
+        "loss": {
+            "poses_to_controller": loss_counts(sent.size, sent.size - pose_at_controller.missing),
+            "poses_to_wrenches_published": loss_counts(sent.size, sent.size - wrench_published.missing),
+            "wrenches_published_to_physics": loss_counts(sent.size - wrench_published.missing,
+                                                         sent.size - wrench_at_physics.missing),
+            "wrenches_published_to_probe": loss_counts(sent.size - wrench_published.missing,
+                                                       sent.size - wrench_at_probe.missing),
+            "states_published_to_probe": loss_counts(states_in_window.shape[0], int(states_seen)),
+        },
+        "poses_sent": int(sent.size),
+        "pose_rate_hz": float(sent.size / ((end_ns - start_ns) * 1e-9)),
+        "driver_late_periods": int(driver["late"]),
+        "physics_steps_behind": int(physics["steps_behind"]),
+        "state_rate_hz": float(states_in_window.shape[0] / ((end_ns - start_ns) * 1e-9)),
+        "poses_sharing_a_state": float(pose_ns.size / max(1, np.unique(state_stamp_ns).size)),
+        "cdf_ms": {
+            "percent": CDF_PERCENTS,
+            "pose_to_wrench_at_probe": cdf_points(wrench_at_probe.latencies_ns),
+            "pose_to_state_received": cdf_points(state_received_ns - pose_ns[delivered]),
+        },
+    }
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for axis, key, title in ((axes[0], "pose_to_wrench_at_probe", "(a) hand pose -> /hand/wrench"),
+                             (axes[1], "pose_to_state_received", "(b) hand pose -> /parts/states")):
+        for result in results:
+            values_ms = result["cdf_ms"][key]
+            if not values_ms:
+                continue
+            axis.plot(values_ms, np.asarray(result["cdf_ms"]["percent"]) / 100.0,
+                      label=f"{result['layout']}, poses {result['pose_rate_hz_nominal']:g} Hz, "
+                            f"states {result['publish_rate_hz']:g} Hz")
+        for layout, target in TARGET_P99_MS.items():
+            if key == "pose_to_state_received":
+                axis.axvline(target, color="grey", linestyle=":", linewidth=1)
+                axis.text(target, 0.02, f" {layout} p99 target", rotation=90, fontsize=7, color="grey")
+        axis.axhline(0.99, color="grey", linewidth=0.5)
+        axis.set_xscale("log")
+        axis.set_xlabel("latency [ms] (log)")
+        axis.set_title(title, fontsize=10)
+        axis.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("fraction of poses (CDF)")
+    axes[1].legend(fontsize=7, loc="lower right")
+    figure.tight_layout()
+    figure.savefig(path, dpi=80)
+    plt.close(figure)
+
+
+def _label(r: dict) -> list[object]:
+    return [r["layout"], int(round(r["pose_rate_hz_nominal"])), int(r["publish_rate_hz"])]
+
+
+LABEL = ["layout", "poses [Hz]", "states [Hz]"]
+
+
+def write_report(results: list[dict], meta: dict, path: Path) -> None:
+    lines = ["# Graph latency: hand pose in at 1 kHz, hand wrench and part state out", "",
+             "Written by `bench/graph_latency.py` (issue 8). Reproduce with", "",
+             "```sh", meta["command"], "```", "",
+             f"Machine: {meta['machine']}. Measured {meta['date']}; each 1 kHz case measures {meta['duration_s']:g} s "
+             "of hand poses with the peg held (after the grasp and 2 s of settling); the reference cases at "
+             f"{meta['reference_rate']:g} Hz measure {min(meta['duration_s'], 20.0):g} s. Load average before "
+             f"the run: {meta['load_before']} (other jobs shared the machine).", "",
+             "Layouts: `composed` is `virdas_ros.graph.ComposedGraph` (constraint manager, stiffness controller "
+             "and physics on one single-threaded executor in one process) without its synthetic drivers; "
+             "`separate` is one process per node, as `virdas_ros.launch` starts them. In both, a driver process "
+             "publishes `/hand/pose` and this benchmark's probe process grasps the peg and listens.", "",
+             "Latencies are wall-clock (`CLOCK_REALTIME`, shared by every process): a pose's stamp is the time "
+             "the driver published it; (a) ends when the probe receives the `/hand/wrench` with the "
+             "same stamp; (b) ends when the probe receives the first `/parts/states` that the physics published "
+             "after it had received that wrench (the first state that can reflect the pose). "
+             "The physics and the stiffness controller run as their own classes with a recording layer "
+             "(receive and publish times appended to a list), so the hops inside the graph are measured too. "
+             "Losses: the driver stops first and the graph drains before it is stopped, so what is missing was "
+             "dropped (a full KEEP_LAST queue), not in flight.", ""]
+    header = [*LABEL, "(a) p50", "(a) p99", "(a) max", "(b) p50", "(b) p99", "(b) max", "target (b) p99", "reached"]
+    rows = []
+    for r in results:
+        a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
+        target = TARGET_P99_MS[r["layout"]]
+        if r["pose_rate_hz_nominal"] != POSE_RATE_HZ:
+            reached = "(reference, not 1 kHz)"
+        else:
+            reached = "yes" if b["p99_ms"] <= target else f"**no** (+{b['p99_ms'] - target:.1f} ms)"
+        rows.append([*_label(r), a["p50_ms"], a["p99_ms"], a["max_ms"], b["p50_ms"], b["p99_ms"], b["max_ms"],
+                     f"{target:g} ms", reached])
+    lines += ["## Latency [ms]", "", "(a) hand pose -> `/hand/wrench` (the stiffness controller, exact match by "
+              "stamp); (b) hand pose -> `/parts/states` that reflects it (end to end).", "",
+              markdown_table(header, rows), "", "![CDF](graph_latency_cdf.png)", ""]
+    hop_header = [*LABEL, "pose -> controller", "pose -> wrench at physics",
+                  "wrench at physics -> state published", "pose -> state published", "pose -> state received"]
+    hop_rows = []
+    for r in results:
+        cells = _label(r)
+        for key in ("pose_to_controller", "pose_to_wrench_at_physics", "wrench_at_physics_to_state_published",
+                    "pose_to_state_published", "pose_to_state_received"):
+            t = r["latency"][key]
+            cells.append(f"{t['p50_ms']:.3f} / {t['p99_ms']:.3f} / {t['max_ms']:.2f}")
+        hop_rows.append(cells)
+    lines += ["## Where the time goes: hops, p50 / p99 / max [ms]", "", markdown_table(hop_header, hop_rows), ""]
+    cost_header = [*LABEL, "controller per pose p50 / p99 [ms]", "controller max pose rate [Hz]",
+                   "physics per step [ms]", "physics steps behind"]
+    cost_rows = []
+    for r in results:
+        c = r["cost"]
+        cost_rows.append([*_label(r), f"{c['controller_pose_callback']['p50_ms']:.3f} / "
+                          f"{c['controller_pose_callback']['p99_ms']:.3f}", f"{c['controller_max_pose_rate_hz']:.0f}",
+                          c["physics_ms_per_step"], r["physics_steps_behind"]])
+    lines += ["## Service times", "", "Time inside the stiffness controller's hand-pose callback (the wrench and "
+              "the stiffness state are published from it) and the physics' wall time per engine step (ticks "
+              "included, publishing included). `max pose rate` is 1 / mean callback time: the highest input rate "
+              "the controller could follow with a core to itself.", "", markdown_table(cost_header, cost_rows), ""]
+    loss_header = [*LABEL, "poses sent", "pose rate [Hz]", "poses -> wrenches published",
+                   "wrenches published -> physics", "wrenches published -> probe", "states published -> probe",
+                   "poses per state"]
+    loss_rows = []
+    for r in results:
+        loss = r["loss"]
+
+        def lost(hop: str) -> str:
+            return f"{loss[hop]['lost']} ({loss[hop]['lost_percent']:.2f} %)"
+        loss_rows.append([*_label(r), r["poses_sent"], r["pose_rate_hz"],
+                          lost("poses_to_wrenches_published"), lost("wrenches_published_to_physics"),
+                          lost("wrenches_published_to_probe"), lost("states_published_to_probe"),
+                          r["poses_sharing_a_state"]])
+    lines += ["## Message loss (lost, share of sent)", "", "`poses per state`: how many poses share the first "
+              "state array that reflects them.", "", markdown_table(loss_header, loss_rows), ""]
+    names = sorted({n for r in results for n in r["cpu_percent_of_one_core"]})
+    cpu_header = [*LABEL, *names, "machine (per core)"]
+    cpu_rows = []
+    for r in results:
+        cpu = r["cpu_percent_of_one_core"]
+        cpu_rows.append([*_label(r), *[f"{cpu[n]:.0f}" if n in cpu else "" for n in names],
+                         " / ".join(f"{v:.0f}" for v in r["machine_cpu_percent_per_core"])])
+    lines += ["## CPU [% of one core] over the measured window", "",
+              "psutil per process (user + system time over wall time). `graph` is the composed process "
+              "(all three nodes); in the separate layout each node is its own process. The driver and the "
+              "probe belong to the benchmark, not to the graph. `machine` is psutil's per-core load, every "
+              "process on the host included.", "", markdown_table(cpu_header, cpu_rows), ""]
+    lines += meta["discussion"]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def discussion(results: list[dict]) -> list[str]:
+    """The targets, reached or missed, and what limits the latency, in words drawn from the figures."""
+    out = ["## Targets", ""]
+    for r in results:
+        if r["pose_rate_hz_nominal"] != POSE_RATE_HZ:
+            continue
+        b = r["latency"]["pose_to_state_received"]
+        target = TARGET_P99_MS[r["layout"]]
+        verdict = ("reached" if b["p99_ms"] <= target
+                   else f"missed by {b['p99_ms'] - target:.1f} ms ({b['p99_ms'] / target:.0f}x)")
+        dropped = r["loss"]["poses_to_wrenches_published"]["lost_percent"]
+        out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.2f} ms "
+                   f"against {target:g} ms: **{verdict}**; {dropped:.1f} % of the poses never gave a wrench.")
+    out.append("")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--child"]:
+        name, rest = argv[1], argv[2:]
+        if name == "composed":
+            return _child_composed(rest)
+        if name == "driver":
+            return _child_driver(rest)
+        return _child_node(name, rest)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="measured seconds per case (default 60)")
+    parser.add_argument("--rates", default="100,1000", help="physics publish_rate_hz values (default 100,1000)")
+    parser.add_argument("--modes", default="composed,separate", help="layouts (default composed,separate)")
+    parser.add_argument("--reference-rate", type=float, default=100.0,
+                        help="also run each layout with hand poses at this rate [Hz], below saturation (0: no)")
+    parser.add_argument("--out", type=Path, default=OUT_DIR, help="where to write graph_latency.{md,json,_cdf.png}")
+    parser.add_argument("--report-only", action="store_true",
+                        help="rewrite the report and the plot from graph_latency.json without measuring")
+    options = parser.parse_args(argv)
+    if options.report_only:
+        saved = json.loads((options.out / "graph_latency.json").read_text(encoding="utf-8"))
+        publish(saved["cases"], saved["meta"], options.out)
+        return 0
+    import platform
+
+    import psutil
+    import rclpy
+    from rclpy.context import Context
+
+    from virdas_ros.testing.ros_harness import free_domain_id
+
+    load_before = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    modes = [m.strip() for m in options.modes.split(",") if m.strip()]
+    rates = [float(r) for r in options.rates.split(",") if r.strip()]
+    results = []
+    with free_domain_id() as domain_id, tempfile.TemporaryDirectory(prefix="graph_latency_") as tmp:
+        env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+               "PYTHONUNBUFFERED": "1"}
+        os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        context = Context()
+        rclpy.init(context=context, domain_id=domain_id)
+        probe = Probe(context)
+        try:
+            cases = [(layout, rate, POSE_RATE_HZ, options.duration) for layout in modes for rate in rates]
+            if options.reference_rate > 0:  # the same graph below saturation: the floor of each hop
+                cases += [(layout, max(rates), options.reference_rate, min(options.duration, 20.0)) for layout in modes]
+            for layout, rate, pose_rate, duration in cases:
+                print(f"{layout}, physics publish_rate_hz {rate:g}, hand poses at {pose_rate:g} Hz", flush=True)
+                results.append(run_case(layout, rate, duration, Path(tmp), env, probe,
+                                        lambda text: print(text, flush=True), pose_rate_hz=pose_rate))
+                if True:
+                    b = results[-1]["latency"]["pose_to_state_received"]
+                    a = results[-1]["latency"]["pose_to_wrench_at_probe"]
+                    print(f"  (a) p50 {a['p50_ms']:.3f} p99 {a['p99_ms']:.3f} max {a['max_ms']:.2f} ms; "
+                          f"(b) p50 {b['p50_ms']:.3f} p99 {b['p99_ms']:.3f} max {b['max_ms']:.2f} ms", flush=True)
+        finally:
+            probe.node.destroy_node()
+            rclpy.try_shutdown(context=context)
+    command = ".venv/bin/python bench/graph_latency.py" + ("" if options.duration == 60 else f" --duration {options.duration:g}")
+    meta = {"command": command, "duration_s": options.duration, "date": time.strftime("%Y-%m-%d %H:%M"),
+            "machine": f"{psutil.cpu_count()} cores ({platform.processor() or platform.machine()}), "
+                       f"{platform.system()} {platform.release()}, Python {platform.python_version()}, rclpy with Fast DDS",
+            "load_before": load_before, "reference_rate": options.reference_rate}
+    options.out.mkdir(parents=True, exist_ok=True)
+    (options.out / "graph_latency.json").write_text(json.dumps({"meta": meta, "cases": results}, indent=1),
+                                                    encoding="utf-8")
+    publish(results, meta, options.out)
+    return 0
+
+
+def publish(results: list[dict], meta: dict, out: Path) -> None:
+    """Write graph_latency.md and graph_latency_cdf.png from the figures."""
+    plot(results, out / "graph_latency_cdf.png")
+    write_report(results, {**meta, "discussion": discussion(results)}, out / "graph_latency.md")
+    print(f"wrote {out / 'graph_latency.md'}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
