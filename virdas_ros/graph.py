@@ -140,8 +140,15 @@ class ComposedGraph:
             return length_s + player.delay_s + self.options.settle_s
         return 8.0
 
-    def run(self, progress: Callable[[float, float], None] | None = None) -> float:
-        """Spin until the planned duration has passed (wall time); returns the seconds spun."""
+    def run(self, progress: Callable[[float, float], None] | None = None, drain_timeout_s: float = 60.0) -> float:
+        """Spin until the planned duration has passed (wall time) and the graph has worked through
+        its input; returns the seconds spun.
+
+        On a busy machine the callbacks fall behind the player; stopping on the clock alone would
+        cut off the end of the session, so with a bag the graph also waits (up to
+        ``drain_timeout_s``) until the stiffness controller has taken every recorded hand pose,
+        and then for ``settle_s`` more.
+        """
         total_s = self.planned_duration_s()
         started = time.monotonic()
         next_progress = started
@@ -153,7 +160,24 @@ class ComposedGraph:
             if progress is not None and time.monotonic() >= next_progress:
                 next_progress += 0.2
                 progress(min(elapsed_s, total_s), total_s)
+        expected = self._expected_hand_poses()
+        stiffness = self.nodes["stiffness_controller"]
+        if expected and stiffness.hand_poses_received < expected:
+            deadline = time.monotonic() + drain_timeout_s
+            while self.context.ok() and stiffness.hand_poses_received < expected and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.01)
+            self.spin_for(self.options.settle_s)
         return time.monotonic() - started
+
+    def _expected_hand_poses(self) -> int:
+        """How many hand poses the player sends in one pass (0 without a bag, or looping)."""
+        player = self.nodes.get("bag_player")
+        if player is None or player.loop or self.options.duration_s is not None:
+            return 0
+        from virdas_ros.bag.reader import BagReader
+
+        topic = BagReader(self.options.bag).scan().topics.get("/hand/pose")
+        return 0 if topic is None else int(topic.message_count)
 
     def spin_for(self, duration_s: float) -> None:
         """Spin for a stretch of wall time (used by fault tests between injected faults)."""

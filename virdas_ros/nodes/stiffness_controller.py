@@ -136,6 +136,7 @@ class StiffnessControllerNode(Node):
             self.gravity_compensation = False
             self.measure_loop_delay = False
         self.part_at_grasp: tuple[np.ndarray, np.ndarray] | None = None
+        self.hand_poses_received = 0
         self.controller = StiffnessController(self.table, config)
 
         self.part_states: dict[str, PartSample] = {}
@@ -176,6 +177,7 @@ class StiffnessControllerNode(Node):
     # -- inputs --------------------------------------------------------------------------
 
     def _on_hand_pose(self, message: PoseStamped) -> None:
+        self.hand_poses_received += 1
         stamp = message.header.stamp
         try:
             if message.header.frame_id not in ("", self.frame_id):
