@@ -109,3 +109,12 @@ def test_the_session_report_has_its_timeline_plots_and_renders(session, tmp_path
     assert "## Assembly force and stiffness" in text and "| peg |" in text
     for picture in ("force_stiffness.png", "trajectories.png", "render_00.png"):
         assert (report.parent / picture).stat().st_size > 10_000
+
+
+def test_after_the_glove_opens_there_is_no_stale_force(session):
+    record, _, _ = session
+    data = read_session(record)
+    release = next(e for e in data.events if e.kind == "ungrasped")
+    assert "glove opened" in release.message
+    after = data.wrench_time_s > release.time_s + 0.01
+    assert after.sum() > 50 and np.all(data.wrench_force_norm_n[after] == 0.0)

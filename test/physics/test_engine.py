@@ -135,6 +135,25 @@ def test_exploding_state_rolls_back(scene_builder):
     engine.close()
 
 
+def test_a_state_that_keeps_failing_is_reset_to_the_scene_pose_and_time_goes_on(scene_builder):
+    """A part past the guard's distance bound at speed: the last good state fails again every
+    step; after a few rollbacks the part is put back where the scene started it, at rest."""
+    engine = BulletEngine(sliding_scene(scene_builder))
+    start = engine.part_states()[1].position_m.copy()
+    # Just inside the 100 m bound, flying outwards: every step from here crosses it.
+    state = engine.get_state()
+    positions_m, linear_m_s = state.positions_m.copy(), state.linear_m_s.copy()
+    index = state.names.index("slider")
+    positions_m[index] = [99.99, 0.0, positions_m[index][2]]
+    linear_m_s[index] = [50.0, 0.0, 0.0]
+    engine.set_state(dataclasses.replace(state, positions_m=positions_m, linear_m_s=linear_m_s))
+    results = [engine.step() for _ in range(5)]
+    assert sum(r.rolled_back for r in results) >= 1
+    assert results[-1].ok and engine.time > 0.0  # the loop is not stuck on one instant
+    assert np.allclose(engine.part_states()[1].position_m, start, atol=1e-3)
+    engine.close()
+
+
 def test_nan_wrench_is_rejected_and_nothing_is_disturbed(scene_builder):
     engine = BulletEngine(sliding_scene(scene_builder))
     with pytest.raises(PhysicsError, match="slider.*non-finite"):

@@ -78,6 +78,10 @@ CONTACT_FREE_JOINTS = frozenset({"fixed", "revolute", "spherical", "planar", "cy
 # joint makes; larger differences mean the analysis and the engine disagree, so keep the pose.
 SNAP_LIMITS = (2.0e-3, np.radians(2.0))
 
+# After this many rollbacks in a row to the same state, the parts involved are reset to their
+# initial poses at rest (the state they are rolled back to keeps failing).
+RESPAWN_AFTER_ROLLBACKS = 3
+
 @dataclass(frozen=True)
 class PartState:
     """One part: COM frame pose in the scene frame, twist in the scene frame."""
@@ -225,6 +229,8 @@ class BulletEngine:
         self._features: dict[str, MeshFeatures] = {}
         self._states = self._read_all()
         self._last_good = self._states.copy()
+        self._initial_states = self._states.copy()
+        self._consecutive_rollbacks = 0
         self._joints: dict[str, JointRecord] = {}
         self._projection = ProjectionSolver()
         self._chains = ChainBuilder(client)
@@ -533,10 +539,11 @@ class BulletEngine:
             bad = self._check_guard()
             if bad is not None:
                 message, parts = bad
-                self._rollback()
+                self._rollback(parts)
                 return StepResult(False, self._time, done, True, message, parts)
             self._time += self._timestep
             self._last_good = self._states.copy()
+            self._consecutive_rollbacks = 0
         return StepResult(True, self._time, steps, joint_error_m=self._last_report.after_m,
                           joint_error_rad=self._last_report.after_rad)
 
@@ -618,7 +625,22 @@ class BulletEngine:
                     f"(speed {speed[k]:.3g} m/s, spin {spin[k]:.3g} rad/s, distance {distance[k]:.3g} m)"), names
         return None
 
-    def _rollback(self) -> None:
+    def _rollback(self, parts: tuple[str, ...] = ()) -> None:
+        """Back to the last good state. If that state fails again and again (a part at the guard's
+        bound at speed), the parts involved are put back where the scene started them, at rest,
+        so that the loop does not stay stuck on one instant."""
+        self._consecutive_rollbacks += 1
+        if self._consecutive_rollbacks >= RESPAWN_AFTER_ROLLBACKS and parts:
+            for name in parts:
+                i = self._index.get(name)
+                if i is None:
+                    continue
+                for array, initial in ((self._last_good.positions, self._initial_states.positions),
+                                       (self._last_good.rotations, self._initial_states.rotations)):
+                    array[i] = initial[i]
+                self._last_good.linear[i] = 0.0
+                self._last_good.angular[i] = 0.0
+            self._consecutive_rollbacks = 0
         self._states = self._last_good.copy()
         self._wrenches.clear()
         self._displacements.clear()
