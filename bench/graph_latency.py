@@ -243,6 +243,7 @@ def _child_composed(args: list[str]) -> int:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     from virdas_ros.graph import ComposedGraph, GraphOptions
 
@@ -251,8 +252,11 @@ def _child_composed(args: list[str]) -> int:
     parser.add_argument("--experience-table", required=True)
     options = parser.parse_args(args)
     _patch_node_modules()
+    stop = []  # own handlers: rclpy's SIGINT handling did not always end the spin loop in time
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     graph = ComposedGraph(GraphOptions(scene=SCENE, duration_s=1e9, experience_table=Path(options.experience_table),
                                        extra_parameters={"physics": {"publish_rate_hz": options.publish_rate}}),
                           context)
@@ -261,7 +265,8 @@ def _child_composed(args: list[str]) -> int:
         graph.executor.remove_node(node)
         node.destroy_node()
     try:
-        graph.run()
+        while not stop and context.ok():
+            graph.executor.spin_once(timeout_sec=0.01)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -471,7 +476,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
         codes = {}
         for name, process in [("driver", driver), *processes.items()]:
             try:
-                codes[name] = process.wait(timeout=20)
+                codes[name] = process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 process.kill()
                 codes[name] = process.wait()
@@ -482,6 +487,10 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     result["held_at_end"] = held_at_end
     result["cpu_percent_of_one_core"] = {name: 100.0 * (cpu_end[name] - cpu_start[name]) / wall_s for name in watched}
     result["machine_cpu_percent_per_core"] = machine_percent
+    missing = [name for name in ("driver", "physics", "stiffness_controller") if not (record_dir / f"{name}.npz").exists()]
+    if missing:
+        tails = {p.name: p.read_text(encoding="utf-8")[-1500:] for p in record_dir.glob("*.log")}
+        raise RuntimeError(f"{case}: no records from {missing} (exit codes {codes}); log tails: {tails}")
     result.update(analyse(record_dir, np.array(probe.wrenches, dtype=np.int64).reshape(-1, 2),
                           np.array(probe.states, dtype=np.int64).reshape(-1, 2), start_ns, end_ns))
     return result
@@ -567,7 +576,7 @@ def plot(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    figure, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True, sharey=True)
     for axis, key, title in ((axes[0], "pose_to_wrench_at_probe", "(a) hand pose -> /hand/wrench"),
                              (axes[1], "pose_to_state_received", "(b) hand pose -> /parts/states")):
         for result in results:
@@ -659,7 +668,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
               "the controller could follow with a core to itself.", "", markdown_table(cost_header, cost_rows), ""]
     loss_header = [*LABEL, "poses sent", "pose rate [Hz]", "poses -> wrenches published",
                    "wrenches published -> physics", "wrenches published -> probe", "states published -> probe",
-                   "poses per state"]
+                   "poses per state", "held at the end"]
     loss_rows = []
     for r in results:
         loss = r["loss"]
@@ -669,7 +678,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
         loss_rows.append([*_label(r), r["poses_sent"], r["pose_rate_hz"],
                           lost("poses_to_wrenches_published"), lost("wrenches_published_to_physics"),
                           lost("wrenches_published_to_probe"), lost("states_published_to_probe"),
-                          r["poses_sharing_a_state"]])
+                          r["poses_sharing_a_state"], r.get("held_at_end") or "nothing"])
     lines += ["## Message loss (lost, share of sent)", "", "`poses per state`: how many poses share the first "
               "state array that reflects them.", "", markdown_table(loss_header, loss_rows), ""]
     names = sorted({n for r in results for n in r["cpu_percent_of_one_core"]})
@@ -690,6 +699,9 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
 
 def discussion(results: list[dict]) -> list[str]:
     """The targets, reached or missed, and what limits the latency, in words drawn from the figures."""
+    from virdas_ros.ros.topics import STREAM_QOS
+
+    depth = STREAM_QOS.depth
     out = ["## Targets", ""]
     for r in results:
         if r["pose_rate_hz_nominal"] != POSE_RATE_HZ:
@@ -697,11 +709,85 @@ def discussion(results: list[dict]) -> list[str]:
         b = r["latency"]["pose_to_state_received"]
         target = TARGET_P99_MS[r["layout"]]
         verdict = ("reached" if b["p99_ms"] <= target
-                   else f"missed by {b['p99_ms'] - target:.1f} ms ({b['p99_ms'] / target:.0f}x)")
+                   else f"missed by {b['p99_ms'] - target:.0f} ms ({b['p99_ms'] / target:.0f}x)")
         dropped = r["loss"]["poses_to_wrenches_published"]["lost_percent"]
-        out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.2f} ms "
+        out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.1f} ms "
                    f"against {target:g} ms: **{verdict}**; {dropped:.1f} % of the poses never gave a wrench.")
-    out.append("")
+    out += ["", "## What limits the latency", "",
+            "At 1 kHz the graph does not keep up with its input, and then the latency is a queue's, not a "
+            "computation's. Every stream uses `STREAM_QOS` (reliable, KEEP_LAST depth "
+            f"{depth}): a subscriber that serves fewer poses per second than arrive keeps the newest {depth} "
+            f"poses and drops older ones, so a pose waits at least depth / arrival rate = {depth / POSE_RATE_HZ:g} s "
+            "before its callback runs (more while the publisher's reliable history of the same depth fills too), "
+            "and the share of poses dropped is 1 - service rate / arrival rate:", ""]
+    for r in results:
+        if r["pose_rate_hz_nominal"] != POSE_RATE_HZ:
+            continue
+        served = r["pose_rate_hz"] * (1.0 - r["loss"]["poses_to_wrenches_published"]["lost_percent"] / 100.0)
+        cost = r["cost"]["controller_pose_callback"]
+        cpu = r["cpu_percent_of_one_core"]
+        share = cpu.get("stiffness_controller", cpu.get("graph", math.nan))
+        waited = r["latency"]["pose_to_controller"]
+        out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: the stiffness controller served "
+                   f"{served:.0f} poses/s (its hand-pose callback: p50 {cost['p50_ms']:.2f} ms, mean "
+                   f"{cost['mean_ms']:.2f} ms, p99 {cost['p99_ms']:.1f} ms; its process at {share:.0f} % of one core); "
+                   f"pose -> controller p50 {waited['p50_ms'] / 1000:.2f} s, p99 {waited['p99_ms'] / 1000:.2f} s; "
+                   f"the physics used {r['cost']['physics_ms_per_step']:.2f} ms of wall time per 1 ms step.")
+    at_1khz = [r for r in results if r["pose_rate_hz_nominal"] == POSE_RATE_HZ]
+    mean_cost_ms = float(np.mean([r["cost"]["controller_pose_callback"]["mean_ms"] for r in at_1khz])) if at_1khz else math.nan
+    machine = [float(np.mean(r["machine_cpu_percent_per_core"])) for r in at_1khz]
+    out += ["", "What limits it, by weight:", "",
+            f"- **Python service time per pose.** The stiffness controller's hand-pose callback alone takes "
+            f"{mean_cost_ms:.2f} ms on average over the 1 kHz cases (the free-motion analysis `part_motion`, the "
+            "spring update and two publications per pose; not profiled apart here), against a budget of 1 ms "
+            "that must also pay rclpy's executor overhead and, in the composed process, the physics ticks and "
+            "two nodes' part-state callbacks.",
+            f"- **Two cores for five busy processes** (three nodes, the driver, the probe) plus the other jobs "
+            f"on the machine: the two cores averaged {min(machine, default=math.nan):.0f} to "
+            f"{max(machine, default=math.nan):.0f} % busy in the 1 kHz cases, so every process also waits for "
+            "a core. The composed layout serializes everything on one single-threaded executor instead."]
+    by_key = {(r["layout"], r["publish_rate_hz"]): r for r in at_1khz}
+    for layout in TARGET_P99_MS:
+        slow, fast = by_key.get((layout, 100.0)), by_key.get((layout, 1000.0))
+        if slow and fast:
+            p_slow = slow["latency"]["pose_to_state_received"]["p50_ms"]
+            p_fast = fast["latency"]["pose_to_state_received"]["p50_ms"]
+            word = "worse" if p_fast > p_slow else "better"
+            out.append(f"  - {layout}: states at 1000 Hz instead of 100 Hz made the end-to-end p50 {word} "
+                       f"({p_fast:.0f} ms against {p_slow:.0f} ms): each state array costs a Python callback in "
+                       "the stiffness controller and in the constraint manager, so a faster state stream also "
+                       "takes CPU from the pose path.")
+    for r in at_1khz:
+        if r["layout"] != "separate":
+            continue
+        at_physics = r["latency"]["pose_to_wrench_at_physics"]["p50_ms"]
+        at_probe = r["latency"]["pose_to_wrench_at_probe"]["p50_ms"]
+        lost = r["loss"]["wrenches_published_to_physics"]["lost_percent"]
+        if at_physics > at_probe + 10.0:
+            out.append(f"- **The physics' own queue** (separate, states at {r['publish_rate_hz']:g} Hz): the "
+                       f"wrench reaches the physics {at_physics - at_probe:.0f} ms later than the probe (p50) and "
+                       f"{lost:.1f} % of the published wrenches are dropped there. The physics process steps on a "
+                       "wall-time timer; when a tick runs late it steps several times, and rclpy serves one "
+                       "message per subscription per wait cycle, so its `/hand/wrench` queue fills as well.")
+    out += ["- **The state period.** Below saturation a wrench waits for the next physics tick, half a publish "
+            "period on average (5 ms at 100 Hz, 0.5 ms at 1000 Hz): the 1 ms composed target needs states at "
+            "1 kHz in any case.", "",
+            "What would reach the targets (not done here; these are changes to the nodes, outside this "
+            "benchmark): a hand-pose subscription of depth 1 (the latest pose wins, so a slow controller drops "
+            "stale poses instead of queueing a second of them, and the latency is bounded by one service time); "
+            "a controller callback well under 1 ms (cache the free-motion analysis between joint changes, "
+            "publish the stiffness state at a lower rate); composed, a multi-threaded executor with the physics "
+            "in its own callback group; and a core per busy node.", ""]
+    references = [r for r in results if r["pose_rate_hz_nominal"] != POSE_RATE_HZ]
+    if references:
+        out += ["", f"Below that load (hand poses at {references[0]['pose_rate_hz_nominal']:g} Hz, states at "
+                f"{references[0]['publish_rate_hz']:g} Hz) nothing is dropped and the figures show each hop's own cost:", ""]
+        for r in references:
+            a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
+            hop = r["latency"]["pose_to_wrench_at_physics"]
+            out.append(f"- {r['layout']}: pose -> wrench p50 {a['p50_ms']:.2f} ms (p99 {a['p99_ms']:.1f} ms); "
+                       f"pose -> wrench at the physics p50 {hop['p50_ms']:.1f} ms; end to end p50 {b['p50_ms']:.1f} ms "
+                       f"(p99 {b['p99_ms']:.1f} ms).")
     return out
 
 
@@ -740,7 +826,9 @@ def main(argv: list[str] | None = None) -> int:
     modes = [m.strip() for m in options.modes.split(",") if m.strip()]
     rates = [float(r) for r in options.rates.split(",") if r.strip()]
     results = []
-    with free_domain_id() as domain_id, tempfile.TemporaryDirectory(prefix="graph_latency_") as tmp:
+    tmp = tempfile.mkdtemp(prefix="graph_latency_")  # kept: the nodes' logs and records of every case
+    print(f"logs and records in {tmp}", flush=True)
+    with free_domain_id() as domain_id:
         env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
                "PYTHONUNBUFFERED": "1"}
         os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
