@@ -33,4 +33,7 @@ def test_in_geometric_mode_the_peg_follows_the_hand_over_the_hole_and_the_insert
     # No dynamics: the peg never fell, and it ends on the hole's axis, in its cylindrical joint.
     assert peg[:, 2].min() > 0.0149
     assert np.hypot(*peg[-1, :2]) < 1e-4
-    assert session.joint_timeline[-1][1] == [("block__peg", "cylindrical")]
+    # The insert's cylindrical joint forms first; whether the seat's revolute one follows depends
+    # on how far the peg has crept down the axis by the release (README, known limitations).
+    assert next(e.joint_type for e in events if e.kind == "joint_formed") == "cylindrical"
+    assert session.joint_timeline[-1][1] in ([("block__peg", "cylindrical")], [("block__peg", "revolute")])
