@@ -697,6 +697,11 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+def _served(r: dict) -> float:
+    """Poses per second that gave a wrench."""
+    return r["pose_rate_hz"] * (1.0 - r["loss"]["poses_to_wrenches_published"]["lost_percent"] / 100.0)
+
+
 def discussion(results: list[dict]) -> list[str]:
     """The targets, reached or missed, and what limits the latency, in words drawn from the figures."""
     from virdas_ros.ros.topics import STREAM_QOS
@@ -723,7 +728,7 @@ def discussion(results: list[dict]) -> list[str]:
     for r in results:
         if r["pose_rate_hz_nominal"] != POSE_RATE_HZ:
             continue
-        served = r["pose_rate_hz"] * (1.0 - r["loss"]["poses_to_wrenches_published"]["lost_percent"] / 100.0)
+        served = _served(r)
         cost = r["cost"]["controller_pose_callback"]
         cpu = r["cpu_percent_of_one_core"]
         share = cpu.get("stiffness_controller", cpu.get("graph", math.nan))
@@ -733,6 +738,18 @@ def discussion(results: list[dict]) -> list[str]:
                    f"{cost['mean_ms']:.2f} ms, p99 {cost['p99_ms']:.1f} ms; its process at {share:.0f} % of one core); "
                    f"pose -> controller p50 {waited['p50_ms'] / 1000:.2f} s, p99 {waited['p99_ms'] / 1000:.2f} s; "
                    f"the physics used {r['cost']['physics_ms_per_step']:.2f} ms of wall time per 1 ms step.")
+    references = [r for r in results if r["pose_rate_hz_nominal"] != POSE_RATE_HZ]
+    if references:
+        out += ["", f"Below that load (hand poses at {references[0]['pose_rate_hz_nominal']:g} Hz, states at "
+                f"{references[0]['publish_rate_hz']:g} Hz) nothing is dropped and nothing queues for long, and the "
+                "figures show what the hops cost without saturation; the targets are missed there too:", ""]
+        for r in references:
+            a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
+            hop = r["latency"]["pose_to_wrench_at_physics"]
+            out.append(f"- {r['layout']}: pose -> wrench p50 {a['p50_ms']:.2f} ms (p99 {a['p99_ms']:.1f} ms); "
+                       f"pose -> wrench at the physics p50 {hop['p50_ms']:.1f} ms; end to end p50 {b['p50_ms']:.1f} ms "
+                       f"(p99 {b['p99_ms']:.1f} ms, {b['p99_ms'] / TARGET_P99_MS[r['layout']]:.0f}x the "
+                       f"{TARGET_P99_MS[r['layout']]:g} ms target).")
     at_1khz = [r for r in results if r["pose_rate_hz_nominal"] == POSE_RATE_HZ]
     mean_cost_ms = float(np.mean([r["cost"]["controller_pose_callback"]["mean_ms"] for r in at_1khz])) if at_1khz else math.nan
     machine = [float(np.mean(r["machine_cpu_percent_per_core"])) for r in at_1khz]
@@ -752,11 +769,19 @@ def discussion(results: list[dict]) -> list[str]:
         if slow and fast:
             p_slow = slow["latency"]["pose_to_state_received"]["p50_ms"]
             p_fast = fast["latency"]["pose_to_state_received"]["p50_ms"]
-            word = "worse" if p_fast > p_slow else "better"
+            word = ("about the same" if abs(p_fast - p_slow) < 0.1 * p_slow
+                    else "worse" if p_fast > p_slow else "better")
+            if _served(fast) < 0.9 * _served(slow):
+                why = ("each state array costs a Python callback in the stiffness controller and in the "
+                       "constraint manager, so the faster state stream took time from the pose path (the "
+                       f"controller served {_served(fast):.0f} poses/s against {_served(slow):.0f})")
+            else:
+                why = (f"the controller served as many poses ({_served(fast):.0f} poses/s against "
+                       f"{_served(slow):.0f}); the difference is downstream of it")
+            if word == "about the same":
+                word += " (the queue pins it near 1 s; the losses carry the difference)"
             out.append(f"  - {layout}: states at 1000 Hz instead of 100 Hz made the end-to-end p50 {word} "
-                       f"({p_fast:.0f} ms against {p_slow:.0f} ms): each state array costs a Python callback in "
-                       "the stiffness controller and in the constraint manager, so a faster state stream also "
-                       "takes CPU from the pose path.")
+                       f"({p_fast:.0f} ms against {p_slow:.0f} ms): {why}.")
     for r in at_1khz:
         if r["layout"] != "separate":
             continue
@@ -766,9 +791,11 @@ def discussion(results: list[dict]) -> list[str]:
         if at_physics > at_probe + 10.0:
             out.append(f"- **The physics' own queue** (separate, states at {r['publish_rate_hz']:g} Hz): the "
                        f"wrench reaches the physics {at_physics - at_probe:.0f} ms later than the probe (p50) and "
-                       f"{lost:.1f} % of the published wrenches are dropped there. The physics process steps on a "
-                       "wall-time timer; when a tick runs late it steps several times, and rclpy serves one "
-                       "message per subscription per wait cycle, so its `/hand/wrench` queue fills as well.")
+                       f"{lost:.1f} % of the published wrenches are dropped there. The physics process spends "
+                       f"{r['cost']['physics_ms_per_step']:.2f} ms of wall time per 1 ms step in its timer while it "
+                       f"gets {r['cpu_percent_of_one_core'].get('physics', math.nan):.0f} % of a core, so its "
+                       "single-threaded executor has little time left for the wrench subscription, whose queue "
+                       "fills as well (the likely mechanism; the executor itself was not traced).")
     out += ["- **The state period.** Below saturation a wrench waits for the next physics tick, half a publish "
             "period on average (5 ms at 100 Hz, 0.5 ms at 1000 Hz): the 1 ms composed target needs states at "
             "1 kHz in any case.", "",
@@ -778,16 +805,6 @@ def discussion(results: list[dict]) -> list[str]:
             "a controller callback well under 1 ms (cache the free-motion analysis between joint changes, "
             "publish the stiffness state at a lower rate); composed, a multi-threaded executor with the physics "
             "in its own callback group; and a core per busy node.", ""]
-    references = [r for r in results if r["pose_rate_hz_nominal"] != POSE_RATE_HZ]
-    if references:
-        out += ["", f"Below that load (hand poses at {references[0]['pose_rate_hz_nominal']:g} Hz, states at "
-                f"{references[0]['publish_rate_hz']:g} Hz) nothing is dropped and the figures show each hop's own cost:", ""]
-        for r in references:
-            a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
-            hop = r["latency"]["pose_to_wrench_at_physics"]
-            out.append(f"- {r['layout']}: pose -> wrench p50 {a['p50_ms']:.2f} ms (p99 {a['p99_ms']:.1f} ms); "
-                       f"pose -> wrench at the physics p50 {hop['p50_ms']:.1f} ms; end to end p50 {b['p50_ms']:.1f} ms "
-                       f"(p99 {b['p99_ms']:.1f} ms).")
     return out
 
 
