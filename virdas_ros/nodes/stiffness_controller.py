@@ -304,10 +304,13 @@ class StiffnessControllerNode(Node):
         now_s = time.monotonic()
         age_s = 0.0 if self.part_states_received_s is None else now_s - self.part_states_received_s
         estimate_s = max(self.loop_delay_s, age_s + self.part_state_interval_s)
+        # A monotonic queue: the window's maximum in amortized O(1), at 1 kHz of hand poses.
+        while self.delay_estimates and self.delay_estimates[-1][1] <= estimate_s:
+            self.delay_estimates.pop()
         self.delay_estimates.append((now_s, estimate_s))
-        while self.delay_estimates and self.delay_estimates[0][0] < now_s - 1.0:
+        while self.delay_estimates[0][0] < now_s - 1.0:
             self.delay_estimates.popleft()
-        return max(value for _, value in self.delay_estimates)
+        return self.delay_estimates[0][1]
 
     def _update(self, stamp) -> None:
         name = self.held
