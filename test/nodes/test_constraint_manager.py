@@ -186,3 +186,14 @@ def test_the_console_script_reports_a_missing_scene_in_one_line(ros_graph, tmp_p
     assert result.returncode == 2
     assert "absent.yaml: no such file" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_a_scene_with_parts_that_have_no_features_is_served(ros_graph):
+    """hinge_slider.yaml has a base plate with no features; the relations of the others form joints."""
+    from pathlib import Path
+
+    scene = str(Path(__file__).resolve().parents[2] / "scenes" / "hinge_slider.yaml")
+    start_manager(ros_graph, scene, capture_distance_m=0.001)
+    probe = Probe(ros_graph)
+    assert ros_graph.spin_until(lambda: probe.specs and sorted(
+        (j.name, j.type) for j in probe.specs[-1].joints) == [("post__door", "revolute"), ("rail__slider", "prismatic")], 10)

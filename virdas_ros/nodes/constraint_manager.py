@@ -71,8 +71,9 @@ class ConstraintManagerNode(Node):
             self.get_logger().error(f"rejected relation: {line}")
             self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=line)
         self._capture = CaptureManager(relations.features, list(relations.constraints.values()), settings)
-        self._known_parts = set(relations.part2scene)
-        self._part2scene = dict(relations.part2scene)
+        # Only parts that carry features take part in capture; the others are not this node's.
+        self._known_parts = {feature.part for feature in relations.features.values()}
+        self._part2scene = {part: pose for part, pose in relations.part2scene.items() if part in self._known_parts}
         self._part_quaternions: dict[str, np.ndarray] = {}
         self._force_world_n: dict[str, np.ndarray] = {}
         self._last_update_ns: int | None = None
