@@ -146,3 +146,17 @@ def test_empty_file_has_nothing_to_analyse(capsys, tmp_path):
     path = write(tmp_path, "")
     assert main(["analyze", str(path), "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == []
+
+
+def test_a_scene_file_is_analyzed_from_its_assembly_sections(capsys):
+    """Scenes share the assembly schema's features and constraints: `virdas analyze` takes them too."""
+    import json
+    from pathlib import Path
+
+    scene = Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"
+    main(["analyze", str(scene), "--json"])
+    pairs = {(item["parent"], item["child"]): item["joint"] for item in json.loads(capsys.readouterr().out)}
+    assert pairs[("column", "arm")] == "revolute"
+    assert pairs[("base", "ball")] == "sphere_plane"
+    assert pairs[("base", "roller")] == "cylinder_plane"
+    assert len(set(pairs.values())) >= 7

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from virdas_ros.core.assembly import load_assembly
+from virdas_ros.core.relations import load_assembly_or_scene
 from virdas_ros.core.dof import JointResult, Tolerances
 from virdas_ros.core.errors import InputError
 
@@ -33,7 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     tolerances = _tolerances(args.tol_distance, args.tol_angle)
-    results = load_assembly(args.file).analyze(tolerances)
+    results = load_assembly_or_scene(args.file).analyze(tolerances)
     if args.json:
         print(json.dumps([r.to_dict() for r in results], indent=2))
     else:

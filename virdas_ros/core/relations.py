@@ -154,3 +154,26 @@ def joint_in_parent_frame(result: JointResult) -> JointInParent:
 def pose_matrix(position_m, quaternion_xyzw) -> np.ndarray:
     """(4, 4) pose from a position (3,) [m] and a quaternion (4,) xyzw; InputError if malformed."""
     return pose_to_matrix(position_m, quaternion_xyzw)
+
+
+SCENE_ONLY_KEYS = ("format", "name", "description", "units", "gravity_m_s2", "timestep_s", "ground", "defaults", "joints")
+
+
+def load_assembly_or_scene(path: str | Path):
+    """An Assembly from an assembly file, or from the assembly sections of a scene file.
+
+    A scene (docs/scene-format.md: a list of parts with poses, plus physics keys) is reduced to
+    its part poses, features and constraints; an assembly file is read as it is, strictly.
+    """
+    from virdas_ros.core.assembly import load_assembly
+
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        data = None  # the assembly loader says what is wrong with the file, in its own words
+    if not (isinstance(data, Mapping) and (isinstance(data.get("parts"), list)
+                                           or any(key in data for key in SCENE_ONLY_KEYS))):
+        return load_assembly(path)
+    poses = _part_poses(data.get("parts"), str(path))
+    return parse_assembly({"parts": poses or None, "features": data.get("features"),
+                           "constraints": data.get("constraints")}, str(path))
