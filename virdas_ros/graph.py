@@ -115,11 +115,11 @@ class ComposedGraph:
         for name, node in self.nodes.items():
             if name != "session_recorder":
                 published |= {topic for topic, _ in node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())}
-        wanted = {topic for topic in published if recorder._wanted(topic)}
+        wanted = {topic for topic in published if recorder.wants(topic)}
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not wanted <= set(recorder._channels):
+        while time.monotonic() < deadline and not wanted <= set(recorder.recorded_topics):
             self.executor.spin_once(timeout_sec=0.02)
-        missing = wanted - set(recorder._channels)
+        missing = wanted - set(recorder.recorded_topics)
         if missing:
             recorder.get_logger().warning(f"starting although not yet recording {sorted(missing)}")
         self.spin_for(settle_s)  # let the new subscriptions match their publishers

@@ -13,7 +13,8 @@ from rosgraph_msgs.msg import Clock
 
 from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, JointSpec, JointSpecArray, PartStateArray
 from virdas_ros.core.errors import InputError
-from virdas_ros.nodes.physics import PhysicsNode, _stamp
+from virdas_ros.nodes.physics import PhysicsNode
+from virdas_ros.ros.conversions import seconds_to_time as _stamp
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_CONTACTS, PART_STATES, STREAM_QOS
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"

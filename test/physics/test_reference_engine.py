@@ -182,7 +182,8 @@ def test_the_physics_node_runs_the_reference_engine(ros_graph, tmp_path):
     from rosgraph_msgs.msg import Clock
 
     from virdas_msgs.msg import PartStateArray
-    from virdas_ros.nodes.physics import PhysicsNode, _stamp
+    from virdas_ros.nodes.physics import PhysicsNode
+    from virdas_ros.ros.conversions import seconds_to_time as _stamp
     from virdas_ros.ros.topics import CLOCK, PART_STATES, STREAM_QOS
 
     path = write_scene_file(tmp_path)

@@ -39,6 +39,11 @@ class Assembly:
 
 def load_assembly(path: str | Path) -> Assembly:
     """Read and validate an assembly YAML file; a missing file or bad YAML raises SceneError."""
+    return parse_assembly(read_yaml_file(path), str(path))
+
+
+def read_yaml_file(path: str | Path) -> object:
+    """The YAML content of a file; SceneError naming the file for a missing file or bad YAML."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -53,7 +58,7 @@ def load_assembly(path: str | Path) -> Assembly:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(error, "problem", None) or "invalid syntax"
         raise SceneError(f"{path}: malformed YAML{where}: {problem}") from None
-    return parse_assembly(data, str(path))
+    return data
 
 
 def parse_assembly(data: object, source: str = "assembly") -> Assembly:

@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.core.assembly import parse_assembly
+from virdas_ros.core.assembly import parse_assembly, read_yaml_file
 from virdas_ros.core.dof import Constraint, JointResult
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.features import Feature, pose_to_matrix
@@ -36,18 +36,8 @@ class Relations:
 
 
 def read_yaml_mapping(path: str | Path) -> dict:
-    """The top-level mapping of a YAML file; SceneError for a missing file or malformed YAML."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise SceneError(f"{path}: cannot read: {error}") from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise SceneError(f"{path}: malformed YAML{where}: {getattr(error, 'problem', None) or error}") from None
+    """The top-level mapping of a YAML file; SceneError for a missing file, malformed YAML or no mapping."""
+    data = read_yaml_file(path)
     if not isinstance(data, Mapping):
         raise SceneError(f"{path}: expected a mapping at the top of the file")
     return dict(data)

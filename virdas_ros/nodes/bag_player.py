@@ -8,7 +8,6 @@ import threading
 import time
 from collections.abc import Callable
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -21,6 +20,7 @@ from virdas_ros.bag.qos import playback_qos
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.errors import BagError, InputError, VirdasError
 from virdas_ros.ros.messages import message_type_from_name
+from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import CLOCK
 
@@ -114,11 +114,7 @@ class BagPlayer(Node):
             raise InputError(f"{self.get_name()}: {error}") from None
 
     def _number(self, name: str, default: float) -> float:
-        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
-        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"parameter {name} must be a number, got {value!r}")
-        return float(value)
+        return declare_number(self, name, default)
 
     # ------------------------------------------------------------------ pause control
 

@@ -6,12 +6,9 @@ import math
 import sys
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from virdas_msgs.msg import GraspState
@@ -25,16 +22,12 @@ from virdas_ros.core.grasp import (
     load_glove_csv,
 )
 from virdas_ros.core.trajectory import motion_time_s
+from virdas_ros.ros.conversions import seconds_to_time
+from virdas_ros.ros.parameters import declare_choice, declare_number
 from virdas_ros.ros.node_main import run_node
-from virdas_ros.ros.topics import GLOVE_GRASP, GLOVE_JOINT_STATES, STREAM_QOS
+from virdas_ros.ros.topics import GLOVE_GRASP, GLOVE_JOINT_STATES, RELAY_QOS, STREAM_QOS
 
 SOURCES = ("relay", "file", "synthetic")
-RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-
-
-def seconds_to_time(time_s: float) -> Time:
-    total_ns = int(round(time_s * 1e9))
-    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
 
 
 class GloveDriver(Node):
@@ -86,17 +79,10 @@ class GloveDriver(Node):
             raise InputError(f"{self.get_name()}: {error}") from None
 
     def _number(self, name: str, default: float) -> float:
-        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
-        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"parameter {name} must be a number, got {value!r}")
-        return float(value)
+        return declare_number(self, name, default)
 
     def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
-        value = self.declare_parameter(name, default).value
-        if value not in choices:
-            raise InputError(f"parameter {name} must be one of {', '.join(choices)}, got {value!r}")
-        return value
+        return declare_choice(self, name, default, choices)
 
     def _publish(self, names: list[str], positions_rad: np.ndarray, stamp, velocities=(), efforts=()) -> None:
         flexion_rad = self.detector.flexion_rad(names, positions_rad)  # validates before anything is sent

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import time
@@ -25,17 +26,14 @@ from virdas_ros.core.joint_motion import WORLD, JointDef
 from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, make_engine
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
-from virdas_ros.ros.conversions import array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, wrench_to_arrays
+from virdas_ros.ros.conversions import (
+    array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, seconds_to_time, wrench_to_arrays,
+)
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
     STIFFNESS_STATE, STREAM_QOS,
 )
-
-
-def _stamp(time_s: float) -> Time:
-    seconds = math.floor(time_s)
-    return Time(sec=int(seconds), nanosec=min(int(round((time_s - seconds) * 1e9)), 999_999_999))
 
 
 def _seconds(stamp: Time) -> float:
@@ -162,11 +160,11 @@ class PhysicsNode(Node):
         self.clock_publisher = self.create_publisher(Clock, CLOCK, 10) if self.publish_clock else None
         # Re-simulation: the wrenches and joint specs come from a recorded session, each applied at
         # its recorded time on the recorded clock, so every run steps through the same inputs.
-        self.replay: list[tuple[float, object]] = []
+        self.replay: collections.deque[tuple[float, object]] = collections.deque()
         if replay_inputs:
             if not self.lockstep:
                 raise InputError("parameter replay_inputs needs use_clock_lockstep:=true (the recorded clock drives it)")
-            self.replay = load_replay_inputs(replay_inputs)
+            self.replay = collections.deque(load_replay_inputs(replay_inputs))
             # Engine time 0 is the first recorded input, whatever clock message arrives first.
             self.time_origin_s = self.replay[0][0]
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {replay_inputs}")
@@ -291,7 +289,7 @@ class PhysicsNode(Node):
         """Feed the recorded inputs whose time has come, in their recorded order."""
         now_s = self.time_origin_s + self.engine.time + 1e-9
         while self.replay and self.replay[0][0] <= now_s:
-            _, message = self.replay.pop(0)
+            _, message = self.replay.popleft()
             if isinstance(message, JointSpecArray):
                 self.on_joint_specs(message)
             else:
@@ -317,7 +315,7 @@ class PhysicsNode(Node):
 
     # --- outputs -----------------------------------------------------------------------------
     def publish_outputs(self) -> None:
-        stamp = _stamp(self.time_origin_s + self.engine.time)
+        stamp = seconds_to_time(self.time_origin_s + self.engine.time)
         states = PartStateArray()
         states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
         for state in self.engine.part_states():
@@ -398,7 +396,7 @@ class PhysicsNode(Node):
 
     def event(self, kind: int, message: str, parts: list[str]) -> None:
         event = AssemblyEvent(kind=kind, source=self.get_name(), parts=parts, value=float("nan"), message=message)
-        event.header.stamp, event.header.frame_id = _stamp(self.time_origin_s + self.engine.time), SCENE_FRAME
+        event.header.stamp, event.header.frame_id = seconds_to_time(self.time_origin_s + self.engine.time), SCENE_FRAME
         self.event_publisher.publish(event)
         # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
         if kind == AssemblyEvent.KIND_ROLLBACK:

@@ -8,7 +8,6 @@ import sys
 import time
 from functools import partial
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -17,6 +16,7 @@ from virdas_ros.bag.qos import dump_offered_qos, recording_qos
 from virdas_ros.bag.writer import DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, BagWriter
 from virdas_ros.core.errors import InputError, VirdasError
 from virdas_ros.ros.messages import message_type_from_name
+from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.node_main import run_node
 
 
@@ -78,11 +78,11 @@ class SessionRecorder(Node):
             raise InputError(f"{self.get_name()}: {error}") from None
 
     def _number(self, name: str, default: float) -> float:
-        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
-        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"parameter {name} must be a number, got {value!r}")
-        return float(value)
+        return declare_number(self, name, default)
+
+    def wants(self, topic: str) -> bool:
+        """Whether this recorder records ``topic`` (given its topics, ``all`` and ``exclude``)."""
+        return self._wanted(topic)
 
     @staticmethod
     def _absolute(topic: str) -> str:

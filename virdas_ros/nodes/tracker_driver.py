@@ -8,11 +8,9 @@ import sys
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, TransformStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.trajectory import (
@@ -25,20 +23,14 @@ from virdas_ros.core.trajectory import (
     load_trajectory,
     motion_time_s,
 )
-from virdas_ros.ros.conversions import array_to_point, array_to_quaternion
+from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, seconds_to_time
+from virdas_ros.ros.parameters import declare_choice, declare_number, declare_numbers
 from virdas_ros.ros.node_main import run_node
-from virdas_ros.ros.topics import HAND_POSE, SCENE_FRAME, STREAM_QOS
+from virdas_ros.ros.topics import HAND_POSE, RELAY_QOS, SCENE_FRAME, STREAM_QOS
 
 SOURCES = ("relay", "file", "synthetic")
 STAMP_SOURCES = ("receive", "device")
 INPUT_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
-# Best effort matches both reliable and best-effort publishers (mocap bridges use either).
-RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-
-
-def seconds_to_time(time_s: float) -> Time:
-    total_ns = int(round(time_s * 1e9))
-    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
 
 
 class TrackerDriver(Node):
@@ -86,25 +78,13 @@ class TrackerDriver(Node):
             raise InputError(f"{self.get_name()}: {error}") from None
 
     def _number(self, name: str, default: float) -> float:
-        """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
-        value = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"parameter {name} must be a number, got {value!r}")
-        return float(value)
+        return declare_number(self, name, default)
 
     def _numbers(self, name: str, default: list[float]) -> tuple[float, ...]:
-        """A numeric array parameter that also accepts integers (``start_m:=[0, 0, 1]``)."""
-        values = self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-        if isinstance(values, (str, bytes, bool, int, float)) or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            raise InputError(f"parameter {name} must be a list of numbers, got {values!r}")
-        return tuple(float(v) for v in values)
+        return declare_numbers(self, name, default)
 
     def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
-        value = self.declare_parameter(name, default).value
-        if value not in choices:
-            raise InputError(f"parameter {name} must be one of {', '.join(choices)}, got {value!r}")
-        return value
+        return declare_choice(self, name, default, choices)
 
     def _synthetic_motion(self) -> Motion:
         name = self._choice("motion", "approach_insert", tuple(SYNTHETIC_MOTIONS))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, Wrench
 
 from virdas_ros.core.errors import InputError
@@ -74,3 +75,9 @@ def wrench_to_arrays(wrench: Wrench, what: str = "wrench") -> tuple[np.ndarray, 
     if not (np.all(np.isfinite(force_n)) and np.all(np.isfinite(torque_nm))):
         raise InputError(f"{what}: non-finite force {force_n.tolist()} or torque {torque_nm.tolist()}")
     return force_n, torque_nm
+
+
+def seconds_to_time(time_s: float) -> Time:
+    """A builtin_interfaces/Time from seconds, rounded to the nanosecond."""
+    total_ns = int(round(time_s * 1e9))
+    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)

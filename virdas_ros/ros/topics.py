@@ -33,3 +33,7 @@ EVENT_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+# Relays of outside drivers: best effort matches both reliable and best-effort publishers
+# (mocap and glove bridges use either).
+RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -1,0 +1,33 @@
+"""Declaring checked node parameters: numbers that accept integers, number lists, choices."""
+
+from __future__ import annotations
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from virdas_ros.core.errors import InputError
+
+
+def declare_number(node: Node, name: str, default: float) -> float:
+    """A numeric parameter that also accepts an integer (``rate_hz:=100``)."""
+    value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"parameter {name} must be a number, got {value!r}")
+    return float(value)
+
+
+def declare_numbers(node: Node, name: str, default: list[float]) -> tuple[float, ...]:
+    """A numeric array parameter that also accepts integers (``start_m:=[0, 0, 1]``)."""
+    values = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+    if isinstance(values, (str, bytes, bool, int, float)) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        raise InputError(f"parameter {name} must be a list of numbers, got {values!r}")
+    return tuple(float(v) for v in values)
+
+
+def declare_choice(node: Node, name: str, default: str, choices: tuple[str, ...]) -> str:
+    """A string parameter that must be one of ``choices``."""
+    value = node.declare_parameter(name, default).value
+    if value not in choices:
+        raise InputError(f"parameter {name} must be one of {', '.join(choices)}, got {value!r}")
+    return value
