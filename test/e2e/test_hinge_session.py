@@ -32,7 +32,7 @@ def test_the_door_swings_with_the_hand_about_the_post(ros_graph, tmp_path):
 
     swung_deg = angle_deg(end) - angle_deg(start)
     # The hand swung 60 degrees; the door follows on a soft, delay-clamped spring that lags and
-    # sways by up to about 15 degrees at release (measured 44 to 68 over runs on this machine).
+    # sways: in one of four runs on this machine it had swung only 45 degrees at release.
     assert 35.0 < swung_deg < 80.0, swung_deg
     # It stayed on its hinge: same distance from the post's axis, same height.
     assert abs(math.dist(end[:2], POST_AXIS_XY_M) - math.dist(start[:2], POST_AXIS_XY_M)) < 1e-4
