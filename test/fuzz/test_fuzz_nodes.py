@@ -26,7 +26,8 @@ from _hostile import COUNTS, fuzz_settings
 from virdas_msgs.msg import GraspState, JointSpec, JointSpecArray, PartState, PartStateArray
 from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
 from virdas_ros.nodes.glove_driver import GloveDriver
-from virdas_ros.nodes.physics import PhysicsNode, _stamp
+from virdas_ros.nodes.physics import PhysicsNode
+from virdas_ros.ros.conversions import seconds_to_time as _stamp
 from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
 from virdas_ros.nodes.tracker_driver import TrackerDriver
 from virdas_ros.ros import topics
