@@ -185,11 +185,36 @@ def test_tracker_silence_beyond_the_timeout_zeros_the_wrench(rig) -> None:
     assert len(rig.wrenches) == count + 1 and is_zero(rig.wrenches[-1]) and rig.wrenches[-1].header.frame_id == ""
     assert "tracker has been silent" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message
     assert rig.table_path.exists()
-    # the tracker comes back with the glove still closed: no force until a new grasp onset
-    assert is_zero(rig.hand((0.02, 0.0, 0.045)))
-    rig.glove(False)
-    rig.glove(True)
+    assert rig.node.held is None and rig.node.grasp_pending  # the glove is still closed: re-armed
+    # the tracker comes back with the glove still closed: grasped again at its first pose
+    # (spring unstretched, so no force yet), pulled from the next one on
+    back = rig.hand((0.02, 0.0, 0.045))
+    assert is_zero(back) and back.header.frame_id == "peg"
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2, 5.0)
+    assert rig.node.held == "peg"
+    assert force_of(rig.hand((0.03, 0.0, 0.045)))[0] > 0.0
+
+
+def test_after_a_tracker_dropout_only_a_closed_glove_grasps_again_and_only_within_reach(rig) -> None:
+    rig.grasp_peg()
+    rig.hand((0.01, 0.0, 0.045))
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)  # tracker stopped
+    rig.glove(False)  # opened during the dropout: nothing to resume
+    assert not rig.node.grasp_pending
+    back = rig.hand((0.0, 0.0, 0.045))
+    assert is_zero(back) and back.header.frame_id == "" and rig.node.held is None
+    rig.glove(True)  # a new onset grasps as always
+    assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2, 5.0)
+    rig.hand((0.0, 0.0, 0.046))
+    assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_UNGRASPED)) == 2, 5.0)  # again
+    rejected = len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT))
+    far = rig.hand((0.3, 0.0, 0.3))  # the tracker returns with the hand out of reach: the re-grasp is refused
+    assert is_zero(far) and far.header.frame_id == "" and rig.node.held is None
+    assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)) == rejected + 1, 5.0)
+    assert "no part within" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[-1].message
+    moved = rig.hand((0.0, 0.0, 0.045))  # into reach with the glove still closed: not a grasp, as after any refusal
+    assert is_zero(moved) and moved.header.frame_id == "" and rig.node.held is None
+    assert len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2
 
 
 def test_tracker_timeout_runs_on_the_simulated_clock(ros_graph, tmp_path) -> None:

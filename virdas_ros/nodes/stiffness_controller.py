@@ -252,6 +252,9 @@ class StiffnessControllerNode(Node):
             silent_s = (self.get_clock().now().nanoseconds - (self.hand_received_ns or 0)) * 1e-9
             self._release(f"the tracker has been silent for {silent_s:.3f} s (> {self.tracker_timeout_s:g} s)",
                           self.get_clock().now().to_msg())
+            # The glove still holds: grasp again at the next valid hand pose (a dropout, e.g. a
+            # cut network link, must not end the grasp for good while the hand stays closed).
+            self.grasp_pending = self.glove_grasping
 
     # -- grasp, update, release ----------------------------------------------------------
 
