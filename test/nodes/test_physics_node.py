@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rclpy.time import Time
 from geometry_msgs.msg import WrenchStamped
@@ -14,6 +15,7 @@ from rosgraph_msgs.msg import Clock
 from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, JointSpec, JointSpecArray, PartStateArray
 from virdas_ros.core.errors import InputError
 from virdas_ros.nodes.physics import PhysicsNode
+from virdas_ros.physics.checkpoint import scene_digest
 from virdas_ros.ros.conversions import seconds_to_time as _stamp
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_CONTACTS, PART_STATES, STREAM_QOS
 
@@ -114,3 +116,73 @@ def test_bad_parameters_raise_input_errors(ros_graph):
         physics_node(ros_graph, mode="magic")
     with pytest.raises(InputError, match="exclude each other"):
         physics_node(ros_graph, use_clock_lockstep=True, publish_clock=True)
+
+
+def remove_node(graph, node) -> None:
+    graph.executor.remove_node(node)
+    graph.nodes.remove(node)
+    node.destroy_node()
+
+
+def test_a_restarted_physics_node_resumes_from_its_checkpoint(ros_graph, tmp_path):
+    checkpoint = tmp_path / "physics.checkpoint.json"
+    options = {"use_clock_lockstep": True, "checkpoint_file": str(checkpoint), "checkpoint_period_s": 1e-3}
+    first = physics_node(ros_graph, **options)
+    x_scene = first.engine.com2world("slider")[0, 3]
+    helper = ros_graph.create_node("helper")
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    clock = helper.create_publisher(Clock, CLOCK, 10)
+    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and wrenches.get_subscription_count() > 0)
+    for k in range(1, 11):
+        wrenches.publish(wrench("slider", fx=2.0))
+        ros_graph.spin_until(lambda: "slider" in first.wrenches, 2.0)
+        clock.publish(Clock(clock=_stamp(0.02 * k)))
+        assert ros_graph.spin_until(lambda: first.engine.time >= 0.02 * k - 1e-9, 5.0)
+    ros_graph.spin_until(lambda: first.last_checkpoint_wall_s > 0 and checkpoint.exists(), 5.0)
+    first.last_checkpoint_wall_s = -math.inf  # take one at exactly the last step: the test compares to it
+    first.maybe_checkpoint()
+    killed = first.engine.get_state()
+    steps, joints = first.steps_done, set(first.engine.joints)
+    last_stamp_ns = Time.from_msg(states[-1].header.stamp).nanoseconds
+    x_killed = first.engine.part2world("slider")[0, 3]
+    assert x_killed > x_scene + 1e-3  # the slider moved before the "crash"
+    remove_node(ros_graph, first)
+
+    second = physics_node(ros_graph, **options)
+    resumed = second.engine.get_state()
+    assert resumed.time_s == pytest.approx(killed.time_s) and second.steps_done == steps
+    np.testing.assert_array_equal(resumed.positions_m, killed.positions_m)
+    np.testing.assert_array_equal(resumed.linear_m_s, killed.linear_m_s)
+    assert set(second.engine.joints) == joints
+    # The session's clock goes on: the next tick continues the simulation, and the stamps with it.
+    count = len(states)
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0)
+    clock.publish(Clock(clock=_stamp(0.22)))
+    assert ros_graph.spin_until(lambda: len(states) > count and second.engine.time >= 0.22 - 1e-9, 5.0)
+    assert Time.from_msg(states[count].header.stamp).nanoseconds > last_stamp_ns
+    moved_on = next(p for p in states[-1].parts if p.name == "slider")
+    assert moved_on.pose.position.x == pytest.approx(second.engine.part2world("slider")[0, 3])
+    assert abs(moved_on.pose.position.x - x_killed) < 2e-3  # on from where it was, not from the scene
+
+
+@pytest.mark.parametrize("why", ["too old", "another scene", "damaged"])
+def test_an_unusable_checkpoint_is_reported_and_the_node_starts_from_the_scene(ros_graph, tmp_path, why):
+    checkpoint = tmp_path / "physics.checkpoint.json"
+    first = physics_node(ros_graph, use_clock_lockstep=True, checkpoint_file=str(checkpoint))
+    state = first.engine.get_state()
+    shifted = type(state)(5.0, state.names, state.positions_m + 0.01, state.quaternions_xyzw, state.linear_m_s,
+                          state.angular_rad_s)
+    first.engine.set_state(shifted)
+    first.maybe_checkpoint()
+    remove_node(ros_graph, first)
+    options = {"use_clock_lockstep": True, "checkpoint_file": str(checkpoint)}
+    if why == "too old":
+        options["checkpoint_max_age_s"] = 0.0
+    elif why == "another scene":
+        checkpoint.write_text(checkpoint.read_text().replace(scene_digest(SCENES / "hinge_slider.yaml"), "0" * 64))
+    else:
+        checkpoint.write_text(checkpoint.read_text()[:100])
+    second = physics_node(ros_graph, **options)
+    assert second.engine.time == 0.0 and second.steps_done == 0
+    np.testing.assert_array_equal(second.engine.get_state().positions_m, state.positions_m)

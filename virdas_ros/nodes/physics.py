@@ -23,6 +23,7 @@ from virdas_msgs.msg import (
 )
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
+from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
 from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, make_engine
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
@@ -109,7 +110,13 @@ class PhysicsNode(Node):
     engine (bullet|reference: the RK4 reference integrator, scenes without contacts only),
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
-    geometric_time_constant_s (0.05), max_steps_per_tick (100).
+    geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
+    checkpoint_period_s (0.1), checkpoint_max_age_s (60).
+
+    With ``checkpoint_file`` set, the node writes its state there every ``checkpoint_period_s``
+    of wall time and, when it starts and finds a checkpoint of the same scene file younger than
+    ``checkpoint_max_age_s``, resumes from it instead of the scene's initial poses: a physics
+    process killed and restarted mid-session goes on where it was (docs/reliability.md).
     """
 
     def __init__(self, *, context=None, node_name: str = "physics",
@@ -135,6 +142,9 @@ class PhysicsNode(Node):
                                     float(declare("geometric_stiffness_nm_per_rad", 1.0)))
         self.geometric_time_constant_s = float(declare("geometric_time_constant_s", 0.05))
         self.max_steps_per_tick = int(declare("max_steps_per_tick", 100))
+        self.checkpoint_file = declare("checkpoint_file", "")
+        self.checkpoint_period_s = float(declare("checkpoint_period_s", 0.1))
+        checkpoint_max_age_s = float(declare("checkpoint_max_age_s", 60.0))
         if not scene_path:
             raise InputError("parameter scene must name a scene file (docs/scene-format.md)")
         if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 100_000.0):
@@ -147,6 +157,10 @@ class PhysicsNode(Node):
             raise InputError(f"parameter engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         if self.lockstep and self.publish_clock:
             raise InputError("use_clock_lockstep and publish_clock exclude each other (the node would follow itself)")
+        if self.checkpoint_file and replay_inputs:
+            raise InputError("checkpoint_file and replay_inputs exclude each other (a re-simulation starts from the scene)")
+        if not (math.isfinite(self.checkpoint_period_s) and self.checkpoint_period_s > 0):
+            raise InputError(f"parameter checkpoint_period_s must be > 0, got {self.checkpoint_period_s}")
         self.scene = load_scene(scene_path)
         engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
         self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
@@ -176,13 +190,63 @@ class PhysicsNode(Node):
         self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS)
         self.last_markers_s = -math.inf
         self.steps_behind = 0
+        self.scene_sha256 = scene_digest(scene_path) if self.checkpoint_file else ""
+        self.last_checkpoint_wall_s = -math.inf
+        resumed_outage_s = self.resume_from_checkpoint(checkpoint_max_age_s) if self.checkpoint_file else None
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, 10)
         else:
-            self.wall_start_s = time.monotonic()
+            if resumed_outage_s is not None:
+                # Stamps go on from the wall time now: the outage is a gap, not a rewind.
+                self.time_origin_s += resumed_outage_s
+            self.wall_start_s = time.monotonic() - self.engine.time
             self.create_timer(1.0 / publish_rate_hz, self.on_tick)
         self.get_logger().info(f"scene {self.scene.spec.name!r}: {len(self.engine.part_names)} parts, "
                                f"{len(self.engine.joints)} joints, {rate_hz:g} Hz, {mode}, {engine} engine, {design} joints")
+
+    # --- checkpoint --------------------------------------------------------------------------
+    def resume_from_checkpoint(self, max_age_s: float) -> float | None:
+        """Restore the checkpoint if there is a usable one; its age [s], or None (starting from the scene)."""
+        if not Path(self.checkpoint_file).exists():
+            self.get_logger().info(f"no checkpoint at {self.checkpoint_file}: starting from the scene")
+            return None
+        try:
+            checkpoint = read_checkpoint(self.checkpoint_file, self.scene_sha256)
+            age_s = max(0.0, time.time() - checkpoint.written_wall_s)
+            if age_s > max_age_s:
+                raise CheckpointError(f"{self.checkpoint_file}: {age_s:.1f} s old, more than checkpoint_max_age_s "
+                                      f"{max_age_s:g} s")
+        except VirdasError as error:
+            self.get_logger().warning(f"not resuming: {error}; starting from the scene")
+            return None
+        initial_state, initial_joints = self.engine.get_state(), tuple(self.engine.joints.values())
+        try:
+            self.engine.set_state(checkpoint.state)
+            self.engine.set_joints(checkpoint.joints)
+        except VirdasError as error:  # e.g. the scene's parts differ: back to the scene as it was
+            self.engine.set_state(initial_state)
+            self.engine.set_joints(initial_joints)
+            self.get_logger().warning(f"not resuming from {self.checkpoint_file}: {error}; starting from the scene")
+            return None
+        self.time_origin_s = checkpoint.time_origin_s
+        self.steps_done = int(round(checkpoint.state.time_s / self.engine.timestep))
+        self.get_logger().warning(
+            f"resumed from checkpoint {self.checkpoint_file} ({age_s:.2f} s old): engine time "
+            f"{checkpoint.state.time_s:.3f} s, joints {sorted(j.name for j in checkpoint.joints)}")
+        return age_s
+
+    def maybe_checkpoint(self) -> None:
+        now_s = time.monotonic()
+        if not self.checkpoint_file or now_s - self.last_checkpoint_wall_s < self.checkpoint_period_s:
+            return
+        self.last_checkpoint_wall_s = now_s
+        try:
+            write_checkpoint(self.checkpoint_file, Checkpoint(
+                self.scene_sha256, self.engine.get_state(), tuple(self.engine.joints.values()),
+                self.time_origin_s, time.time()))
+        except OSError as error:
+            self.get_logger().error(f"cannot write checkpoint {self.checkpoint_file}: {error}",
+                                    throttle_duration_sec=10.0)
 
     # --- inputs ------------------------------------------------------------------------------
     def on_wrench(self, message: WrenchStamped) -> None:
@@ -260,6 +324,7 @@ class PhysicsNode(Node):
             self.advance(self.steps_per_publish)
             self.publish_outputs()
             due -= self.steps_per_publish
+        self.maybe_checkpoint()
 
     def on_tick(self) -> None:
         due = int((time.monotonic() - self.wall_start_s) / self.engine.timestep) - self.steps_done - self.steps_behind
@@ -270,6 +335,7 @@ class PhysicsNode(Node):
         if steps > 0:
             self.advance(steps)
             self.publish_outputs()
+            self.maybe_checkpoint()
 
     steps_done = 0
 

@@ -1,0 +1,108 @@
+"""Physics checkpoints: an engine's state and joints written, read back into a fresh engine, and refused when unusable."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from virdas_ros.core.joint_motion import JointDef
+from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
+from virdas_ros.physics.engine import BulletEngine
+from virdas_ros.physics.scene_loader import load_scene
+
+SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
+HINGE_SLIDER = SCENES_DIR / "hinge_slider.yaml"
+
+
+def moved_engine() -> BulletEngine:
+    """The hinge-slider scene after 0.2 s with the slider pushed along its rail and the door pushed round."""
+    engine = BulletEngine(load_scene(HINGE_SLIDER))
+    for _ in range(200):
+        engine.apply_wrench_com("slider", [2.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        engine.apply_wrench_com("door", [0.0, 0.5, 0.0], [0.0, 0.0, 0.0])
+        engine.step(1)
+    return engine
+
+
+def test_a_fresh_engine_resumes_exactly_where_the_checkpoint_was_taken(tmp_path):
+    engine = moved_engine()
+    digest = scene_digest(HINGE_SLIDER)
+    path = tmp_path / "physics.checkpoint.json"
+    write_checkpoint(path, Checkpoint(digest, engine.get_state(), tuple(engine.joints.values()), 12.5, 1.7e9))
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # the temporary file was renamed, none left
+
+    checkpoint = read_checkpoint(path, digest)
+    assert checkpoint.time_origin_s == 12.5 and checkpoint.written_wall_s == 1.7e9
+    resumed = BulletEngine(load_scene(HINGE_SLIDER))
+    scene_start = resumed.get_state()
+    resumed.set_state(checkpoint.state)
+    resumed.set_joints(checkpoint.joints)
+    before, after = engine.get_state(), resumed.get_state()
+    assert after.time_s == pytest.approx(0.2)
+    # JSON keeps every float exactly (repr round trip): the resumed state is the saved one.
+    np.testing.assert_array_equal(after.positions_m, before.positions_m)
+    np.testing.assert_array_equal(after.linear_m_s, before.linear_m_s)
+    np.testing.assert_allclose(after.quaternions_xyzw, before.quaternions_xyzw, atol=1e-12)
+    slider = before.names.index("slider")
+    assert before.positions_m[slider, 0] - scene_start.positions_m[slider, 0] > 0.005  # it had moved
+    assert set(resumed.joints) == set(engine.joints) and resumed.joints
+    for name, joint in engine.joints.items():
+        restored = resumed.joints[name]
+        assert (restored.type, restored.parent, restored.child) == (joint.type, joint.parent, joint.child)
+        assert restored.translation_range_m == joint.translation_range_m
+        assert restored.rotation_range_rad == joint.rotation_range_rad
+
+    # And both go on alike: the same pushes for 0.1 s more land both engines in the same place.
+    for e in (engine, resumed):
+        for _ in range(100):
+            e.apply_wrench_com("slider", [2.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+            e.step(1)
+    np.testing.assert_allclose(resumed.get_state().positions_m, engine.get_state().positions_m, atol=2e-4)
+
+
+def test_unbounded_joint_ranges_survive_the_json(tmp_path):
+    engine = BulletEngine(load_scene(HINGE_SLIDER))
+    joint = JointDef.make("free_spin", "revolute", "world", "door", axis_point_m=[0.0, 0.0, 0.0],
+                          axis_direction=[0.0, 0.0, 1.0], rotation_range_rad=(-math.inf, 1.0),
+                          translation_range_m=(-0.01, 0.02))
+    digest = scene_digest(HINGE_SLIDER)
+    write_checkpoint(tmp_path / "c.json", Checkpoint(digest, engine.get_state(), (joint,), 0.0, 0.0))
+    assert "Infinity" not in (tmp_path / "c.json").read_text()  # strict JSON, readable by any tool
+    (restored,) = read_checkpoint(tmp_path / "c.json", digest).joints
+    assert restored.rotation_range_rad == (-math.inf, 1.0)
+    assert restored.translation_range_m == (-0.01, 0.02)
+    np.testing.assert_array_equal(restored.axis_direction, joint.axis_direction)
+
+
+@pytest.mark.parametrize("damage, expected", [
+    (lambda text: text[: len(text) // 2], "unreadable checkpoint"),
+    (lambda text: "[]", "not a virdas-physics-checkpoint/1 file"),
+    (lambda text: text.replace('"parts"', '"bodies"'), "damaged checkpoint (KeyError"),
+    (lambda text: re.sub(r'"time_s": [0-9.e+-]+', '"time_s": "nan"', text), "non-finite"),
+    (lambda text: b"\xff\xfe".decode("latin-1") + text, "unreadable checkpoint"),
+])
+def test_a_damaged_checkpoint_is_refused_in_one_line(tmp_path, damage, expected):
+    engine = moved_engine()
+    digest = scene_digest(HINGE_SLIDER)
+    path = tmp_path / "c.json"
+    write_checkpoint(path, Checkpoint(digest, engine.get_state(), (), 0.0, 0.0))
+    text = json.dumps(json.loads(path.read_text()))
+    assert '"time_s": 0.2' in text
+    path.write_text(damage(text), encoding="latin-1")
+    with pytest.raises(CheckpointError) as error:
+        read_checkpoint(path, digest)
+    assert expected in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_checkpoint_of_another_scene_file_or_none_at_all_is_refused(tmp_path):
+    engine = moved_engine()
+    write_checkpoint(tmp_path / "c.json", Checkpoint(scene_digest(HINGE_SLIDER), engine.get_state(), (), 0.0, 0.0))
+    with pytest.raises(CheckpointError, match="another scene file"):
+        read_checkpoint(tmp_path / "c.json", scene_digest(SCENES_DIR / "peg_in_hole.yaml"))
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        read_checkpoint(tmp_path / "missing.json", scene_digest(HINGE_SLIDER))

@@ -1,0 +1,157 @@
+"""The physics state on disk, so that a physics process killed mid-session resumes where it was.
+
+A checkpoint holds what the engine cannot get back from the other nodes: every part's COM pose
+and velocities, the joints it has realized, and the time. Hand wrenches are not kept (the
+stiffness controller streams them) and neither are contacts (PyBullet finds them again).
+
+The file is JSON, written to a temporary file beside it and renamed over it, so a process
+killed while writing leaves the previous checkpoint whole. ``read_checkpoint`` accepts a file
+only for the scene file it was written for (its SHA-256), and says in one line why not.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from virdas_ros.core.errors import VirdasError
+from virdas_ros.core.joint_motion import JointDef
+from virdas_ros.physics.engine import EngineState
+
+FORMAT = "virdas-physics-checkpoint/1"
+
+
+class CheckpointError(VirdasError):
+    """A checkpoint that cannot be used here (missing, damaged, another scene); the message says which."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """Engine state and joints at engine time ``state.time_s``; ``time_origin_s`` is the scene time of
+    engine time 0, ``written_wall_s`` the wall-clock time (``time.time()``) when it was taken."""
+
+    scene_sha256: str
+    state: EngineState
+    joints: tuple[JointDef, ...]
+    time_origin_s: float
+    written_wall_s: float
+
+
+def scene_digest(scene_path: str | os.PathLike) -> str:
+    """SHA-256 of the scene file's bytes: a checkpoint is only valid for the exact file it came from."""
+    return hashlib.sha256(Path(scene_path).read_bytes()).hexdigest()
+
+
+def _plain(value):
+    """A JointDef field as JSON (arrays as nested lists, tuples as lists, None as null)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    return value
+
+
+def _joint_to_dict(joint: JointDef) -> dict:
+    return {field.name: _plain(getattr(joint, field.name)) for field in fields(JointDef)}
+
+
+def _joint_from_dict(data: dict) -> JointDef:
+    ranges = ("translation_range_m", "rotation_range_rad")
+    values = {}
+    for field in fields(JointDef):
+        value = data.get(field.name)
+        if value is not None and field.name in ranges:
+            value = (float(value[0]), float(value[1]))
+        elif isinstance(value, list):
+            value = np.asarray(value, dtype=float)
+        values[field.name] = value
+    return JointDef(**values)
+
+
+def _finite_json(value):
+    """JSON has no inf: an unbounded joint range side is written as a string and read back."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    if isinstance(value, list):
+        return [_finite_json(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _finite_json(v) for k, v in value.items()}
+    return value
+
+
+def _from_finite_json(value):
+    if value in ("inf", "-inf", "nan"):
+        return float(value)
+    if isinstance(value, list):
+        return [_from_finite_json(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _from_finite_json(v) for k, v in value.items()}
+    return value
+
+
+def write_checkpoint(path: str | os.PathLike, checkpoint: Checkpoint) -> None:
+    """Write atomically: a temporary file in the same directory, renamed over ``path``."""
+    path = Path(path)
+    state = checkpoint.state
+    document = {
+        "format": FORMAT,
+        "scene_sha256": checkpoint.scene_sha256,
+        "time_origin_s": checkpoint.time_origin_s,
+        "written_wall_s": checkpoint.written_wall_s,
+        "time_s": state.time_s,
+        "parts": [{"name": name, "position_m": state.positions_m[i].tolist(),
+                   "quaternion_xyzw": state.quaternions_xyzw[i].tolist(), "linear_m_s": state.linear_m_s[i].tolist(),
+                   "angular_rad_s": state.angular_rad_s[i].tolist()} for i, name in enumerate(state.names)],
+        "joints": [_joint_to_dict(joint) for joint in checkpoint.joints],
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as file:
+            json.dump(_finite_json(document), file, allow_nan=False)
+            # No fsync: the fault is a killed process, whose written pages the kernel keeps; an
+            # fsync at 10 Hz would stall the physics loop on a slow disk.
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def read_checkpoint(path: str | os.PathLike, scene_sha256: str) -> Checkpoint:
+    """The checkpoint at ``path`` if it was written for the scene with ``scene_sha256``; else CheckpointError."""
+    path = Path(path)
+    try:
+        document = _from_finite_json(json.loads(path.read_text(encoding="utf-8")))
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no checkpoint") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{path}: unreadable checkpoint ({error})") from None
+    if not isinstance(document, dict) or document.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a {FORMAT} file")
+    if document.get("scene_sha256") != scene_sha256:
+        raise CheckpointError(f"{path}: written for another scene file (or the scene file changed since)")
+    try:
+        parts = document["parts"]
+        state = EngineState(
+            float(document["time_s"]), tuple(str(p["name"]) for p in parts),
+            np.array([p["position_m"] for p in parts], dtype=float).reshape(len(parts), 3),
+            np.array([p["quaternion_xyzw"] for p in parts], dtype=float).reshape(len(parts), 4),
+            np.array([p["linear_m_s"] for p in parts], dtype=float).reshape(len(parts), 3),
+            np.array([p["angular_rad_s"] for p in parts], dtype=float).reshape(len(parts), 3))
+        joints = tuple(_joint_from_dict(j) for j in document["joints"])
+        checkpoint = Checkpoint(scene_sha256, state, joints, float(document["time_origin_s"]),
+                                float(document["written_wall_s"]))
+    except (KeyError, TypeError, ValueError, IndexError) as error:
+        raise CheckpointError(f"{path}: damaged checkpoint ({type(error).__name__}: {error})") from None
+    numbers = (state.time_s, checkpoint.time_origin_s, checkpoint.written_wall_s)
+    arrays = (state.positions_m, state.quaternions_xyzw, state.linear_m_s, state.angular_rad_s)
+    if not (all(math.isfinite(v) for v in numbers) and all(np.all(np.isfinite(a)) for a in arrays)):
+        raise CheckpointError(f"{path}: damaged checkpoint (non-finite values)")
+    return checkpoint
