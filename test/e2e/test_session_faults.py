@@ -48,9 +48,14 @@ def test_a_tracker_dropout_releases_the_part_at_once_and_the_session_goes_on(ros
     kinds = [(e.time_s, e.kind, e.message) for e in session.events]
     dropout = [t for t, kind, message in kinds if kind == "ungrasped" and "silent" in message]
     assert dropout, kinds
-    # No stale force: after the release every wrench is zero until a new grasp.
-    after = (session.wrench_time_s > dropout[0] + 0.01) & (session.wrench_time_s < dropout[0] + 0.9)
-    assert np.all(session.wrench_force_norm_n[after] == 0.0)
+    # No stale force: after the release every wrench is zero until a new grasp. The glove stays
+    # closed, so the part is grasped again when the tracker is back (after the 1 s pause).
+    regrasp = [t for t, kind, _ in kinds if kind == "grasped" and t > dropout[0]]
+    assert regrasp and regrasp[0] > dropout[0] + 0.1, kinds  # when the poses are back, not at once
+    # (the tracker was silent for the timeout before the release: the only wrench near it is the
+    # release's own zero wrench)
+    after = (session.wrench_time_s > dropout[0] - 0.05) & (session.wrench_time_s < regrasp[0])
+    assert np.count_nonzero(after) >= 1 and np.all(session.wrench_force_norm_n[after] == 0.0)
     # The session went on: the player finished and the physics kept publishing after the dropout.
     assert session.part_time_s[-1] > dropout[0] + 3.0
     assert session.topic_counts["/hand/pose"] == 851
