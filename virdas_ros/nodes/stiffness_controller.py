@@ -39,6 +39,7 @@ from virdas_ros.ros.conversions import arrays_to_pose, arrays_to_wrench, point_t
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS,
+    EVENT_QOS,
     GLOVE_GRASP,
     HAND_POSE,
     HAND_WRENCH,
@@ -154,7 +155,9 @@ class StiffnessControllerNode(Node):
 
         self.wrench_publisher = self.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
         self.state_publisher = self.create_publisher(StiffnessStateMsg, STIFFNESS_STATE, STREAM_QOS)
-        self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, STREAM_QOS)
+        # Events as every events publisher should offer them (transient local, deep): a recorder that met
+        # the constraint manager's first subscribes transient local, and a volatile publisher is then unheard.
+        self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
         self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
         self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
         self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS)
