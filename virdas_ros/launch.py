@@ -2,6 +2,9 @@
 
 Each node is its console script with ``--ros-args -p name:=value``; the processes share only
 the ROS domain. ``stop()`` sends SIGINT, as Ctrl-C would, so that the recorder finalizes its file.
+``kill(name)`` and ``restart(name)`` are the fault drills: SIGKILL one node, start it again with
+the same (or changed) parameters. The physics node gets a checkpoint file in the log directory
+unless one is given, so that a restarted physics goes on where the killed one was.
 """
 
 from __future__ import annotations
@@ -13,11 +16,14 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+# In start order: the recorder first (it hears everything), the inputs last.
 NODE_MODULES = {
     "session_recorder": "virdas_ros.nodes.session_recorder",
     "constraint_manager": "virdas_ros.nodes.constraint_manager",
     "stiffness_controller": "virdas_ros.nodes.stiffness_controller",
     "physics": "virdas_ros.nodes.physics",
+    "tracker_driver": "virdas_ros.nodes.tracker_driver",
+    "glove_driver": "virdas_ros.nodes.glove_driver",
     "bag_player": "virdas_ros.nodes.bag_player",
 }
 
@@ -54,14 +60,42 @@ class ProcessGraph:
 
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        for name, module in NODE_MODULES.items():
-            if name not in self.parameters:
-                continue
-            log_path = self.log_dir / f"{name}.log"
-            log = open(log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed with the process
-            command = [sys.executable, "-m", module, *ros_args(self.parameters[name])]
-            process = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT)
-            self.processes.append(NodeProcess(name, process, log_path))
+        if "physics" in self.parameters:
+            self.parameters["physics"] = {"checkpoint_file": str(self.log_dir / "physics.checkpoint.json"),
+                                          **self.parameters["physics"]}
+        for name in NODE_MODULES:
+            if name in self.parameters:
+                self.processes.append(self._launch(name))
+
+    def _launch(self, name: str) -> NodeProcess:
+        log_path = self.log_dir / f"{name}.log"
+        log = open(log_path, "a", encoding="utf-8")  # noqa: SIM115 - closed with the process
+        command = [sys.executable, "-m", NODE_MODULES[name], *ros_args(self.parameters[name])]
+        process = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()  # the child has its own copy of the descriptor
+        return NodeProcess(name, process, log_path)
+
+    def node(self, name: str) -> NodeProcess:
+        for node in self.processes:
+            if node.name == name:
+                return node
+        raise KeyError(f"no node {name!r} in this graph; nodes: {', '.join(p.name for p in self.processes)}")
+
+    def kill(self, name: str) -> int:
+        """SIGKILL one node (a crash: no clean-up runs) and reap it; its exit code (-9)."""
+        node = self.node(name)
+        node.process.kill()
+        return node.process.wait()
+
+    def restart(self, name: str, **overrides: object) -> NodeProcess:
+        """Start a node again (killing it first if it still runs), with its parameters updated by ``overrides``."""
+        old = self.node(name)
+        if old.process.poll() is None:
+            self.kill(name)
+        self.parameters[name] = {**self.parameters[name], **overrides}
+        new = self._launch(name)
+        self.processes[self.processes.index(old)] = new
+        return new
 
     def poll(self) -> dict[str, int | None]:
         return {p.name: p.process.poll() for p in self.processes}

@@ -155,9 +155,13 @@ def test_a_restarted_physics_node_resumes_from_its_checkpoint(ros_graph, tmp_pat
     np.testing.assert_array_equal(resumed.positions_m, killed.positions_m)
     np.testing.assert_array_equal(resumed.linear_m_s, killed.linear_m_s)
     assert set(second.engine.joints) == joints
-    # The session's clock goes on: the next tick continues the simulation, and the stamps with it.
+    # It holds the simulation until the hand wrench is back (a held part must not fall meanwhile),
+    # then the session's clock goes on: the next tick continues the simulation, and the stamps with it.
+    assert second.holding_for_resume()
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and wrenches.get_subscription_count() > 0)
+    wrenches.publish(wrench("slider", fx=2.0))
+    assert ros_graph.spin_until(lambda: not second.holding_for_resume() and "slider" in second.wrenches)
     count = len(states)
-    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0)
     clock.publish(Clock(clock=_stamp(0.22)))
     assert ros_graph.spin_until(lambda: len(states) > count and second.engine.time >= 0.22 - 1e-9, 5.0)
     assert Time.from_msg(states[count].header.stamp).nanoseconds > last_stamp_ns
@@ -186,3 +190,20 @@ def test_an_unusable_checkpoint_is_reported_and_the_node_starts_from_the_scene(r
     second = physics_node(ros_graph, **options)
     assert second.engine.time == 0.0 and second.steps_done == 0
     np.testing.assert_array_equal(second.engine.get_state().positions_m, state.positions_m)
+
+
+def test_a_resumed_node_without_a_hand_wrench_goes_on_after_resume_wait(ros_graph, tmp_path):
+    checkpoint = tmp_path / "physics.checkpoint.json"
+    first = physics_node(ros_graph, use_clock_lockstep=True, checkpoint_file=str(checkpoint))
+    first.maybe_checkpoint()
+    remove_node(ros_graph, first)
+    second = physics_node(ros_graph, use_clock_lockstep=True, checkpoint_file=str(checkpoint), resume_wait_s=0.3)
+    helper = ros_graph.create_node("helper")
+    clock = helper.create_publisher(Clock, CLOCK, 10)
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0)
+    clock.publish(Clock(clock=_stamp(1.0)))
+    assert ros_graph.spin_until(lambda: not second.holding_for_resume(), 5.0)
+    # The clock time spent holding is not caught up: the simulation goes on from the next tick.
+    clock.publish(Clock(clock=_stamp(1.05)))
+    assert ros_graph.spin_until(lambda: second.engine.time >= 0.05 - 1e-9, 5.0)
+    assert second.engine.time < 0.06

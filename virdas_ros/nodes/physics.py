@@ -32,7 +32,7 @@ from virdas_ros.ros.conversions import (
 )
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import (
-    ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
+    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
     STIFFNESS_STATE, STREAM_QOS,
 )
 
@@ -111,12 +111,15 @@ class PhysicsNode(Node):
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
-    checkpoint_period_s (0.1), checkpoint_max_age_s (60).
+    checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (5).
 
     With ``checkpoint_file`` set, the node writes its state there every ``checkpoint_period_s``
     of wall time and, when it starts and finds a checkpoint of the same scene file younger than
     ``checkpoint_max_age_s``, resumes from it instead of the scene's initial poses: a physics
-    process killed and restarted mid-session goes on where it was (docs/reliability.md).
+    process killed and restarted mid-session goes on where it was (docs/reliability.md). A
+    resumed node holds its simulation until the first hand wrench arrives (or ``resume_wait_s``
+    passes): until discovery has matched it with the stiffness controller, a held part would
+    fall out of the hand.
     """
 
     def __init__(self, *, context=None, node_name: str = "physics",
@@ -145,6 +148,7 @@ class PhysicsNode(Node):
         self.checkpoint_file = declare("checkpoint_file", "")
         self.checkpoint_period_s = float(declare("checkpoint_period_s", 0.1))
         checkpoint_max_age_s = float(declare("checkpoint_max_age_s", 60.0))
+        resume_wait_s = float(declare("resume_wait_s", 5.0))
         if not scene_path:
             raise InputError("parameter scene must name a scene file (docs/scene-format.md)")
         if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 100_000.0):
@@ -170,7 +174,7 @@ class PhysicsNode(Node):
         self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
         self.contact_publisher = self.create_publisher(ContactConstraintArray, PART_CONTACTS, STREAM_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, MARKERS, 10)
-        self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, STREAM_QOS)
+        self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
         self.clock_publisher = self.create_publisher(Clock, CLOCK, 10) if self.publish_clock else None
         # Re-simulation: the wrenches and joint specs come from a recorded session, each applied at
         # its recorded time on the recorded clock, so every run steps through the same inputs.
@@ -193,6 +197,8 @@ class PhysicsNode(Node):
         self.scene_sha256 = scene_digest(scene_path) if self.checkpoint_file else ""
         self.last_checkpoint_wall_s = -math.inf
         resumed_outage_s = self.resume_from_checkpoint(checkpoint_max_age_s) if self.checkpoint_file else None
+        # After a resume the simulation stands still until the first hand wrench (or the wait ends).
+        self.holding_until_s = time.monotonic() + resume_wait_s if resumed_outage_s is not None else -math.inf
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, 10)
         else:
@@ -235,6 +241,25 @@ class PhysicsNode(Node):
             f"{checkpoint.state.time_s:.3f} s, joints {sorted(j.name for j in checkpoint.joints)}")
         return age_s
 
+    def holding_for_resume(self) -> bool:
+        """True while a resumed node waits for its first hand wrench; ends the hold when the wait is over."""
+        if self.holding_until_s == -math.inf:
+            return False
+        if time.monotonic() < self.holding_until_s:
+            return True
+        self.end_resume_hold("no hand wrench arrived")
+        return False
+
+    def end_resume_hold(self, why: str) -> None:
+        if self.holding_until_s == -math.inf:
+            return
+        self.holding_until_s = -math.inf
+        if not self.lockstep:  # wall time spent holding is a gap in the stamps, not simulated time
+            now_s = time.monotonic()
+            self.time_origin_s += now_s - self.wall_start_s - self.engine.time
+            self.wall_start_s = now_s - self.engine.time
+        self.get_logger().info(f"simulation goes on from the checkpoint: {why}")
+
     def maybe_checkpoint(self) -> None:
         now_s = time.monotonic()
         if not self.checkpoint_file or now_s - self.last_checkpoint_wall_s < self.checkpoint_period_s:
@@ -250,6 +275,7 @@ class PhysicsNode(Node):
 
     # --- inputs ------------------------------------------------------------------------------
     def on_wrench(self, message: WrenchStamped) -> None:
+        self.end_resume_hold("the hand wrench is back")
         part = message.header.frame_id
         if not part:  # the stiffness controller holds nothing: no hand force on any part
             self.wrenches.clear()
@@ -311,6 +337,11 @@ class PhysicsNode(Node):
 
     def on_clock(self, message: Clock) -> None:
         target_s = _seconds(message.clock)
+        if self.holding_for_resume():
+            # Re-based at every tick while holding, so the clock time of the hold is not caught up.
+            self.clock_started = True
+            self.time_origin_s = target_s - self.engine.time
+            return
         if not self.clock_started:  # engine time 0 is the first clock: a recording's clock is absolute
             self.clock_started = True
             # A simulated clock that starts near zero is taken as it is; an absolute one (a
@@ -327,6 +358,8 @@ class PhysicsNode(Node):
         self.maybe_checkpoint()
 
     def on_tick(self) -> None:
+        if self.holding_for_resume():
+            return
         due = int((time.monotonic() - self.wall_start_s) / self.engine.timestep) - self.steps_done - self.steps_behind
         steps = min(due, self.max_steps_per_tick)
         if due > steps:  # cannot keep up: let the simulation run slower than real time
