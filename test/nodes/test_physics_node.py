@@ -207,3 +207,24 @@ def test_a_resumed_node_without_a_hand_wrench_goes_on_after_resume_wait(ros_grap
     clock.publish(Clock(clock=_stamp(1.05)))
     assert ros_graph.spin_until(lambda: second.engine.time >= 0.05 - 1e-9, 5.0)
     assert second.engine.time < 0.06
+
+
+def test_a_clock_jump_far_ahead_is_skipped_with_an_event_not_stepped(ros_graph):
+    node = physics_node(ros_graph, use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    clock = helper.create_publisher(Clock, CLOCK, 10)
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and node.event_publisher.get_subscription_count() > 0)
+    clock.publish(Clock(clock=_stamp(0.1)))
+    assert ros_graph.spin_until(lambda: node.engine.time >= 0.1 - 1e-9)
+    jump_s = 1.0e5  # a corrupt clock: stepping to it at 1 kHz would take about a day
+    clock.publish(Clock(clock=_stamp(jump_s)))
+    assert ros_graph.spin_until(lambda: events)
+    assert events[0].kind == AssemblyEvent.KIND_REJECTED_INPUT and "jumped" in events[0].message
+    assert node.engine.time == pytest.approx(0.1)
+    # The simulation goes on from the new time, a tick at a time.
+    clock.publish(Clock(clock=_stamp(jump_s + 0.05)))
+    newest_ns = lambda: max(Time.from_msg(m.header.stamp).nanoseconds for m in states) if states else 0  # noqa: E731
+    assert ros_graph.spin_until(lambda: node.engine.time >= 0.15 - 1e-9 and newest_ns() >= jump_s * 1e9)
+    assert ros_graph.spin_until(lambda: newest_ns() == pytest.approx((jump_s + 0.05) * 1e9, abs=2e6))

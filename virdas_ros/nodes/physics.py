@@ -111,7 +111,8 @@ class PhysicsNode(Node):
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
-    checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (5).
+    checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (5), max_clock_jump_s (1: a
+    lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped).
 
     With ``checkpoint_file`` set, the node writes its state there every ``checkpoint_period_s``
     of wall time and, when it starts and finds a checkpoint of the same scene file younger than
@@ -149,6 +150,7 @@ class PhysicsNode(Node):
         self.checkpoint_period_s = float(declare("checkpoint_period_s", 0.1))
         checkpoint_max_age_s = float(declare("checkpoint_max_age_s", 60.0))
         resume_wait_s = float(declare("resume_wait_s", 5.0))
+        self.max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
         if not scene_path:
             raise InputError("parameter scene must name a scene file (docs/scene-format.md)")
         if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 100_000.0):
@@ -351,6 +353,13 @@ class PhysicsNode(Node):
         # Step in whole publish periods on a grid from the origin, so that the states of a
         # re-simulation land on the same stamps however the clock messages happen to arrive.
         due = int(math.floor((target_s - self.time_origin_s) / self.engine.timestep + 1e-6)) - self.steps_done
+        if due * self.engine.timestep > self.max_clock_jump_s and not self.replay_origin_fixed:
+            # Stepping the whole gap would block this node for as long as it takes (hours for a
+            # corrupt clock): the jump is not simulated, the simulation goes on from the new time.
+            self.time_origin_s = target_s - self.engine.time
+            self.reject(f"/clock jumped {due * self.engine.timestep:.3f} s ahead of the simulation (more than "
+                        f"max_clock_jump_s {self.max_clock_jump_s:g} s): the gap is skipped, not simulated", [])
+            return
         while due >= self.steps_per_publish:
             self.advance(self.steps_per_publish)
             self.publish_outputs()
