@@ -477,7 +477,7 @@ def physics_state(node) -> tuple:
 
 @node_fuzz_settings()
 @given(kind=st.sampled_from(["wrench", "wrench", "joints", "clock"]), wrench=hostile_wrenches, part=names,
-       specs=st.lists(hostile_specs, max_size=3), clock_step_s=st.sampled_from([-1e3, -0.01, 0.0, 1e-4, 0.002, 0.05]),
+       specs=st.lists(hostile_specs, max_size=3), clock_step_s=st.sampled_from([-1e3, -0.01, 0.0, 1e-4, 0.002, 0.05, 1e5]),
        nanosec=st.sampled_from([None, 999_999_999, 1_000_000_000]))
 def test_physics_rejects_bad_input_and_keeps_stepping(physics, kind, wrench, part, specs, clock_step_s, nanosec) -> None:
     graph, node, handled, clock, wrenches, specs_pub, states = (
