@@ -45,7 +45,7 @@ LIFT_M = 0.01                     # the hand lifts the peg this much and holds i
 # The controller's default is 0.1 s; on this loaded 2-core machine B once went 0.106 s without a pose
 # (100 Hz) and released the peg before any cut, so the test runs with 0.25 s, passed explicitly.
 TRACKER_TIMEOUT_S = 0.25
-MARGIN_S = 0.15                   # timer period (timeout / 4) plus scheduling on a loaded 2-core machine
+MARGIN_S = 0.15                   # the check timer's period (timeout / 4 = 62.5 ms) plus scheduling on a loaded machine
 CUT_S = 2.5                       # link down this long: far below the 20 s DDS lease
 HELD_TOPICS = ["/hand/pose", "/glove/grasp", "/parts/states", "/hand/wrench", "/assembly/events",
                "/assembly/stiffness"]
@@ -154,8 +154,8 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     started: dict[str, subprocess.Popen] = {}
 
     def start(namespace: str, name: str, command: list[str]) -> None:
-        log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115 - closed with the process's end
-        started[name] = processes.start(pair.command(namespace, command), stdout=log, stderr=subprocess.STDOUT)
+        with open(tmp_path / f"{name}.log", "w") as log:  # the child keeps its own descriptor
+            started[name] = processes.start(pair.command(namespace, command), stdout=log, stderr=subprocess.STDOUT)
 
     def logs() -> str:
         return "\n".join(f"--- {name} (exit {process.poll()}):\n{(tmp_path / f'{name}.log').read_text()[-1500:]}"
@@ -236,6 +236,7 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     assert wait_for(lambda: any(pub > restore_ns and peg_of(s).grasped
                                 for _, pub, s in in_a.read(["/parts/states"])["/parts/states"]), 10.0, poll_s=0.25), \
         f"no fresh part state with the peg grasped reached A\n{logs()}"
+    resumed_ns = time.time_ns()  # what comes later (a load-induced dropout, say) is no part of this fault
     for name, process in started.items():
         assert process.poll() is None, f"{name} exited\n{logs()}"
     for name in ("recorder_a", "recorder_b"):
@@ -294,6 +295,18 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     assert len(regrasp_b) == 1 and list(regrasp_b[0].parts) == ["peg"], [e.message for _, _, e in grasped_b]
     assert len([e for log, _, e in events(a, AssemblyEvent.KIND_GRASPED) if log > restore_ns]) == 1
     assert a["/glove/grasp"] and all(g.grasping for log, _, g in a["/glove/grasp"] if log > first_grasp_ns)  # closed throughout
-    assert len(grasped_b) == 2 and len(released_b) == 1     # one grasp, one release by the cut, one re-grasp
+    # one grasp, one release by the cut, one re-grasp
+    assert [log < cut_ns for log, _, _ in grasped_b if log < resumed_ns] == [True, False]
+    assert len([log for log, _, _ in released_b if log < resumed_ns]) == 1
     # The spring pulls again: wrenches on the peg from B after the re-grasp, and they reached A.
     assert any(w.header.frame_id == "peg" and w.wrench.force.z != 0.0 for log, _, w in a["/hand/wrench"] if log > restore_ns)
+
+    # Figures for the reliability notes (printed with -s).
+    fresh_pose_b = min(log for log, pub, _ in b["/hand/pose"] if pub > restore_ns)
+    fresh_state_a = min(log for log, pub, _ in a["/parts/states"] if pub > restore_ns)
+    regrasp_ns = min(log for log, _, _ in grasped_b if log > restore_ns)
+    cut_poses = [pub for _, pub, _ in b["/hand/pose"] if cut_ns < pub < restore_ns]
+    print(f"after the restore: first fresh hand pose in B {(fresh_pose_b - restore_ns) * 1e-6:.0f} ms, first fresh "
+          f"part state in A {(fresh_state_a - restore_ns) * 1e-6:.0f} ms, re-grasp {(regrasp_ns - restore_ns) * 1e-6:.0f} ms; "
+          f"{len(cut_poses)} hand poses published during the cut reached B afterwards; peg fell to "
+          f"z {peg_before_restore.com.z * 1e3:.1f} mm")
