@@ -133,8 +133,13 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         observer.wait(lambda: resumed.done(), "the player did not answer set_paused")
 
         # 1. Physics, with the peg held up in the air.
-        observer.wait(lambda: (peg := observer.last_peg()) is not None and peg.grasped and peg.pose.position.z > 0.045,
-                      f"the peg was not lifted: {observer.last_peg()}", 40.0)
+        # Killed once the peg hangs still in the hand: the checkpoint is up to 0.1 s old, and from
+        # a moving peg that would be centimetres.
+        def lifted_and_still() -> bool:
+            peg = observer.last_peg()
+            return (peg is not None and peg.grasped and peg.pose.position.z > 0.045
+                    and np.linalg.norm([peg.twist.linear.x, peg.twist.linear.y, peg.twist.linear.z]) < 0.02)
+        observer.wait(lifted_and_still, f"the peg was not lifted and still: {observer.last_peg()}", 40.0)
         before = observer.last_peg()
         killed_at = time.monotonic()
         assert graph.kill("physics") == -9
