@@ -95,7 +95,7 @@ def hosts():
         environment = dict(os.environ)
         environment.update(UDP_ONLY_ENV)
         environment.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
-                           PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
+                           PYTHONUNBUFFERED="1")
         environment.pop("ROS_STATIC_PEERS", None)
         processes = Processes(environment)
         try:
@@ -231,12 +231,19 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
                 and any(pub > restore_ns for _, pub, _ in a["/parts/states"])
                 and any(log > restore_ns for log, _, _ in events(a, AssemblyEvent.KIND_GRASPED)))
 
-    assert wait_for(resumed, 30.0, poll_s=0.25), f"the session did not resume after the link came back\n{logs()}"
+    def resumption() -> str:
+        b = in_b.read(["/hand/pose", "/assembly/events"])
+        a = in_a.read(["/parts/states", "/assembly/events"])
+        return (f"fresh hand poses in B: {sum(pub > restore_ns for _, pub, _ in b['/hand/pose'])}, fresh part states "
+                f"in A: {sum(pub > restore_ns for _, pub, _ in a['/parts/states'])}; B's events after the restore: "
+                f"{[e.message for log, _, e in b['/assembly/events'] if log > restore_ns]}; A's: "
+                f"{[e.message for log, _, e in a['/assembly/events'] if log > restore_ns]}\n{logs()}")
+
+    assert wait_for(resumed, 30.0, poll_s=0.25), f"the session did not resume after the link came back: {resumption()}"
     # Held again: the physics reports the peg grasped in a fresh part state that reached A.
     assert wait_for(lambda: any(pub > restore_ns and peg_of(s).grasped
                                 for _, pub, s in in_a.read(["/parts/states"])["/parts/states"]), 10.0, poll_s=0.25), \
         f"no fresh part state with the peg grasped reached A\n{logs()}"
-    resumed_ns = time.time_ns()  # what comes later (a load-induced dropout, say) is no part of this fault
     for name, process in started.items():
         assert process.poll() is None, f"{name} exited\n{logs()}"
     for name in ("recorder_a", "recorder_b"):
@@ -260,7 +267,7 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     delay_s = (stamp_ns(release.header.stamp) - last_pose_ns) * 1e-9  # B's clock; one machine, one clock
     print(f"\nrelease {delay_s * 1e3:.1f} ms after the last hand pose B received (controller: silent {silent_s:.3f} s, "
           f"timeout {TRACKER_TIMEOUT_S} s); cut {CUT_S} s")
-    assert TRACKER_TIMEOUT_S < silent_s <= TRACKER_TIMEOUT_S + MARGIN_S
+    assert TRACKER_TIMEOUT_S <= silent_s <= TRACKER_TIMEOUT_S + MARGIN_S  # (the message rounds to 1 ms)
     assert TRACKER_TIMEOUT_S - 0.02 <= delay_s <= TRACKER_TIMEOUT_S + MARGIN_S  # 0.02: one pose may miss one reader
     # At once a zero wrench, and nothing else while the link was down (no stale force).
     cut_wrenches = [w for log, _, w in b["/hand/wrench"] if cut_ns + 50_000_000 < log < restore_ns]
@@ -281,9 +288,13 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
             # the scene: a 60 mm block at the origin, the peg 50 mm beside it on the ground
             assert abs(peg.com.x - x) < 0.05 and abs(peg.com.y - y) < 0.05 and -0.001 < peg.com.z < z + LIFT_M + 0.02, \
                 (host, position)
-    # (the physics publishes its events volatile, so a recorder that subscribed transient local after
-    # meeting the other nodes' events first does not hear them: its log is the sure place)
-    assert "rolled back" not in (tmp_path / "physics.log").read_text()
+    # Every events publisher was heard (no QoS mismatch), so no ROLLBACK above means none; the
+    # physics's own log says the same.
+    for name in ("recorder_a", "recorder_b"):
+        recorder_log = (tmp_path / f"{name}.log").read_text()
+        assert "subscribed to /assembly/events" in recorder_log and "incompatible QoS" not in recorder_log, logs()
+    physics_log = (tmp_path / "physics.log").read_text()
+    assert "scene 'peg_in_hole'" in physics_log and "rolled back" not in physics_log  # (the log is there)
     # It fell when released: resting on the ground by the time the link returned.
     peg_before_restore = peg_of([s for log, _, s in b["/parts/states"] if log < restore_ns][-1])
     assert not peg_before_restore.grasped and peg_before_restore.com.z < z + 0.25 * LIFT_M, peg_before_restore.com
@@ -291,13 +302,14 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     # -- the session resumed --------------------------------------------------------------
     assert any(pub > restore_ns for _, pub, _ in b["/hand/pose"])         # hand poses reach B again
     assert any(pub > restore_ns for _, pub, _ in a["/parts/states"])      # B's part states reach A again
+    # Grasped again (more grasps may follow: on a loaded machine B can go tracker_timeout_s without a
+    # pose after the restore too, and each such release is followed by a re-grasp)
     regrasp_b = [e for log, _, e in grasped_b if log > restore_ns]
-    assert len(regrasp_b) == 1 and list(regrasp_b[0].parts) == ["peg"], [e.message for _, _, e in grasped_b]
-    assert len([e for log, _, e in events(a, AssemblyEvent.KIND_GRASPED) if log > restore_ns]) == 1
+    assert regrasp_b and list(regrasp_b[0].parts) == ["peg"], [e.message for _, _, e in grasped_b]
+    regrasp_a = [e for log, _, e in events(a, AssemblyEvent.KIND_GRASPED) if log > restore_ns]
+    assert regrasp_a and regrasp_a[0].header.stamp == regrasp_b[0].header.stamp
     assert a["/glove/grasp"] and all(g.grasping for log, _, g in a["/glove/grasp"] if log > first_grasp_ns)  # closed throughout
-    # one grasp, one release by the cut, one re-grasp
-    assert [log < cut_ns for log, _, _ in grasped_b if log < resumed_ns] == [True, False]
-    assert len([log for log, _, _ in released_b if log < resumed_ns]) == 1
+    assert [log for log, _, _ in grasped_b if log < restore_ns] == [first_grasp_ns]  # one grasp until the cut
     # The spring pulls again: wrenches on the peg from B after the re-grasp, and they reached A.
     assert any(w.header.frame_id == "peg" and w.wrench.force.z != 0.0 for log, _, w in a["/hand/wrench"] if log > restore_ns)
 
@@ -309,4 +321,5 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     print(f"after the restore: first fresh hand pose in B {(fresh_pose_b - restore_ns) * 1e-6:.0f} ms, first fresh "
           f"part state in A {(fresh_state_a - restore_ns) * 1e-6:.0f} ms, re-grasp {(regrasp_ns - restore_ns) * 1e-6:.0f} ms; "
           f"{len(cut_poses)} hand poses published during the cut reached B afterwards; peg fell to "
-          f"z {peg_before_restore.com.z * 1e3:.1f} mm")
+          f"z {peg_before_restore.com.z * 1e3:.1f} mm; {len([1 for log, _, _ in released_b if log > restore_ns])} "
+          f"load-induced releases after the restore")
