@@ -92,12 +92,19 @@ class BagWriter:
         self._sequences[channel_id] = 0
         return channel_id
 
-    def write(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
-        """Append one serialized message; ``log_time_ns`` is the receive time [ns since the epoch]."""
+    def write(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int | None = None,
+              sequence: int | None = None) -> None:
+        """Append one serialized message; ``log_time_ns`` is the receive time [ns since the epoch].
+
+        ``sequence``: the publisher's own message counter where known (the recorder gives the DDS
+        publication sequence number, MCAP's "message counter assigned by publisher", kept to its
+        low 32 bits); else the writer numbers the channel's messages 1, 2, ...
+        """
         record = self.topics.get(channel_id)
         if record is None:
             raise BagError(f"channel {channel_id} was never added to {self.path}")
-        sequence = self._sequences[channel_id] = self._sequences[channel_id] + 1
+        self._sequences[channel_id] += 1
+        sequence = self._sequences[channel_id] if not sequence else int(sequence) & 0xFFFFFFFF
         self._writer.add_message(channel_id=channel_id, log_time=int(log_time_ns), data=bytes(data),
                                  publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
                                  sequence=sequence)

@@ -138,7 +138,10 @@ class SessionRecorder(Node):
             data, info = taken
             log_time_ns = (self.get_clock().now().nanoseconds if self._use_sim_time
                            else info.get("received_timestamp") or time.time_ns())
-            self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns)
+            # The DDS publication sequence number (1, 2, ... per publisher) goes into the MCAP sequence:
+            # a gap in one publisher's numbers is a message lost on the way (bench/soak.py counts them).
+            self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns,
+                              sequence=info.get("publication_sequence_number"))
             self.received_counts[topic] += 1
             with subscription.handle:
                 taken = subscription.handle.take_message(subscription.msg_type, True)
