@@ -289,6 +289,33 @@ class BandEvaluation:
     beta: float
     free_fraction: float
     direction: np.ndarray
+    expected_ratio: float = math.nan
+    """The ratio a free part following the hand under the same coupling would have over the same
+    window (NaN if not known); far from 1, the window was a transient and is not evaluated."""
+
+
+def settled_evaluation(evaluation: BandEvaluation, expected_displacement: np.ndarray,
+                       tolerance: float) -> BandEvaluation:
+    """``evaluation`` if its window is settled, else "not_evaluated" (ratio kept, for the record).
+
+    ``expected_displacement`` (3,): the displacement over the same window of a free part that
+    follows the hand under the same coupling (see :class:`_Follower`). Its ratio on the commanded
+    direction is the ratio the coupling's dynamics alone give: lag while the hand accelerates,
+    lead while it brakes and, with a loop delay, the part running ahead of the stale state the
+    spring reacts to. When that ratio is off 1 by more than ``tolerance``, the part's ratio over
+    the window measures the transient, not whether the spring is too stiff or too soft (lowering
+    the stiffness makes the lead at a stop larger, not smaller), so the paper's rule, which
+    compares the displacement a force produced, is not applied to it. "wrong_direction" and
+    "not_evaluated" pass unchanged.
+    """
+    if evaluation.status in ("not_evaluated", "wrong_direction"):
+        return evaluation
+    expected = float(np.asarray(expected_displacement, dtype=float) @ evaluation.direction) / evaluation.alpha
+    if not math.isfinite(expected) or abs(expected - 1.0) > tolerance:
+        return BandEvaluation("not_evaluated", evaluation.ratio, evaluation.alpha, evaluation.beta,
+                              evaluation.free_fraction, evaluation.direction, expected)
+    return BandEvaluation(evaluation.status, evaluation.ratio, evaluation.alpha, evaluation.beta,
+                          evaluation.free_fraction, evaluation.direction, expected)
 
 
 def _check_basis(basis: object, what: str) -> np.ndarray:
@@ -399,6 +426,12 @@ class StiffnessConfig:
     """Tuning never goes below this fraction of the class default stiffness."""
     free_fraction_min: float = 0.5
     orthogonal_cos_max: float = 0.5
+    transient_tolerance: float = 0.05
+    """The band is evaluated only over a settled interval: a window over which a free part of the
+    grasped mass, driven by this same coupling (gains, update interval, loop delay), would itself
+    have a ratio outside ``1 +- transient_tolerance`` is a transient (the hand accelerating or
+    braking faster than the coupling can follow), and its ratio says nothing about the stiffness:
+    "not_evaluated". See :class:`_Follower`."""
     default_max_force_n: float = math.inf
     quat_norm_tolerance: float = QUAT_NORM_TOLERANCE
     loop_delay_s: float = 0.0
@@ -409,7 +442,7 @@ class StiffnessConfig:
 
     def __post_init__(self) -> None:
         for name in ("timestep_s", "window_s", "min_commanded_translation_m", "min_commanded_rotation_rad",
-                     "settle_time_s", "raise_factor", "lower_factor", "min_stiffness_fraction"):
+                     "settle_time_s", "raise_factor", "lower_factor", "min_stiffness_fraction", "transient_tolerance"):
             as_positive(getattr(self, name), name)
         if not (self.default_max_force_n > 0.0):
             raise InputError(f"default_max_force_n must be > 0 (inf = no limit), got {self.default_max_force_n!r}")
@@ -492,6 +525,10 @@ class StiffnessState:
     torque_source: SelectionSource
     elongation_world_m: np.ndarray
     twist_error_world_rad: np.ndarray
+    force_expected_ratio: float = math.nan
+    """Ratio a free part following under the same coupling would have over the window (see
+    :func:`settled_evaluation`); NaN before the first update."""
+    torque_expected_ratio: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -524,6 +561,69 @@ class _Sample:
     part_position_m: np.ndarray
     hand_quat_xyzw: np.ndarray
     part_quat_xyzw: np.ndarray
+    follower_position_m: np.ndarray
+    follower_quat_xyzw: np.ndarray
+
+
+@dataclass(frozen=True)
+class _FollowerState:
+    t_s: float
+    position_m: np.ndarray
+    velocity_m_per_s: np.ndarray
+    rotation: Rotation
+    angular_velocity_rad_per_s: np.ndarray
+
+
+class _Follower:
+    """A free rigid body of the grasped part's mass and smallest inertia, pulled by the same spring
+    and damper as the part (the gains actually used, after the clamp), seeing its own state the
+    loop delay late and holding each wrench until the next update, integrated exactly over the hold.
+
+    It tells the band evaluation what the coupling's dynamics alone do over a window: a free part
+    that follows the hand perfectly well still lags while the hand accelerates and runs ahead while
+    it brakes (by about ``(tau^2 / 2 - m / C) a + tau v``, tau the loop delay), which a window's
+    beta/alpha reads as "too soft" or "too stiff". It starts at the first update following the
+    hand at its pose and velocity (a part that was being carried along), so a uniform hand motion
+    is settled from the start.
+    """
+
+    def __init__(self) -> None:
+        self.states: deque[_FollowerState] = deque()
+        self.force_n = np.zeros(3)
+        self.torque_nm = np.zeros(3)
+
+    def seen(self, time_s: float, delay_s: float) -> _FollowerState:
+        """The newest state at least ``delay_s`` old (the oldest kept if none is)."""
+        while len(self.states) > 1 and self.states[1].t_s <= time_s - delay_s:
+            self.states.popleft()
+        return self.states[0]
+
+    def step(self, time_s: float, dt_s: float, mass_kg: float, inertia_kgm2: float, target_position_m: np.ndarray,
+             target_rotation: Rotation, hand_velocity: np.ndarray, hand_angular_velocity: np.ndarray,
+             force_gains: CouplingGains, torque_gains: CouplingGains, delay_s: float) -> _FollowerState:
+        """Advance to ``time_s`` under the wrench held since the last update, then compute the next one."""
+        if self.states:
+            last = self.states[-1]
+            velocity = last.velocity_m_per_s + dt_s * self.force_n / mass_kg
+            position = last.position_m + dt_s * last.velocity_m_per_s + 0.5 * dt_s**2 * self.force_n / mass_kg
+            angular_velocity = last.angular_velocity_rad_per_s + dt_s * self.torque_nm / inertia_kgm2
+            rotation = Rotation.from_rotvec(0.5 * dt_s * (last.angular_velocity_rad_per_s + angular_velocity)) * last.rotation
+            state = _FollowerState(time_s, position, velocity, rotation, angular_velocity)
+            finite = all(np.all(np.isfinite(v)) for v in (position, velocity, angular_velocity))
+            # far off (an unclamped coupling may diverge, as the part would): start again, following
+            if not finite or float(np.linalg.norm(position - target_position_m)) > 1e3:
+                self.states.clear()
+        if not self.states:
+            state = _FollowerState(time_s, np.array(target_position_m, dtype=float), np.array(hand_velocity, dtype=float),
+                                   target_rotation, np.array(hand_angular_velocity, dtype=float))
+        self.states.append(state)
+        seen = self.seen(time_s, delay_s)
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.force_n = (force_gains.stiffness * (target_position_m - seen.position_m)
+                            + force_gains.damping * (hand_velocity - seen.velocity_m_per_s))
+            self.torque_nm = (torque_gains.stiffness * (target_rotation * seen.rotation.inv()).as_rotvec()
+                              + torque_gains.damping * (hand_angular_velocity - seen.angular_velocity_rad_per_s))
+        return seen
 
 
 @dataclass
@@ -540,6 +640,7 @@ class _Grasp:
     force: _SpringTuning
     torque: _SpringTuning
     window: deque[_Sample]
+    follower: _Follower = field(default_factory=_Follower)
     over_max_force: bool = False
 
 
@@ -632,7 +733,8 @@ class StiffnessController:
             hand_last=hand_pose,
             force=_SpringTuning(current={False: 0.0, True: 0.0}, source={False: "table", True: "table"}),
             torque=_SpringTuning(current={False: 0.0, True: 0.0}, source={False: "table", True: "table"}),
-            window=deque([_Sample(time_s, hand_pose.position_m, part_pose.position_m, hand_pose.quat_xyzw, part_pose.quat_xyzw)]),
+            window=deque([_Sample(time_s, hand_pose.position_m, part_pose.position_m, hand_pose.quat_xyzw,
+                                  part_pose.quat_xyzw, part_pose.position_m, part_pose.quat_xyzw)]),
         )
         self._enter_space(grasp, history, bool(constrained))
         self._grasp = grasp
@@ -752,19 +854,30 @@ class StiffnessController:
         else:
             grasp.over_max_force = False
 
+        # what a free part would do under this coupling, seen as late as the part is seen
+        followed = grasp.follower.step(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kgm2, target_position_m,
+                                       target_rotation, hand_velocity, hand_angular_velocity, force_gains,
+                                       torque_gains, config.loop_delay_s)
+        follower_quat = followed.rotation.as_quat()
+
         # sliding window: the reference sample is the newest one at least window_s old
-        grasp.window.append(_Sample(time_s, hand.position_m, part.position_m, hand.quat_xyzw, part.quat_xyzw))
+        grasp.window.append(_Sample(time_s, hand.position_m, part.position_m, hand.quat_xyzw, part.quat_xyzw,
+                                    followed.position_m, follower_quat))
         while len(grasp.window) > 2 and grasp.window[1].t_s <= time_s - config.window_s:
             grasp.window.popleft()
         reference = grasp.window[0]
         band = (config.band_low, config.band_high)
-        force_eval = evaluate_band(hand.position_m - reference.hand_position_m, part.position_m - reference.part_position_m,
-                                   config.min_commanded_translation_m, translation_basis, band,
-                                   config.free_fraction_min, config.orthogonal_cos_max)
-        torque_eval = evaluate_band(rotation_displacement_rotvec(hand.quat_xyzw, reference.hand_quat_xyzw),
-                                    rotation_displacement_rotvec(part.quat_xyzw, reference.part_quat_xyzw),
-                                    config.min_commanded_rotation_rad, rotation_basis, band,
-                                    config.free_fraction_min, config.orthogonal_cos_max)
+        force_eval = settled_evaluation(
+            evaluate_band(hand.position_m - reference.hand_position_m, part.position_m - reference.part_position_m,
+                          config.min_commanded_translation_m, translation_basis, band,
+                          config.free_fraction_min, config.orthogonal_cos_max),
+            followed.position_m - reference.follower_position_m, config.transient_tolerance)
+        torque_eval = settled_evaluation(
+            evaluate_band(rotation_displacement_rotvec(hand.quat_xyzw, reference.hand_quat_xyzw),
+                          rotation_displacement_rotvec(part.quat_xyzw, reference.part_quat_xyzw),
+                          config.min_commanded_rotation_rad, rotation_basis, band,
+                          config.free_fraction_min, config.orthogonal_cos_max),
+            rotation_displacement_rotvec(follower_quat, reference.follower_quat_xyzw), config.transient_tolerance)
         if config.tuning_enabled:
             events.extend(self._tune(grasp, history, "force", force_eval, time_s, dt_s,
                                      self._stiffness_limit(grasp.mass_kg, timestep_s)))
@@ -834,11 +947,18 @@ class StiffnessController:
                 tuning.current[space] = raised
                 tuning.cooldown_until_s = time_s + config.window_s
         else:  # above
+            tuning.at_limit = False
+            if stiffness > limit:
+                # The clamp, not the tuning, sets the stiffness now: what the part feels is the
+                # limit of the loop delay measured at this update. Lowering from that limit would
+                # write a momentary delay estimate (a stall, a burst of stale part states) into
+                # the tuned stiffness and from there into the history and the table, and ratchet
+                # it down spike after spike; the clamp lifts again by itself when the delay falls.
+                return events
             row = self.table.scheme.default_row(self.table.scheme.class_index(grasp.mass_kg))
             default = {("force", False): row.c1_n_per_m, ("force", True): row.c2_n_per_m,
                        ("torque", False): row.cs1_nm_per_rad, ("torque", True): row.cs2_nm_per_rad}[(kind, space)]
-            lowered = max(min(stiffness, limit) * config.lower_factor, config.min_stiffness_fraction * default)
-            tuning.at_limit = False
+            lowered = max(stiffness * config.lower_factor, config.min_stiffness_fraction * default)
             if lowered < stiffness:
                 tuning.current[space] = lowered
                 tuning.cooldown_until_s = time_s + config.window_s
@@ -906,4 +1026,6 @@ class StiffnessController:
             torque_source=grasp.torque.source[space],
             elongation_world_m=elongation_world_m,
             twist_error_world_rad=twist_error_world_rad,
+            force_expected_ratio=force_eval.expected_ratio if force_eval else math.nan,
+            torque_expected_ratio=torque_eval.expected_ratio if torque_eval else math.nan,
         )
