@@ -60,6 +60,14 @@ SESSIONS: dict[str, Session] = {
                              move_start_s=1.0, move_duration_s=2.0, total_duration_s=4.0),
         grasp_time_s=0.6, release_time_s=3.4,
         description="slider: grasp at x = 0, push along +x by 0.05 m, release"),
+    # Mechanism: grasp the steel slider at its centre (x = 0.04 m, y = -0.10 m, z = 0.0285 m) and
+    # drive it 0.04 m along its prismatic joint (+x, range +-0.06 m), then release; the other ten
+    # parts stay on their joints.
+    "mechanism": Session(
+        WaypointMotion(waypoints_m=((0.04, -0.10, 0.0285), (0.08, -0.10, 0.0285)),
+                       move_s=(2.0,), hold_s=0.0, start_s=1.0, total_duration_s=4.5),
+        grasp_time_s=0.6, release_time_s=3.6,
+        description="mechanism: grasp the slider, drive it 0.04 m along its prismatic joint (+x), release"),
 }
 
 
