@@ -589,6 +589,7 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
     run, machine = results["run"], results["machine"]
     minutes = run["measured_s"] / 60.0
     load = results["machine_load"]
+    nodes_cpu = sum(p["cpu"]["mean_percent"] for p in results["processes"].values() if p["cpu_percent"])
     lines = [
         "# Soak: the graph one process per node, tracker at 1 kHz, every topic recorded",
         "",
@@ -602,7 +603,8 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
         f"Machine: {machine.get('cpu', machine['machine'])}, {machine['logical_cores']} logical cores "
         f"({machine['physical_cores']} physical), {machine['memory_gb']} GB; {machine['platform']}; "
         f"Python {machine['python']}. Whole-machine CPU during the run: mean "
-        f"{np.mean(load['cpu_percent']) if load['cpu_percent'] else math.nan:.0f} % of all cores, "
+        f"{np.mean(load['cpu_percent']) if load['cpu_percent'] else math.nan:.0f} % of all cores "
+        f"(the graph's nodes together: {nodes_cpu:.0f} % of one core on average; the rest is other processes), "
         f"load average (1 min) {min(load['loadavg_1min'], default=math.nan):.2f} to "
         f"{max(load['loadavg_1min'], default=math.nan):.2f}.",
         "",
@@ -663,6 +665,8 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
                          physics.get("real_time_factor"), physics.get("rtf_10s_min"), physics.get("rtf_10s_max"),
                          physics.get("states_rate_hz")]]),
         "",
+        f"The tracker reached {100.0 * (tracker.get('measured_rate_hz') or math.nan) / run['tracker_rate_hz']:.0f} % "
+        f"of its {run['tracker_rate_hz']:g} Hz in the window (a timer that falls behind does not catch up). "
         "Tracker rate: from its first to its last publication (published) and from the recorded publish times "
         "within the measurement window; the interval is between consecutive recorded poses' publish times. "
         "Real-time factor: simulated time (the part states' stamps) over wall time (their publish times).",
