@@ -18,6 +18,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 MODES = ("physical", "geometric")
+DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
+INPUT_RATE_HZ = 100.0             # hand poses and glove samples (the recordings, the synthetic drivers)
 
 
 @dataclass
@@ -87,6 +89,14 @@ class ComposedGraph:
         physics = {"scene": scene, "mode": options.mode, "use_clock_lockstep": options.lockstep}
         if options.physics_rate_hz is not None:
             physics["rate_hz"] = float(options.physics_rate_hz)
+        # The executor serves one message per subscription per wake-up, so each wake-up handles one
+        # hand pose and one glove sample (10 ms of input at 100 Hz). A physics tick that catches up
+        # more than that (its default allows 100 steps, 0.1 s) runs the simulation ahead of the input
+        # on a loaded machine: the hand falls seconds behind, its poses wait so long behind the
+        # ticks that they pass for tracker dropouts, and the session ends before the glove opens.
+        # At most one input period per tick, the physics and the input slow down together instead.
+        physics_rate_hz = options.physics_rate_hz or DEFAULT_PHYSICS_RATE_HZ
+        physics["max_steps_per_tick"] = max(1, int(round(physics_rate_hz / INPUT_RATE_HZ)))
         self._add("physics", PhysicsNode, {**physics, **extra.get("physics", {})})
         if options.bag is not None:
             from virdas_ros.nodes.bag_player import BagPlayer
@@ -97,6 +107,7 @@ class ComposedGraph:
                 player["clock_hz"] = 200.0
             player_node = self._add("bag_player", BagPlayer, {**player, **extra.get("bag_player", {})})
             self._wait_for_recorder()
+            self._wait_for_inputs(player_node)
             if player_node.playback_clock.resume():
                 player_node.get_logger().info("resumed: the graph is up")
         else:
@@ -123,6 +134,26 @@ class ComposedGraph:
         if missing:
             recorder.get_logger().warning(f"starting although not yet recording {sorted(missing)}")
         self.spin_for(settle_s)  # let the new subscriptions match their publishers
+
+    def _wait_for_inputs(self, player: Node, timeout_s: float = 15.0) -> None:
+        """Spin until every subscriber in the graph hears the player and the stiffness controller
+        knows every part's state: a grasp is taken on the glove's closing edge only, and one that
+        finds no part state is lost for good."""
+        stiffness = self.nodes["stiffness_controller"]
+
+        def subscribers(topic: str) -> int:
+            return sum(1 for node in self.nodes.values() for s in node.subscriptions if s.topic_name == topic)
+
+        def ready() -> bool:
+            heard = all(publisher.get_subscription_count() >= subscribers(publisher.topic_name)
+                        for publisher in player._topic_publishers.values())
+            return heard and set(stiffness.parts) <= set(stiffness.part_states)
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not ready():
+            self.executor.spin_once(timeout_sec=0.02)
+        if not ready():
+            player.get_logger().warning("starting although not every node hears the player or has the part states")
 
     def _add(self, name: str, node_class: type, parameters: dict[str, object]) -> Node:
         node = node_class(context=self.context, parameter_overrides=_overrides(parameters))

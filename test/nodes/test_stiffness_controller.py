@@ -356,3 +356,35 @@ def test_non_increasing_stamp_and_unknown_joint_part_are_rejected(rig) -> None:
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)) == 2, 5.0)
     assert "previous time" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[1].message
     assert force_of(rig.hand((0.02, 0.0, 0.045), dt_s=0.002))[0] > 0.0
+
+
+def test_a_hand_pose_waiting_behind_a_busy_executor_is_not_a_tracker_dropout(ros_graph, tmp_path) -> None:
+    # On one busy executor (the composed graph on a loaded machine) the node's clock can pass the
+    # tracker timeout while hand poses wait to be taken, and its timer comes before them in the next
+    # wake-up. Simulated time makes that exact here: the clock jumps 0.5 s (timeout 0.1 s), then
+    # poses arrive before the node runs again.
+    rig = Rig(ros_graph, tmp_path / "experience.json", use_sim_time=True)
+    assert ros_graph.spin_until(lambda: rig.clock_pub.get_subscription_count() > 0, 5.0)
+    rig.clock_pub.publish(Clock(clock=to_time(10.0)))
+    assert ros_graph.spin_until(lambda: rig.node.get_clock().now().nanoseconds == 10_000_000_000, 5.0)
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    rig.clock_pub.publish(Clock(clock=to_time(10.5)))
+    assert ros_graph.spin_until(lambda: rig.node.get_clock().now().nanoseconds == 10_500_000_000, 5.0)
+    before, count = rig.node.hand_poses_received, len(rig.wrenches)
+    for step in range(3):  # published without spinning: they wait in the node's queue
+        rig.t_s += 0.01
+        message = PoseStamped()
+        message.header.stamp, message.header.frame_id = to_time(rig.t_s), "world"
+        message.pose.position = Point(x=0.011 + 0.001 * step, y=0.0, z=0.045)
+        message.pose.orientation = Quaternion(w=1.0)
+        rig.hand_pub.publish(message)
+    assert ros_graph.spin_until(lambda: rig.node.hand_poses_received == before + 3 and len(rig.wrenches) == count + 3, 5.0)
+    assert rig.node.held == "peg"
+    assert all(w.header.frame_id == "peg" and force_of(w)[0] > 0.0 for w in rig.wrenches[count:])
+    assert ros_graph.spin_until(lambda: rig.states and rig.states[-1].header.stamp == rig.wrenches[-1].header.stamp, 5.0)
+    assert not rig.events_of(AssemblyEvent.KIND_UNGRASPED) and len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 1
+    # with no pose waiting, the same silence is a dropout as before
+    rig.clock_pub.publish(Clock(clock=to_time(11.0)))
+    assert ros_graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)
+    assert "tracker has been silent" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message

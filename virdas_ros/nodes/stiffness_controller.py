@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
@@ -158,7 +159,7 @@ class StiffnessControllerNode(Node):
         # Events as every events publisher should offer them (transient local, deep): a recorder that met
         # the constraint manager's first subscribes transient local, and a volatile publisher is then unheard.
         self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
-        self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
+        self._hand_subscription = self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
         self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
         self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS)
         self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS)
@@ -264,7 +265,20 @@ class StiffnessControllerNode(Node):
     def _tracker_alive(self) -> bool:
         if self.hand_received_ns is None:
             return False
-        return (self.get_clock().now().nanoseconds - self.hand_received_ns) * 1e-9 <= self.tracker_timeout_s
+        if (self.get_clock().now().nanoseconds - self.hand_received_ns) * 1e-9 <= self.tracker_timeout_s:
+            return True
+        # A pose waiting to be taken is not a silent tracker: on a busy single-threaded executor
+        # (the composed graph on a loaded machine) the timer can run before the poses behind it.
+        return self._hand_pose_waiting()
+
+    def _hand_pose_waiting(self) -> bool:
+        """Whether a hand pose has arrived that no callback has taken yet (nothing is taken here)."""
+        wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self.context.handle)
+        with self._hand_subscription.handle:
+            wait_set.clear_entities()
+            wait_set.add_subscription(self._hand_subscription.handle)
+            wait_set.wait(0)
+            return self._hand_subscription.handle.pointer in wait_set.get_ready_entities("subscription")
 
     def _try_grasp(self, stamp) -> None:
         self.grasp_pending = False
