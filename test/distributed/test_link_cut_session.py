@@ -3,8 +3,8 @@
 Host A (operator) runs the tracker and glove drivers and a session recorder; host B (compute)
 runs the constraint manager, the stiffness controller and the physics on
 ``scenes/peg_in_hole.yaml``, plus a second recorder that sees what B received and did. The
-synthetic hand stands at the peg, the glove closes, the hand lifts the peg 10 mm and holds it
-there for the rest of the session. While the peg is held the link is cut for CUT_S (well inside
+synthetic hand stands at the peg, the glove closes and the hand holds the peg where it stands
+for the rest of the session. While the peg is held the link is cut for CUT_S (well inside
 Fast DDS's 20 s lease, so the participants stay matched), then restored.
 
 Asserted from the recordings: B releases the peg by the tracker timeout (within MARGIN_S of
@@ -41,7 +41,10 @@ SCENE = ROOT / "scenes" / "peg_in_hole.yaml"
 BIN = Path(sys.executable).parent
 
 PEG_START_M = (0.05, 0.0, 0.015)  # the peg's COM where it stands on the ground (scene file)
-LIFT_M = 0.01                     # the hand lifts the peg this much and holds it there
+# The hand holds the peg where it stands, for HOLD_S before the cut. (Not lifted: a dropped peg that
+# tips over rolls away gaining speed, a physics artefact seen here after 5 and 10 mm drops on a very
+# loaded machine, which would fail this test for a reason that is no part of the link fault.)
+HOLD_S = 1.0
 # The controller's default is 0.1 s; on this loaded 2-core machine B once went 0.106 s without a pose
 # (100 Hz) and released the peg before any cut, so the test runs with 0.25 s, passed explicitly.
 TRACKER_TIMEOUT_S = 0.25
@@ -176,9 +179,8 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
         f"no part states from B reached A's recorder\n{logs()}"
 
     # The glove closes first and stays closed for the whole session; once B hears it, the tracker
-    # starts: the hand stands at the peg (so B grasps the peg at its first hand pose), lifts 10 mm
-    # from 3 s to 4.5 s of the tracker's time and holds. (Poses sent before B matched the tracker are
-    # not delivered, so B's first pose comes after discovery: 3 s of standing covers it.)
+    # starts with the hand at the peg's centre of mass, where it stays: B grasps the peg at its first
+    # hand pose.
     x, y, z = PEG_START_M
     start(pair.a, "glove_driver", [
         str(BIN / "virdas_glove_driver"), "--ros-args", "-p", "source:=synthetic", "-p", "grasp_time_s:=0.2",
@@ -187,14 +189,16 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
                     poll_s=0.25), f"B did not hear the closed glove\n{logs()}"
     start(pair.a, "tracker_driver", [
         str(BIN / "virdas_tracker_driver"), "--ros-args", "-p", "source:=synthetic", "-p", "motion:=approach_insert",
-        "-p", f"start_m:=[{x}, {y}, {z}]", "-p", f"end_m:=[{x}, {y}, {z + LIFT_M}]", "-p", "move_start_s:=3.0",
+        "-p", f"start_m:=[{x}, {y}, {z}]", "-p", f"end_m:=[{x}, {y}, {z}]", "-p", "move_start_s:=3.0",
         "-p", "move_duration_s:=1.5", "-p", "duration_s:=600.0", "-p", "rate_hz:=100.0"])
 
-    def held_and_lifted() -> bool:
-        recorded = in_b.read(["/parts/states", "/assembly/events"])
-        states = recorded["/parts/states"]
-        return (bool(events(recorded, AssemblyEvent.KIND_GRASPED)) and bool(states)
-                and peg_of(states[-1][2]).grasped and peg_of(states[-1][2]).com.z > z + 0.75 * LIFT_M)
+    def held_for_a_while() -> bool:
+        # (and B's recorder hears the hand poses, which the release delay is measured from)
+        recorded = in_b.read(["/parts/states", "/assembly/events", "/hand/pose"])
+        grasped, states = events(recorded, AssemblyEvent.KIND_GRASPED), recorded["/parts/states"]
+        return (bool(grasped) and bool(states) and peg_of(states[-1][2]).grasped
+                and states[-1][0] > grasped[0][0] + HOLD_S * 1e9
+                and any(log > grasped[0][0] for log, _, _ in recorded["/hand/pose"]))
 
     def progress() -> str:
         recorded = in_b.read(["/parts/states", "/assembly/events"])
@@ -202,7 +206,7 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
         return (f"B's events: {[e.message for _, _, e in recorded['/assembly/events']]}; last peg state: "
                 f"{(peg.com.x, peg.com.y, peg.com.z, peg.grasped) if peg else None}\n{logs()}")
 
-    assert wait_for(held_and_lifted, 30.0, poll_s=0.25), f"the peg was not grasped and lifted: {progress()}"
+    assert wait_for(held_for_a_while, 30.0, poll_s=0.25), f"the peg was not grasped and held: {progress()}"
     for name, process in started.items():
         assert process.poll() is None, f"{name} exited before the cut\n{logs()}"
 
@@ -286,7 +290,7 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
             position = (peg.com.x, peg.com.y, peg.com.z)
             assert all(math.isfinite(v) for v in position), (host, position)
             # the scene: a 60 mm block at the origin, the peg 50 mm beside it on the ground
-            assert abs(peg.com.x - x) < 0.05 and abs(peg.com.y - y) < 0.05 and -0.001 < peg.com.z < z + LIFT_M + 0.02, \
+            assert abs(peg.com.x - x) < 0.05 and abs(peg.com.y - y) < 0.05 and -0.001 < peg.com.z < z + 0.02, \
                 (host, position)
     # Every events publisher was heard (no QoS mismatch), so no ROLLBACK above means none; the
     # physics's own log says the same.
@@ -295,9 +299,10 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
         assert "subscribed to /assembly/events" in recorder_log and "incompatible QoS" not in recorder_log, logs()
     physics_log = (tmp_path / "physics.log").read_text()
     assert "scene 'peg_in_hole'" in physics_log and "rolled back" not in physics_log  # (the log is there)
-    # It fell when released: resting on the ground by the time the link returned.
+    # Released, it stands where it was held when the link returns.
     peg_before_restore = peg_of([s for log, _, s in b["/parts/states"] if log < restore_ns][-1])
-    assert not peg_before_restore.grasped and peg_before_restore.com.z < z + 0.25 * LIFT_M, peg_before_restore.com
+    rest = (peg_before_restore.com.x - x, peg_before_restore.com.y - y, peg_before_restore.com.z - z)
+    assert not peg_before_restore.grasped and all(abs(d) < 0.002 for d in rest), peg_before_restore.com
 
     # -- the session resumed --------------------------------------------------------------
     assert any(pub > restore_ns for _, pub, _ in b["/hand/pose"])         # hand poses reach B again
@@ -320,6 +325,6 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     cut_poses = [pub for _, pub, _ in b["/hand/pose"] if cut_ns < pub < restore_ns]
     print(f"after the restore: first fresh hand pose in B {(fresh_pose_b - restore_ns) * 1e-6:.0f} ms, first fresh "
           f"part state in A {(fresh_state_a - restore_ns) * 1e-6:.0f} ms, re-grasp {(regrasp_ns - restore_ns) * 1e-6:.0f} ms; "
-          f"{len(cut_poses)} hand poses published during the cut reached B afterwards; peg fell to "
-          f"z {peg_before_restore.com.z * 1e3:.1f} mm; {len([1 for log, _, _ in released_b if log > restore_ns])} "
+          f"{len(cut_poses)} hand poses published during the cut reached B afterwards; peg at rest "
+          f"{max(abs(d) for d in rest) * 1e3:.2f} mm from where it stood; {len([1 for log, _, _ in released_b if log > restore_ns])} "
           f"load-induced releases after the restore")
