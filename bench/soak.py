@@ -3,7 +3,8 @@
 Usage (the documented run, 10 minutes, plus about a minute of start-up, shut-down and read-back)::
 
     .venv/bin/python bench/soak.py --minutes 10        # the report: bench/soak_report.md
-    .venv/bin/python bench/soak.py --minutes 1         # a smoke run
+    .venv/bin/python bench/soak.py --minutes 1         # a smoke run (add --out-dir /tmp/soak: it
+                                                       # would overwrite the committed report)
     .venv/bin/python bench/soak.py --report-only       # the report again from bench/soak_results.json
 
 It writes ``bench/soak_report.md`` (tables), ``bench/soak_results.json`` (every figure, the raw
