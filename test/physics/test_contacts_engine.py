@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -93,3 +95,27 @@ def test_joint_mated_parts_make_no_contacts(scene_builder):
     engine.step(50)
     assert engine.contacts().records == ()
     engine.close()
+
+
+def test_a_peg_lying_on_the_ground_does_not_roll_ever_faster():
+    """Bullet alone lets a round part lying on a plane gain energy: set rolling on its side at 2 rad/s, the
+    peg reached 22 rad/s within 6 s (1 ms step). The default rolling resistance (1e-4 m) keeps it finite."""
+    from scipy.spatial.transform import Rotation
+
+    from virdas_ros.physics.scene_loader import load_scene
+
+    engine = BulletEngine(load_scene(Path(__file__).resolve().parents[2] / "scenes" / "peg_in_hole.yaml"))
+    state = engine.get_state()
+    i = state.names.index("peg")
+    positions, quaternions, angular = state.positions_m.copy(), state.quaternions_xyzw.copy(), state.angular_rad_s.copy()
+    positions[i] = [0.1, 0.0, 0.0052]  # lying, 0.2 mm above the ground
+    quaternions[i] = (Rotation.from_euler("x", 90, degrees=True) * Rotation.from_quat(quaternions[i])).as_quat()
+    angular[i] = [0.0, 2.0, 0.0]  # rolling about its own axis (now along y)... and a wobble from the contact
+    engine.set_state(type(state)(0.0, state.names, positions, quaternions, state.linear_m_s, angular))
+    peak_rad_s = 0.0
+    for _ in range(10):
+        result = engine.step(600)
+        assert not result.rolled_back, result.message
+        peak_rad_s = max(peak_rad_s, float(np.linalg.norm(engine.get_state().angular_rad_s[i])))
+    assert peak_rad_s < 3.0  # never much faster than it was set rolling (the 0.2 mm drop adds a little)
+    assert np.linalg.norm(engine.get_state().angular_rad_s[i]) < 0.05  # and it comes to rest

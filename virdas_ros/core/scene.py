@@ -26,9 +26,13 @@ MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off")
 
 TOP_KEYS = ("format", "name", "description", "units", "gravity_m_s2", "timestep_s", "ground", "defaults",
             "parts", "features", "constraints", "joints")
-DEFAULT_KEYS = ("friction", "restitution", "friction_model", "max_assembly_force_n", "density_kg_m3")
+DEFAULT_KEYS = ("friction", "restitution", "friction_model", "max_assembly_force_n", "density_kg_m3", "rolling_friction_m")
 PART_KEYS = ("name", "mesh", "units", "fixed", "mass_kg", "density_kg_m3", "com", "inertia_kg_m2",
-             "friction", "restitution", "friction_model", "pose", "collision", "max_assembly_force_n", "color_rgba")
+             "friction", "restitution", "friction_model", "pose", "collision", "max_assembly_force_n", "color_rgba",
+             "rolling_friction_m")
+# Rolling resistance [m] (torque = this x normal force). Bullet's contact solver lets a round part
+# lying on a surface roll faster and faster without it (energy gain; see docs/scene-format.md).
+DEFAULT_ROLLING_FRICTION_M = 1.0e-4
 POSE_KEYS = ("position", "orientation")
 GROUND_KEYS = ("enabled", "height_m", "friction", "restitution")
 COLLISION_KEYS = ("shape", "size", "center", "radius", "height", "boxes", "meshes")
@@ -86,6 +90,7 @@ class PartSpec:
     collision: CollisionSpec
     max_assembly_force_n: float | None
     color_rgba: tuple[float, float, float, float]
+    rolling_friction_m: float = DEFAULT_ROLLING_FRICTION_M
 
 
 @dataclass(frozen=True)
@@ -312,8 +317,11 @@ def _parse_part(raw: object, index: int, scene_scale: float, defaults: Mapping, 
     color = body.get("color_rgba", [0.7, 0.7, 0.75, 1.0])
     color_rgba = tuple(float(c) for c in _numbers(color, 4, f"{what} color_rgba"))
     collision = _parse_collision(body.get("collision"), what, scale, fixed, base_dir)
+    rolling_friction_m = _number(body.get("rolling_friction_m", defaults.get("rolling_friction_m", DEFAULT_ROLLING_FRICTION_M)),
+                                 f"{what} rolling_friction_m", non_negative=True)
     return PartSpec(name, mesh_path, scale, fixed, mass_kg, density_kg_m3, com, inertia, friction, restitution,
-                    friction_model, _pose(body.get("pose"), f"{what} pose"), collision, max_force, color_rgba)
+                    friction_model, _pose(body.get("pose"), f"{what} pose"), collision, max_force, color_rgba,
+                    rolling_friction_m)
 
 
 def _inertia(value: object, what: str) -> np.ndarray:

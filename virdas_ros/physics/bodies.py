@@ -136,7 +136,8 @@ def create_body(client: int, part: LoadedPart, collision_override: str | None = 
         physicsClientId=client)
     spec = part.spec
     friction = {0: 0.0, 1: INFINITE_FRICTION, 2: spec.friction}[spec.friction_model]
-    dynamics = {"lateralFriction": friction, "restitution": spec.restitution, "linearDamping": 0.0, "angularDamping": 0.0}
+    dynamics = {"lateralFriction": friction, "restitution": spec.restitution, "linearDamping": 0.0, "angularDamping": 0.0,
+                "rollingFriction": spec.rolling_friction_m}
     if dynamic:
         dynamics["localInertiaDiagonal"] = np.maximum(moments, 1e-12).tolist()
     pybullet.changeDynamics(body_id, -1, physicsClientId=client, **dynamics)
