@@ -78,7 +78,10 @@ class ComposedGraph:
         self._add("constraint_manager", ConstraintManagerNode, {"scene": scene, **extra.get("constraint_manager", {})})
         # One thread runs every callback here, so a hand pose can wait behind a physics tick:
         # the tracker timeout must cover that wait, or a busy moment would read as a dropout.
-        stiffness = {"scene": scene, "tracker_timeout_s": 0.3, **sim_time}
+        # And one update per recorded pose, in order: with one executor the physics and the
+        # recording's hand poses are kept in step (see run()); acting on the newest pose only
+        # would let the hand run ahead of its glove and of a physics that cannot keep up.
+        stiffness = {"scene": scene, "tracker_timeout_s": 0.3, "newest_pose_only": False, **sim_time}
         if options.mode == "geometric":
             # No dynamics: no weight to carry, and a pure spring whose force over its stiffness is
             # the displacement the hand asks for.

@@ -379,9 +379,13 @@ def test_a_hand_pose_waiting_behind_a_busy_executor_is_not_a_tracker_dropout(ros
         message.pose.position = Point(x=0.011 + 0.001 * step, y=0.0, z=0.045)
         message.pose.orientation = Quaternion(w=1.0)
         rig.hand_pub.publish(message)
-    assert ros_graph.spin_until(lambda: rig.node.hand_poses_received == before + 3 and len(rig.wrenches) == count + 3, 5.0)
+    # All three are taken; the controller acts on the newest only (one wrench): the older two had a
+    # newer pose waiting behind them.
+    assert ros_graph.spin_until(lambda: rig.node.hand_poses_received == before + 3 and len(rig.wrenches) == count + 1, 5.0)
+    assert rig.node.hand_poses_superseded == 2
     assert rig.node.held == "peg"
-    assert all(w.header.frame_id == "peg" and force_of(w)[0] > 0.0 for w in rig.wrenches[count:])
+    assert rig.wrenches[-1].header.frame_id == "peg" and force_of(rig.wrenches[-1])[0] > 0.0
+    assert rig.wrenches[-1].header.stamp == to_time(rig.t_s)  # the newest pose's
     assert ros_graph.spin_until(lambda: rig.states and rig.states[-1].header.stamp == rig.wrenches[-1].header.stamp, 5.0)
     assert not rig.events_of(AssemblyEvent.KIND_UNGRASPED) and len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 1
     # with no pose waiting, the same silence is a dropout as before

@@ -86,6 +86,10 @@ def stamp_s(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+# Hand poses taken in one update at most (a bound on the callback's time, not a limit in practice).
+MAX_POSES_PER_UPDATE = 1000
+
+
 class StiffnessControllerNode(Node):
     """Subscribes hand pose, grasp, part states, joint specs; publishes the hand wrench, stiffness state, events."""
 
@@ -104,6 +108,9 @@ class StiffnessControllerNode(Node):
         self.timestep_s = self._positive("timestep_s", scene.spec.timestep_s or DEFAULT_TIMESTEP_S,
                                          "physics step the wrench acts over [s]; default the scene's timestep_s")
         self.frame_id = self._param("frame_id", SCENE_FRAME, "scene frame: hand poses must be in it, outputs are stamped with it")
+        self.newest_pose_only = bool(self._param(
+            "newest_pose_only", True, "take every hand pose waiting and act on the newest (one wrench); false: one "
+            "update and wrench per pose, in order (a recording replayed on one executor with the physics)"))
         self.parts = {part.name: PartInfo(part.mass_kg, np.asarray(part.inertia_kg_m2), part.spec.max_assembly_force_n,
                                           part.spec.fixed) for part in scene.parts}
         self.table, self.table_warnings = ExperienceTable.load(self.table_path)
@@ -139,6 +146,7 @@ class StiffnessControllerNode(Node):
             self.measure_loop_delay = False
         self.part_at_grasp: tuple[np.ndarray, np.ndarray] | None = None
         self.hand_poses_received = 0
+        self.hand_poses_superseded = 0  # taken, but a newer pose was already waiting: no update from them
         self.controller = StiffnessController(self.table, config)
 
         self.part_states: dict[str, PartSample] = {}
@@ -181,6 +189,19 @@ class StiffnessControllerNode(Node):
     # -- inputs --------------------------------------------------------------------------
 
     def _on_hand_pose(self, message: PoseStamped) -> None:
+        """Take every hand pose already waiting too and act on the newest: behind a fast tracker
+        (1 kHz) one update and wrench per pose would fall behind, and a wrench computed from a pose
+        a second old drives the part unstably. The older ones are checked and recorded, no more."""
+        for _ in range(MAX_POSES_PER_UPDATE if self.newest_pose_only else 0):
+            with self._hand_subscription.handle:
+                taken = self._hand_subscription.handle.take_message(PoseStamped, False)
+            if taken is None:
+                break
+            self._hand_pose(message, newest=False)
+            message = taken[0]
+        self._hand_pose(message, newest=True)
+
+    def _hand_pose(self, message: PoseStamped, newest: bool) -> None:
         self.hand_poses_received += 1
         stamp = message.header.stamp
         try:
@@ -189,10 +210,14 @@ class StiffnessControllerNode(Node):
             hand = pose_to_arrays(message.pose, "hand pose")
         except InputError as error:
             self._reject(f"rejected hand pose: {error}; no force from it", stamp, throttle_s=0.5)
-            self._publish_zero_wrench(stamp)
+            if newest:
+                self._publish_zero_wrench(stamp)
             return
         self.hand, self.hand_stamp_s = hand, stamp_s(stamp)
         self.hand_received_ns = self.get_clock().now().nanoseconds
+        if not newest:
+            self.hand_poses_superseded += 1
+            return
         if self.grasp_pending:
             self._try_grasp(stamp)
             self._publish_zero_wrench(stamp)  # the spring is unstretched at the grasp
