@@ -31,6 +31,7 @@ from virdas_ros.ros.conversions import (
     array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, seconds_to_time, wrench_to_arrays,
 )
 from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
     STIFFNESS_STATE, STREAM_QOS,
@@ -190,7 +191,7 @@ class PhysicsNode(Node):
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {replay_inputs}")
         else:
             self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS)
-            self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
+            self._wrench_subscription = self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
         self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS)
@@ -277,6 +278,13 @@ class PhysicsNode(Node):
 
     # --- inputs ------------------------------------------------------------------------------
     def on_wrench(self, message: WrenchStamped) -> None:
+        """A hand wrench, and every one already waiting behind it, in order: the held wrench is the
+        newest (one per executor wake-up would fall behind a fast stiffness controller)."""
+        self.handle_wrench(message)
+        for waiting in take_waiting(self._wrench_subscription):
+            self.handle_wrench(waiting)
+
+    def handle_wrench(self, message: WrenchStamped) -> None:
         self.end_resume_hold("the hand wrench is back")
         part = message.header.frame_id
         if not part:  # the stiffness controller holds nothing: no hand force on any part
@@ -401,7 +409,7 @@ class PhysicsNode(Node):
             if isinstance(message, JointSpecArray):
                 self.on_joint_specs(message)
             else:
-                self.on_wrench(message)
+                self.handle_wrench(message)
 
     def apply_wrenches(self) -> None:
         now_s = self.engine.time

@@ -38,6 +38,7 @@ from virdas_ros.core.stiffness import (
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import arrays_to_pose, arrays_to_wrench, point_to_array, pose_to_arrays
 from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.subscriptions import MAX_TAKEN, take_waiting
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS,
     EVENT_QOS,
@@ -84,10 +85,6 @@ class PartSample:
 
 def stamp_s(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
-
-
-# Hand poses taken in one update at most (a bound on the callback's time, not a limit in practice).
-MAX_POSES_PER_UPDATE = 1000
 
 
 class StiffnessControllerNode(Node):
@@ -192,13 +189,9 @@ class StiffnessControllerNode(Node):
         """Take every hand pose already waiting too and act on the newest: behind a fast tracker
         (1 kHz) one update and wrench per pose would fall behind, and a wrench computed from a pose
         a second old drives the part unstably. The older ones are checked and recorded, no more."""
-        for _ in range(MAX_POSES_PER_UPDATE if self.newest_pose_only else 0):
-            with self._hand_subscription.handle:
-                taken = self._hand_subscription.handle.take_message(PoseStamped, False)
-            if taken is None:
-                break
+        for waiting in take_waiting(self._hand_subscription, MAX_TAKEN if self.newest_pose_only else 0):
             self._hand_pose(message, newest=False)
-            message = taken[0]
+            message = waiting
         self._hand_pose(message, newest=True)
 
     def _hand_pose(self, message: PoseStamped, newest: bool) -> None:

@@ -1,0 +1,27 @@
+"""Taking the messages already waiting on a subscription, for callbacks that keep only the newest state.
+
+An rclpy executor takes one message per subscription each time it wakes up. A node whose wake-ups
+are slower than its input (a physics tick of 10 ms against wrenches at 1 kHz) then works through
+an ever older queue: the force it applies is seconds stale. A callback that only records state
+(the held wrench, the latest part state) can instead take everything waiting and apply it in
+order, cheaply, so that it always acts on the newest message.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from rclpy.subscription import Subscription
+
+# Taken in one callback at most: a bound on the callback's time, not a limit met in practice.
+MAX_TAKEN = 1000
+
+
+def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator[object]:
+    """The messages waiting on ``subscription`` (deserialized), oldest first, at most ``limit``."""
+    for _ in range(limit):
+        with subscription.handle:
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if taken is None:
+            return
+        yield taken[0]
