@@ -30,6 +30,7 @@ from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.grasp import GraspDetector, SyntheticGlove
 from virdas_ros.core.trajectory import WaypointMotion, sample_motion
 from virdas_ros.launch import ProcessGraph
+from virdas_ros.physics.checkpoint import read_checkpoint, scene_digest
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, EVENT_QOS, GLOVE_GRASP, HAND_POSE, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_STATES, STREAM_QOS,
 )
@@ -143,12 +144,19 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         before = observer.last_peg()
         killed_at = time.monotonic()
         assert graph.kill("physics") == -9
+        # What the restart resumes from: the last checkpoint (every 0.1 s) of the killed process.
+        checkpoint = read_checkpoint(tmp_path / "logs" / "physics.checkpoint.json", scene_digest(SCENE))
+        peg_index = checkpoint.state.names.index("peg")
+        checkpoint_com_m = checkpoint.state.positions_m[peg_index]
+        before_com_m = np.array([before.com.x, before.com.y, before.com.z])
+        assert np.linalg.norm(checkpoint_com_m - before_com_m) < 0.005, (checkpoint_com_m, before_com_m)
         graph.restart("physics")
         observer.wait(lambda: observer.since(PART_STATES, killed_at + 0.5), "the restarted physics publishes no states")
         after = observer.peg(observer.since(PART_STATES, killed_at + 0.5)[0])
-        # From its checkpoint (taken every 0.1 s), not from the scene: the peg is still up in the air.
+        # From its checkpoint, not from the scene: the peg is still up in the air. (Not compared
+        # more closely: the first state this observer hears may come a second after the resume,
+        # and the peg hangs on the soft, delay-clamped spring with the velocity it had.)
         assert after.pose.position.z > RESTING_PEG_Z_M + 0.02, (before.pose.position, after.pose.position)
-        assert abs(after.pose.position.z - before.pose.position.z) < 0.01
         assert "resumed from checkpoint" in graph.node("physics").log_path.read_text()
 
         # Then the peg is carried over the hole, inserted and seated, with the revolute joint.

@@ -42,6 +42,8 @@ def _seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+# A resumed node that has discovered a hand-wrench publisher waits this long [s] for its first wrench.
+RESUME_MATCH_WAIT_S = 1.0
 # Clock values above this [s] (about 11.6 days) are wall-clock times, not a simulated clock.
 ABSOLUTE_CLOCK_S = 1.0e6
 
@@ -112,16 +114,17 @@ class PhysicsNode(Node):
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
-    checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (5), max_clock_jump_s (1: a
+    checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (20), max_clock_jump_s (1: a
     lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped).
 
     With ``checkpoint_file`` set, the node writes its state there every ``checkpoint_period_s``
     of wall time and, when it starts and finds a checkpoint of the same scene file younger than
     ``checkpoint_max_age_s``, resumes from it instead of the scene's initial poses: a physics
     process killed and restarted mid-session goes on where it was (docs/reliability.md). A
-    resumed node holds its simulation until the first hand wrench arrives (or ``resume_wait_s``
-    passes): until discovery has matched it with the stiffness controller, a held part would
-    fall out of the hand.
+    resumed node holds its simulation until the first hand wrench arrives: until discovery has
+    matched it with the stiffness controller (seconds after a SIGKILL on a loaded machine) a held
+    part would fall out of the hand. It goes on without one 1 s after a hand-wrench publisher is
+    discovered, or after ``resume_wait_s`` if none is.
     """
 
     def __init__(self, *, context=None, node_name: str = "physics",
@@ -150,7 +153,7 @@ class PhysicsNode(Node):
         self.checkpoint_file = declare("checkpoint_file", "")
         self.checkpoint_period_s = float(declare("checkpoint_period_s", 0.1))
         checkpoint_max_age_s = float(declare("checkpoint_max_age_s", 60.0))
-        resume_wait_s = float(declare("resume_wait_s", 5.0))
+        resume_wait_s = float(declare("resume_wait_s", 20.0))
         self.max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
         if not scene_path:
             raise InputError("parameter scene must name a scene file (docs/scene-format.md)")
@@ -202,6 +205,7 @@ class PhysicsNode(Node):
         resumed_outage_s = self.resume_from_checkpoint(checkpoint_max_age_s) if self.checkpoint_file else None
         # After a resume the simulation stands still until the first hand wrench (or the wait ends).
         self.holding_until_s = time.monotonic() + resume_wait_s if resumed_outage_s is not None else -math.inf
+        self.wrench_publisher_seen_s: float | None = None
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, 10)
         else:
@@ -245,12 +249,20 @@ class PhysicsNode(Node):
         return age_s
 
     def holding_for_resume(self) -> bool:
-        """True while a resumed node waits for its first hand wrench; ends the hold when the wait is over."""
+        """True while a resumed node waits for its first hand wrench; ends the hold when the wait is over:
+        ``resume_wait_s`` with no hand-wrench publisher discovered, or 1 s after one was discovered
+        without a wrench coming (it holds nothing)."""
         if self.holding_until_s == -math.inf:
             return False
-        if time.monotonic() < self.holding_until_s:
+        now_s = time.monotonic()
+        if self.wrench_publisher_seen_s is None and self.count_publishers(HAND_WRENCH) > 0:
+            self.wrench_publisher_seen_s = now_s
+        if self.wrench_publisher_seen_s is not None and now_s - self.wrench_publisher_seen_s > RESUME_MATCH_WAIT_S:
+            self.end_resume_hold("a stiffness controller is there but sends no wrench")
+            return False
+        if now_s < self.holding_until_s:
             return True
-        self.end_resume_hold("no hand wrench arrived")
+        self.end_resume_hold("no stiffness controller heard within resume_wait_s")
         return False
 
     def end_resume_hold(self, why: str) -> None:
