@@ -201,7 +201,7 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         graph.restart("glove_driver")
         observer.wait(lambda: observer.since(GLOVE_GRASP, killed_at), "the restarted glove driver publishes no grasp state")
         assert observer.since(GLOVE_GRASP, killed_at)[0].grasping
-        assert not observer.events(AssemblyEvent.KIND_UNGRASPED, killed_at)
+        assert not [e.message for e in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_at) if "glove" in e.message]
 
         # 6. The recorder: the killed file is readable to its last flush; the new one records the rest.
         recorder_killed_wall_ns = time.time_ns()

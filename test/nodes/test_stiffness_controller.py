@@ -229,7 +229,7 @@ def test_tracker_timeout_runs_on_the_simulated_clock(ros_graph, tmp_path) -> Non
     rig.clock_pub.publish(Clock(clock=to_time(10.05)))
     ros_graph.spin_for(0.1)
     assert rig.node.held == "peg"
-    rig.clock_pub.publish(Clock(clock=to_time(10.2)))
+    rig.clock_pub.publish(Clock(clock=to_time(10.0 + rig.node.tracker_timeout_s + 0.1)))
     assert ros_graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)
     assert is_zero(rig.wrenches[-1])
 

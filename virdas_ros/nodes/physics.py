@@ -42,8 +42,6 @@ def _seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-# A resumed node that has discovered a hand-wrench publisher waits this long [s] for its first wrench.
-RESUME_MATCH_WAIT_S = 1.0
 # Clock values above this [s] (about 11.6 days) are wall-clock times, not a simulated clock.
 ABSOLUTE_CLOCK_S = 1.0e6
 
@@ -122,9 +120,9 @@ class PhysicsNode(Node):
     ``checkpoint_max_age_s``, resumes from it instead of the scene's initial poses: a physics
     process killed and restarted mid-session goes on where it was (docs/reliability.md). A
     resumed node holds its simulation until the first hand wrench arrives: until discovery has
-    matched it with the stiffness controller (seconds after a SIGKILL on a loaded machine) a held
-    part would fall out of the hand. It goes on without one 1 s after a hand-wrench publisher is
-    discovered, or after ``resume_wait_s`` if none is.
+    matched it with the stiffness controller (up to 8 s after a SIGKILL on a loaded machine, even
+    when the controller's publisher is already in the graph) a held part would fall out of the
+    hand. It goes on without one after ``resume_wait_s``.
     """
 
     def __init__(self, *, context=None, node_name: str = "physics",
@@ -205,7 +203,6 @@ class PhysicsNode(Node):
         resumed_outage_s = self.resume_from_checkpoint(checkpoint_max_age_s) if self.checkpoint_file else None
         # After a resume the simulation stands still until the first hand wrench (or the wait ends).
         self.holding_until_s = time.monotonic() + resume_wait_s if resumed_outage_s is not None else -math.inf
-        self.wrench_publisher_seen_s: float | None = None
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, 10)
         else:
@@ -249,20 +246,13 @@ class PhysicsNode(Node):
         return age_s
 
     def holding_for_resume(self) -> bool:
-        """True while a resumed node waits for its first hand wrench; ends the hold when the wait is over:
-        ``resume_wait_s`` with no hand-wrench publisher discovered, or 1 s after one was discovered
-        without a wrench coming (it holds nothing)."""
+        """True while a resumed node waits for its first hand wrench (the stiffness controller sends one
+        per hand pose, held or not); ends the hold after ``resume_wait_s`` without one."""
         if self.holding_until_s == -math.inf:
             return False
-        now_s = time.monotonic()
-        if self.wrench_publisher_seen_s is None and self.count_publishers(HAND_WRENCH) > 0:
-            self.wrench_publisher_seen_s = now_s
-        if self.wrench_publisher_seen_s is not None and now_s - self.wrench_publisher_seen_s > RESUME_MATCH_WAIT_S:
-            self.end_resume_hold("a stiffness controller is there but sends no wrench")
-            return False
-        if now_s < self.holding_until_s:
+        if time.monotonic() < self.holding_until_s:
             return True
-        self.end_resume_hold("no stiffness controller heard within resume_wait_s")
+        self.end_resume_hold("no hand wrench within resume_wait_s")
         return False
 
     def end_resume_hold(self, why: str) -> None:

@@ -100,7 +100,7 @@ class StiffnessControllerNode(Node):
                                            "path of the experience stiffness table (JSON); written on release and shutdown"))
         self.grasp_radius_m = self._positive("grasp_radius_m", 0.05,
                                              "on grasp onset, pick the movable part whose COM is nearest the hand within this radius [m]")
-        self.tracker_timeout_s = self._positive("tracker_timeout_s", 0.1,
+        self.tracker_timeout_s = self._positive("tracker_timeout_s", 0.25,
                                                 "release the part when no valid hand pose arrived for this long [s, node clock]")
         self.timestep_s = self._positive("timestep_s", scene.spec.timestep_s or DEFAULT_TIMESTEP_S,
                                          "physics step the wrench acts over [s]; default the scene's timestep_s")
