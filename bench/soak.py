@@ -673,8 +673,8 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
         "Real-time factor: simulated time (the part states' stamps) over wall time (their publish times).",
         "",
         f"The stiffness controller published {results['graph']['wrenches_per_pose']:.3f} wrenches per hand pose "
-        "published (it publishes one per pose it takes; fewer means poses it never took, dropped from its own "
-        "subscription queue: not a recording loss). Events recorded, by kind: "
+        "published: it takes every pose waiting and acts on the newest (`newest_pose_only`), so fewer wrenches "
+        "than poses means poses that had a newer one behind them, not a loss. Events recorded, by kind: "
         + (", ".join(f"{kind} {count}" for kind, count in results["graph"]["events_by_kind"].items()) or "none") + ".",
         "",
         "## Memory and CPU per node",
