@@ -183,10 +183,10 @@ def _instrumented_classes():
             super().__init__(*args, **kwargs)
             self.state_publisher = _RecordingPublisher(self.state_publisher, self.state_rows)
 
-        def on_wrench(self, message) -> None:
+        def handle_wrench(self, message) -> None:  # every wrench taken, also those taken in a burst
             stamp = message.header.stamp
             self.wrench_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
-            super().on_wrench(message)
+            super().handle_wrench(message)
 
         def on_tick(self) -> None:
             started_ns, steps_before = time.perf_counter_ns(), self.steps_done
@@ -212,12 +212,15 @@ def _instrumented_classes():
             super().__init__(*args, **kwargs)
             self.wrench_publisher = _RecordingPublisher(self.wrench_publisher, self.published_rows)
 
-        def _on_hand_pose(self, message) -> None:
-            stamp = message.header.stamp
-            self.pose_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+        def _on_hand_pose(self, message) -> None:  # one callback: the poses waiting are taken too
             started_ns = time.perf_counter_ns()
             super()._on_hand_pose(message)
             self.pose_cost_ns.append(time.perf_counter_ns() - started_ns)
+
+        def _hand_pose(self, message, newest: bool) -> None:  # every pose taken
+            stamp = message.header.stamp
+            self.pose_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+            super()._hand_pose(message, newest)
 
         def destroy_node(self) -> None:
             path = _record_path("stiffness_controller")
@@ -717,7 +720,9 @@ def discussion(results: list[dict]) -> list[str]:
                    else f"missed by {b['p99_ms'] - target:.0f} ms ({b['p99_ms'] / target:.0f}x)")
         dropped = r["loss"]["poses_to_wrenches_published"]["lost_percent"]
         out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.1f} ms "
-                   f"against {target:g} ms: **{verdict}**; {dropped:.1f} % of the poses never gave a wrench.")
+                   f"against {target:g} ms: **{verdict}**; {dropped:.1f} % of the poses gave no wrench of their "
+                   "own (separate: superseded by a newer pose already waiting, `newest_pose_only`; composed: "
+                   "dropped from the queue).")
     out += ["", "## What limits the latency", "",
             "At 1 kHz the graph does not keep up with its input, and then the latency is a queue's, not a "
             "computation's. Every stream uses `STREAM_QOS` (reliable, KEEP_LAST depth "
@@ -799,9 +804,11 @@ def discussion(results: list[dict]) -> list[str]:
     out += ["- **The state period.** Below saturation a wrench waits for the next physics tick, half a publish "
             "period on average (5 ms at 100 Hz, 0.5 ms at 1000 Hz): the 1 ms composed target needs states at "
             "1 kHz in any case.", "",
-            "What would reach the targets (not done here; these are changes to the nodes, outside this "
-            "benchmark): a hand-pose subscription of depth 1 (the latest pose wins, so a slow controller drops "
-            "stale poses instead of queueing a second of them, and the latency is bounded by one service time); "
+            "Done since the first version of this report: in the separate layout the controller takes every "
+            "pose waiting and acts on the newest (`newest_pose_only`), and the physics applies every waiting "
+            "wrench in order, so neither works through a stale queue (end to end at 1 kHz went from seconds "
+            "to tens of milliseconds); the composed graph keeps one update per pose, since it replays "
+            "recordings on one executor. What would reach the targets (not done): "
             "a controller callback well under 1 ms (cache the free-motion analysis between joint changes, "
             "publish the stiffness state at a lower rate); composed, a multi-threaded executor with the physics "
             "in its own callback group; and a core per busy node.", ""]
