@@ -275,6 +275,18 @@ def test_grasp_before_any_hand_pose_waits_for_the_tracker(rig) -> None:
     assert force_of(rig.hand((0.0, 0.0, 0.055)))[2] > 0.0
 
 
+def test_a_grasp_heard_before_any_part_state_waits_for_them(rig) -> None:
+    # As for a controller restarted while the glove is closed: the glove and the tracker are heard first.
+    first = rig.hand((0.0, 0.0, 0.045))
+    rig.glove(True)
+    assert rig.node.held is None and rig.node.grasp_pending and is_zero(first)
+    assert not rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)  # not refused: nothing was known
+    rig.parts()
+    grasped = rig.hand((0.0, 0.0, 0.045))
+    assert rig.node.held == "peg" and grasped.header.frame_id == "peg"
+    assert force_of(rig.hand((0.0, 0.0, 0.055)))[2] > 0.0
+
+
 def test_corrupt_table_file_is_logged_replaced_on_release(ros_graph, tmp_path) -> None:
     table_path = tmp_path / "experience.json"
     table_path.write_text("{not json")

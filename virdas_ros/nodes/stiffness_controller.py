@@ -299,6 +299,12 @@ class StiffnessControllerNode(Node):
             return self._hand_subscription.handle.pointer in wait_set.get_ready_entities("subscription")
 
     def _try_grasp(self, stamp) -> None:
+        if not self.part_states:
+            # Nothing known yet (a controller restarted while the glove is closed hears the glove
+            # before the physics): the grasp waits for the part states instead of being refused.
+            self.grasp_pending = True
+            self.get_logger().info("grasp waits for the first part states", throttle_duration_sec=1.0)
+            return
         self.grasp_pending = False
         hand_position_m, _ = self.hand
         candidates = [GraspCandidate(name, sample.com_m, sample.fixed or self.parts[name].fixed)
