@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from virdas_ros.report.tables import markdown_table
+
 REPOSITORY = Path(__file__).resolve().parents[1]
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
 OUT_DIR = REPOSITORY / "bench"
@@ -136,15 +138,6 @@ def in_window(stamps_ns, start_ns: int, end_ns: int) -> np.ndarray:
     return (stamps >= start_ns) & (stamps < end_ns)
 
 
-def markdown_table(header: list[str], rows: list[list[object]]) -> str:
-    """A Markdown table; floats with 3 significant decimals, NaN as a dash."""
-    def cell(value: object) -> str:
-        if isinstance(value, float):
-            return "-" if math.isnan(value) else f"{value:.3f}"
-        return str(value)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 # --- instrumented nodes (run in the children) ---------------------------------------------

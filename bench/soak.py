@@ -71,11 +71,13 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 if str(REPOSITORY) not in sys.path:
     sys.path.insert(0, str(REPOSITORY))  # run as a script from anywhere
 
+from virdas_ros.report import tables  # noqa: E402 - after the path is set
+from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV as COUNTS_ENV  # noqa: E402
+
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
 OUT_DIR = REPOSITORY / "bench"
 TRACKER_RATE_HZ = 1000.0
 SAMPLE_PERIOD_S = 1.0
-COUNTS_ENV = "VIRDAS_PUBLICATION_COUNTS_DIR"  # virdas_ros.ros.node_main.PUBLICATION_COUNTS_ENV
 RECORDER = "session_recorder"
 # Topics the recorder must have subscribed to before the run is measured (every publisher of
 # the graph exists once its node is built; /clock has none: the physics runs on wall time).
@@ -222,16 +224,8 @@ def backlog_max(publish_ns, log_ns) -> int:
 
 
 def markdown_table(header: list[str], rows: list[list[object]]) -> str:
-    """A Markdown table; floats with 3 decimals (2 significant beyond 1000), NaN and None as a dash."""
-    def cell(value: object) -> str:
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            return "-"
-        if isinstance(value, float):
-            return f"{value:.3f}" if abs(value) < 1000 else f"{value:.0f}"
-        return str(value)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)
+    """The report's tables: 3 decimals, whole numbers from 1000 up, missing figures as dashes."""
+    return tables.markdown_table(header, rows, whole_from=1000.0)
 
 
 # --- running the graph -------------------------------------------------------------------------

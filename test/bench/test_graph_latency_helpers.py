@@ -1,26 +1,9 @@
 """The measurement helpers of bench/graph_latency.py: percentile tables, stamp matching (pure, no ROS, no timing)."""
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "graph_latency.py"
-
-
-@pytest.fixture(scope="module")
-def gl():
-    spec = importlib.util.spec_from_file_location("graph_latency", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.modules.pop(spec.name, None)
 
 
 def test_stamps_round_trip_through_sec_and_nanosec(gl):

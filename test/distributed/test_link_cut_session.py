@@ -13,25 +13,21 @@ the scene, no rollback, no node exits; when the link is back, fresh hand poses r
 states reach A, and since the glove never opened the peg is grasped again.
 
 Needs root and iproute2 (skipped with the reason otherwise), like test_two_hosts.py whose
-process helpers are copied here.
+process helpers (``virdas_ros/testing/netns.py``) and ``hosts`` fixture (conftest) it shares.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import re
-import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from virdas_ros.testing.netns import UDP_ONLY_ENV, two_hosts, unavailable_reason
-from virdas_ros.testing.ros_harness import free_domain_id
+from virdas_ros.testing.netns import unavailable_reason, wait_for
 
 REASON = unavailable_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
@@ -54,57 +50,6 @@ HELD_TOPICS = ["/hand/pose", "/glove/grasp", "/parts/states", "/hand/wrench", "/
                "/assembly/stiffness"]
 
 
-def wait_for(condition: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
-    """Poll until ``condition()`` holds or the deadline passes (the subprocesses do the work)."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return bool(condition())
-        time.sleep(poll_s)
-    return True
-
-
-class Processes:
-    """Subprocesses started in namespaces; stopped with SIGINT (then SIGKILL) before the namespaces go."""
-
-    def __init__(self, environment: dict[str, str]) -> None:
-        self.environment = environment
-        self.running: list[subprocess.Popen] = []
-
-    def start(self, command: list[str], **kwargs) -> subprocess.Popen:
-        process = subprocess.Popen(command, env=self.environment, stdin=subprocess.DEVNULL, text=True,
-                                   start_new_session=True, **kwargs)
-        self.running.append(process)
-        return process
-
-    def stop(self, process: subprocess.Popen, timeout_s: float = 10.0) -> int:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
-            try:
-                process.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait(timeout=5)
-        return process.returncode
-
-    def stop_all(self) -> None:
-        for process in reversed(self.running):
-            self.stop(process)
-
-
-@pytest.fixture
-def hosts():
-    with free_domain_id() as domain_id, two_hosts() as pair:
-        environment = dict(os.environ)
-        environment.update(UDP_ONLY_ENV)
-        environment.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
-                           PYTHONUNBUFFERED="1")
-        environment.pop("ROS_STATIC_PEERS", None)
-        processes = Processes(environment)
-        try:
-            yield pair, processes
-        finally:
-            processes.stop_all()
 
 
 class Recording:

@@ -115,6 +115,12 @@ class Rig:
         self.glove_pub.publish(message)
         assert self.graph.spin_until(lambda: self.node.glove_grasping == grasping, 5.0)
 
+    def set_clock(self, time_s: float) -> None:
+        """Publish /clock and spin until the node's (simulated) clock reads it."""
+        assert self.graph.spin_until(lambda: self.clock_pub.get_subscription_count() > 0, 5.0)
+        self.clock_pub.publish(Clock(clock=to_time(time_s)))
+        assert self.graph.spin_until(lambda: self.node.get_clock().now().nanoseconds == round(time_s * 1e9), 5.0)
+
     def events_of(self, kind: int) -> list[AssemblyEvent]:
         return [event for event in self.events if event.kind == kind]
 
@@ -219,9 +225,7 @@ def test_after_a_tracker_dropout_only_a_closed_glove_grasps_again_and_only_withi
 
 def test_tracker_timeout_runs_on_the_simulated_clock(ros_graph, tmp_path) -> None:
     rig = Rig(ros_graph, tmp_path / "experience.json", use_sim_time=True)
-    assert ros_graph.spin_until(lambda: rig.clock_pub.get_subscription_count() > 0, 5.0)
-    rig.clock_pub.publish(Clock(clock=to_time(10.0)))
-    assert ros_graph.spin_until(lambda: rig.node.get_clock().now().nanoseconds == 10_000_000_000, 5.0)
+    rig.set_clock(10.0)
     rig.grasp_peg()
     assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
     ros_graph.spin_for(0.3)  # wall time passes, simulated time does not: still held
@@ -373,16 +377,13 @@ def test_non_increasing_stamp_and_unknown_joint_part_are_rejected(rig) -> None:
 def test_a_hand_pose_waiting_behind_a_busy_executor_is_not_a_tracker_dropout(ros_graph, tmp_path) -> None:
     # On one busy executor (the composed graph on a loaded machine) the node's clock can pass the
     # tracker timeout while hand poses wait to be taken, and its timer comes before them in the next
-    # wake-up. Simulated time makes that exact here: the clock jumps 0.5 s (timeout 0.1 s), then
+    # wake-up. Simulated time makes that exact here: the clock jumps 0.5 s (timeout 0.25 s), then
     # poses arrive before the node runs again.
     rig = Rig(ros_graph, tmp_path / "experience.json", use_sim_time=True)
-    assert ros_graph.spin_until(lambda: rig.clock_pub.get_subscription_count() > 0, 5.0)
-    rig.clock_pub.publish(Clock(clock=to_time(10.0)))
-    assert ros_graph.spin_until(lambda: rig.node.get_clock().now().nanoseconds == 10_000_000_000, 5.0)
+    rig.set_clock(10.0)
     rig.grasp_peg()
     assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
-    rig.clock_pub.publish(Clock(clock=to_time(10.5)))
-    assert ros_graph.spin_until(lambda: rig.node.get_clock().now().nanoseconds == 10_500_000_000, 5.0)
+    rig.set_clock(10.5)
     before, count = rig.node.hand_poses_received, len(rig.wrenches)
     for step in range(3):  # published without spinning: they wait in the node's queue
         rig.t_s += 0.01

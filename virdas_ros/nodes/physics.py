@@ -274,7 +274,7 @@ class PhysicsNode(Node):
             write_checkpoint(self.checkpoint_file, Checkpoint(
                 self.scene_sha256, self.engine.get_state(), tuple(self.engine.joints.values()),
                 self.time_origin_s, time.time()))
-        except OSError as error:
+        except (OSError, ValueError) as error:  # ValueError: a non-finite state, which JSON cannot hold
             self.get_logger().error(f"cannot write checkpoint {self.checkpoint_file}: {error}",
                                     throttle_duration_sec=10.0)
 

@@ -50,11 +50,12 @@ def scene_digest(scene_path: str | os.PathLike) -> str:
 
 
 def _plain(value):
-    """A JointDef field as JSON (arrays as nested lists, tuples as lists, None as null)."""
+    """A JointDef field as JSON: arrays as nested lists, None as null, a range as [lower, upper] with an
+    unbounded side as "inf"/"-inf" (JSON has no inf; ``float()`` reads the strings back)."""
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, tuple):
-        return [float(v) for v in value]
+        return [float(v) if math.isfinite(v) else repr(float(v)) for v in value]
     return value
 
 
@@ -73,27 +74,6 @@ def _joint_from_dict(data: dict) -> JointDef:
             value = np.asarray(value, dtype=float)
         values[field.name] = value
     return JointDef(**values)
-
-
-def _finite_json(value):
-    """JSON has no inf: an unbounded joint range side is written as a string and read back."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return repr(value)
-    if isinstance(value, list):
-        return [_finite_json(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _finite_json(v) for k, v in value.items()}
-    return value
-
-
-def _from_finite_json(value):
-    if value in ("inf", "-inf", "nan"):
-        return float(value)
-    if isinstance(value, list):
-        return [_from_finite_json(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _from_finite_json(v) for k, v in value.items()}
-    return value
 
 
 def write_checkpoint(path: str | os.PathLike, checkpoint: Checkpoint) -> None:
@@ -115,7 +95,7 @@ def write_checkpoint(path: str | os.PathLike, checkpoint: Checkpoint) -> None:
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as file:
-            json.dump(_finite_json(document), file, allow_nan=False)
+            json.dump(document, file, allow_nan=False)
             # No fsync: the fault is a killed process, whose written pages the kernel keeps; an
             # fsync at 10 Hz would stall the physics loop on a slow disk.
         os.replace(temporary, path)
@@ -128,7 +108,7 @@ def read_checkpoint(path: str | os.PathLike, scene_sha256: str) -> Checkpoint:
     """The checkpoint at ``path`` if it was written for the scene with ``scene_sha256``; else CheckpointError."""
     path = Path(path)
     try:
-        document = _from_finite_json(json.loads(path.read_text(encoding="utf-8")))
+        document = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no checkpoint") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:

@@ -17,8 +17,10 @@ import contextlib
 import os
 import secrets
 import shutil
+import signal
 import subprocess
-from collections.abc import Iterator, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 ADDRESS_A = "10.200.0.1"
@@ -104,3 +106,41 @@ def two_hosts() -> Iterator[TwoHosts]:
     finally:
         for namespace in reversed(created):
             _ip("netns", "del", namespace, check=False)
+
+
+def wait_for(condition: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
+    """Poll until ``condition()`` holds or the deadline passes (the subprocesses do the work)."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return bool(condition())
+        time.sleep(poll_s)
+    return True
+
+
+class Processes:
+    """Subprocesses started in namespaces; stopped with SIGINT (then SIGKILL) before the namespaces go."""
+
+    def __init__(self, environment: dict[str, str]) -> None:
+        self.environment = environment
+        self.running: list[subprocess.Popen] = []
+
+    def start(self, command: list[str], **kwargs) -> subprocess.Popen:
+        process = subprocess.Popen(command, env=self.environment, stdin=subprocess.DEVNULL, text=True,
+                                   start_new_session=True, **kwargs)
+        self.running.append(process)
+        return process
+
+    def stop(self, process: subprocess.Popen, timeout_s: float = 10.0) -> int:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGINT)
+            try:
+                process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait(timeout=5)
+        return process.returncode
+
+    def stop_all(self) -> None:
+        for process in reversed(self.running):
+            self.stop(process)
