@@ -31,6 +31,7 @@ from virdas_ros.core.grasp import GraspDetector, SyntheticGlove
 from virdas_ros.core.trajectory import WaypointMotion, sample_motion
 from virdas_ros.launch import ProcessGraph
 from virdas_ros.physics.checkpoint import read_checkpoint, scene_digest
+from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, EVENT_QOS, GLOVE_GRASP, HAND_POSE, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_STATES, STREAM_QOS,
 )
@@ -77,15 +78,22 @@ class Observer:
         self.graph = graph
         self.node = graph.create_node("kill_restart_observer")
         self.heard: dict[str, list[Heard]] = {}
+        self._subscriptions: dict[str, object] = {}
         for topic, message_type, qos in ((PART_STATES, PartStateArray, STREAM_QOS), (HAND_POSE, PoseStamped, STREAM_QOS),
                                          (HAND_WRENCH, WrenchStamped, STREAM_QOS), (GLOVE_GRASP, GraspState, STREAM_QOS),
                                          (JOINT_SPECS, JointSpecArray, LATCHED_QOS),
                                          (ASSEMBLY_EVENTS, AssemblyEvent, EVENT_QOS)):
             self.heard[topic] = []
-            self.node.create_subscription(message_type, topic, self._keeper(topic), qos)
+            self._subscriptions[topic] = self.node.create_subscription(message_type, topic, self._keeper(topic), qos)
 
     def _keeper(self, topic: str):
-        return lambda message: self.heard[topic].append(Heard(time.monotonic(), message))
+        # Everything waiting is taken at once: at one message per wake-up this observer fell seconds
+        # behind six streams on a loaded machine, and "the last part state" was an old one.
+        def keep(message) -> None:
+            now_s = time.monotonic()
+            self.heard[topic].append(Heard(now_s, message))
+            self.heard[topic].extend(Heard(now_s, waiting) for waiting in take_waiting(self._subscriptions[topic]))
+        return keep
 
     def since(self, topic: str, at_s: float) -> list:
         return [h.message for h in self.heard[topic] if h.at_s > at_s]
@@ -160,11 +168,16 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         assert "resumed from checkpoint" in graph.node("physics").log_path.read_text()
 
         # Then the peg is carried over the hole, inserted and seated, with the revolute joint.
+        # Seated in the graph, not only in the manager: the physics has realized the revolute joint
+        # (its log says the insert's joint changed). Killed before that, the manager can take the
+        # joint spec with it (on a loaded machine the physics once never got it, and the peg,
+        # still on a sliding joint, floated up off its seat).
         def seated() -> bool:
             peg = observer.last_peg()
             specs = observer.heard[JOINT_SPECS]
             return (peg is not None and peg.grasped and specs and any(j.type == "revolute" for j in specs[-1].message.joints)
-                    and np.linalg.norm([peg.pose.position.x, peg.pose.position.y, peg.pose.position.z - 0.025]) < 1.5e-3)
+                    and np.linalg.norm([peg.pose.position.x, peg.pose.position.y, peg.pose.position.z - 0.025]) < 1.5e-3
+                    and "changed ['block__peg']" in graph.node("physics").log_path.read_text())
         observer.wait(seated, f"the peg was not seated and held: {observer.last_peg()}", 40.0)
         joints_before = {(j.name, j.type, j.parent, j.child) for j in observer.heard[JOINT_SPECS][-1].message.joints}
 
