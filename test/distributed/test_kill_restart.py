@@ -112,7 +112,7 @@ class Observer:
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "not yet reliable in full-suite runs: it passed 9 of its last 10 runs alone, but 3 of 5 fresh-clone suite runs "
+    "not yet reliable in full-suite runs: it passed 10 of its last 12 runs alone, but 4 of 5 fresh-clone suite runs "
     "failed here, each differently (a restarted node heard the others seconds late; once the in-process observer "
     "stopped hearing /parts/states while the graph went on); see the session 2 closing note"))
 def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_graph, tmp_path):
