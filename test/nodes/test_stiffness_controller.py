@@ -2,6 +2,7 @@
 
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -405,3 +406,30 @@ def test_a_hand_pose_waiting_behind_a_busy_executor_is_not_a_tracker_dropout(ros
     rig.clock_pub.publish(Clock(clock=to_time(11.0)))
     assert ros_graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)
     assert "tracker has been silent" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message
+
+
+def test_a_silent_physics_holds_the_stiffness_instead_of_clamping_it_for_the_outage(ros_graph, tmp_path) -> None:
+    """A killed physics is an outage, not a loop delay: the spring must not be softened for it.
+
+    Fed the outage's age, the delay clamp took a held peg's spring from 10 N/m to 7e-4 N/m while
+    a killed physics restarted (2.5 s), and the resumed physics dropped the peg. The outage here
+    is real (wall) time: the node ages part states by its monotonic clock.
+    """
+    rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True)
+    rig.grasp_peg()
+    hand_held_still = (0.0, 0.0, 0.046)  # 1 mm from the grasp: below the band's commanded minimum, no tuning
+    for _ in range(20):
+        rig.parts()
+        rig.hand(hand_held_still)
+    before = rig.states[-1].force_stiffness_n_per_m
+    assert before > 0.0
+    outage_ends_s = time.monotonic() + 4.0 * rig.node.part_state_timeout_s
+    while time.monotonic() < outage_ends_s:  # the tracker goes on, the physics is silent
+        rig.hand(hand_held_still)
+    assert rig.node.physics_silent
+    during = [state.force_stiffness_n_per_m for state in rig.states[-5:]]
+    assert min(during) >= 0.9 * before, (before, during)
+    rig.parts()  # the physics is back
+    assert rig.graph.spin_until(lambda: not rig.node.physics_silent, 5.0)
+    assert force_of(rig.hand(hand_held_still))[2] > 0.0
+    assert rig.states[-1].force_stiffness_n_per_m >= 0.9 * before, (before, rig.states[-1].force_stiffness_n_per_m)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from virdas_ros.ros.dds_profile import use_graph_dds_profile
+
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -49,6 +51,7 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
     own_context = context is None
     if own_context:
         context = Context()
+        use_graph_dds_profile()
         rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
     nodes = []

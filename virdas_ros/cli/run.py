@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from virdas_ros.ros.dds_profile import use_graph_dds_profile
+
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -53,6 +55,7 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
                            physics_rate_hz=physics_rate_hz, experience_table=experience_table,
                            extra_parameters=extra_parameters or {})
     context = Context()
+    use_graph_dds_profile()
     rclpy.init(context=context)
     graph = None
     try:

@@ -9,6 +9,8 @@ import sys
 import time
 from collections import deque
 
+from virdas_ros.ros.dds_profile import use_graph_dds_profile
+
 DISCOVERY_WAIT_S = 1.5
 
 
@@ -67,6 +69,7 @@ class _Session:
 
         self.rclpy = rclpy
         self.context = Context()
+        use_graph_dds_profile()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
         self.executor = SingleThreadedExecutor(context=self.context)

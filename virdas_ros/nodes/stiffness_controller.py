@@ -122,7 +122,13 @@ class StiffnessControllerNode(Node):
         self.measure_loop_delay = bool(self._param(
             "measure_loop_delay", True, "clamp for the measured loop delay (part-state age plus interval) when it "
             "exceeds loop_delay_s"))
+        self.part_state_timeout_s = self._positive(
+            "part_state_timeout_s", 0.25, "part states older than this mean the physics is silent (killed, "
+            "restarting, cut off) [s]: until they return, the stiffnesses and the loop-delay estimate are held "
+            "(no tuning, no clamp for the outage) and the spring pulls toward the last state heard")
         self.part_states_received_s: float | None = None
+        self.physics_silent = False
+        self.delay_at_last_state_s = self.loop_delay_s
         self.part_state_interval_s = 0.01
         self.delay_estimates: collections.deque[tuple[float, float]] = collections.deque()
         self.gravity_compensation = bool(self._param(
@@ -145,6 +151,7 @@ class StiffnessControllerNode(Node):
         self.hand_poses_received = 0
         self.hand_poses_superseded = 0  # taken, but a newer pose was already waiting: no update from them
         self.controller = StiffnessController(self.table, config)
+        self.tuning_enabled = config.tuning_enabled
 
         self.part_states: dict[str, PartSample] = {}
         self.joints: list[JointGeometry] = []
@@ -234,8 +241,14 @@ class StiffnessControllerNode(Node):
     def _on_part_states(self, message: PartStateArray) -> None:
         now_s = time.monotonic()
         if self.part_states_received_s is not None:
-            self.part_state_interval_s = 0.9 * self.part_state_interval_s + 0.1 * (now_s - self.part_states_received_s)
+            interval_s = now_s - self.part_states_received_s
+            if interval_s <= self.part_state_timeout_s:  # an outage is not the states' rate
+                self.part_state_interval_s = 0.9 * self.part_state_interval_s + 0.1 * interval_s
         self.part_states_received_s = now_s
+        self.delay_at_last_state_s = self.delay_estimates[0][1] if self.delay_estimates else self.loop_delay_s
+        if self.physics_silent:
+            self.physics_silent = False
+            self.get_logger().info("part states are back: stiffness tuning and the delay estimate resume")
         for state in message.parts:
             if state.name not in self.parts:
                 self._reject_once(f"unknown:{state.name}", f"part state for unknown part {state.name!r} ignored; "
@@ -347,6 +360,13 @@ class StiffnessControllerNode(Node):
         the last second's estimates, so that one fast update does not loosen the clamp."""
         now_s = time.monotonic()
         age_s = 0.0 if self.part_states_received_s is None else now_s - self.part_states_received_s
+        if age_s > self.part_state_timeout_s:
+            # The physics is silent, not slow: the estimate from when the last state came is held,
+            # and the ages seen since then (up to the timeout) are dropped. Fed the outage's age,
+            # the clamp took a held peg's spring from 10 N/m to 7e-4 N/m in the 2.5 s a killed
+            # physics took to restart, and the resumed physics dropped the peg.
+            self.delay_estimates = collections.deque([(self.part_states_received_s, self.delay_at_last_state_s)])
+            return self.delay_at_last_state_s
         estimate_s = max(self.loop_delay_s, age_s + self.part_state_interval_s)
         # A monotonic queue: the window's maximum in amortized O(1), at 1 kHz of hand poses.
         while self.delay_estimates and self.delay_estimates[-1][1] <= estimate_s:
@@ -362,9 +382,12 @@ class StiffnessControllerNode(Node):
         motion = self._motion(name, sample)
         # The clamp must hold for the delay this graph really has (separate processes, a busy
         # machine), not only for the nominal one.
-        if self.measure_loop_delay:
-            self.controller.config = dataclasses.replace(self.controller.config,
-                                                         loop_delay_s=self.measured_loop_delay_s())
+        silent = self._physics_silent()
+        if self.measure_loop_delay or self.tuning_enabled:
+            # No tuning from a part that is not being simulated: it would read a frozen part as one too stiff or too soft.
+            self.controller.config = dataclasses.replace(
+                self.controller.config, tuning_enabled=self.tuning_enabled and not silent,
+                loop_delay_s=self.measured_loop_delay_s() if self.measure_loop_delay else self.controller.config.loop_delay_s)
         # Geometric mode measures the spring from the part's pose at the grasp: F = Cf P0 exactly.
         part_pose = self.part_at_grasp if self.mode == "geometric" else (sample.com_m, sample.quat_xyzw)
         twist = np.zeros(6) if self.mode == "geometric" else sample.twist
@@ -390,6 +413,17 @@ class StiffnessControllerNode(Node):
         self._publish_state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:
             self._core_event(event, stamp, sample)
+
+    def _physics_silent(self) -> bool:
+        """Whether the newest part state is older than ``part_state_timeout_s``; logs the outage's start."""
+        if self.part_states_received_s is None:
+            return False
+        age_s = time.monotonic() - self.part_states_received_s
+        if age_s > self.part_state_timeout_s and not self.physics_silent:
+            self.physics_silent = True
+            self.get_logger().warning(f"no part state for {age_s:.3f} s (> {self.part_state_timeout_s:g} s): "
+                                      f"holding the stiffness of {self.held!r} and the loop-delay estimate until they return")
+        return self.physics_silent
 
     def _release(self, reason: str, stamp, publish_wrench: bool = True) -> None:
         name, self.held = self.held, None

@@ -17,6 +17,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 
 from virdas_ros.core.errors import VirdasError
+from virdas_ros.ros.dds_profile import use_graph_dds_profile
 
 # A directory: when set, run_node counts what the node's publishers publish and writes the
 # counts there at shutdown (also after SIGINT or SIGTERM), one file per process,
@@ -135,6 +136,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     counter = PublicationCounter() if counts_directory else None
     if counter is not None:
         _quiet_sigint()  # before rclpy.init: rclpy's own handler chains to this one
+    use_graph_dds_profile()  # before rclpy.init: Fast DDS reads its profile once, at the first participant
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     try:

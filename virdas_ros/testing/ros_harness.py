@@ -13,6 +13,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from virdas_ros.ros.dds_profile import use_graph_dds_profile
+
 
 @contextlib.contextmanager
 def free_domain_id() -> Iterator[int]:
@@ -83,6 +85,7 @@ def ros_graph() -> Iterator[RosTestGraph]:
     """A private rclpy context on a reserved domain, with an executor; all torn down after."""
     with free_domain_id() as domain_id:
         context = Context()
+        use_graph_dds_profile()  # as every node of the graph does (a no-op after this process's first participant)
         rclpy.init(context=context, domain_id=domain_id)
         executor = SingleThreadedExecutor(context=context)
         graph = RosTestGraph(context=context, domain_id=domain_id, executor=executor)
