@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pytest
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from std_srvs.srv import SetBool
 
@@ -111,10 +110,6 @@ class Observer:
         assert self.graph.spin_until(condition, timeout_s), f"{what} (waited {timeout_s:g} s)"
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "not yet reliable in full-suite runs: it passed 10 of its last 12 runs alone, but 4 of 5 fresh-clone suite runs "
-    "failed here, each differently (a restarted node heard the others seconds late; once the in-process observer "
-    "stopped hearing /parts/states while the graph went on); see the session 2 closing note"))
 def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_graph, tmp_path):
     device_bag = tmp_path / "devices.mcap"
     write_long_session(device_bag)
