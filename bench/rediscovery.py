@@ -192,6 +192,15 @@ def write_report(results: dict, out_dir: Path) -> Path:
         "0.1 s instead of 3 s, a participant announcement every 1 s instead of 3 s, 10 initial announcements instead "
         "of 5, and a lease of 10 s instead of 20 s. `virdas_ros/ros/dds_profile.py` explains how the processes load it.",
         "",
+        "What the two rows measure: *all hear victim* waits mostly for the peers' writers to repair the new volatile "
+        "reader (the gap of samples it must skip), which the writer's heartbeat paces; *victim hears all* also waits "
+        "for the endpoint discovery (SEDP) between the new participant and each peer. Fast DDS sends SEDP data as soon "
+        "as it discovers a participant, and a peer that has not yet taken the new participant's announcement drops it; "
+        "the builtin SEDP writers then resend at their own heartbeat, 1 s, a constant of Fast DDS (`edp_heartbeat_period` "
+        "in `EDPSimple.cpp`) that no profile reaches, so a restarted process can still wait a second or two for some peers. "
+        "The graph's timeouts are set for that: `resume_wait_s` (20 s) in the physics, the recovery deadlines (25 s) "
+        "of the kill drill.",
+        "",
     ]
     path = out_dir / "rediscovery_report.md"
     path.write_text("\n".join(lines), encoding="utf-8")
