@@ -147,17 +147,29 @@ def run_configuration(profile: Path | None, busy_loops: int, peers: int, restart
                     process.wait()
     victims = [json.loads(line) for line in victim_log.read_text().splitlines()] if victim_log.exists() else []
     heard = [json.loads(line) for line in peer_log.read_text().splitlines()] if peer_log.exists() else []
-    rows = []
-    for record in victims:
-        built_s = record["victim_built_s"]
-        heard_all = (max(record["heard_s"].values()) if len(record["heard_s"]) == record["sources"]
-                     and max(record["heard_s"].values()) <= deadline_s else None)
-        by_peers = [h["heard_after_s"] for h in heard if abs(h["victim_built_s"] - built_s) < 1e-6]
-        heard_by_all = max(by_peers) if len(by_peers) == peers and max(by_peers) <= deadline_s else None
-        rows.append({"victim_built_s": built_s, "victim_hears_all_s": heard_all, "all_hear_victim_s": heard_by_all,
-                     "victim_heard_after_s": record["heard_s"], "peers_heard_after_s": by_peers})
+    rows = restart_rows(victims, heard, peers, deadline_s)
     return {"profile": "Fast DDS defaults" if profile is None else "graph profile", "busy_loops": busy_loops,
             "peers": peers, "restarts_run": restarts, "restarts_reported": len(rows), "rows": rows}
+
+
+def restart_rows(victims: list[dict], heard: list[dict], peers: int, deadline_s: float) -> list[dict]:
+    """One row per victim instance that reported: when it heard every peer, and when every peer
+    heard it [s from its node's build], None when not all within ``deadline_s``.
+
+    ``victims``: the victim's reports (``victim_built_s``, ``heard_s`` {peer: s}, ``sources``);
+    ``heard``: the peers' first receptions of each instance (``victim_built_s``, ``heard_after_s``).
+    """
+    rows = []
+    for record in victims:
+        built_s, heard_s = record["victim_built_s"], record["heard_s"]
+        hears_all = max(heard_s.values()) if heard_s and len(heard_s) == record["sources"] else None
+        by_peers = [h["heard_after_s"] for h in heard if abs(h["victim_built_s"] - built_s) < 1e-6]
+        heard_by_all = max(by_peers) if len(by_peers) == peers else None
+        rows.append({"victim_built_s": built_s,
+                     "victim_hears_all_s": hears_all if hears_all is not None and hears_all <= deadline_s else None,
+                     "all_hear_victim_s": heard_by_all if heard_by_all is not None and heard_by_all <= deadline_s else None,
+                     "victim_heard_after_s": heard_s, "peers_heard_after_s": by_peers})
+    return rows
 
 
 # --- the report -----------------------------------------------------------------------------------

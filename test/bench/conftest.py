@@ -32,3 +32,8 @@ def gl():
 @pytest.fixture(scope="module")
 def soak():
     yield from load_bench_script("soak")
+
+
+@pytest.fixture(scope="module")
+def rediscovery():
+    yield from load_bench_script("rediscovery")
