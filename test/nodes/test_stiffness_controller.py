@@ -433,3 +433,35 @@ def test_a_silent_physics_holds_the_stiffness_instead_of_clamping_it_for_the_out
     assert rig.graph.spin_until(lambda: not rig.node.physics_silent, 5.0)
     assert force_of(rig.hand(hand_held_still))[2] > 0.0
     assert rig.states[-1].force_stiffness_n_per_m >= 0.9 * before, (before, rig.states[-1].force_stiffness_n_per_m)
+
+
+def test_a_far_future_stamp_is_rejected_and_does_not_poison_the_poses_after_it(rig) -> None:
+    """Accepted, one far-future stamp made every later pose "not after the previous time": the
+    held part got zero wrenches until the glove opened, and the tracker timeout never fired."""
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    leap = rig.hand((0.01, 0.0, 0.045), dt_s=1.0e6)
+    assert is_zero(leap) and leap.header.frame_id == "peg"
+    assert rig.graph.spin_until(lambda: any("leaps" in e.message for e in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)), 5.0)
+    rig.t_s -= 1.0e6  # the tracker goes on with its own clock
+    assert force_of(rig.hand((0.02, 0.0, 0.045)))[0] > 0.0
+    assert rig.node.held == "peg" and not rig.events_of(AssemblyEvent.KIND_UNGRASPED)
+
+
+def test_a_tracker_with_a_new_time_base_is_released_then_grasped_again(rig) -> None:
+    """Stamps that go back for good (a tracker restarted on another clock, a looped recording):
+    no valid pose, so the tracker timeout releases the part; after it any stamp is a new time
+    base and, the glove still closed, the part is grasped again."""
+    rig.grasp_peg()
+    assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
+    rig.t_s -= 0.5
+    deadline_s = time.monotonic() + 10.0
+    while not rig.events_of(AssemblyEvent.KIND_UNGRASPED) and time.monotonic() < deadline_s:
+        assert is_zero(rig.hand((0.01, 0.0, 0.045)))  # every pose of the old base's past is rejected
+    # released by the timer (no valid pose for tracker_timeout_s) or by the first pose after it
+    # (a new time base), whichever runs first
+    assert any(reason in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message for reason in ("silent", "new time base"))
+    while len(rig.events_of(AssemblyEvent.KIND_GRASPED)) < 2 and time.monotonic() < deadline_s:
+        rig.hand((0.01, 0.0, 0.045))
+    assert rig.node.held == "peg"
+    assert force_of(rig.hand((0.02, 0.0, 0.045)))[0] > 0.0

@@ -102,6 +102,10 @@ class StiffnessControllerNode(Node):
                                              "on grasp onset, pick the movable part whose COM is nearest the hand within this radius [m]")
         self.tracker_timeout_s = self._positive("tracker_timeout_s", 0.25,
                                                 "release the part when no valid hand pose arrived for this long [s, node clock]")
+        self.max_stamp_jump_s = self._positive(
+            "max_stamp_jump_s", 1.0, "a hand pose stamped more than this ahead of the previous one, beyond the time "
+            "that passed between them, is an outlier and rejected [s]; after tracker_timeout_s without a valid pose "
+            "any stamp starts a new time base")
         self.timestep_s = self._positive("timestep_s", scene.spec.timestep_s or DEFAULT_TIMESTEP_S,
                                          "physics step the wrench acts over [s]; default the scene's timestep_s")
         self.frame_id = self._param("frame_id", SCENE_FRAME, "scene frame: hand poses must be in it, outputs are stamped with it")
@@ -208,11 +212,17 @@ class StiffnessControllerNode(Node):
             if message.header.frame_id not in ("", self.frame_id):
                 raise InputError(f"hand pose is in frame {message.header.frame_id!r}, expected {self.frame_id!r}")
             hand = pose_to_arrays(message.pose, "hand pose")
+            new_time_base = self._check_stamp(stamp_s(stamp))
         except InputError as error:
             self._reject(f"rejected hand pose: {error}; no force from it", stamp, throttle_s=0.5)
             if newest:
                 self._publish_zero_wrench(stamp)
             return
+        if new_time_base and self.held is not None:
+            # The spring's time runs on the old base: end this grasp, and take the part again
+            # (the glove still closed) on the new one.
+            self._release("the tracker's stamps start a new time base", stamp, publish_wrench=False)  # this pose's wrench follows
+            self.grasp_pending = self.glove_grasping
         self.hand, self.hand_stamp_s = hand, stamp_s(stamp)
         self.hand_received_ns = self.get_clock().now().nanoseconds
         if not newest:
@@ -225,6 +235,30 @@ class StiffnessControllerNode(Node):
             self._update(stamp)
         else:
             self._publish_zero_wrench(stamp)
+
+    def _check_stamp(self, new_stamp_s: float) -> bool:
+        """InputError for a stamp that goes back or leaps ahead of the previous valid pose's;
+        True for one that does so after ``tracker_timeout_s`` without a valid pose (a new time base).
+
+        Accepted, one far-future stamp made every later pose "not after the previous time", and
+        since those still counted as heard the tracker timeout never fired: the held part got a
+        zero wrench until the glove opened. Only valid poses count as heard now, and after
+        ``tracker_timeout_s`` without one any stamp starts a new time base (a tracker restarted
+        with another clock, a recording looped).
+        """
+        if self.hand_received_ns is None:
+            return False
+        elapsed_s = (self.get_clock().now().nanoseconds - self.hand_received_ns) * 1e-9
+        backwards = new_stamp_s <= self.hand_stamp_s
+        leaping = new_stamp_s - self.hand_stamp_s - max(elapsed_s, 0.0) > self.max_stamp_jump_s
+        if elapsed_s > self.tracker_timeout_s:
+            return backwards or leaping
+        if backwards:
+            raise InputError(f"stamp {new_stamp_s:.6f} s is not after the previous time {self.hand_stamp_s:.6f} s")
+        if leaping:
+            raise InputError(f"stamp {new_stamp_s:.6f} s leaps {new_stamp_s - self.hand_stamp_s:.3f} s ahead of the "
+                             f"previous pose, {elapsed_s:.3f} s after it (more than max_stamp_jump_s "
+                             f"{self.max_stamp_jump_s:g} s beyond)")
 
     def _on_grasp(self, message: GraspState) -> None:
         grasping = bool(message.grasping)
