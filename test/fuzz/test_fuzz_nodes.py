@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, TransformStamped, Vector3, Wrench, WrenchStamped
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from rclpy.parameter import Parameter
@@ -184,6 +184,53 @@ def test_tracker_relay_rejects_bad_poses_and_keeps_relaying(tracker, pose, frame
     good = PoseStamped()
     good.header.stamp.sec, good.pose.position.x, good.pose.orientation.w = 7, 0.25, 1.0
     good.header.stamp.nanosec = tracker.probes  # unique: tells the answer from a late hostile output
+    count = len(received)
+    deliver(graph, handled, publisher, good)
+    assert graph.spin_until(lambda: new_since(received, count, lambda m: m.header.stamp == good.header.stamp), 5.0)
+    answer = new_since(received, count, lambda m: m.header.stamp == good.header.stamp)[0]
+    assert answer.pose.position.x == pytest.approx(0.25) and answer.pose.orientation.w == pytest.approx(1.0)
+
+
+@pytest.fixture
+def transform_tracker(ros_graph):
+    driver = ros_graph.add_node(TrackerDriver(context=ros_graph.context, parameter_overrides=[
+        Parameter("source", value="relay"), Parameter("input_topic", value="/mocap/transform"),
+        Parameter("input_type", value="TransformStamped"), Parameter("stamp_source", value="device")]))
+    helper = ros_graph.create_node("fuzzer")
+    received: list[PoseStamped] = []
+    helper.create_subscription(PoseStamped, topics.HAND_POSE, received.append, topics.STREAM_QOS)
+    publisher = helper.create_publisher(TransformStamped, "/mocap/transform", 10)
+    wait_matched(ros_graph, publisher, driver.publisher)
+    return Bench(graph=ros_graph, driver=driver, handled=Handled(driver), publisher=publisher, received=received,
+                 probes=0)
+
+
+@node_fuzz_settings()
+@given(pose=poses, frame_id=frames, child_frame_id=frames, stamp=stamps)
+def test_tracker_transform_relay_rejects_bad_transforms_and_keeps_relaying(
+        transform_tracker, pose, frame_id, child_frame_id, stamp) -> None:
+    bench = transform_tracker
+    graph, driver, handled, publisher, received = bench.graph, bench.driver, bench.handled, bench.publisher, bench.received
+    COUNTS["node: tracker relay (TransformStamped)"] += 1
+    published, rejected = driver.published_count, driver.rejected_count
+    message = TransformStamped()
+    message.header.frame_id, message.header.stamp, message.child_frame_id = frame_id, stamp, child_frame_id
+    message.transform.translation = Vector3(x=pose.position.x, y=pose.position.y, z=pose.position.z)
+    message.transform.rotation = pose.orientation
+    deliver(graph, handled, publisher, message)
+    valid = pose_is_valid(pose, 0.01)
+    if valid is False:
+        COUNTS["node: transform relay, of which must be rejected"] += 1
+        assert (driver.published_count, driver.rejected_count) == (published, rejected + 1)
+    elif valid is True:
+        assert (driver.published_count, driver.rejected_count) == (published + 1, rejected)
+    for out in received:
+        assert finite(out.pose.position, out.pose.orientation), out  # nothing non-finite ever goes out
+    # still working: a normal transform comes out as the pose it describes
+    bench.probes += 1
+    good = TransformStamped()
+    good.header.stamp.sec, good.transform.translation.x, good.transform.rotation.w = 7, 0.25, 1.0
+    good.header.stamp.nanosec = bench.probes  # unique: tells the answer from a late hostile output
     count = len(received)
     deliver(graph, handled, publisher, good)
     assert graph.spin_until(lambda: new_since(received, count, lambda m: m.header.stamp == good.header.stamp), 5.0)
@@ -408,7 +455,7 @@ hostile_specs = st.builds(
 
 @node_fuzz_settings()
 @given(kind=st.sampled_from(["hand", "hand", "parts", "joints", "grasp"]), pose=poses, frame_id=frames,
-       stamp_offset_s=st.sampled_from([-1e9, -1.0, -0.001, 0.0, 0.0005]), states=hostile_part_arrays,
+       stamp_offset_s=st.sampled_from([-1e9, -1.0, -0.001, 0.0, 0.0005, 1e6]), states=hostile_part_arrays,
        specs=st.lists(hostile_specs, max_size=3), flexion=hostile_floats)
 def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pose(
         stiffness, kind, pose, frame_id, stamp_offset_s, states, specs, flexion) -> None:
