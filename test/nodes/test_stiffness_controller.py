@@ -465,3 +465,14 @@ def test_a_tracker_with_a_new_time_base_is_released_then_grasped_again(rig) -> N
         rig.hand((0.01, 0.0, 0.045))
     assert rig.node.held == "peg"
     assert force_of(rig.hand((0.02, 0.0, 0.045)))[0] > 0.0
+
+
+def test_stamps_going_back_while_nothing_is_held_are_a_looped_recording_not_an_error(rig) -> None:
+    rig.parts()
+    rig.hand((0.0, 0.0, 0.045))
+    rig.t_s -= 10.0  # the recording starts again
+    assert rig.hand((0.0, 0.0, 0.045)).header.frame_id == ""
+    rig.glove(True)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
+    assert not rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)
+    assert force_of(rig.hand((0.01, 0.0, 0.045)))[0] > 0.0

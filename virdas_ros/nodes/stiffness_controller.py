@@ -244,10 +244,11 @@ class StiffnessControllerNode(Node):
         since those still counted as heard the tracker timeout never fired: the held part got a
         zero wrench until the glove opened. Only valid poses count as heard now, and after
         ``tracker_timeout_s`` without one any stamp starts a new time base (a tracker restarted
-        with another clock, a recording looped).
+        with another clock, a recording looped). Checked only while a part is held: the stamps
+        matter to the spring's time, which runs only during a grasp.
         """
-        if self.hand_received_ns is None:
-            return False
+        if self.hand_received_ns is None or self.held is None:
+            return False  # no spring running on the old time base: any stamp is fine (a looped recording)
         elapsed_s = (self.get_clock().now().nanoseconds - self.hand_received_ns) * 1e-9
         backwards = new_stamp_s <= self.hand_stamp_s
         leaping = new_stamp_s - self.hand_stamp_s - max(elapsed_s, 0.0) > self.max_stamp_jump_s
