@@ -103,9 +103,9 @@ class StiffnessControllerNode(Node):
         self.tracker_timeout_s = self._positive("tracker_timeout_s", 0.25,
                                                 "release the part when no valid hand pose arrived for this long [s, node clock]")
         self.max_stamp_jump_s = self._positive(
-            "max_stamp_jump_s", 1.0, "a hand pose stamped more than this ahead of the previous one, beyond the time "
-            "that passed between them, is an outlier and rejected [s]; after tracker_timeout_s without a valid pose "
-            "any stamp starts a new time base")
+            "max_stamp_jump_s", 1.0, "while a part is held, a hand pose stamped more than this ahead of the previous "
+            "one, beyond the time that passed between them, is an outlier and rejected, as one that goes back is [s]; "
+            "after tracker_timeout_s without a valid pose any stamp starts a new time base")
         self.timestep_s = self._positive("timestep_s", scene.spec.timestep_s or DEFAULT_TIMESTEP_S,
                                          "physics step the wrench acts over [s]; default the scene's timestep_s")
         self.frame_id = self._param("frame_id", SCENE_FRAME, "scene frame: hand poses must be in it, outputs are stamped with it")
@@ -260,6 +260,7 @@ class StiffnessControllerNode(Node):
             raise InputError(f"stamp {new_stamp_s:.6f} s leaps {new_stamp_s - self.hand_stamp_s:.3f} s ahead of the "
                              f"previous pose, {elapsed_s:.3f} s after it (more than max_stamp_jump_s "
                              f"{self.max_stamp_jump_s:g} s beyond)")
+        return False
 
     def _on_grasp(self, message: GraspState) -> None:
         grasping = bool(message.grasping)
