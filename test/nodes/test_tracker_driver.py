@@ -105,3 +105,17 @@ def test_integer_numbers_are_accepted_and_wrong_types_are_clear_errors(ros_graph
         TrackerDriver(context=ros_graph.context, parameter_overrides=[Parameter("rate_hz", value="fast")])
     with pytest.raises(InputError, match="tracker_driver: Trying to set parameter 'source'"):
         TrackerDriver(context=ros_graph.context, parameter_overrides=[Parameter("source", value=3)])
+
+
+def test_the_timer_keeps_the_rate_publishing_the_samples_a_late_tick_missed(ros_graph) -> None:
+    """Samples lie on the grid start + k / rate_hz: a late tick publishes the ones it missed (the
+    rclpy timer alone gave 752 of 1,000 per second in the soak). Stamps are the samples' times."""
+    received, _ = collect(ros_graph)
+    driver = make_driver(ros_graph, source="synthetic", rate_hz=1000.0)
+    assert ros_graph.spin_until(lambda: len(received) >= 300, 20.0)
+    stamps_ns = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in received]
+    steps = [(b - a) / 1e6 for a, b in zip(stamps_ns, stamps_ns[1:])]  # [ms]
+    assert all(abs(step - round(step)) < 1e-3 and round(step) >= 1 for step in steps), steps
+    # every grid step is there except the ones skipped after a stall (none on a quiet machine)
+    assert sum(round(step) - 1 for step in steps) <= driver.skipped_count
+    assert driver.published_count == driver.last_sample_index + 1 - driver.skipped_count

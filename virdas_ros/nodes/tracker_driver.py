@@ -31,6 +31,7 @@ from virdas_ros.ros.topics import HAND_POSE, RELAY_QOS, SCENE_FRAME, STREAM_QOS
 SOURCES = ("relay", "file", "synthetic")
 STAMP_SOURCES = ("receive", "device")
 INPUT_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
+CATCH_UP_S = 0.1  # a late timer tick publishes the samples it missed, at most this much of them
 
 
 class TrackerDriver(Node):
@@ -54,6 +55,8 @@ class TrackerDriver(Node):
             )
             self.published_count = 0
             self.rejected_count = 0
+            self.skipped_count = 0  # timer samples older than CATCH_UP_S when a late tick came
+            self.last_sample_index = -1
             self.publisher = self.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
             self.motion: Motion | None = None
             self.start_time_s: float | None = None
@@ -131,10 +134,30 @@ class TrackerDriver(Node):
         self._publish(position_m, quaternion_xyzw, stamp)
 
     def _on_timer(self) -> None:
+        """Publish every sample due since the last tick, each with its own time.
+
+        The timer alone does not keep the rate: an rclpy timer at 1 kHz fired only 752 times a
+        second on a loaded 2-core machine (the soak). The samples lie on the grid start + k /
+        rate_hz, and a late tick publishes the ones it missed, up to CATCH_UP_S of them; older
+        ones (a stall) are skipped and counted in ``skipped_count``, not sent stale.
+        """
         now_s = self._now_s()
-        if self.start_time_s is None:
-            self.start_time_s = now_s
-        elapsed_s = now_s - self.start_time_s
+        if self.start_time_s is None or now_s < self.start_time_s + self.last_sample_index / self.rate_hz:
+            # the first tick, or the clock went back (a /clock restarted): a new grid from now
+            self.start_time_s, self.last_sample_index = now_s, -1
+        due_index = math.floor((now_s - self.start_time_s) * self.rate_hz + 1e-9)
+        first_index = max(self.last_sample_index + 1, due_index - max(1, round(CATCH_UP_S * self.rate_hz)) + 1)
+        if first_index > self.last_sample_index + 1:
+            skipped = first_index - self.last_sample_index - 1
+            self.skipped_count += skipped
+            self.get_logger().warning(f"{skipped} samples skipped after a stall ({self.skipped_count} in all)",
+                                      throttle_duration_sec=1.0)
+        for index in range(first_index, due_index + 1):
+            self._publish_sample(index)
+        self.last_sample_index = max(self.last_sample_index, due_index)
+
+    def _publish_sample(self, index: int) -> None:
+        elapsed_s = index / self.rate_hz
         duration_s = self.motion.duration_s
         if not self.loop and elapsed_s > duration_s and self.source == "file":
             return  # a file plays once unless looped; synthetic motions hold their last pose
@@ -148,9 +171,8 @@ class TrackerDriver(Node):
             laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
             stamp = seconds_to_time(self.trajectory.start_s + laps * duration_s + motion_s)
         else:
-            stamp = self.get_clock().now().to_msg()
+            stamp = seconds_to_time(self.start_time_s + elapsed_s)  # the sample's time on the node clock
         self._publish(position_m, quaternion_xyzw, stamp)
-
 
 def main(args: list[str] | None = None) -> int:
     return run_node(TrackerDriver, args)
