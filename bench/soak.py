@@ -661,7 +661,8 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
                          physics.get("states_rate_hz")]]),
         "",
         f"The tracker reached {100.0 * (tracker.get('measured_rate_hz') or math.nan) / run['tracker_rate_hz']:.0f} % "
-        f"of its {run['tracker_rate_hz']:g} Hz in the window (a timer that falls behind does not catch up). "
+        f"of its {run['tracker_rate_hz']:g} Hz in the window (its samples lie on a grid, and a late timer tick "
+        "publishes the ones it missed, in a burst: hence the short intervals). "
         "Tracker rate: from its first to its last publication (published) and from the recorded publish times "
         "within the measurement window; the interval is between consecutive recorded poses' publish times. "
         "Real-time factor: simulated time (the part states' stamps) over wall time (their publish times).",
