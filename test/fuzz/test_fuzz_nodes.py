@@ -147,43 +147,54 @@ def wait_matched(graph, *publishers) -> None:
 
 # -- tracker relay --------------------------------------------------------------------------
 
-@pytest.fixture
-def tracker(ros_graph):
+RELAY_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
+
+
+def relay_bench(ros_graph, input_type: str) -> Bench:
+    """A relaying tracker driver taking ``input_type`` on /mocap/input, a publisher to it and a listener on /hand/pose."""
     driver = ros_graph.add_node(TrackerDriver(context=ros_graph.context, parameter_overrides=[
-        Parameter("source", value="relay"), Parameter("input_topic", value="/mocap/pose"),
-        Parameter("stamp_source", value="device")]))
+        Parameter("source", value="relay"), Parameter("input_topic", value="/mocap/input"),
+        Parameter("input_type", value=input_type), Parameter("stamp_source", value="device")]))
     helper = ros_graph.create_node("fuzzer")
     received: list[PoseStamped] = []
     helper.create_subscription(PoseStamped, topics.HAND_POSE, received.append, topics.STREAM_QOS)
-    publisher = helper.create_publisher(PoseStamped, "/mocap/pose", 10)
+    publisher = helper.create_publisher(RELAY_TYPES[input_type], "/mocap/input", 10)
     wait_matched(ros_graph, publisher, driver.publisher)
     return Bench(graph=ros_graph, driver=driver, handled=Handled(driver), publisher=publisher, received=received,
-                 probes=0)
+                 input_type=input_type, probes=0)
 
 
-@node_fuzz_settings()
-@given(pose=poses, frame_id=frames, stamp=stamps)
-def test_tracker_relay_rejects_bad_poses_and_keeps_relaying(tracker, pose, frame_id, stamp) -> None:
-    graph, driver, handled, publisher, received = (
-        tracker.graph, tracker.driver, tracker.handled, tracker.publisher, tracker.received)
-    COUNTS["node: tracker relay (PoseStamped)"] += 1
+def relay_message(input_type: str, pose: Pose, frame_id: str = "", stamp: Time | None = None,
+                  child_frame_id: str = ""):
+    """``pose`` as the relay's input type: a PoseStamped, or a TransformStamped describing it."""
+    if input_type == "PoseStamped":
+        message = PoseStamped(pose=pose)
+    else:
+        message = TransformStamped(child_frame_id=child_frame_id)
+        message.transform.translation = Vector3(x=pose.position.x, y=pose.position.y, z=pose.position.z)
+        message.transform.rotation = pose.orientation
+    message.header.frame_id, message.header.stamp = frame_id, stamp or Time()
+    return message
+
+
+def check_relay(bench: Bench, message, pose: Pose, rejected_key: str) -> None:
+    """Deliver one hostile message: rejected (counted, nothing published) or relayed, nothing
+    non-finite ever out, and a normal pose still comes out as it went in."""
+    graph, driver, handled, publisher, received = bench.graph, bench.driver, bench.handled, bench.publisher, bench.received
     published, rejected = driver.published_count, driver.rejected_count
-    message = PoseStamped(pose=pose)
-    message.header.frame_id, message.header.stamp = frame_id, stamp
     deliver(graph, handled, publisher, message)
     valid = pose_is_valid(pose, 0.01)
     if valid is False:
-        COUNTS["node: tracker relay, of which must be rejected"] += 1
+        COUNTS[rejected_key] += 1
         assert (driver.published_count, driver.rejected_count) == (published, rejected + 1)
     elif valid is True:
         assert (driver.published_count, driver.rejected_count) == (published + 1, rejected)
     for out in received:
         assert finite(out.pose.position, out.pose.orientation), out  # nothing non-finite ever goes out
-    # still working: a normal pose comes out as it went in
-    tracker.probes += 1
-    good = PoseStamped()
-    good.header.stamp.sec, good.pose.position.x, good.pose.orientation.w = 7, 0.25, 1.0
-    good.header.stamp.nanosec = tracker.probes  # unique: tells the answer from a late hostile output
+    bench.probes += 1
+    # unique nanosec: tells the answer from a late hostile output
+    good = relay_message(bench.input_type, Pose(position=Point(x=0.25), orientation=Quaternion(w=1.0)),
+                         stamp=Time(sec=7, nanosec=bench.probes))
     count = len(received)
     deliver(graph, handled, publisher, good)
     assert graph.spin_until(lambda: new_since(received, count, lambda m: m.header.stamp == good.header.stamp), 5.0)
@@ -192,50 +203,30 @@ def test_tracker_relay_rejects_bad_poses_and_keeps_relaying(tracker, pose, frame
 
 
 @pytest.fixture
+def tracker(ros_graph):
+    return relay_bench(ros_graph, "PoseStamped")
+
+
+@pytest.fixture
 def transform_tracker(ros_graph):
-    driver = ros_graph.add_node(TrackerDriver(context=ros_graph.context, parameter_overrides=[
-        Parameter("source", value="relay"), Parameter("input_topic", value="/mocap/transform"),
-        Parameter("input_type", value="TransformStamped"), Parameter("stamp_source", value="device")]))
-    helper = ros_graph.create_node("fuzzer")
-    received: list[PoseStamped] = []
-    helper.create_subscription(PoseStamped, topics.HAND_POSE, received.append, topics.STREAM_QOS)
-    publisher = helper.create_publisher(TransformStamped, "/mocap/transform", 10)
-    wait_matched(ros_graph, publisher, driver.publisher)
-    return Bench(graph=ros_graph, driver=driver, handled=Handled(driver), publisher=publisher, received=received,
-                 probes=0)
+    return relay_bench(ros_graph, "TransformStamped")
+
+
+@node_fuzz_settings()
+@given(pose=poses, frame_id=frames, stamp=stamps)
+def test_tracker_relay_rejects_bad_poses_and_keeps_relaying(tracker, pose, frame_id, stamp) -> None:
+    COUNTS["node: tracker relay (PoseStamped)"] += 1
+    check_relay(tracker, relay_message("PoseStamped", pose, frame_id, stamp), pose,
+                "node: tracker relay, of which must be rejected")
 
 
 @node_fuzz_settings()
 @given(pose=poses, frame_id=frames, child_frame_id=frames, stamp=stamps)
 def test_tracker_transform_relay_rejects_bad_transforms_and_keeps_relaying(
         transform_tracker, pose, frame_id, child_frame_id, stamp) -> None:
-    bench = transform_tracker
-    graph, driver, handled, publisher, received = bench.graph, bench.driver, bench.handled, bench.publisher, bench.received
     COUNTS["node: tracker relay (TransformStamped)"] += 1
-    published, rejected = driver.published_count, driver.rejected_count
-    message = TransformStamped()
-    message.header.frame_id, message.header.stamp, message.child_frame_id = frame_id, stamp, child_frame_id
-    message.transform.translation = Vector3(x=pose.position.x, y=pose.position.y, z=pose.position.z)
-    message.transform.rotation = pose.orientation
-    deliver(graph, handled, publisher, message)
-    valid = pose_is_valid(pose, 0.01)
-    if valid is False:
-        COUNTS["node: transform relay, of which must be rejected"] += 1
-        assert (driver.published_count, driver.rejected_count) == (published, rejected + 1)
-    elif valid is True:
-        assert (driver.published_count, driver.rejected_count) == (published + 1, rejected)
-    for out in received:
-        assert finite(out.pose.position, out.pose.orientation), out  # nothing non-finite ever goes out
-    # still working: a normal transform comes out as the pose it describes
-    bench.probes += 1
-    good = TransformStamped()
-    good.header.stamp.sec, good.transform.translation.x, good.transform.rotation.w = 7, 0.25, 1.0
-    good.header.stamp.nanosec = bench.probes  # unique: tells the answer from a late hostile output
-    count = len(received)
-    deliver(graph, handled, publisher, good)
-    assert graph.spin_until(lambda: new_since(received, count, lambda m: m.header.stamp == good.header.stamp), 5.0)
-    answer = new_since(received, count, lambda m: m.header.stamp == good.header.stamp)[0]
-    assert answer.pose.position.x == pytest.approx(0.25) and answer.pose.orientation.w == pytest.approx(1.0)
+    check_relay(transform_tracker, relay_message("TransformStamped", pose, frame_id, stamp, child_frame_id), pose,
+                "node: transform relay, of which must be rejected")
 
 
 # -- glove relay ----------------------------------------------------------------------------
