@@ -85,7 +85,8 @@ def _peer(index: int, peers: int, duration_s: float, deadline_s: float, victim: 
         return keep
 
     sources = [j for j in range(peers + 1) if j != index]
-    subscriptions = [node.create_subscription(Float64, f"/rd{j}", keeper(j), stream_qos) for j in sources]
+    for source in sources:  # the node keeps its subscriptions
+        node.create_subscription(Float64, f"/rd{source}", keeper(source), stream_qos)
     node.create_timer(STREAM_PERIOD_S, lambda: publisher.publish(Float64(data=built_wall_s if victim else 0.0)))
     reported = False
     while time.time() - built_wall_s < duration_s:
@@ -96,7 +97,6 @@ def _peer(index: int, peers: int, duration_s: float, deadline_s: float, victim: 
             log.write(json.dumps({"victim_built_s": built_wall_s, "heard_s": first_heard_s,
                                   "sources": len(sources)}) + "\n")
             log.flush()
-    del subscriptions
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
