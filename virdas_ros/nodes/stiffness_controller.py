@@ -395,7 +395,7 @@ class StiffnessControllerNode(Node):
         the part states' interval, never less than the ``loop_delay_s`` parameter; the largest of
         the last second's estimates, so that one fast update does not loosen the clamp."""
         now_s = time.monotonic()
-        age_s = 0.0 if self.part_states_received_s is None else now_s - self.part_states_received_s
+        age_s = self._part_state_age_s(now_s)
         if age_s > self.part_state_timeout_s:
             # The physics is silent, not slow: the estimate from when the last state came is held,
             # and the ages seen since then (up to the timeout) are dropped. Fed the outage's age,
@@ -450,11 +450,13 @@ class StiffnessControllerNode(Node):
         for event in command.events:
             self._core_event(event, stamp, sample)
 
+    def _part_state_age_s(self, now_s: float) -> float:
+        """How long ago the newest part state came [s, monotonic]; 0 before the first."""
+        return 0.0 if self.part_states_received_s is None else now_s - self.part_states_received_s
+
     def _physics_silent(self) -> bool:
         """Whether the newest part state is older than ``part_state_timeout_s``; logs the outage's start."""
-        if self.part_states_received_s is None:
-            return False
-        age_s = time.monotonic() - self.part_states_received_s
+        age_s = self._part_state_age_s(time.monotonic())
         if age_s > self.part_state_timeout_s and not self.physics_silent:
             self.physics_silent = True
             self.get_logger().warning(f"no part state for {age_s:.3f} s (> {self.part_state_timeout_s:g} s): "
