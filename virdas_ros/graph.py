@@ -219,6 +219,17 @@ class ComposedGraph:
         while self.context.ok() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
 
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float) -> bool:
+        """Spin until ``condition()`` holds or ``timeout_s`` of wall time has passed; returns whether
+        it held. Fault tests inject a fault at a phase of the session, not at a wall time: on a busy
+        machine the graph falls behind the player, and a wall time lands on another phase."""
+        deadline = time.monotonic() + timeout_s
+        while self.context.ok() and time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
     def restart(self, name: str) -> Node:
         """Destroy one node and start a fresh one with the same parameters (a crash and restart)."""
         old = self.nodes[name]

@@ -10,6 +10,7 @@ from virdas_ros.report.session import read_session
 REPOSITORY = Path(__file__).resolve().parents[2]
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
 BAG = REPOSITORY / "bags" / "peg_in_hole.mcap"
+REST_Z_M = 0.015  # the peg's origin standing on the ground
 
 
 def make_graph(ros_graph, tmp_path):
@@ -17,10 +18,17 @@ def make_graph(ros_graph, tmp_path):
                                       experience_table=tmp_path / "experience.json"), ros_graph.context)
 
 
+def peg_z_m(graph) -> float:
+    return float(graph.nodes["physics"].engine.part2world("peg")[2, 3])
+
+
 def test_a_constraint_manager_restart_mid_session_changes_nothing_in_the_outcome(ros_graph, tmp_path):
     graph = make_graph(ros_graph, tmp_path)
     try:
-        graph.spin_for(4.0)  # the peg is carried over the block; nothing captured yet
+        # The peg is carried (lifted 25 mm, at the height it crosses the block); nothing captured yet.
+        carried = graph.spin_until(lambda: graph.nodes["stiffness_controller"].held == "peg"
+                                   and peg_z_m(graph) > REST_Z_M + 0.025, timeout_s=30.0)
+        assert carried and not graph.nodes["physics"].engine.joints
         graph.restart("constraint_manager")
         graph.run()
         peg_m = graph.nodes["physics"].engine.part2world("peg")[:3, 3]
@@ -37,7 +45,12 @@ def test_a_tracker_dropout_releases_the_part_at_once_and_the_session_goes_on(ros
     graph = make_graph(ros_graph, tmp_path)
     player = graph.nodes["bag_player"]
     try:
-        graph.spin_for(3.5)  # grasped and lifted
+        # Grasped and lifted 5 mm, still over the ground beside the block: released there, the peg
+        # drops back onto its feet within the grasp radius of the hand. (A pause at a wall time fell,
+        # on a busy machine, while the peg crossed the block's edge; it toppled off, out of reach.)
+        lifted = graph.spin_until(lambda: graph.nodes["stiffness_controller"].held == "peg"
+                                  and peg_z_m(graph) > REST_Z_M + 0.005, timeout_s=30.0)
+        assert lifted
         player.toggle_paused()  # the tracker (and glove) fall silent
         graph.spin_for(1.0)
         player.toggle_paused()
