@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.core.contacts import ContactTracker, MeshFeatures, classify_contact, combine_friction
 from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.joint_motion import (
-    WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, quaternion_from_matrix, rotation_matrix, shift_rows,
+    WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, rotation_matrix, shift_rows,
 )
 from virdas_ros.physics.bodies import Body, create_body
 from virdas_ros.physics.joints import (
@@ -293,28 +293,35 @@ class BulletEngine:
     def _read_all(self) -> BodyStates:
         n = len(self.bodies)
         states = BodyStates(np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
-        for i in range(n):
-            self._read(states, i)
+        self._read(states, range(n))
         return states
 
-    def _read(self, states: BodyStates, i: int) -> None:
-        body_id = self.bodies[i].body_id
-        position, quaternion = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=self.client)
-        linear, angular = pybullet.getBaseVelocity(body_id, physicsClientId=self.client)
-        states.positions[i] = position
-        states.rotations[i] = np.reshape(pybullet.getMatrixFromQuaternion(quaternion, physicsClientId=self.client), (3, 3))
-        states.linear[i] = linear
-        states.angular[i] = angular
-
-    def _write(self, indices: Iterable[int], states: BodyStates | None = None) -> None:
-        states = self._states if states is None else states
-        for i in indices:
+    def _read(self, states: BodyStates, indices: Sequence[int]) -> None:
+        """Read the bodies ``indices`` from PyBullet into ``states`` (the rotations converted in one batch)."""
+        indices = list(indices)
+        if not indices:
+            return
+        client = self.client
+        quaternions = np.empty((len(indices), 4))
+        for k, i in enumerate(indices):
             body_id = self.bodies[i].body_id
-            quaternion = quaternion_from_matrix(states.rotations[i])
-            pybullet.resetBasePositionAndOrientation(body_id, states.positions[i].tolist(), quaternion.tolist(),
-                                                     physicsClientId=self.client)
-            pybullet.resetBaseVelocity(body_id, states.linear[i].tolist(), states.angular[i].tolist(),
-                                       physicsClientId=self.client)
+            states.positions[i], quaternions[k] = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
+            states.linear[i], states.angular[i] = pybullet.getBaseVelocity(body_id, physicsClientId=client)
+        states.rotations[indices] = Rotation.from_quat(quaternions).as_matrix()
+
+    def _write(self, indices: Sequence[int], states: BodyStates | None = None) -> None:
+        states = self._states if states is None else states
+        indices = list(indices)
+        if not indices:
+            return
+        client = self.client
+        quaternions = Rotation.from_matrix(states.rotations[indices]).as_quat().tolist()
+        positions, linear, angular = (states.positions[indices].tolist(), states.linear[indices].tolist(),
+                                      states.angular[indices].tolist())
+        for k, i in enumerate(indices):
+            body_id = self.bodies[i].body_id
+            pybullet.resetBasePositionAndOrientation(body_id, positions[k], quaternions[k], physicsClientId=client)
+            pybullet.resetBaseVelocity(body_id, linear[k], angular[k], physicsClientId=client)
 
     def _com2world(self, i: int, states: BodyStates | None = None) -> tuple[np.ndarray, np.ndarray]:
         states = self._states if states is None else states
@@ -557,8 +564,7 @@ class BulletEngine:
         self._wrenches.clear()
         self._displacements.clear()
         pybullet.stepSimulation(physicsClientId=client)
-        for i in self._dynamic:
-            self._read(self._states, i)
+        self._read(self._states, self._dynamic)
         if self.joint_design == "projection" and self._joints:
             records = list(self._joints.values())
             self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)

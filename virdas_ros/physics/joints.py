@@ -414,7 +414,10 @@ class ProjectionSolver:
         axes_p = np.swapaxes(rotation_p, 1, 2)  # (J, 3 axes, 3)
         axes_c = np.swapaxes(rotation_c, 1, 2)
         z_p, x_c = axes_p[:, 2], axes_c[:, 0]
-        vectors = np.concatenate([np.broadcast_to(_EYE3_ROWS, (len(offset), 3, 3)), axes_p, cross3(x_c, z_p)[:, None]], axis=1)
+        vectors = np.empty((len(offset), 7, 3))  # the direction table: scene axes, parent axes, x_c x z_p
+        vectors[:, :3] = _EYE3_ROWS
+        vectors[:, 3:6] = axes_p
+        vectors[:, 6] = cross3(x_c, z_p)
         measures = np.stack([_batched_rotation_vectors(rotation_c @ axes_p), cross3(z_p, axes_c[:, 2]), offset], axis=1)
         e = len(plan.row_direction)
         joints_e = plan.row_joint[:e]
@@ -436,13 +439,13 @@ class ProjectionSolver:
             xp, yp = axes_p[lj, 0], axes_p[lj, 1]
             angle = np.where(cylinder, np.arctan2(np.einsum("ij,ij->i", yc, zl), np.einsum("ij,ij->i", zc, zl)),
                              np.arctan2(np.einsum("ij,ij->i", yp, xc), np.einsum("ij,ij->i", xp, xc)))
-            q = np.select([plan.limit_quantity == _AXIAL, plan.limit_quantity == _PLANE], [axial, radius], angle)
+            is_axial, is_plane = plan.limit_quantity == _AXIAL, plan.limit_quantity == _PLANE
+            q = np.where(is_axial, axial, np.where(is_plane, radius, angle))
             limit_errors = plan.limit_sign * (q - plan.limit_bound)
             radial = in_plane / np.where(radius > 1e-12, radius, 1.0)[:, None]
             axis = np.where(cylinder[:, None], xc, zl)
-            quantity = plan.limit_quantity[:, None]
-            limit_directions = plan.limit_sign[:, None] * np.where(quantity == _AXIAL, zl, np.where(quantity == _PLANE, radial, axis))
-            active = (limit_errors <= self.limit_margin_m) & ((plan.limit_quantity != _PLANE) | (radius > 1e-12))
+            limit_directions = plan.limit_sign[:, None] * np.where(is_axial[:, None], zl, np.where(is_plane[:, None], radial, axis))
+            active = (limit_errors <= self.limit_margin_m) & (~is_plane | (radius > 1e-12))
             keep[e:] = active
             directions = np.concatenate([directions, limit_directions])
             errors = np.concatenate([errors, limit_errors])
