@@ -50,6 +50,8 @@ ITERATIONS = (10, 50, 200)  # PyBullet's default and the project's: 50
 ENGINES = {
     "bullet chain": {"engine": "bullet", "joint_design": "chain"},
     "bullet projection": {"engine": "bullet", "joint_design": "projection"},
+    # the same design without its numba kernel: the numpy batched path, the baseline of the kernel's speed-up
+    "bullet projection (numpy)": {"engine": "bullet", "joint_design": "projection", "compiled_projection": False},
     "reference RK4": {"engine": "reference"},
 }
 DRIFT_TARGET_M, DRIFT_TARGET_RAD = 1e-4, math.radians(0.1)
@@ -463,6 +465,7 @@ def case_mechanism(folder: Path, quick: bool) -> dict:
     seconds = 1.0 if quick else 10.0
     points = []
     jobs = [(label, rate) for label in ("bullet chain", "bullet projection") for rate in (250, 500, 1000, 2000)]
+    jobs += [("bullet projection (numpy)", 1000)]  # the baseline of the compiled kernel, in the same run
     jobs += [("reference RK4", rate) for rate in (500, 1000)]
     for label, rate in tqdm(jobs, desc="mechanism drag", leave=False):
         duration = seconds if label != "reference RK4" else min(seconds, 2.0)
@@ -564,9 +567,9 @@ def case_profile(folder: Path, quick: bool) -> dict:
     profiler.disable()
     wall = time.perf_counter() - start
     stats = pstats.Stats(profiler)
-    wanted = {"stepSimulation": "PyBullet stepSimulation", "_read": "engine.py: read part states (per part)",
-              "_write": "engine.py: write projected states back (per part)", "_check_guard": "engine.py: divergence guard",
-              "project": "joints.py: ProjectionSolver.project (batched)"}
+    wanted = {"stepSimulation": "PyBullet stepSimulation", "_read": "engine.py: read part states",
+              "_write": "engine.py: write projected states back", "_check_guard": "engine.py: divergence guard",
+              "project": "joints.py: ProjectionSolver.project (numba kernel)"}
     rows = []
     for (filename, _, function), (_, _, _, cumulative, _) in stats.stats.items():
         if function in wanted and (function != "project" or filename.endswith("joints.py")) and \
@@ -649,7 +652,7 @@ def choose(mechanism: dict) -> dict:
     """The rule: among (design, rate) within the drift target at >= 1.5x real time on the mechanism, the highest rate
     (stiffer springs allowed, finer contacts), ties to the smaller drift; else the fastest within the target at >= 1x;
     else the fastest within the target at any speed; else the most accurate one at >= 1x."""
-    candidates = [p for p in mechanism["points"] if p["engine"].startswith("bullet")]
+    candidates = [p for p in mechanism["points"] if p["engine"] in ("bullet chain", "bullet projection")]
     within = [p for p in candidates if p["drift_m"] <= DRIFT_TARGET_M and p["drift_rad"] <= DRIFT_TARGET_RAD and p["rollbacks"] == 0]
     fast = [p for p in within if p["real_time_factor"] >= 1.5]
     real_time = [p for p in within if p["real_time_factor"] >= 1.0]
@@ -670,6 +673,15 @@ def choose(mechanism: dict) -> dict:
     return {"design": best["engine"].split()[-1], "rate_hz": best["rate_hz"], "why": why, "point": best}
 
 
+def load_sentence(results: dict) -> str:
+    """What else ran on the machine: the 1-minute load average at the start and the end of the run."""
+    load = results.get("load_average_1min")
+    if not load:
+        return "The machine's load during the run was not recorded."
+    return (f"Load average (1 min) {load['start']:.2f} at the start and {load['end']:.2f} at the end of the run, on "
+            f"{os.cpu_count()} CPUs: above about 1, other jobs shared the CPUs and real-time factors are pessimistic.")
+
+
 def write_report(results: dict, total_s: float, quick: bool) -> str:
     lines = ["# Benchmark suite: speed against error", "",
              f"Produced by `make bench` (`.venv/bin/python bench/run_all.py{' --quick' if quick else ''}`) in {total_s:.0f} s on "
@@ -677,8 +689,7 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
              f"{pybullet.getAPIVersion()}. Cost = wall time per simulated second (< 1: faster than real time); the machine is "
              "shared, so compare within a table rather than across runs. Every figure is in `results.json`. "
              "PyBullet settings: the project's (50 solver iterations, no substeps) unless a row says otherwise; "
-             "1/240 s is PyBullet's own default step. Other engineers' jobs ran on the same 2 CPUs during the run "
-             "(load average 2-3.5): real-time factors are pessimistic, by up to 2x against a quiet machine.", ""]
+             "1/240 s is PyBullet's own default step. " + load_sentence(results), ""]
     targets = []
     for name, case in results["cases"].items():
         lines += [f"## {case['title']}", ""]
@@ -721,9 +732,9 @@ def targets(results: dict) -> list[str]:
     lines = []
     mech = results["cases"].get("mechanism")
     if mech:
-        at_rate = [p for p in mech["points"] if p["engine"].startswith("bullet") and p["real_time_factor"] >= 1.0]
+        at_rate = [p for p in mech["points"] if p["engine"] in ("bullet chain", "bullet projection") and p["real_time_factor"] >= 1.0]
         ok = [p for p in at_rate if p["drift_m"] <= DRIFT_TARGET_M and p["drift_rad"] <= DRIFT_TARGET_RAD]
-        for label in ("bullet chain", "bullet projection"):
+        for label in ("bullet chain", "bullet projection", "bullet projection (numpy)"):
             p1k = next((p for p in mech["points"] if p["engine"] == label and p["rate_hz"] == 1000), None)
             if p1k:
                 lines.append(f"- {label} at 1 kHz: drift {p1k['drift_m']:.3g} m / {math.degrees(p1k['drift_rad']):.3g} deg "
@@ -758,6 +769,7 @@ def main(argv: list[str] | None = None) -> int:
         (BENCH / "report.md").write_text(write_report(results, results["wall_s"], results["quick"]), encoding="utf-8")
         return 0
     started = time.perf_counter()
+    load_at_start = os.getloadavg()[0]
     previous = {}
     if args.only and results_path.exists():
         previous = json.loads(results_path.read_text(encoding="utf-8")).get("cases", {})
@@ -773,7 +785,7 @@ def main(argv: list[str] | None = None) -> int:
             cases[name]["plot"] = plot_case(name, cases[name])
     ordered = {name: cases[name] for name in CASES if name in cases}
     results = {"quick": args.quick, "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
-               "cases": ordered}
+               "cases": ordered, "load_average_1min": {"start": load_at_start, "end": os.getloadavg()[0]}}
     if "mechanism" in ordered:
         results["choice"] = choose(ordered["mechanism"])
     results["targets"] = targets(results)

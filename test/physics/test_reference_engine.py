@@ -207,9 +207,10 @@ def test_the_physics_node_runs_the_reference_engine(ros_graph, tmp_path):
     assert [p.name for p in states[-1].parts] == ["frame", "bob"]
 
 
-@pytest.mark.parametrize("path", ["dense", "sparse"])
+@pytest.mark.parametrize("path", ["compiled", "dense", "sparse"])
 def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, monkeypatch, path):
-    """Design B's batched ProjectionSolver against LoopProjectionSolver, limits included, on all eight joint types."""
+    """Design B's batched ProjectionSolver against LoopProjectionSolver, limits included, on all eight joint
+    types: its numba kernel (the default), its dense numpy path and its sparse numpy path."""
     from scipy.spatial.transform import Rotation
 
     from virdas_ros.physics import joints
@@ -222,7 +223,7 @@ def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, mon
     records = list(engine._joints.values())
     dynamic = engine._dynamic
     limited_rows = 0
-    batched, loop = ProjectionSolver(), LoopProjectionSolver()
+    batched, loop = ProjectionSolver(compiled=path == "compiled"), LoopProjectionSolver()
     for trial in range(12):
         states = engine._states.copy()
         states.positions[dynamic] += rng.normal(size=(len(dynamic), 3)) * 0.03

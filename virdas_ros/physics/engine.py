@@ -196,7 +196,7 @@ class BulletEngine:
 
     def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = DEFAULT_JOINT_DESIGN,
                  mode: str = "physical", collision_override: str | None = None, guard: GuardLimits = GuardLimits(),
-                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50):
+                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50, compiled_projection: bool = True):
         if joint_design not in JOINT_DESIGNS:
             raise PhysicsError(f"joint_design {joint_design!r}: expected one of {', '.join(JOINT_DESIGNS)}")
         timestep = timestep_s if timestep_s is not None else (scene.spec.timestep_s or DEFAULT_TIMESTEP_S)
@@ -232,7 +232,7 @@ class BulletEngine:
         self._initial_states = self._states.copy()
         self._consecutive_rollbacks = 0
         self._joints: dict[str, JointRecord] = {}
-        self._projection = ProjectionSolver()
+        self._projection = ProjectionSolver(compiled=compiled_projection)  # False: its numpy path (benchmarks)
         self._chains = ChainBuilder(client)
         self._wrenches: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._displacements: dict[int, tuple[np.ndarray, np.ndarray]] = {}

@@ -23,6 +23,7 @@ from virdas_ros.core.joint_motion import (
     AXIAL_COORDINATE_TYPES, PLANE_COORDINATE_TYPES, ROTATION_ROW_COUNT, JointDef, cross3, equality_rows, limit_rows,
     rotation_matrix, rotation_vector,
 )
+from virdas_ros.physics import projection_kernel
 from virdas_ros.physics.bodies import Body
 
 JOINT_DESIGNS = ("projection", "chain")
@@ -320,6 +321,17 @@ class _Plan:
     scatter_columns: np.ndarray  # (R, 12)
     inverse_mass: np.ndarray  # (k,)
     inverse_inertia_principal: np.ndarray  # (k, 3)
+    column_of: np.ndarray  # (n + 1,) each body's column block; k for the world, fixed and held-still parts
+    parent_rotation: np.ndarray = None  # (J, 3, 3) anchor2parent's rotation, contiguous (the compiled kernel)
+    parent_offset: np.ndarray = None  # (J, 3)
+    child_rotation: np.ndarray = None
+    child_offset: np.ndarray = None
+
+    def __post_init__(self) -> None:
+        self.parent_rotation = np.ascontiguousarray(self.anchor2parent[:, :3, :3]).reshape(-1, 3, 3)
+        self.parent_offset = np.ascontiguousarray(self.anchor2parent[:, :3, 3]).reshape(-1, 3)
+        self.child_rotation = np.ascontiguousarray(self.anchor2child[:, :3, :3]).reshape(-1, 3, 3)
+        self.child_offset = np.ascontiguousarray(self.anchor2child[:, :3, 3]).reshape(-1, 3)
 
 
 class ProjectionSolver:
@@ -330,10 +342,15 @@ class ProjectionSolver:
     applied block by block; one dense solve per projection. Same results as ``LoopProjectionSolver``.
     """
 
-    def __init__(self, limit_margin_m: float = 1e-4, regularization: float = 1e-10):
+    def __init__(self, limit_margin_m: float = 1e-4, regularization: float = 1e-10, compiled: bool = True):
         self.limit_margin_m = limit_margin_m
         self.regularization = regularization
+        # the numba kernel (projection_kernel) for scenes on the dense path; False: numpy throughout
+        self.compiled = compiled
         self._plans: list[_Plan] = []
+
+    def _uses_kernel(self, plan: _Plan) -> bool:
+        return self.compiled and len(plan.row_joint) <= SPARSE_ROWS
 
     def _plan(self, records: list[JointRecord], bodies: list[Body], n: int, mobile: set[int] | None) -> _Plan:
         frozen = None if mobile is None else frozenset(mobile)
@@ -397,7 +414,7 @@ class ProjectionSolver:
             np.array(limit_joint, int), np.array(quantity, int), np.array(bound, float), np.array(sign, float),
             np.array(cylinder_plane, bool), scatter_rows, scatter_columns,
             np.array([bodies[i].inverse_mass_per_kg for i in order], float).reshape(k),
-            np.array([bodies[i].inverse_inertia_principal for i in order], float).reshape(k, 3))
+            np.array([bodies[i].inverse_inertia_principal for i in order], float).reshape(k, 3), column_of)
         self._plans = [plan] + self._plans[:3]
         return plan
 
@@ -406,6 +423,13 @@ class ProjectionSolver:
         n = len(states.positions)
         rotations = np.concatenate([states.rotations, np.eye(3)[None]])
         positions = np.concatenate([states.positions, np.zeros((1, 3))])
+        if self._uses_kernel(plan):
+            errors, jacobian, is_limit, is_rotation = projection_kernel.rows(
+                rotations, positions, plan.parent, plan.child, plan.parent_rotation, plan.parent_offset,
+                plan.child_rotation, plan.child_offset, plan.row_joint, plan.row_direction, plan.row_measure,
+                plan.row_special, plan.is_rotation, plan.limit_joint, plan.limit_quantity, plan.limit_bound,
+                plan.limit_sign, plan.limit_cylinder_plane, plan.column_of, len(plan.columns), self.limit_margin_m)
+            return _Rows(errors, jacobian, is_limit, is_rotation, plan.columns)
         rotation_p = rotations[plan.parent] @ plan.anchor2parent[:, :3, :3]  # (J, 3, 3) parent anchor axes
         rotation_c = rotations[plan.child] @ plan.anchor2child[:, :3, :3]
         origin_p = np.einsum("jab,jb->ja", rotations[plan.parent], plan.anchor2parent[:, :3, 3]) + positions[plan.parent]
@@ -522,6 +546,11 @@ class ProjectionSolver:
         if not plan.columns:
             return report
         order = plan.order
+        if self._uses_kernel(plan):
+            projection_kernel.project(rows.errors, rows.jacobian, rows.is_limit, order, states.rotations, states.positions,
+                                      states.linear, states.angular, plan.inverse_mass, plan.inverse_inertia_principal,
+                                      float(timestep_s), bool(velocities), self.regularization)
+            return self._measured(report, plan, states, measure)
         # M^-1 J^T and J M^-1 J^T of all rows once (the velocity step does not move the bodies): subsets index them
         if len(rows.errors) > SPARSE_ROWS:
             weighted_all, jac_sparse = self._sparse_weighted(plan, states, rows.jacobian)
@@ -565,6 +594,10 @@ class ProjectionSolver:
         displacement = (weighted @ self._solve(matrix, -rows.errors[violated])).reshape(-1, 6)
         states.rotations[order] = _batched_rotation_matrices(displacement[:, :3]) @ states.rotations[order]
         states.positions[order] = states.positions[order] + displacement[:, 3:]
+        return self._measured(report, plan, states, measure)
+
+    def _measured(self, report: ProjectionReport, plan: _Plan, states: BodyStates, measure: bool) -> ProjectionReport:
+        """``report`` with the errors after the projection (NaN without ``measure``)."""
         if not measure:
             report.after_m, report.after_rad = float("nan"), float("nan")
             return report

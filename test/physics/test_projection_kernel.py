@@ -1,0 +1,49 @@
+"""The numba projection kernel's rotation helpers against the scalar numpy ones they mirror.
+
+(The kernel's rows and projection are checked against the joint-by-joint specification in
+test_reference_engine.py, ``test_the_batched_projection_equals_the_joint_by_joint_specification``.)
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.core.joint_motion import rotation_matrix, rotation_vector
+from virdas_ros.physics import projection_kernel
+
+
+@pytest.mark.parametrize("angle_rad", [0.0, 1e-9, 1e-7, 0.3, 2.0, np.pi - 1e-3, np.pi - 5e-5, np.pi])
+def test_the_rotation_vector_matches_the_scalar_formula_on_every_branch(rng, angle_rad):
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        matrix = Rotation.from_rotvec(angle_rad * axis).as_matrix()
+        expected = rotation_vector(matrix)
+        assert np.allclose(projection_kernel._rotation_vector(matrix), expected, atol=1e-12)
+        # and it is the rotation itself; within 1e-4 rad of a half turn the axis comes from the
+        # symmetric part alone, which is off by the order of pi - angle
+        assert np.allclose(Rotation.from_rotvec(expected).as_matrix(), matrix, atol=1e-6 if angle_rad < np.pi - 1e-4 else 2e-4)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-13, 1e-6, 0.5, 3.0])
+def test_the_rotation_matrix_matches_rodrigues(rng, scale):
+    for _ in range(20):
+        vector = rng.normal(size=3) * scale
+        assert np.allclose(projection_kernel._rotation_matrix(vector), rotation_matrix(vector), atol=1e-14)
+
+
+def test_the_warm_up_compiles_the_signatures_a_real_engine_step_uses():
+    """tools/setup.sh compiles the kernels with warm_up(); an engine step must find them compiled
+    (a different argument type would compile a second specialization, ~15 s, in a running node)."""
+    from pathlib import Path
+
+    from virdas_ros.physics.engine import BulletEngine
+    from virdas_ros.physics.scene_loader import load_scene
+
+    projection_kernel.warm_up()
+    signatures = (list(projection_kernel.rows.signatures), list(projection_kernel.project.signatures))
+    engine = BulletEngine(load_scene(Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"))
+    engine.step(3)
+    engine.close()
+    assert (list(projection_kernel.rows.signatures), list(projection_kernel.project.signatures)) == signatures
+    assert all(len(s) == 1 for s in signatures), signatures
