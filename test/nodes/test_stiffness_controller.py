@@ -435,6 +435,34 @@ def test_a_silent_physics_holds_the_stiffness_instead_of_clamping_it_for_the_out
     assert rig.states[-1].force_stiffness_n_per_m >= 0.9 * before, (before, rig.states[-1].force_stiffness_n_per_m)
 
 
+def test_a_loop_too_slow_for_a_useful_spring_is_reported_and_its_end_too(ros_graph, tmp_path) -> None:
+    """Part states every ~0.15 s (a physics starved of CPU): the clamp softens the spring, and the
+    node says so once; when states come at their rate again (the estimate keeps the last second's
+    largest delay), it says that the loop is back."""
+    rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True)
+    rig.grasp_peg()
+    hand_held_still = (0.0, 0.0, 0.046)
+    for _ in range(10):
+        rig.parts()
+        rig.hand(hand_held_still)
+    assert not rig.node.loop_too_slow
+    stiff = rig.states[-1].force_stiffness_n_per_m
+    for _ in range(4):  # states 0.15 s apart (below part_state_timeout_s: slow, not silent)
+        rig.parts()
+        pause_ends_s = time.monotonic() + 0.15
+        while time.monotonic() < pause_ends_s:
+            rig.hand(hand_held_still)
+    assert rig.node.loop_too_slow and not rig.node.physics_silent
+    assert rig.states[-1].force_stiffness_n_per_m < 0.5 * stiff, (stiff, rig.states[-1].force_stiffness_n_per_m)
+
+    def back_to_rate() -> bool:
+        rig.parts()
+        rig.hand(hand_held_still)
+        return not rig.node.loop_too_slow
+    assert rig.graph.spin_until(back_to_rate, 10.0)
+    assert rig.node.held == "peg"
+
+
 def test_a_far_future_stamp_is_rejected_and_does_not_poison_the_poses_after_it(rig) -> None:
     """Accepted, one far-future stamp made every later pose "not after the previous time": the
     held part got zero wrenches until the glove opened, and the tracker timeout never fired."""

@@ -130,8 +130,12 @@ class StiffnessControllerNode(Node):
             "part_state_timeout_s", 0.25, "part states older than this mean the physics is silent (killed, "
             "restarting, cut off) [s]: until they return, the stiffnesses and the loop-delay estimate are held "
             "(no tuning, no clamp for the outage) and the spring pulls toward the last state heard")
+        self.slow_loop_warning_s = self._positive(
+            "slow_loop_warning_s", 0.1, "warn when the measured loop delay exceeds this while the stability clamp "
+            "softens the held part's spring [s]: the physics is starved of CPU or its states come too rarely")
         self.part_states_received_s: float | None = None
         self.physics_silent = False
+        self.loop_too_slow = False  # the measured delay is above slow_loop_warning_s and the clamp is softening
         self.delay_at_last_state_s = self.loop_delay_s
         self.part_state_interval_s = 0.01
         self.delay_estimates: collections.deque[tuple[float, float]] = collections.deque()
@@ -449,6 +453,25 @@ class StiffnessControllerNode(Node):
         self._publish_state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:
             self._core_event(event, stamp, sample)
+        if self.measure_loop_delay:
+            self._check_loop_speed(name, command.state)
+
+    def _check_loop_speed(self, name: str, state) -> None:
+        """Say so, once, when the measured loop delay has made the clamp soften the held part's
+        spring, and again when that ends: a spring clamped for a slow loop is stable but soft, and
+        with its weight carried a part then floats almost free (docs/reliability.md)."""
+        delay_s = self.controller.config.loop_delay_s
+        slow = delay_s > self.slow_loop_warning_s and state.force_clamp_active
+        if slow and not self.loop_too_slow:
+            self.get_logger().warning(
+                f"the hand-part loop takes {1e3 * delay_s:.0f} ms (> {1e3 * self.slow_loop_warning_s:.0f} ms; the newest part "
+                f"state is {1e3 * self._part_state_age_s(time.monotonic()):.0f} ms old): the stability clamp holds {name!r} at "
+                f"{state.force_stiffness_used_n_per_m:.3g} N/m, too soft to place it; give the physics a core of its "
+                "own or a lower rate_hz")
+        elif self.loop_too_slow and not slow:
+            self.get_logger().info(f"the hand-part loop is back to {1e3 * delay_s:.0f} ms: {name!r} at "
+                                   f"{state.force_stiffness_used_n_per_m:.3g} N/m")
+        self.loop_too_slow = slow
 
     def _part_state_age_s(self, now_s: float) -> float:
         """How long ago the newest part state came [s, monotonic]; 0 before the first."""
@@ -465,6 +488,7 @@ class StiffnessControllerNode(Node):
 
     def _release(self, reason: str, stamp, publish_wrench: bool = True) -> None:
         name, self.held = self.held, None
+        self.loop_too_slow = False
         self.controller.release()
         if publish_wrench:
             self._publish_zero_wrench(stamp)
