@@ -47,3 +47,28 @@ def test_the_warm_up_compiles_the_signatures_a_real_engine_step_uses():
     engine.close()
     assert (list(projection_kernel.rows.signatures), list(projection_kernel.project.signatures)) == signatures
     assert all(len(s) == 1 for s in signatures), signatures
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 1e300])
+def test_a_diverging_state_gives_the_numpy_paths_non_finite_result_not_an_exception(bad):
+    """The engine's guard rolls back a step whose states are not finite. Fed NaN, inf or an
+    overflowing 1e300, the kernel raised from inside numba's LAPACK wrapper instead, which would
+    have ended the physics node's step with a traceback; now it hands the step to the numpy path."""
+    from pathlib import Path
+
+    from virdas_ros.physics.engine import BulletEngine
+    from virdas_ros.physics.joints import ProjectionSolver
+    from virdas_ros.physics.scene_loader import load_scene
+
+    engine = BulletEngine(load_scene(Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"))
+    records = list(engine._joints.values())
+    outcomes = []
+    for compiled in (True, False):
+        states = engine._states.copy()
+        states.positions[engine._dynamic[0]] = bad
+        states.linear[engine._dynamic[1]] = bad
+        with np.errstate(all="ignore"):
+            ProjectionSolver(compiled=compiled).project(records, states, engine.bodies, 1e-3)
+        outcomes.append(np.isfinite(states.positions).all() and np.isfinite(states.linear).all())
+    engine.close()
+    assert outcomes == [False, False]

@@ -547,10 +547,16 @@ class ProjectionSolver:
             return report
         order = plan.order
         if self._uses_kernel(plan):
-            projection_kernel.project(rows.errors, rows.jacobian, rows.is_limit, order, states.rotations, states.positions,
-                                      states.linear, states.angular, plan.inverse_mass, plan.inverse_inertia_principal,
-                                      float(timestep_s), bool(velocities), self.regularization)
-            return self._measured(report, plan, states, measure)
+            try:
+                if projection_kernel.project(rows.errors, rows.jacobian, rows.is_limit, order, states.rotations,
+                                             states.positions, states.linear, states.angular, plan.inverse_mass,
+                                             plan.inverse_inertia_principal, float(timestep_s), bool(velocities),
+                                             self.regularization):
+                    return self._measured(report, plan, states, measure)
+            except np.linalg.LinAlgError:
+                pass
+            # Not finite (a diverging step) or singular: the numpy path, which carries NaN on to the
+            # engine's guard (a rollback) and solves a singular system by least squares.
         # M^-1 J^T and J M^-1 J^T of all rows once (the velocity step does not move the bodies): subsets index them
         if len(rows.errors) > SPARSE_ROWS:
             weighted_all, jac_sparse = self._sparse_weighted(plan, states, rows.jacobian)

@@ -159,10 +159,9 @@ def _solve(matrix, rhs, regularization):
     regularized = matrix.copy()
     for i in range(n):
         regularized[i, i] += regularization * scale
-    try:
-        return np.linalg.solve(regularized, rhs)
-    except Exception:  # singular despite the regularization: least squares
-        return np.linalg.lstsq(regularized, rhs)[0]
+    # Singular despite the regularization, or not finite (an overflow): numba raises
+    # np.linalg.LinAlgError, and ProjectionSolver falls back to its numpy path.
+    return np.linalg.solve(regularized, rhs)
 
 
 @njit(cache=True)
@@ -179,9 +178,20 @@ def project(errors, jacobian, is_limit, order, rotations, positions, linear, ang
             inverse_inertia_principal, timestep_s, velocities, regularization):
     """Project the bodies ``order`` (rotations, positions, velocities: modified in place) onto the
     rows: the velocity impulse with one-sided limit rows (two active-set passes), then one
-    Gauss-Newton position step on the violated rows, as ``ProjectionSolver.project``."""
+    Gauss-Newton position step on the violated rows, as ``ProjectionSolver.project``.
+
+    Returns False, and changes nothing, when an input is not finite (a diverging step: the
+    numpy path carries the NaN on to the engine's guard). Nothing is written either when a solve
+    raises; the states are written only once both solves are done."""
     m = errors.shape[0]
     k = order.shape[0]
+    if not (np.isfinite(errors).all() and np.isfinite(jacobian).all()):
+        return False
+    for c in range(k):
+        body = order[c]
+        if not (np.isfinite(rotations[body]).all() and np.isfinite(linear[body]).all()
+                and np.isfinite(angular[body]).all()):
+            return False
     weighted = np.empty((6 * k, m))  # M^-1 J^T, block by block
     for c in range(k):
         rotation = rotations[order[c]]
@@ -190,8 +200,9 @@ def project(errors, jacobian, is_limit, order, rotations, positions, linear, ang
         weighted[6 * c + 3:6 * c + 6] = inverse_mass[c] * jacobian[:, 6 * c + 3:6 * c + 6].T
     matrix = jacobian @ weighted
     equality = ~is_limit
+    twist = np.empty(6 * k)
+    correction = np.zeros(6 * k)
     if velocities:
-        twist = np.empty(6 * k)
         for c in range(k):
             twist[6 * c:6 * c + 3] = angular[order[c]]
             twist[6 * c + 3:6 * c + 6] = linear[order[c]]
@@ -204,7 +215,6 @@ def project(errors, jacobian, is_limit, order, rotations, positions, linear, ang
             active[i] = equality[i] or relative[i] * timestep_s + positive_error < 0.0
             if is_limit[i]:
                 target[i] = -positive_error / timestep_s
-        correction = np.zeros(6 * k)
         for _ in range(2):
             index = np.flatnonzero(active)
             if index.shape[0] == 0:
@@ -218,16 +228,17 @@ def project(errors, jacobian, is_limit, order, rotations, positions, linear, ang
                     pulling = True
             if not pulling:
                 break
-        for c in range(k):
-            angular[order[c]] = twist[6 * c:6 * c + 3] + correction[6 * c:6 * c + 3]
-            linear[order[c]] = twist[6 * c + 3:6 * c + 6] + correction[6 * c + 3:6 * c + 6]
     violated = np.flatnonzero(equality | (errors < 0.0))
     multipliers = _solve(_subset(matrix, violated), -errors[violated], regularization)
     displacement = np.ascontiguousarray(weighted[:, violated]) @ multipliers
     for c in range(k):
         body = order[c]
+        if velocities:
+            angular[body] = twist[6 * c:6 * c + 3] + correction[6 * c:6 * c + 3]
+            linear[body] = twist[6 * c + 3:6 * c + 6] + correction[6 * c + 3:6 * c + 6]
         rotations[body] = _rotation_matrix(displacement[6 * c:6 * c + 3]) @ rotations[body]
         positions[body] = positions[body] + displacement[6 * c + 3:6 * c + 6]
+    return True
 
 
 def warm_up() -> None:
