@@ -14,6 +14,7 @@ from virdas_ros.core.grasp_selection import (
     part_motion,
     select_grasp_part,
     world_to_part,
+    wrench_world_to_part,
 )
 
 ZERO = np.zeros(3)
@@ -79,6 +80,17 @@ def test_world_to_part_inverts_the_part_rotation_for_random_rotations() -> None:
         rotation = Rotation.random(random_state=rng)
         vector_part = rng.normal(size=3)
         assert np.allclose(world_to_part(rotation.apply(vector_part), rotation.as_quat()), vector_part)
+
+
+def test_a_wrench_goes_into_part_axes_as_each_of_its_vectors_would() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        quat = Rotation.random(random_state=rng).as_quat()
+        force, torque = rng.normal(size=3), rng.normal(size=3)
+        force_part, torque_part = wrench_world_to_part(force, torque, quat)
+        assert np.allclose(force_part, world_to_part(force, quat)) and np.allclose(torque_part, world_to_part(torque, quat))
+    with pytest.raises(InputError):
+        wrench_world_to_part([1, 0, 0], [0, 0, np.nan], [0, 0, 0, 1])
 
 
 def test_world_to_part_rejects_a_non_unit_quaternion() -> None:

@@ -85,6 +85,13 @@ def world_to_part(vector_world: object, part_quat_xyzw: object) -> np.ndarray:
     return Rotation.from_quat(as_unit_quaternion(part_quat_xyzw, "part")).inv().apply(vector)
 
 
+def wrench_world_to_part(force_world_n: object, torque_world_nm: object, part_quat_xyzw: object) -> tuple[np.ndarray, np.ndarray]:
+    """``world_to_part`` of a force (3,) N and a torque (3,) N m with one rotation (the node's hot path)."""
+    vectors = np.stack([as_vector3(force_world_n, "force_world_n"), as_vector3(torque_world_nm, "torque_world_nm")])
+    force_part, torque_part = Rotation.from_quat(as_unit_quaternion(part_quat_xyzw, "part")).inv().apply(vectors)
+    return force_part, torque_part
+
+
 # -- joints and free motion -------------------------------------------------------------------
 
 

@@ -165,6 +165,12 @@ def rotation_displacement_rotvec(now_xyzw: np.ndarray, then_xyzw: np.ndarray) ->
     return (Rotation.from_quat(now_xyzw) * Rotation.from_quat(then_xyzw).inv()).as_rotvec()
 
 
+def rotation_displacements_rotvec(now_xyzw: np.ndarray, then_xyzw: np.ndarray) -> np.ndarray:
+    """``rotation_displacement_rotvec`` of k pairs at once: (k, 4) and (k, 4) quaternions to (k, 3)
+    rotation vectors [rad]. One scipy evaluation instead of k (it is the costly part of an update)."""
+    return (Rotation.from_quat(now_xyzw) * Rotation.from_quat(then_xyzw).inv()).as_rotvec()
+
+
 def spring_force_n(stiffness_n_per_m: float, elongation_m: np.ndarray) -> np.ndarray:
     """The paper's ``F = Cf * P0``: force (3,) N of a zero-length spring stretched by ``elongation_m`` (3,) m."""
     return float(stiffness_n_per_m) * np.asarray(elongation_m, dtype=float)
@@ -609,7 +615,8 @@ class _Follower:
             angular_velocity = last.angular_velocity_rad_per_s + dt_s * self.torque_nm / inertia_kgm2
             rotation = Rotation.from_rotvec(0.5 * dt_s * (last.angular_velocity_rad_per_s + angular_velocity)) * last.rotation
             state = _FollowerState(time_s, position, velocity, rotation, angular_velocity)
-            finite = all(np.all(np.isfinite(v)) for v in (position, velocity, angular_velocity))
+            # one sum: any NaN or inf (or an overflow, far off anyway) makes it non-finite
+            finite = math.isfinite(float(position.sum() + velocity.sum() + angular_velocity.sum()))
             # far off (an unclamped coupling may diverge, as the part would): start again, following
             if not finite or float(np.linalg.norm(position - target_position_m)) > 1e3:
                 self.states.clear()
@@ -642,6 +649,8 @@ class _Grasp:
     window: deque[_Sample]
     follower: _Follower = field(default_factory=_Follower)
     over_max_force: bool = False
+    # (hand at the grasp)^-1 and (part at the grasp) as Rotations, made at the first update
+    grasp_rotations: tuple[Rotation, Rotation] | None = None
 
 
 # -- the controller -------------------------------------------------------------------------
@@ -825,9 +834,12 @@ class StiffnessController:
 
         # displacement of the hand since the grasp, and the part's target
         hand_translation_m = hand.position_m - grasp.hand_at_grasp.position_m
-        hand_rotation = hand.rotation() * grasp.hand_at_grasp.rotation().inv()
+        if grasp.grasp_rotations is None:
+            grasp.grasp_rotations = (grasp.hand_at_grasp.rotation().inv(), grasp.part_at_grasp.rotation())
+        hand_at_grasp_inverse, part_at_grasp_rotation = grasp.grasp_rotations
+        hand_rotation = hand.rotation() * hand_at_grasp_inverse
         target_position_m = grasp.part_at_grasp.position_m + hand_translation_m
-        target_rotation = hand_rotation * grasp.part_at_grasp.rotation()
+        target_rotation = hand_rotation * part_at_grasp_rotation
         elongation_world_m = target_position_m - part.position_m
         twist_error_world_rad = (target_rotation * part.rotation().inv()).as_rotvec()
         hand_velocity = (hand.position_m - grasp.hand_last.position_m) / dt_s
@@ -872,12 +884,13 @@ class StiffnessController:
                           config.min_commanded_translation_m, translation_basis, band,
                           config.free_fraction_min, config.orthogonal_cos_max),
             followed.position_m - reference.follower_position_m, config.transient_tolerance)
+        hand_turn, part_turn, follower_turn = rotation_displacements_rotvec(
+            np.stack([hand.quat_xyzw, part.quat_xyzw, follower_quat]),
+            np.stack([reference.hand_quat_xyzw, reference.part_quat_xyzw, reference.follower_quat_xyzw]))
         torque_eval = settled_evaluation(
-            evaluate_band(rotation_displacement_rotvec(hand.quat_xyzw, reference.hand_quat_xyzw),
-                          rotation_displacement_rotvec(part.quat_xyzw, reference.part_quat_xyzw),
-                          config.min_commanded_rotation_rad, rotation_basis, band,
+            evaluate_band(hand_turn, part_turn, config.min_commanded_rotation_rad, rotation_basis, band,
                           config.free_fraction_min, config.orthogonal_cos_max),
-            rotation_displacement_rotvec(follower_quat, reference.follower_quat_xyzw), config.transient_tolerance)
+            follower_turn, config.transient_tolerance)
         if config.tuning_enabled:
             events.extend(self._tune(grasp, history, "force", force_eval, time_s, dt_s,
                                      self._stiffness_limit(grasp.mass_kg, timestep_s)))

@@ -25,7 +25,7 @@ from virdas_ros.core.grasp_selection import (
     JointGeometry,
     part_motion,
     select_grasp_part,
-    world_to_part,
+    wrench_world_to_part,
 )
 from virdas_ros.core.stiffness import (
     ExperienceUpdated,
@@ -447,8 +447,8 @@ class StiffnessControllerNode(Node):
         wrench.header.stamp, wrench.header.frame_id = stamp, name
         # The spring carries the assembly force; the hand also carries the part's weight.
         carried_n = -self.parts[name].mass_kg * self.gravity_m_s2 if self.gravity_compensation else np.zeros(3)
-        wrench.wrench = arrays_to_wrench(world_to_part(command.force_world_n + carried_n, sample.quat_xyzw),
-                                         world_to_part(command.torque_world_nm, sample.quat_xyzw))
+        wrench.wrench = arrays_to_wrench(*wrench_world_to_part(command.force_world_n + carried_n, command.torque_world_nm,
+                                                               sample.quat_xyzw))
         self.wrench_publisher.publish(wrench)
         self._publish_state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:
