@@ -348,6 +348,10 @@ class ProjectionSolver:
         # the numba kernel (projection_kernel) for scenes on the dense path; False: numpy throughout
         self.compiled = compiled
         self._plans: list[_Plan] = []
+        if compiled:
+            # Load the machine code now (0.2 s from numba's cache), not at the first jointed step:
+            # a running physics node would stall that long the moment a joint forms.
+            projection_kernel.warm_up()
 
     def _uses_kernel(self, plan: _Plan) -> bool:
         return self.compiled and len(plan.row_joint) <= SPARSE_ROWS

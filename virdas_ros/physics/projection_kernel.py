@@ -241,11 +241,18 @@ def project(errors, jacobian, is_limit, order, rotations, positions, linear, ang
     return True
 
 
+_warm = False
+
+
 def warm_up() -> None:
     """Compile both kernels (or load them from numba's cache) on a one-joint problem, with the
     argument types ``ProjectionSolver`` passes; tools/setup.sh runs it, so that the first physics
-    node to step a joint does not stall ~15 s compiling. (test_projection_kernel checks that
-    a real engine step adds no other signature.)"""
+    node to step a joint does not stall ~15 s compiling, and every ``ProjectionSolver`` calls it
+    (once per process), so that none stalls 0.2 s loading. (test_projection_kernel checks that a
+    real engine step adds no other signature.)"""
+    global _warm
+    if _warm:
+        return
     rotations = np.concatenate([np.eye(3)[None], np.eye(3)[None]])  # one body and the world
     positions = np.zeros((2, 3))
     index = lambda values: np.array(values, int)  # noqa: E731 (as joints._plan builds them)
@@ -259,6 +266,7 @@ def warm_up() -> None:
         index([0, 1]), 1, 1e-4)
     project(errors, jacobian, is_limit, index([0]), rotations[:1].copy(), positions[:1].copy(), np.zeros((1, 3)),
             np.zeros((1, 3)), np.array([1.0]), np.ones((1, 3)), 1e-3, True, 1e-10)
+    _warm = True
 
 
 if __name__ == "__main__":
