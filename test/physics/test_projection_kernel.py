@@ -4,12 +4,19 @@
 test_reference_engine.py, ``test_the_batched_projection_equals_the_joint_by_joint_specification``.)
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.joint_motion import rotation_matrix, rotation_vector
 from virdas_ros.physics import projection_kernel
+from virdas_ros.physics.engine import BulletEngine
+from virdas_ros.physics.joints import ProjectionSolver
+from virdas_ros.physics.scene_loader import load_scene
+
+MECHANISM = Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"  # all eight joint types
 
 
 @pytest.mark.parametrize("angle_rad", [0.0, 1e-9, 1e-7, 0.3, 2.0, np.pi - 1e-3, np.pi - 5e-5, np.pi])
@@ -35,14 +42,9 @@ def test_the_rotation_matrix_matches_rodrigues(rng, scale):
 def test_the_warm_up_compiles_the_signatures_a_real_engine_step_uses():
     """tools/setup.sh compiles the kernels with warm_up(); an engine step must find them compiled
     (a different argument type would compile a second specialization, ~15 s, in a running node)."""
-    from pathlib import Path
-
-    from virdas_ros.physics.engine import BulletEngine
-    from virdas_ros.physics.scene_loader import load_scene
-
     projection_kernel.warm_up()
     signatures = (list(projection_kernel.rows.signatures), list(projection_kernel.project.signatures))
-    engine = BulletEngine(load_scene(Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"))
+    engine = BulletEngine(load_scene(MECHANISM))
     engine.step(3)
     engine.close()
     assert (list(projection_kernel.rows.signatures), list(projection_kernel.project.signatures)) == signatures
@@ -54,13 +56,7 @@ def test_a_diverging_state_gives_the_numpy_paths_non_finite_result_not_an_except
     """The engine's guard rolls back a step whose states are not finite. Fed NaN, inf or an
     overflowing 1e300, the kernel raised from inside numba's LAPACK wrapper instead, which would
     have ended the physics node's step with a traceback; now it hands the step to the numpy path."""
-    from pathlib import Path
-
-    from virdas_ros.physics.engine import BulletEngine
-    from virdas_ros.physics.joints import ProjectionSolver
-    from virdas_ros.physics.scene_loader import load_scene
-
-    engine = BulletEngine(load_scene(Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"))
+    engine = BulletEngine(load_scene(MECHANISM))
     records = list(engine._joints.values())
     outcomes = []
     for compiled in (True, False):

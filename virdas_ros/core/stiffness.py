@@ -160,14 +160,9 @@ def _as_pose(value: object, what: str) -> Pose:
 def rotation_displacement_rotvec(now_xyzw: np.ndarray, then_xyzw: np.ndarray) -> np.ndarray:
     """Rotation vector ``theta0 * k0`` (3,) rad, world frame, of ``now * then^-1``, the short way (theta0 <= pi).
 
-    ``now_xyzw`` and ``then_xyzw`` are (4,) unit quaternions (xyzw) of a frame to world.
+    ``now_xyzw`` and ``then_xyzw`` are (4,) unit quaternions (xyzw) of a frame to world, or (k, 4)
+    stacks of them for k rotation vectors (k, 3) in one scipy evaluation (cheaper than k calls).
     """
-    return (Rotation.from_quat(now_xyzw) * Rotation.from_quat(then_xyzw).inv()).as_rotvec()
-
-
-def rotation_displacements_rotvec(now_xyzw: np.ndarray, then_xyzw: np.ndarray) -> np.ndarray:
-    """``rotation_displacement_rotvec`` of k pairs at once: (k, 4) and (k, 4) quaternions to (k, 3)
-    rotation vectors [rad]. One scipy evaluation instead of k (it is the costly part of an update)."""
     return (Rotation.from_quat(now_xyzw) * Rotation.from_quat(then_xyzw).inv()).as_rotvec()
 
 
@@ -649,8 +644,13 @@ class _Grasp:
     window: deque[_Sample]
     follower: _Follower = field(default_factory=_Follower)
     over_max_force: bool = False
-    # (hand at the grasp)^-1 and (part at the grasp) as Rotations, made at the first update
-    grasp_rotations: tuple[Rotation, Rotation] | None = None
+    # (hand at the grasp)^-1 and (part at the grasp) as Rotations, used by every update
+    hand_at_grasp_inverse: Rotation = field(init=False)
+    part_at_grasp_rotation: Rotation = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.hand_at_grasp_inverse = self.hand_at_grasp.rotation().inv()
+        self.part_at_grasp_rotation = self.part_at_grasp.rotation()
 
 
 # -- the controller -------------------------------------------------------------------------
@@ -834,12 +834,9 @@ class StiffnessController:
 
         # displacement of the hand since the grasp, and the part's target
         hand_translation_m = hand.position_m - grasp.hand_at_grasp.position_m
-        if grasp.grasp_rotations is None:
-            grasp.grasp_rotations = (grasp.hand_at_grasp.rotation().inv(), grasp.part_at_grasp.rotation())
-        hand_at_grasp_inverse, part_at_grasp_rotation = grasp.grasp_rotations
-        hand_rotation = hand.rotation() * hand_at_grasp_inverse
+        hand_rotation = hand.rotation() * grasp.hand_at_grasp_inverse
         target_position_m = grasp.part_at_grasp.position_m + hand_translation_m
-        target_rotation = hand_rotation * part_at_grasp_rotation
+        target_rotation = hand_rotation * grasp.part_at_grasp_rotation
         elongation_world_m = target_position_m - part.position_m
         twist_error_world_rad = (target_rotation * part.rotation().inv()).as_rotvec()
         hand_velocity = (hand.position_m - grasp.hand_last.position_m) / dt_s
@@ -884,7 +881,7 @@ class StiffnessController:
                           config.min_commanded_translation_m, translation_basis, band,
                           config.free_fraction_min, config.orthogonal_cos_max),
             followed.position_m - reference.follower_position_m, config.transient_tolerance)
-        hand_turn, part_turn, follower_turn = rotation_displacements_rotvec(
+        hand_turn, part_turn, follower_turn = rotation_displacement_rotvec(
             np.stack([hand.quat_xyzw, part.quat_xyzw, follower_quat]),
             np.stack([reference.hand_quat_xyzw, reference.part_quat_xyzw, reference.follower_quat_xyzw]))
         torque_eval = settled_evaluation(

@@ -293,12 +293,11 @@ class BulletEngine:
     def _read_all(self) -> BodyStates:
         n = len(self.bodies)
         states = BodyStates(np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
-        self._read(states, range(n))
+        self._read(states, list(range(n)))
         return states
 
-    def _read(self, states: BodyStates, indices: Sequence[int]) -> None:
+    def _read(self, states: BodyStates, indices: list[int]) -> None:
         """Read the bodies ``indices`` from PyBullet into ``states`` (the rotations converted in one batch)."""
-        indices = list(indices)
         if not indices:
             return
         client = self.client
@@ -309,9 +308,8 @@ class BulletEngine:
             states.linear[i], states.angular[i] = pybullet.getBaseVelocity(body_id, physicsClientId=client)
         states.rotations[indices] = Rotation.from_quat(quaternions).as_matrix()
 
-    def _write(self, indices: Sequence[int], states: BodyStates | None = None) -> None:
+    def _write(self, indices: list[int], states: BodyStates | None = None) -> None:
         states = self._states if states is None else states
-        indices = list(indices)
         if not indices:
             return
         client = self.client

@@ -261,7 +261,7 @@ _DIRECTION_SLOT = {0: lambda s: s, 1: lambda s: 3 + s, 2: lambda s: 6, 3: lambda
 # and its error's "measure" vector: relative rotation vector 0, z_p x z_c 1, anchor offset 2 (kind 2: special)
 _MEASURE_SLOT = {0: 0, 1: 1, 2: 0, 3: 2, 4: 2}
 # limit candidates: the quantity a bound applies to
-_AXIAL, _PLANE, _ANGLE = 0, 1, 2
+_AXIAL, _PLANE, _ANGLE = projection_kernel.AXIAL, projection_kernel.PLANE, projection_kernel.ANGLE
 # Above this many rows the projection works on sparse matrices (many independent joints: large scenes).
 SPARSE_ROWS = 96
 _EYE3_ROWS = np.eye(3)
@@ -322,10 +322,10 @@ class _Plan:
     inverse_mass: np.ndarray  # (k,)
     inverse_inertia_principal: np.ndarray  # (k, 3)
     column_of: np.ndarray  # (n + 1,) each body's column block; k for the world, fixed and held-still parts
-    parent_rotation: np.ndarray = None  # (J, 3, 3) anchor2parent's rotation, contiguous (the compiled kernel)
-    parent_offset: np.ndarray = None  # (J, 3)
-    child_rotation: np.ndarray = None
-    child_offset: np.ndarray = None
+    parent_rotation: np.ndarray = field(init=False)  # (J, 3, 3) anchor2parent's rotation, contiguous (the kernel)
+    parent_offset: np.ndarray = field(init=False)  # (J, 3)
+    child_rotation: np.ndarray = field(init=False)
+    child_offset: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         self.parent_rotation = np.ascontiguousarray(self.anchor2parent[:, :3, :3]).reshape(-1, 3, 3)

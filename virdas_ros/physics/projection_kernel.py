@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-AXIAL, PLANE, ANGLE = 0, 1, 2  # joints._AXIAL, _PLANE, _ANGLE
+AXIAL, PLANE, ANGLE = 0, 1, 2  # the quantity a limit bounds (joints._AXIAL, ... are these)
 
 
 @njit(cache=True)
