@@ -1,4 +1,4 @@
-"""The VIRDAS-ROS graph composed in one process: every node on one context and executor.
+"""The VIRDAS-ROS graph composed in one process: every node on one context.
 
 ``virdas run``, ``virdas demo`` and the end-to-end tests build the graph here. Each node is
 the same class its console script runs, talking to the others only through topics, so a
@@ -7,18 +7,21 @@ composed session and one run as separate processes exercise the same code.
 
 from __future__ import annotations
 
+import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 MODES = ("physical", "geometric")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
+RECORDER_POLL_PERIOD_S = 0.005  # how often the recorder's thread takes what waits on its subscriptions
 INPUT_RATE_HZ = 100.0             # hand poses and glove samples (the recordings, the synthetic drivers)
 
 
@@ -26,9 +29,10 @@ INPUT_RATE_HZ = 100.0             # hand poses and glove samples (the recordings
 class GraphOptions:
     """What to run. ``bag``: a recording of hand pose and glove (else synthetic drivers).
 
-    ``record``: an MCAP file for the whole session (every topic). ``duration_s``: stop after
-    this much wall time (default: the bag's length plus ``settle_s``). ``lockstep``: the
-    physics steps in lockstep with the player's /clock instead of on wall time.
+    ``record``: an MCAP file for the whole session (every topic). ``duration_s``: stop after this
+    much session time (default: the bag's length plus ``settle_s``). A bag is replayed on simulated
+    time (lockstep: the player's /clock, advanced as the graph keeps up; docs/simulated-time.md)
+    unless ``real_time``, which plays it on the wall clock as live input would come.
     """
 
     scene: Path
@@ -38,10 +42,16 @@ class GraphOptions:
     duration_s: float | None = None
     settle_s: float = 1.0
     rate: float = 1.0
-    lockstep: bool = False
+    real_time: bool = False
     physics_rate_hz: float | None = None
     experience_table: Path | None = None
     extra_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
+
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether the session runs on simulated time (a replayed bag, unless ``real_time``)."""
+        return self.bag is not None and not self.real_time
 
 
 def _overrides(values: dict[str, object]) -> list[Parameter]:
@@ -49,7 +59,14 @@ def _overrides(values: dict[str, object]) -> list[Parameter]:
 
 
 class ComposedGraph:
-    """Builds the nodes of one session on ``context`` and spins them on one executor."""
+    """Builds the nodes of one session on ``context`` and spins them.
+
+    The session's nodes share one ``EventsExecutor`` (rclpy's, which serves callbacks as their
+    events arrive, at a fraction of the CPU of ``SingleThreadedExecutor``: docs/simulated-time.md).
+    The recorder needs each message's info (publication sequence number, receive time), which that
+    executor cannot pass: a thread of its own takes what waits on its subscriptions every few
+    milliseconds (:meth:`SessionRecorder.poll`) and runs its discovery and flushing.
+    """
 
     def __init__(self, options: GraphOptions, context: Context) -> None:
         from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
@@ -62,7 +79,10 @@ class ComposedGraph:
             raise InputError(f"mode must be one of {', '.join(MODES)}, got {options.mode!r}")
         self.options = options
         self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
+        self._started_s = time.monotonic()
+        self.executor = EventsExecutor(context=context)
+        self._recorder_thread: threading.Thread | None = None
+        self._recorder_stop = threading.Event()
         self.nodes: dict[str, Node] = {}
         self._parameters: dict[str, dict[str, object]] = {}
         scene = str(options.scene)
@@ -74,14 +94,18 @@ class ComposedGraph:
             from virdas_ros.nodes.session_recorder import SessionRecorder
 
             self._add("session_recorder", SessionRecorder, {
-                "output": str(options.record), "all": True, "overwrite": True, **extra.get("session_recorder", {})})
-        self._add("constraint_manager", ConstraintManagerNode, {"scene": scene, **extra.get("constraint_manager", {})})
+                "output": str(options.record), "all": True, "overwrite": True, **sim_time,
+                **extra.get("session_recorder", {})})
+        self._add("constraint_manager", ConstraintManagerNode, {"scene": scene, **sim_time,
+                                                                **extra.get("constraint_manager", {})})
         # One thread runs every callback here, so a hand pose can wait behind a physics tick:
         # the tracker timeout must cover that wait, or a busy moment would read as a dropout.
         # And one update per recorded pose, in order: with one executor the physics and the
         # recording's hand poses are kept in step (see run()); acting on the newest pose only
         # would let the hand run ahead of its glove and of a physics that cannot keep up.
-        stiffness = {"scene": scene, "tracker_timeout_s": 0.3, "newest_pose_only": False, **sim_time}
+        stiffness = {"scene": scene, "newest_pose_only": False, **sim_time}
+        if not options.lockstep:
+            stiffness["tracker_timeout_s"] = 0.3
         if options.mode == "geometric":
             # No dynamics: no weight to carry, and a pure spring whose force over its stiffness is
             # the displacement the hand asks for.
@@ -89,7 +113,7 @@ class ComposedGraph:
         if options.experience_table is not None:
             stiffness["experience_table"] = str(options.experience_table)
         self._add("stiffness_controller", StiffnessControllerNode, {**stiffness, **extra.get("stiffness_controller", {})})
-        physics = {"scene": scene, "mode": options.mode, "use_clock_lockstep": options.lockstep}
+        physics = {"scene": scene, "mode": options.mode, "use_clock_lockstep": options.lockstep, **sim_time}
         if options.physics_rate_hz is not None:
             physics["rate_hz"] = float(options.physics_rate_hz)
         # The executor serves one message per subscription per wake-up, so each wake-up handles one
@@ -99,7 +123,8 @@ class ComposedGraph:
         # ticks that they pass for tracker dropouts, and the session ends before the glove opens.
         # At most one input period per tick, the physics and the input slow down together instead.
         physics_rate_hz = options.physics_rate_hz or DEFAULT_PHYSICS_RATE_HZ
-        physics["max_steps_per_tick"] = max(1, int(round(physics_rate_hz / INPUT_RATE_HZ)))
+        if not options.lockstep:
+            physics["max_steps_per_tick"] = max(1, int(round(physics_rate_hz / INPUT_RATE_HZ)))
         self._add("physics", PhysicsNode, {**physics, **extra.get("physics", {})})
         if options.bag is not None:
             from virdas_ros.nodes.bag_player import BagPlayer
@@ -107,7 +132,10 @@ class ComposedGraph:
             # The player starts paused and plays once the recorder hears every topic: nothing lost.
             player = {"bag": str(options.bag), "rate": float(options.rate), "start_paused": True}
             if options.lockstep:
-                player["clock_hz"] = 200.0
+                # Engine time 0 is the first clock; the clock runs on settle_s after the last message.
+                player.update(lockstep=True, lockstep_tail_s=float(options.settle_s),
+                              lockstep_step_s=1.0 / float({**physics, **extra.get("physics", {})}.get(
+                                  "publish_rate_hz", INPUT_RATE_HZ)))
             player_node = self._add("bag_player", BagPlayer, {**player, **extra.get("bag_player", {})})
             self._wait_for_recorder()
             self._wait_for_inputs(player_node)
@@ -150,7 +178,8 @@ class ComposedGraph:
         def ready() -> bool:
             heard = all(publisher.get_subscription_count() >= subscribers(publisher.topic_name)
                         for publisher in player._topic_publishers.values())
-            return heard and set(stiffness.parts) <= set(stiffness.part_states)
+            # On simulated time the first part states come with the first clock, before any input.
+            return heard and (self.options.lockstep or set(stiffness.parts) <= set(stiffness.part_states))
 
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not ready():
@@ -162,19 +191,91 @@ class ComposedGraph:
         node = node_class(context=self.context, parameter_overrides=_overrides(parameters))
         self._parameters[name] = dict(parameters)
         self.nodes[name] = node
-        self.executor.add_node(node)
+        if name == "session_recorder":
+            self._start_recorder_thread(node)
+        else:
+            self.executor.add_node(node)
         return node
+
+    def _start_recorder_thread(self, recorder: Node) -> None:
+        def record() -> None:
+            next_discovery_s = 0.0
+            while not self._recorder_stop.is_set() and self.context.ok():
+                recorder.poll()
+                if time.monotonic() >= next_discovery_s:
+                    recorder.discover()
+                    next_discovery_s = time.monotonic() + recorder.discovery_period_s
+                recorder.writer.flush_if_due()
+                self._recorder_stop.wait(RECORDER_POLL_PERIOD_S)
+            recorder.poll()
+
+        self._recorder_thread = threading.Thread(target=record, name="session_recorder", daemon=True)
+        self._recorder_thread.start()
+
+    def _remove(self, name: str, node: Node) -> None:
+        if name == "session_recorder":
+            self._recorder_stop.set()
+            if self._recorder_thread is not None:
+                self._recorder_thread.join(timeout=5.0)
+            self._recorder_thread = None
+        else:
+            self.executor.remove_node(node)
+
+    def session_time_s(self) -> float:
+        """Session time so far [s]: the simulated clock since the bag's start on a lockstep replay, else wall time."""
+        player = self.nodes.get("bag_player")
+        if self.options.lockstep and player is not None:
+            return max(0.0, (player.clock_ns - player.bag_start_ns) * 1e-9)
+        return time.monotonic() - self._started_s
 
     def planned_duration_s(self) -> float:
         if self.options.duration_s is not None:
             return float(self.options.duration_s)
         player = self.nodes.get("bag_player")
         if player is not None:
+            if self.options.lockstep:
+                return (player.bag_end_ns - player.bag_start_ns) * 1e-9 + self.options.settle_s
             length_s = (player.bag_end_ns - player.bag_start_ns) * 1e-9 / max(self.options.rate, 1e-9)
             return length_s + player.delay_s + self.options.settle_s
         return 8.0
 
     def run(self, progress: Callable[[float, float], None] | None = None, drain_timeout_s: float = 60.0) -> float:
+        """Spin until the session is over; returns the wall seconds spun. See :meth:`run_lockstep` and
+        :meth:`run_real_time`."""
+        if self.options.lockstep:
+            return self.run_lockstep(progress)
+        return self.run_real_time(progress, drain_timeout_s)
+
+    def run_lockstep(self, progress: Callable[[float, float], None] | None = None,
+                     wall_timeout_s: float | None = None) -> float:
+        """Spin until the player has played the bag and its tail on simulated time (or ``duration_s`` of
+        it has passed); returns the wall seconds spun.
+
+        ``wall_timeout_s`` (default 60 s plus 20 times the planned duration) only guards against a
+        graph that stopped acknowledging; a session that hits it is cut short with a warning.
+        """
+        total_s = self.planned_duration_s()
+        player = self.nodes["bag_player"]
+        started = time.monotonic()
+        deadline = started + (wall_timeout_s if wall_timeout_s is not None else 60.0 + 20.0 * total_s)
+        next_progress = started
+        limit_s = self.options.duration_s if self.options.duration_s is not None else math.inf
+        while self.context.ok() and not player.finished.is_set() and self.session_time_s() < limit_s:
+            if time.monotonic() > deadline:
+                player.get_logger().warning(f"lockstep session cut short at {self.session_time_s():.2f} s of "
+                                            f"{total_s:.2f} s: the graph stopped keeping up")
+                break
+            self.executor.spin_once(timeout_sec=0.01)
+            if progress is not None and time.monotonic() >= next_progress:
+                next_progress += 0.2
+                progress(min(self.session_time_s(), total_s), total_s)
+        player.stop()
+        # What the last step's acknowledged outputs set off (a joint spec, an event) is delivered and recorded.
+        self.spin_for(0.2)
+        return time.monotonic() - started
+
+    def run_real_time(self, progress: Callable[[float, float], None] | None = None,
+                      drain_timeout_s: float = 60.0) -> float:
         """Spin until the planned duration has passed (wall time) and the graph has worked through
         its input; returns the seconds spun.
 
@@ -234,7 +335,7 @@ class ComposedGraph:
         """Destroy one node and start a fresh one with the same parameters (a crash and restart)."""
         old = self.nodes[name]
         parameters = {p.name: p.value for p in old.get_parameters(list(self._parameters[name]))}
-        self.executor.remove_node(old)
+        self._remove(name, old)
         old.destroy_node()
         return self._add(name, type(old), parameters)
 
@@ -242,6 +343,6 @@ class ComposedGraph:
         """Destroy the nodes in reverse order (the recorder last, so it finalizes its file)."""
         for name in reversed(list(self.nodes)):
             node = self.nodes[name]
-            self.executor.remove_node(node)
+            self._remove(name, node)
             node.destroy_node()
         self.executor.shutdown()

@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/StiffnessState.msg"
   "msg/AssemblyEvent.msg"
   "msg/GraspState.msg"
+  "msg/LockstepAck.msg"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )
 

@@ -22,8 +22,11 @@ def add_parser(subparsers) -> None:
                         "within their joints' free motion (default physical)")
     parser.add_argument("--record", type=Path, help="record every topic of the session to this MCAP file")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="stop after S seconds (default: the bag's length plus 1 s, or 8 s)")
-    parser.add_argument("--rate", type=float, default=1.0, help="playback rate of --bag (default 1)")
+                        help="stop after S seconds of session time (default: the bag's length plus 1 s, or 8 s)")
+    parser.add_argument("--real-time", action="store_true",
+                        help="play --bag on the wall clock, as live input would come (default: on simulated time, "
+                        "in lockstep with the graph, as fast as the machine allows; docs/simulated-time.md)")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback rate of --bag with --real-time (default 1)")
     parser.add_argument("--physics-rate", type=float, metavar="HZ", help="physics step rate (default: the node's)")
     parser.add_argument("--experience-table", type=Path, help="stiffness experience table (JSON)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -32,7 +35,7 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     summary = run_session(args.scene, bag=args.bag, mode=args.mode, record=args.record, duration_s=args.duration,
-                          rate=args.rate, physics_rate_hz=args.physics_rate,
+                          rate=args.rate, real_time=args.real_time, physics_rate_hz=args.physics_rate,
                           experience_table=args.experience_table, progress=not args.quiet)
     for key, value in summary.items():
         print(f"{key}: {value}")
@@ -40,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical", record: Path | None = None,
-                duration_s: float | None = None, rate: float = 1.0, physics_rate_hz: float | None = None,
+                duration_s: float | None = None, rate: float = 1.0, real_time: bool = False,
+                physics_rate_hz: float | None = None,
                 experience_table: Path | None = None, progress: bool = True,
                 extra_parameters: dict | None = None) -> dict[str, str]:
     """Run one composed session and return a summary: final joints and part positions."""
@@ -52,7 +56,7 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
     from virdas_ros.graph import ComposedGraph, GraphOptions
 
     options = GraphOptions(scene=Path(scene), bag=bag, mode=mode, record=record, duration_s=duration_s, rate=rate,
-                           physics_rate_hz=physics_rate_hz, experience_table=experience_table,
+                           real_time=real_time, physics_rate_hz=physics_rate_hz, experience_table=experience_table,
                            extra_parameters=extra_parameters or {})
     context = Context()
     use_graph_dds_profile()
@@ -70,11 +74,14 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
             bar.n = round(elapsed_s, 1)
             bar.refresh()
 
-        graph.run(show)
+        wall_s = graph.run(show)
         bar.n = bar.total
         bar.close()
         physics = graph.nodes["physics"]
+        simulated_s = physics.engine.time
         summary = {
+            "clock": "simulated (lockstep)" if options.lockstep else "wall (real time)",
+            "real-time factor": f"{simulated_s / wall_s:.2f} ({simulated_s:.2f} s simulated in {wall_s:.2f} s)",
             "joints": ", ".join(f"{name} ({joint.type})" for name, joint in sorted(physics.engine.joints.items())) or "none",
         }
         for name in physics.engine.part_names:

@@ -1,4 +1,4 @@
-"""Bag player node: publishes the topics of an MCAP recording on their recorded timing (rate, loop, offset, filter, remap, /clock, pause)."""
+"""Bag player node: publishes the topics of an MCAP recording on their recorded timing (rate, loop, offset, filter, remap, /clock, pause), or in lockstep on simulated time."""
 
 from __future__ import annotations
 
@@ -9,12 +9,14 @@ import time
 from collections.abc import Callable
 
 from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.serialization import deserialize_message
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
+from virdas_ros.bag.lockstep import Acknowledgement, AckTable
 from virdas_ros.bag.playback import PlaybackClock, parse_remaps
 from virdas_ros.bag.qos import playback_qos
 from virdas_ros.bag.reader import BagReader
@@ -22,10 +24,17 @@ from virdas_ros.core.errors import BagError, InputError, VirdasError
 from virdas_ros.ros.messages import message_type_from_name
 from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.node_main import run_node
-from virdas_ros.ros.topics import CLOCK
+from virdas_msgs.msg import LockstepAck
+from virdas_ros.ros.topics import CLOCK, LOCKSTEP_ACK, LOCKSTEP_QOS, PART_STATES
 
 # Sleep at most this long at a time, so that stop requests are honoured promptly.
 MAX_SLEEP_S = 0.1
+# The nodes of a session that a lockstep replay waits to hear from before it starts.
+LOCKSTEP_NODES = ["physics", "constraint_manager", "stiffness_controller"]
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class BagPlayer(Node):
@@ -34,6 +43,12 @@ class BagPlayer(Node):
 
     Topics whose message type is not installed are reported and skipped; the rest play.
     ``on_finished`` is called from the playback thread when a non-looping playback ends.
+
+    With ``lockstep`` the recording plays on simulated time (docs/simulated-time.md): the player
+    publishes /clock in steps of ``lockstep_step_s`` and each recorded message once the clock has
+    reached its time, and goes on only when every node acknowledging the topic (on /lockstep/ack)
+    has acted on it, so the outcome does not depend on the machine's speed or load. After the last
+    message the clock runs on for ``lockstep_tail_s``.
     """
 
     def __init__(self, *, context=None, node_name: str = "bag_player",
@@ -55,6 +70,13 @@ class BagPlayer(Node):
             self.delay_s = self._number("delay_s", 0.0)
             if self.delay_s < 0.0:
                 raise InputError(f"parameter delay_s must be >= 0, got {self.delay_s}")
+            self.lockstep = bool(self.declare_parameter("lockstep", False).value)
+            self.lockstep_step_ns = int(round(self._number("lockstep_step_s", 0.01) * 1e9))
+            self.lockstep_tail_ns = int(round(self._number("lockstep_tail_s", 0.0) * 1e9))
+            self.lockstep_nudge_s = self._number("lockstep_nudge_s", 2.0)
+            self.lockstep_nodes = list(self.declare_parameter("lockstep_nodes", LOCKSTEP_NODES).value)
+            if self.lockstep_step_ns <= 0 or self.lockstep_tail_ns < 0 or self.lockstep_nudge_s <= 0.0:
+                raise InputError("parameters lockstep_step_s and lockstep_nudge_s must be > 0 and lockstep_tail_s >= 0")
             self.on_finished = on_finished
 
             self.reader = BagReader(path)
@@ -95,7 +117,13 @@ class BagPlayer(Node):
                 raise BagError(f"nothing to play in {path}: no topic of an installed message type "
                                f"(skipped: {', '.join(self.skipped_topics) or 'none'})")
             self.clock_publisher = (self.create_publisher(Clock, CLOCK, QoSProfile(depth=10))
-                                    if self.clock_hz > 0.0 else None)
+                                    if self.clock_hz > 0.0 or self.lockstep else None)
+            self.acks = AckTable()
+            self.clock_ns = self.bag_start_ns  # the simulated time published last (lockstep)
+            self._input_offset_ns = 0  # lockstep: recorded messages wait this much longer (hold_inputs)
+            self._types = {topic: message_type_from_name(scan.topics[topic].type_name) for topic in self._topic_publishers}
+            if self.lockstep:
+                self.create_subscription(LockstepAck, LOCKSTEP_ACK, self._on_ack, LOCKSTEP_QOS)
             self.playback_clock = PlaybackClock(rate, self.bag_start_ns, paused=start_paused)
             self.published_count = 0
             self.loops_done = 0
@@ -106,9 +134,11 @@ class BagPlayer(Node):
                                   ("toggle_paused", self._toggle)):
                 self.create_service(Trigger, f"~/{name}", handler)
             self.create_service(SetBool, "~/set_paused", self._set_paused)
-            self.get_logger().info(f"playing {len(self._topic_publishers)} topics from {path} at rate {rate}"
+            self.get_logger().info(f"playing {len(self._topic_publishers)} topics from {path} "
+                                   f"{'in lockstep on simulated time' if self.lockstep else f'at rate {rate}'}"
                                    f"{' (paused: call ~/resume or press space)' if start_paused else ''}")
-            self._thread = threading.Thread(target=self._play, name="bag_player", daemon=True)
+            self._thread = threading.Thread(target=self._play_lockstep if self.lockstep else self._play,
+                                            name="bag_player", daemon=True)
             self._thread.start()
         except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
             raise InputError(f"{self.get_name()}: {error}") from None
@@ -206,9 +236,126 @@ class BagPlayer(Node):
             if self.on_finished is not None and not self._stop.is_set():
                 self.on_finished()
 
+    # ------------------------------------------------------------------ lockstep (simulated time)
+
+    def _on_ack(self, message: LockstepAck) -> None:
+        self.acks.record(Acknowledgement(message.node, message.topic, _stamp_ns(message.stamp),
+                                         _stamp_ns(message.part_states_stamp)))
+
+    def hold_inputs(self, duration_s: float) -> None:
+        """Lockstep: let the clock run ``duration_s`` on while the recorded messages wait (a tracker and
+        glove silent that long); every later message comes that much later on the clock."""
+        self._input_offset_ns += int(round(duration_s * 1e9))
+
+    def _wait_for_acks(self, topic: str, stamp_ns: int, republish: Callable[[], None]) -> bool:
+        """Block until every node acknowledging ``topic`` has acted on ``stamp_ns`` (and, for the clock,
+        every node acknowledging part states has acted on the newest the physics published); False if stopped.
+
+        A node that announces itself meanwhile (restarted, or late) has not seen the message: it is
+        sent again then, and every ``lockstep_nudge_s`` until that node acts on it (its subscription
+        may match after the first). Every ``lockstep_nudge_s`` the nodes that have left the graph
+        are forgotten, and a long wait says who it waits for.
+        """
+        def lagging() -> list[str]:
+            if topic == self.clock_publisher.topic_name:
+                return self.acks.lagging(topic, stamp_ns) or self.acks.lagging(
+                    PART_STATES, self.acks.newest_part_states_ns(topic))
+            return self.acks.lagging(topic, stamp_ns)
+
+        announcements = self.acks.announcements
+        rejoined = False
+        waited_s = 0.0
+        while True:
+            self.acks.wait_until(lambda: self._stop.is_set() or self.acks.announcements != announcements
+                                 or (not self.playback_clock.paused and not lagging()), self.lockstep_nudge_s)
+            if self._stop.is_set():
+                return False
+            if self.acks.announcements != announcements:
+                announcements, rejoined = self.acks.announcements, True
+                republish()
+                continue
+            if self.playback_clock.paused:
+                continue
+            if not lagging():
+                return True
+            waited_s += self.lockstep_nudge_s
+            alive = {info.node_name for info in self.get_publishers_info_by_topic(LOCKSTEP_ACK)}
+            self.acks.forget(self.acks.nodes() - alive)
+            if rejoined:
+                republish()
+            if lagging() and waited_s >= 10.0:
+                self.get_logger().warning(f"lockstep: waiting {waited_s:.0f} s for {', '.join(lagging())} to act on "
+                                          f"{topic} at {stamp_ns * 1e-9:.3f} s", throttle_duration_sec=10.0)
+
+    def _advance_clock(self, clock_ns: int) -> bool:
+        self.clock_ns = clock_ns
+        message = Clock()
+        message.clock.sec, message.clock.nanosec = divmod(clock_ns, 1_000_000_000)
+        publish = lambda: self.clock_publisher.publish(message)  # noqa: E731
+        publish()
+        return self._wait_for_acks(self.clock_publisher.topic_name, clock_ns, publish)
+
+    def _publish_lockstep(self, message) -> bool:
+        publisher = self._topic_publishers[message.topic]
+        publish = lambda: publisher.publish(message.data)  # noqa: E731
+        publish()
+        self.published_count += 1
+        if not self.acks.nodes(publisher.topic_name):
+            return True
+        stamp = getattr(deserialize_message(message.data, self._types[message.topic]), "header", None)
+        return self._wait_for_acks(publisher.topic_name, 0 if stamp is None else _stamp_ns(stamp.stamp), publish)
+
+    def _wait_for_lockstep_nodes(self) -> bool:
+        """Block until the nodes named by ``lockstep_nodes`` have announced themselves; False if stopped."""
+        wanted = set(self.lockstep_nodes)
+        waited_s = 0.0
+        while not self.acks.wait_until(lambda: self._stop.is_set() or wanted <= self.acks.nodes(), 5.0):
+            waited_s += 5.0
+            self.get_logger().warning(f"lockstep: waiting for {', '.join(sorted(wanted - self.acks.nodes()))} "
+                                      f"({waited_s:.0f} s); start them with use_sim_time:=true")
+        return not self._stop.is_set()
+
+    def _play_lockstep(self) -> None:
+        """Play the recording on simulated time, in steps acknowledged by the graph (see the class docstring)."""
+        if (self.delay_s > 0.0 and self._stop.wait(self.delay_s)) or not self._wait_for_lockstep_nodes():
+            self.finished.set()
+            return
+        while self.playback_clock.paused and not self._stop.is_set():  # nothing, not even the first clock, before
+            self.playback_clock.changed.wait(MAX_SLEEP_S)
+            self.playback_clock.changed.clear()
+        try:
+            while not self._stop.is_set():
+                clock_ns = self.bag_start_ns + self._input_offset_ns
+                if not self._advance_clock(clock_ns):
+                    return
+                for message in self.reader.ordered_messages(list(self._topic_publishers), start_ns=self.bag_start_ns):
+                    while message.log_time_ns + self._input_offset_ns > clock_ns:
+                        clock_ns += self.lockstep_step_ns
+                        if not self._advance_clock(clock_ns):
+                            return
+                    if not self._publish_lockstep(message):
+                        return
+                self.loops_done += 1
+                if not self.loop:
+                    break
+                self._input_offset_ns = clock_ns + self.lockstep_step_ns - self.bag_start_ns
+            end_ns = clock_ns + self.lockstep_tail_ns
+            while clock_ns < end_ns:
+                clock_ns += self.lockstep_step_ns
+                if not self._advance_clock(clock_ns):
+                    return
+        except Exception as error:  # noqa: BLE001 - reported, never a silent thread death
+            self.error = f"playback stopped: {error}"
+            self.get_logger().error(self.error)
+        finally:
+            self.finished.set()
+            if self.on_finished is not None and not self._stop.is_set():
+                self.on_finished()
+
     def stop(self) -> None:
         self._stop.set()
         self.playback_clock.changed.set()
+        self.acks.wake()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=2.0)
 

@@ -20,7 +20,9 @@ from virdas_ros.ros import topics
 from virdas_ros.ros.conversions import (
     array_to_point, array_to_quaternion, array_to_vector3, pose_to_arrays, wrench_to_arrays,
 )
+from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.subscriptions import take_waiting
 
 EVENT_KINDS = {
     "captured": AssemblyEvent.KIND_CAPTURED,
@@ -84,12 +86,29 @@ class ConstraintManagerNode(Node):
         self._handle(self._capture.update(self._part2scene), Time(nanoseconds=0))
         self._publish_joints()
 
-        self.create_subscription(PartStateArray, topics.PART_STATES, self._on_part_states, topics.STREAM_QOS)
-        self.create_subscription(WrenchStamped, topics.HAND_WRENCH, self._on_wrench, topics.STREAM_QOS)
+        states = self.create_subscription(PartStateArray, topics.PART_STATES, self._on_part_states, topics.STREAM_QOS)
+        self._wrench_subscription = self.create_subscription(
+            WrenchStamped, topics.HAND_WRENCH, self._on_wrench, topics.STREAM_QOS)
+        # On simulated time the bag player waits until the part states are acted on (docs/simulated-time.md).
+        self._lockstep = (LockstepAcknowledger(self, [states.topic_name])
+                          if self.get_parameter("use_sim_time").value else None)
+        self._part_states_topic = states.topic_name
 
     # -- inputs -------------------------------------------------------------------------------
 
     def _on_part_states(self, message: PartStateArray) -> None:
+        if self._lockstep is None:
+            self._update(message)
+            return
+        # The wrench sent before these states belongs to the time before them, whichever the executor serves first.
+        for waiting in take_waiting(self._wrench_subscription):
+            self._on_wrench(waiting)
+        try:
+            self._update(message)
+        finally:
+            self._lockstep.ack(self._part_states_topic, message.header.stamp)
+
+    def _update(self, message: PartStateArray) -> None:
         if message.header.stamp.sec < 0:  # rclpy Time refuses negative times
             self._reject(f"part states rejected: negative stamp ({message.header.stamp.sec} s)")
             return

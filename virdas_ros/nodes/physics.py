@@ -30,6 +30,7 @@ from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import (
     array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, seconds_to_time, wrench_to_arrays,
 )
+from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (
@@ -190,12 +191,16 @@ class PhysicsNode(Node):
             # Engine time 0 is the first recorded input, whatever clock message arrives first.
             self.time_origin_s = self.replay[0][0]
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {replay_inputs}")
-        else:
-            self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS)
-            self._wrench_subscription = self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS)
+        self._input_subscriptions = []  # (subscription, handler): taken before each lockstep step
+        if not replay_inputs:
+            self._input_subscriptions += [
+                (self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS), self.on_joint_specs),
+                (self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS), self.handle_wrench)]
+            self._wrench_subscription = self._input_subscriptions[-1][0]
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
-        self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS)
+        self._input_subscriptions.append((self.create_subscription(
+            StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS), self.on_stiffness_state))
         self.last_markers_s = -math.inf
         self.steps_behind = 0
         self.scene_sha256 = scene_digest(scene_path) if self.checkpoint_file else ""
@@ -203,8 +208,12 @@ class PhysicsNode(Node):
         resumed_outage_s = self.resume_from_checkpoint(checkpoint_max_age_s) if self.checkpoint_file else None
         # After a resume the simulation stands still until the first hand wrench (or the wait ends).
         self.holding_until_s = time.monotonic() + resume_wait_s if resumed_outage_s is not None else -math.inf
+        self.last_states_stamp = Time()  # of the newest part states published
+        self.last_clock_s: float | None = None
         if self.lockstep:
-            self.create_subscription(Clock, CLOCK, self.on_clock, 10)
+            clock_subscription = self.create_subscription(Clock, CLOCK, self.on_clock, 10)
+            self._clock_topic = clock_subscription.topic_name
+            self.lockstep_acks = LockstepAcknowledger(self, [self._clock_topic])
         else:
             if resumed_outage_s is not None:
                 # Stamps go on from the wall time now: the outage is a gap, not a rewind.
@@ -348,7 +357,25 @@ class PhysicsNode(Node):
                                    f"removed {list(changes.removed)}")
 
     def on_clock(self, message: Clock) -> None:
+        """Step to the clock and acknowledge it (the bag player's lockstep barrier).
+
+        Whatever was sent before this clock (wrenches, joint specs, stiffness states) is taken first:
+        an executor may serve the clock before them, and they belong to the time before it. A clock
+        that brings no step (the first, or one sent again) publishes the current states, so that a
+        node that joined late gets them.
+        """
+        for subscription, handle in self._input_subscriptions:
+            for waiting in take_waiting(subscription):
+                handle(waiting)
         target_s = _seconds(message.clock)
+        published = self.steps_done
+        self.step_to_clock(target_s)
+        if self.steps_done == published and (self.last_clock_s is None or target_s <= self.last_clock_s):
+            self.publish_outputs()
+        self.last_clock_s = target_s
+        self.lockstep_acks.ack(self._clock_topic, message.clock, self.last_states_stamp)
+
+    def step_to_clock(self, target_s: float) -> None:
         if self.holding_for_resume():
             # Re-based at every tick while holding, so the clock time of the hold is not caught up.
             self.clock_started = True
@@ -445,6 +472,7 @@ class PhysicsNode(Node):
                 twist=arrays_to_twist(state.linear_m_s, state.angular_rad_s), com=array_to_point(state.position_m),
                 fixed=state.fixed, constrained=state.constrained, grasped=state.name in self.wrenches))
         self.state_publisher.publish(states)
+        self.last_states_stamp = stamp
         contacts = self.engine.contacts()
         if contacts.changed:
             self.contact_publisher.publish(self.contact_message(contacts.records, stamp))

@@ -9,8 +9,11 @@ import time
 from functools import partial
 
 from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMessage
 
 from virdas_ros.bag.qos import dump_offered_qos, recording_qos
 from virdas_ros.bag.writer import DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, BagWriter
@@ -18,6 +21,7 @@ from virdas_ros.core.errors import InputError, VirdasError
 from virdas_ros.ros.messages import message_type_from_name
 from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.topics import CLOCK
 
 
 # At most this many messages are taken per wake-up, so one flooding topic cannot starve the others.
@@ -69,8 +73,14 @@ class SessionRecorder(Node):
             self._channels: dict[str, int] = {}
             self._skipped: set[str] = set()
             self._own_topics = {f"{self.get_fully_qualified_name()}/{s}" for s in ("transition_event",)}
-            self.create_timer(discovery_period_s, self.discover)
-            self.create_timer(flush_period_s, self.writer.flush_if_due)
+            self._recording: list[tuple[str, int, object]] = []  # (topic, channel id, subscription)
+            self._polled_clock_ns = 0  # poll(): the newest /clock received, on simulated time
+            self.discovery_period_s = discovery_period_s
+            # Discovery and flushing run on wall time: on a simulated clock that has not started (or is
+            # paused) the recorder must still subscribe to new topics and keep its file safe.
+            steady = RosClock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(discovery_period_s, self.discover, clock=steady)
+            self.create_timer(flush_period_s, self.writer.flush_if_due, clock=steady)
             self.discover()
             what = "all topics" if self.record_all else ", ".join(self.requested_topics)
             self.get_logger().info(f"recording {what} to {self.output}")
@@ -126,6 +136,7 @@ class SessionRecorder(Node):
             subscription = self.create_subscription(
                 message_type, topic, lambda data, info: None, recording_qos(profiles), raw=True)
             subscription.callback = partial(self._on_message, topic, channel_id, subscription)
+            self._recording.append((topic, channel_id, subscription))
             self.get_logger().info(f"subscribed to {topic} [{type_name}]")
 
     def _on_message(self, topic: str, channel_id: int, subscription, data: bytes, info: dict) -> None:
@@ -145,6 +156,35 @@ class SessionRecorder(Node):
             self.received_counts[topic] += 1
             with subscription.handle:
                 taken = subscription.handle.take_message(subscription.msg_type, True)
+
+    def poll(self) -> int:
+        """Write every message waiting on the recorder's subscriptions, in the order received; returns how many.
+
+        For a recorder that no executor spins, called every few milliseconds from a thread of its
+        own (the composed graph's: rclpy's EventsExecutor cannot pass a message's info, and a
+        SingleThreadedExecutor costs about a millisecond per wake-up with this many subscriptions).
+        On simulated time each message is logged at the newest recorded /clock received before it.
+        """
+        batch = []
+        for topic, channel_id, subscription in self._recording:
+            for _ in range(MAX_BURST):
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                batch.append((taken[1].get("received_timestamp") or 0, len(batch), topic, channel_id, taken))
+        batch.sort()
+        for received_ns, _, topic, channel_id, (data, info) in batch:
+            if self.writer.closed:
+                break
+            if self._use_sim_time and topic == CLOCK:
+                clock = deserialize_message(data, ClockMessage).clock
+                self._polled_clock_ns = clock.sec * 1_000_000_000 + clock.nanosec
+            log_time_ns = self._polled_clock_ns if self._use_sim_time else received_ns or time.time_ns()
+            self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns,
+                              sequence=info.get("publication_sequence_number"))
+            self.received_counts[topic] += 1
+        return len(batch)
 
     @property
     def recorded_topics(self) -> list[str]:

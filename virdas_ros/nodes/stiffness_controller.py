@@ -5,7 +5,6 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
-import time
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from virdas_ros.core.stiffness import (
 )
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import arrays_to_pose, arrays_to_wrench, point_to_array, pose_to_arrays
+from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import MAX_TAKEN, take_waiting
 from virdas_ros.ros.topics import (
@@ -180,9 +180,14 @@ class StiffnessControllerNode(Node):
         # the constraint manager's first subscribes transient local, and a volatile publisher is then unheard.
         self.event_publisher = self.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
         self._hand_subscription = self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
-        self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
-        self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS)
-        self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS)
+        self._grasp_subscription = self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
+        # Taken before each hand pose and glove sample on simulated time (docs/simulated-time.md).
+        self._state_subscriptions = (
+            (self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS), self._on_part_states),
+            (self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS), self._on_joint_specs))
+        self._lockstep = (LockstepAcknowledger(self, [self._hand_subscription.topic_name,
+                                                      self._grasp_subscription.topic_name])
+                          if self.get_parameter("use_sim_time").value else None)
         self.create_timer(self.tracker_timeout_s / 4.0, self._on_timer)
         self.get_logger().info(f"scene {scene.spec.name!r} ({len(self.parts)} parts), step {self.timestep_s:g} s, "
                                f"table {self.table_path}")
@@ -200,14 +205,31 @@ class StiffnessControllerNode(Node):
 
     # -- inputs --------------------------------------------------------------------------
 
+    def _now_s(self) -> float:
+        """The node's clock [s]: simulated time on a lockstep replay, so that a replay does not depend on the machine."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _take_states_sent_before(self) -> None:
+        """On simulated time, take the part states and joint specs already waiting before acting on an input:
+        they were sent before it, whichever the executor would serve first."""
+        if self._lockstep is not None:
+            for subscription, handle in self._state_subscriptions:
+                for waiting in take_waiting(subscription):
+                    handle(waiting)
+
     def _on_hand_pose(self, message: PoseStamped) -> None:
         """Take every hand pose already waiting too and act on the newest: behind a fast tracker
         (1 kHz) one update and wrench per pose would fall behind, and a wrench computed from a pose
         a second old drives the part unstably. The older ones are checked and recorded, no more."""
+        self._take_states_sent_before()
         for waiting in take_waiting(self._hand_subscription, MAX_TAKEN if self.newest_pose_only else 0):
             self._hand_pose(message, newest=False)
             message = waiting
-        self._hand_pose(message, newest=True)
+        try:
+            self._hand_pose(message, newest=True)
+        finally:
+            if self._lockstep is not None:
+                self._lockstep.ack(self._hand_subscription.topic_name, message.header.stamp)
 
     def _hand_pose(self, message: PoseStamped, newest: bool) -> None:
         self.hand_poses_received += 1
@@ -267,6 +289,14 @@ class StiffnessControllerNode(Node):
         return False
 
     def _on_grasp(self, message: GraspState) -> None:
+        self._take_states_sent_before()
+        try:
+            self._grasp(message)
+        finally:
+            if self._lockstep is not None:
+                self._lockstep.ack(self._grasp_subscription.topic_name, message.header.stamp)
+
+    def _grasp(self, message: GraspState) -> None:
         grasping = bool(message.grasping)
         if grasping and not self.glove_grasping:
             self.grasp_pending = True
@@ -279,7 +309,7 @@ class StiffnessControllerNode(Node):
         self.glove_grasping = grasping
 
     def _on_part_states(self, message: PartStateArray) -> None:
-        now_s = time.monotonic()
+        now_s = self._now_s()
         if self.part_states_received_s is not None:
             interval_s = now_s - self.part_states_received_s
             if interval_s <= self.part_state_timeout_s:  # an outage is not the states' rate
@@ -398,7 +428,7 @@ class StiffnessControllerNode(Node):
         """The loop's transport delay as measured now [s]: the age of the part state in hand plus
         the part states' interval, never less than the ``loop_delay_s`` parameter; the largest of
         the last second's estimates, so that one fast update does not loosen the clamp."""
-        now_s = time.monotonic()
+        now_s = self._now_s()
         age_s = self._part_state_age_s(now_s)
         if age_s > self.part_state_timeout_s:
             # The physics is silent, not slow: the estimate from when the last state came is held,
@@ -465,7 +495,7 @@ class StiffnessControllerNode(Node):
         if slow and not self.loop_too_slow:
             self.get_logger().warning(
                 f"the hand-part loop takes {1e3 * delay_s:.0f} ms (> {1e3 * self.slow_loop_warning_s:.0f} ms; the newest part "
-                f"state is {1e3 * self._part_state_age_s(time.monotonic()):.0f} ms old): the stability clamp holds {name!r} at "
+                f"state is {1e3 * self._part_state_age_s(self._now_s()):.0f} ms old): the stability clamp holds {name!r} at "
                 f"{state.force_stiffness_used_n_per_m:.3g} N/m, too soft to place it; give the physics a core of its "
                 "own or a lower rate_hz")
         elif self.loop_too_slow and not slow:
@@ -474,12 +504,12 @@ class StiffnessControllerNode(Node):
         self.loop_too_slow = slow
 
     def _part_state_age_s(self, now_s: float) -> float:
-        """How long ago the newest part state came [s, monotonic]; 0 before the first."""
+        """How long ago the newest part state came [s, node clock]; 0 before the first."""
         return 0.0 if self.part_states_received_s is None else now_s - self.part_states_received_s
 
     def _physics_silent(self) -> bool:
         """Whether the newest part state is older than ``part_state_timeout_s``; logs the outage's start."""
-        age_s = self._part_state_age_s(time.monotonic())
+        age_s = self._part_state_age_s(self._now_s())
         if age_s > self.part_state_timeout_s and not self.physics_silent:
             self.physics_silent = True
             self.get_logger().warning(f"no part state for {age_s:.3f} s (> {self.part_state_timeout_s:g} s): "

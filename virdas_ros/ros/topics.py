@@ -37,3 +37,11 @@ EVENT_QOS = QoSProfile(
 # Relays of outside drivers: best effort matches both reliable and best-effort publishers
 # (mocap and glove bridges use either).
 RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+LOCKSTEP_ACK = "/lockstep/ack"            # virdas_msgs/LockstepAck, nodes of a simulated-time replay
+# Acknowledgements: reliable, and transient local so that a player started after the nodes
+# still hears them announce themselves.
+LOCKSTEP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
