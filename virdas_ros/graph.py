@@ -212,6 +212,12 @@ class ComposedGraph:
         self._recorder_thread = threading.Thread(target=record, name="session_recorder", daemon=True)
         self._recorder_thread.start()
 
+    def _flush_removed(self) -> None:
+        """Let the executor serve the events already queued for removed nodes before they are destroyed:
+        rclpy's EventsExecutor dispatches those too, and a destroyed subscription's handle raises."""
+        for _ in range(100):
+            self.executor.spin_once(timeout_sec=0.0)
+
     def _remove(self, name: str, node: Node) -> None:
         if name == "session_recorder":
             self._recorder_stop.set()
@@ -336,6 +342,7 @@ class ComposedGraph:
         old = self.nodes[name]
         parameters = {p.name: p.value for p in old.get_parameters(list(self._parameters[name]))}
         self._remove(name, old)
+        self._flush_removed()
         old.destroy_node()
         return self._add(name, type(old), parameters)
 
@@ -344,5 +351,7 @@ class ComposedGraph:
         for name in reversed(list(self.nodes)):
             node = self.nodes[name]
             self._remove(name, node)
+        self._flush_removed()
+        for node in reversed(list(self.nodes.values())):
             node.destroy_node()
         self.executor.shutdown()

@@ -1,4 +1,4 @@
-"""Faults during a composed session: a constraint-manager restart, a tracker dropout."""
+"""Faults during a composed session on simulated time: a constraint-manager restart, a tracker dropout."""
 
 from pathlib import Path
 
@@ -45,15 +45,12 @@ def test_a_tracker_dropout_releases_the_part_at_once_and_the_session_goes_on(ros
     graph = make_graph(ros_graph, tmp_path)
     player = graph.nodes["bag_player"]
     try:
-        # Grasped and lifted 5 mm, still over the ground beside the block: released there, the peg
-        # drops back onto its feet within the grasp radius of the hand. (A pause at a wall time fell,
-        # on a busy machine, while the peg crossed the block's edge; it toppled off, out of reach.)
+        # Grasped and just lifted (1 mm) beside the block: released there, the peg drops back onto
+        # its feet within the grasp radius of the hand (from 5 mm it topples and rolls out of reach).
         lifted = graph.spin_until(lambda: graph.nodes["stiffness_controller"].held == "peg"
-                                  and peg_z_m(graph) > REST_Z_M + 0.005, timeout_s=30.0)
+                                  and peg_z_m(graph) > REST_Z_M + 0.001, timeout_s=60.0)
         assert lifted
-        player.toggle_paused()  # the tracker (and glove) fall silent
-        graph.spin_for(1.0)
-        player.toggle_paused()
+        player.hold_inputs(1.0)  # the tracker and glove fall silent for 1 s of session time
         graph.run()
     finally:
         graph.close()
