@@ -123,3 +123,71 @@ def test_recorded_grasp_matches_the_synthetic_script(session_bag) -> None:
     grasps = [deserialize_message(m.data, GraspState) for m in BagReader(session_bag).messages(["/glove/grasp"])]
     states = [g.grasping for g in grasps]
     assert states[0] is False and any(states) and states[-1] is False
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def test_lockstep_publishes_each_clock_and_message_only_after_the_graph_acknowledged_it(ros_graph, session_bag):
+    from virdas_msgs.msg import LockstepAck
+    from virdas_ros.ros.topics import LOCKSTEP_ACK, LOCKSTEP_QOS
+
+    graph_node = ros_graph.create_node("stand_in")  # acknowledges as the physics and the controller would
+    acks = graph_node.create_publisher(LockstepAck, LOCKSTEP_ACK, LOCKSTEP_QOS)
+    heard: list[tuple[str, int]] = []
+    graph_node.create_subscription(Clock, "/clock", lambda m: heard.append(("/clock", _ns(m.clock))), 10)
+    graph_node.create_subscription(PoseStamped, "/hand/pose", lambda m: heard.append(("/hand/pose", _ns(m.header.stamp))),
+                                   STREAM_QOS)
+    for topic in ("/clock", "/hand/pose"):
+        acks.publish(LockstepAck(node="stand_in", topic=topic))  # stamp 0: announced
+    step_ns = 20_000_000
+    player = make_player(ros_graph, session_bag, lockstep=True, lockstep_nodes=["stand_in"], lockstep_step_s=step_ns * 1e-9)
+    acknowledged = 0
+
+    def acknowledge_all() -> None:
+        nonlocal acknowledged
+        for topic, stamp_ns in heard[acknowledged:]:
+            stamp = Clock().clock
+            stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            acks.publish(LockstepAck(node="stand_in", topic=topic, stamp=stamp))
+        acknowledged = len(heard)
+
+    # The first clock comes, and nothing more until it is acknowledged.
+    assert ros_graph.spin_until(lambda: heard, 20.0)
+    ros_graph.spin_for(0.5)
+    assert heard == [("/clock", player.bag_start_ns)]
+    # Acknowledged as they come, the whole recording plays, then the player finishes.
+    assert ros_graph.spin_until(lambda: (acknowledge_all(), player.finished.is_set())[1], 60.0)
+    clocks = [stamp for topic, stamp in heard if topic == "/clock"]
+    assert clocks == [player.bag_start_ns + k * step_ns for k in range(len(clocks))]
+    expected_poses = BagReader(session_bag).scan().topics["/hand/pose"].message_count
+    latest_clock_ns = 0
+    poses = 0
+    for topic, stamp_ns in heard:
+        if topic == "/clock":
+            latest_clock_ns = stamp_ns
+        else:  # a pose comes once the clock has reached its time, within one step of it
+            poses += 1
+            assert latest_clock_ns - step_ns < stamp_ns <= latest_clock_ns
+    assert poses == expected_poses
+
+
+def test_lockstep_sends_a_message_again_to_a_node_that_announces_itself_while_it_is_awaited(ros_graph, session_bag):
+    from virdas_msgs.msg import LockstepAck
+    from virdas_ros.ros.topics import LOCKSTEP_ACK, LOCKSTEP_QOS
+
+    graph_node = ros_graph.create_node("stand_in")
+    acks = graph_node.create_publisher(LockstepAck, LOCKSTEP_ACK, LOCKSTEP_QOS)
+    clocks: list[int] = []
+    graph_node.create_subscription(Clock, "/clock", lambda m: clocks.append(_ns(m.clock)), 10)
+    acks.publish(LockstepAck(node="stand_in", topic="/clock"))
+    player = make_player(ros_graph, session_bag, lockstep=True, lockstep_nodes=["stand_in"])
+    assert ros_graph.spin_until(lambda: clocks, 20.0)
+    first = Clock().clock
+    first.sec, first.nanosec = divmod(clocks[0], 1_000_000_000)
+    acks.publish(LockstepAck(node="stand_in", topic="/clock", stamp=first))
+    assert ros_graph.spin_until(lambda: len(clocks) >= 2, 20.0)
+    acks.publish(LockstepAck(node="stand_in", topic="/clock"))  # "restarted": announced again, has seen nothing
+    assert ros_graph.spin_until(lambda: len(clocks) >= 3, 20.0)
+    assert clocks[1] == clocks[2] > clocks[0]  # the awaited clock, sent again

@@ -33,15 +33,21 @@ class AckTable:
     def __init__(self) -> None:
         self._newest: dict[tuple[str, str], Acknowledgement] = {}
         self._changed = threading.Condition()
-        self.announcements = 0  # how many times a node has announced itself (stamp 0)
+        self._rejoins: dict[str, int] = {}  # per topic: nodes that announced themselves after acting, or late
 
     def record(self, ack: Acknowledgement) -> None:
         """Keep ``ack`` as the node's newest for its topic (a stamp of 0 announces, or re-announces, the node)."""
         with self._changed:
+            previous = self._newest.get((ack.node, ack.topic))
+            if ack.stamp_ns == 0 and (previous is None or previous.stamp_ns > 0):
+                self._rejoins[ack.topic] = self._rejoins.get(ack.topic, 0) + 1
             self._newest[(ack.node, ack.topic)] = ack
-            if ack.stamp_ns == 0:
-                self.announcements += 1
             self._changed.notify_all()
+
+    def rejoins(self, topic: str) -> int:
+        """How many times a node has announced itself for ``topic`` (first, or again after a restart)."""
+        with self._changed:
+            return self._rejoins.get(topic, 0)
 
     def forget(self, nodes: set[str]) -> None:
         """Stop waiting for ``nodes`` (gone from the graph)."""
@@ -54,6 +60,11 @@ class AckTable:
         """The nodes that acknowledge ``topic`` (every node heard from, for None)."""
         with self._changed:
             return {node for node, acked in self._newest if topic is None or acked == topic}
+
+    def __len__(self) -> int:
+        """How many (node, topic) pairs are known."""
+        with self._changed:
+            return len(self._newest)
 
     def lagging(self, topic: str, stamp_ns: int) -> list[str]:
         """The nodes acknowledging ``topic`` that have not yet acted on a message stamped ``stamp_ns``."""

@@ -262,16 +262,21 @@ class BagPlayer(Node):
                     PART_STATES, self.acks.newest_part_states_ns(topic))
             return self.acks.lagging(topic, stamp_ns)
 
-        announcements = self.acks.announcements
+        watched = (topic, PART_STATES) if topic == self.clock_publisher.topic_name else (topic,)
+
+        def rejoins() -> int:
+            return sum(self.acks.rejoins(name) for name in watched)
+
+        announcements = rejoins()
         rejoined = False
         waited_s = 0.0
         while True:
-            self.acks.wait_until(lambda: self._stop.is_set() or self.acks.announcements != announcements
+            self.acks.wait_until(lambda: self._stop.is_set() or rejoins() != announcements
                                  or (not self.playback_clock.paused and not lagging()), self.lockstep_nudge_s)
             if self._stop.is_set():
                 return False
-            if self.acks.announcements != announcements:
-                announcements, rejoined = self.acks.announcements, True
+            if rejoins() != announcements:
+                announcements, rejoined = rejoins(), True
                 republish()
                 continue
             if self.playback_clock.paused:
@@ -313,6 +318,10 @@ class BagPlayer(Node):
             waited_s += 5.0
             self.get_logger().warning(f"lockstep: waiting for {', '.join(sorted(wanted - self.acks.nodes()))} "
                                       f"({waited_s:.0f} s); start them with use_sim_time:=true")
+        # A node announces each topic it acknowledges in turn: hear the rest of what is on its way.
+        heard = len(self.acks)
+        while not self._stop.wait(0.2) and len(self.acks) != heard:
+            heard = len(self.acks)
         return not self._stop.is_set()
 
     def _play_lockstep(self) -> None:
