@@ -2,7 +2,9 @@
 
 Each node is its console script with ``--ros-args -p name:=value``; the processes share only
 the ROS domain. ``stop()`` sends SIGINT, as Ctrl-C would, so that the recorder finalizes its file.
-``kill(name)`` and ``restart(name)`` are the fault drills: SIGKILL one node, start it again with
+With ``simulated_time`` the session runs on the player's simulated clock in lockstep
+(docs/simulated-time.md): every node gets ``use_sim_time``, the physics ``use_clock_lockstep`` and
+the player ``lockstep``. ``kill(name)`` and ``restart(name)`` are the fault drills: SIGKILL one node, start it again with
 the same (or changed) parameters. The physics node gets a checkpoint file in the log directory
 unless one is given, so that a restarted physics goes on where the killed one was.
 """
@@ -25,6 +27,13 @@ NODE_MODULES = {
     "tracker_driver": "virdas_ros.nodes.tracker_driver",
     "glove_driver": "virdas_ros.nodes.glove_driver",
     "bag_player": "virdas_ros.nodes.bag_player",
+}
+
+
+# What each node needs, besides use_sim_time, to run a replay on simulated time.
+SIMULATED_TIME: dict[str, dict[str, object]] = {
+    "physics": {"use_clock_lockstep": True},
+    "bag_player": {"lockstep": True},
 }
 
 
@@ -52,7 +61,11 @@ class NodeProcess:
 class ProcessGraph:
     """The graph of a session, one process per node, started in dependency order."""
 
-    def __init__(self, parameters: dict[str, dict[str, object]], log_dir: Path, env: dict[str, str] | None = None):
+    def __init__(self, parameters: dict[str, dict[str, object]], log_dir: Path, env: dict[str, str] | None = None,
+                 simulated_time: bool = False):
+        if simulated_time:
+            parameters = {name: {**SIMULATED_TIME.get(name, {}), "use_sim_time": True, **values}
+                          for name, values in parameters.items()}
         self.parameters = parameters
         self.log_dir = Path(log_dir)
         self.env = dict(os.environ if env is None else env)

@@ -23,7 +23,7 @@ def test_two_resimulations_of_a_session_are_bitwise_identical(ros_graph, tmp_pat
 
     runs = [tmp_path / "resim_a.mcap", tmp_path / "resim_b.mcap"]
     for output in runs:
-        resimulate(session, SCENE, output, rate=2.0, context=ros_graph.context)
+        resimulate(session, SCENE, output, context=ros_graph.context)
     first, second = part_state_series(runs[0]), part_state_series(runs[1])
     # Both runs publish the same stamps (a 10 ms grid from the first recorded input) up to where
     # the shorter one stopped (a run ends when its player's clock does, give or take a tick) ...

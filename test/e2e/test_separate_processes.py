@@ -1,6 +1,5 @@
-"""The same session run as separate processes gives the composed graph's result."""
+"""The same session run as separate processes, on simulated time, gives the composed graph's result."""
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,18 +22,18 @@ def test_the_peg_session_as_one_process_per_node_ends_assembled_like_the_compose
         "constraint_manager": {"scene": scene},
         "stiffness_controller": {"scene": scene, "experience_table": str(tmp_path / "experience.json")},
         "physics": {"scene": scene},
-        # The player waits until the other nodes have had time to start and discover each other.
-        "bag_player": {"bag": str(BAG), "delay_s": 4.0},
-    }, tmp_path / "logs", env=ros_graph.env())
+        # The player waits until the recorder has had time to discover every topic; the clock runs
+        # 1 s on after the last message, for the peg to settle.
+        "bag_player": {"bag": str(BAG), "delay_s": 4.0, "lockstep_tail_s": 1.0},
+    }, tmp_path / "logs", env=ros_graph.env(), simulated_time=True)
     graph.start()
     try:
-        # The player exits when the recording has played; then give the graph a moment to settle.
+        # The player exits when the recording and the tail have played (a deadline, not a pace: on
+        # simulated time the graph takes what it needs).
         player = next(p.process for p in graph.processes if p.name == "bag_player")
-        deadline = time.monotonic() + 60.0
-        while player.poll() is None and time.monotonic() < deadline:
-            ros_graph.spin_for(0.1)
+        assert ros_graph.spin_until(lambda: player.poll() is not None, 240.0)
         assert player.poll() == 0, (tmp_path / "logs" / "bag_player.log").read_text()
-        ros_graph.spin_for(1.0)
+        ros_graph.spin_for(0.5)  # the last states reach the recorder
     finally:
         codes = graph.stop()
     assert all(code == 0 for code in codes.values()), {

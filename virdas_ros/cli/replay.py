@@ -15,7 +15,8 @@ from virdas_ros.ros.dds_profile import use_graph_dds_profile
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "replay", help="re-simulate a recorded session's physics in lockstep and compare",
-        description="Plays a session recording's clock into the physics node in lockstep; the physics "
+        description="Plays a session recording's clock into the physics node in lockstep (simulated time, as fast "
+        "as the physics steps); the physics "
         "takes the recorded hand wrenches and joint specs at their recorded times (not live ones), so every "
         "re-simulation steps through the same inputs. Records the re-simulated part states and compares "
         "them with the recording's.")
@@ -23,12 +24,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--scene", type=Path, required=True, help="the session's scene")
     parser.add_argument("-o", "--output", type=Path, required=True, help="MCAP file for the re-simulated states")
     parser.add_argument("--mode", choices=("physical", "geometric"), default="physical")
-    parser.add_argument("--rate", type=float, default=1.0, help="clock rate (default 1: real time)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    resimulate(args.session, args.scene, args.output, mode=args.mode, rate=args.rate)
+    resimulate(args.session, args.scene, args.output, mode=args.mode)
     difference = compare_part_states(args.session, args.output)
     print(f"re-simulated part states: {args.output}")
     print(f"largest difference from the recorded states at common stamps: {difference['max_m']:.3g} m "
@@ -36,9 +36,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physical", rate: float = 1.0,
-               context=None, clock_hz: float = 200.0, settle_s: float = 0.5) -> None:
-    """Run player (clock only), physics (lockstep, recorded inputs) and a recorder of /parts/states."""
+def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physical", context=None,
+               settle_s: float = 0.5, wall_timeout_s: float = 600.0) -> None:
+    """Run player (the clock, in lockstep with the physics), physics (recorded inputs) and a recorder of /parts/states."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -63,21 +63,19 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
         return node
 
     try:
-        add(SessionRecorder, {"output": str(output), "topics": ["/parts/states"], "overwrite": True})
-        add(PhysicsNode, {"scene": str(scene), "mode": mode, "use_clock_lockstep": True,
+        recorder = add(SessionRecorder, {"output": str(output), "topics": ["/parts/states"], "overwrite": True})
+        add(PhysicsNode, {"scene": str(scene), "mode": mode, "use_clock_lockstep": True, "use_sim_time": True,
                           "replay_inputs": str(session)})
+        # The player only drives the clock (one topic must play: the hand poses, under another name).
         player = add(BagPlayer, {"bag": str(session), "topics": ["/hand/pose"], "remap": ["/hand/pose:=/replay/hand_pose"],
-                                 "clock_hz": clock_hz, "rate": rate, "delay_s": 1.0})
-        physics = nodes[1]
-        end_s = player.bag_end_ns * 1e-9 - 2.0 / physics.steps_per_publish / 1000.0 - 0.02
-        deadline = None
-        while context.ok():
+                                 "lockstep": True, "lockstep_nodes": ["physics"], "start_paused": True})
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and "/parts/states" not in recorder.recorded_topics:
             executor.spin_once(timeout_sec=0.01)
-            if player.finished.is_set() and deadline is None:
-                deadline = time.monotonic() + 30.0  # the physics may still be working through the clock
-            if deadline is not None and (physics.time_origin_s + physics.engine.time >= end_s
-                                         or time.monotonic() > deadline):
-                break
+        player.playback_clock.resume()
+        deadline = time.monotonic() + wall_timeout_s
+        while context.ok() and not player.finished.is_set() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
         settle_until = time.monotonic() + settle_s
         while time.monotonic() < settle_until:
             executor.spin_once(timeout_sec=0.01)
