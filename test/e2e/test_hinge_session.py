@@ -12,9 +12,6 @@ BAG = REPOSITORY / "bags" / "hinge_door.mcap"
 POST_AXIS_XY_M = (-0.08, 0.02)
 
 
-# Was an expected failure: under heavy load the recording held no 'ungrasped' event. The composed
-# graph's physics caught up 100 steps per executor wake-up while the controller took one hand pose,
-# so the input fell behind and the session ended before the glove opened (test_overloaded_session).
 def test_the_door_swings_with_the_hand_about_the_post(ros_graph, tmp_path):
     graph = ComposedGraph(GraphOptions(scene=SCENE, bag=BAG, record=tmp_path / "session.mcap",
                                        experience_table=tmp_path / "experience.json"), ros_graph.context)
@@ -34,9 +31,7 @@ def test_the_door_swings_with_the_hand_about_the_post(ros_graph, tmp_path):
         return math.degrees(math.atan2(point[1] - POST_AXIS_XY_M[1], point[0] - POST_AXIS_XY_M[0]))
 
     swung_deg = angle_deg(end) - angle_deg(start)
-    # The hand swung 60 degrees; the door follows on a soft, delay-clamped spring that lags and
-    # sways: in one of four runs on this machine it had swung only 45 degrees at release (51 in
-    # every run since the graph's tick fix, at load 3 to 8).
+    # The hand swung 60 degrees; the door follows on a soft, delay-clamped spring that lags and sways.
     assert 35.0 < swung_deg < 80.0, swung_deg
     # It stayed on its hinge: same distance from the post's axis, same height.
     assert abs(math.dist(end[:2], POST_AXIS_XY_M) - math.dist(start[:2], POST_AXIS_XY_M)) < 1e-4

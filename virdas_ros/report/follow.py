@@ -49,10 +49,10 @@ def follow_metrics(hand_time_s: np.ndarray, hand_position_m: np.ndarray, part_ti
         return np.stack([np.interp(t_s, hand_time_s, hand_position_m[:, axis]) for axis in range(3)], axis=1)
 
     part_displacement_m = part_com_m[inside] - part_com_m[inside][0]
-    hand_start_m = hand_at(np.array([times_s[0]]))[0]
 
     def error_m(lag_s: float) -> np.ndarray:
-        return np.linalg.norm(part_displacement_m - (hand_at(times_s - lag_s) - hand_start_m), axis=1)
+        hand_m = hand_at(times_s - lag_s)
+        return np.linalg.norm(part_displacement_m - (hand_m - hand_m[0]), axis=1)
 
     errors_m = error_m(0.0)
     lags_s = np.arange(0.0, max_lag_s + 1e-12, lag_step_s)

@@ -1,0 +1,186 @@
+"""Replays on simulated time: every shipped bag through the composed graph, twice, one run beside busy loops.
+
+For each bag: whether the two runs' part states are bitwise identical at every stamp, how closely the
+held part followed the hand's displacement while it was held in free space (on the session's own
+clock, the header stamps, read with rosbags as an independent reader), and the real-time factor each
+run reached (simulated seconds over wall seconds). Writes bench/lockstep_report.md and
+bench/lockstep_results.json.
+
+Run:  .venv/bin/python bench/lockstep_replay.py [--busy-loops 2] [--only peg_in_hole ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from virdas_ros.report.follow import follow_metrics  # noqa: E402
+
+BENCH = REPO / "bench"
+# bag -> (scene, the part the hand holds)
+SESSIONS = {
+    "peg_in_hole": ("peg_in_hole.yaml", "peg"),
+    "slider": ("hinge_slider.yaml", "slider"),
+    "hinge_door": ("hinge_slider.yaml", "door"),
+    "mechanism": ("mechanism.yaml", "slider"),
+}
+KIND_CAPTURED, KIND_JOINT_FORMED, KIND_GRASPED, KIND_UNGRASPED = 0, 1, 8, 9
+
+
+def run_session(bag: str, record: Path, experience_table: Path) -> dict[str, float]:
+    """One composed replay on simulated time, in this process; wall and simulated seconds."""
+    import rclpy
+    from rclpy.context import Context
+
+    from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.ros.dds_profile import use_graph_dds_profile
+
+    scene, _ = SESSIONS[bag]
+    use_graph_dds_profile()
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        graph = ComposedGraph(GraphOptions(scene=REPO / "scenes" / scene, bag=REPO / "bags" / f"{bag}.mcap",
+                                           record=record, experience_table=experience_table), context)
+        try:
+            wall_s = graph.run()
+            simulated_s = graph.nodes["physics"].engine.time
+        finally:
+            graph.close()
+    finally:
+        rclpy.try_shutdown(context=context)
+    return {"wall_s": wall_s, "simulated_s": simulated_s}
+
+
+def read_recording(path: Path, part: str) -> dict[str, object]:
+    """Hand poses, the part's states (by header stamp) and the events of a recording, read with rosbags."""
+    from rosbags.highlevel import AnyReader
+
+    hand_t, hand_p, part_t, part_com, states, events = [], [], [], [], {}, []
+    with AnyReader([path]) as reader:
+        connections = [c for c in reader.connections if c.topic in ("/hand/pose", "/parts/states", "/assembly/events")]
+        for connection, _, raw in reader.messages(connections=connections):
+            message = reader.deserialize(raw, connection.msgtype)
+            stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+            if connection.topic == "/hand/pose":
+                position = message.pose.position
+                hand_t.append(stamp_ns * 1e-9)
+                hand_p.append((position.x, position.y, position.z))
+            elif connection.topic == "/parts/states":
+                states[stamp_ns] = tuple((p.name, p.pose.position.x, p.pose.position.y, p.pose.position.z,
+                                          p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                                          p.pose.orientation.w) for p in message.parts)
+                for p in message.parts:
+                    if p.name == part:
+                        part_t.append(stamp_ns * 1e-9)
+                        part_com.append((p.com.x, p.com.y, p.com.z))
+            else:
+                events.append((stamp_ns * 1e-9, int(message.kind)))
+    order = np.argsort(hand_t)
+    return {"hand_t": np.array(hand_t)[order], "hand_p": np.array(hand_p)[order], "part_t": np.array(part_t),
+            "part_com": np.array(part_com), "states": states, "events": events}
+
+
+def held_in_free_space(events: list[tuple[float, int]], end_s: float) -> tuple[float, float] | None:
+    """From the first grasp to the first capture, joint or release after it."""
+    grasps = [t for t, kind in events if kind == KIND_GRASPED]
+    if not grasps:
+        return None
+    ends = [t for t, kind in events if kind in (KIND_CAPTURED, KIND_JOINT_FORMED, KIND_UNGRASPED) and t > grasps[0]]
+    return grasps[0], min(ends, default=end_s)
+
+
+def busy_loops(count: int) -> list[subprocess.Popen]:
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--busy-loops", type=int, default=2, help="busy loops beside the second run (default 2)")
+    parser.add_argument("--only", nargs="*", choices=sorted(SESSIONS), help="these bags only")
+    parser.add_argument("--child", nargs=3, metavar=("BAG", "RECORD", "TABLE"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:  # one session in a fresh process, so that each run starts from nothing
+        print(json.dumps(run_session(args.child[0], Path(args.child[1]), Path(args.child[2]))))
+        return 0
+    results = {"busy_loops": args.busy_loops, "cpu_count": os.cpu_count(), "load_average_before": os.getloadavg(),
+               "bags": {}}
+    with tempfile.TemporaryDirectory() as scratch:
+        for bag in args.only or list(SESSIONS):
+            _, part = SESSIONS[bag]
+            runs = []
+            for index in range(2):
+                record, table = Path(scratch) / f"{bag}-{index}.mcap", Path(scratch) / f"{bag}-{index}.json"
+                loops = busy_loops(args.busy_loops) if index == 1 else []
+                try:
+                    output = subprocess.run([sys.executable, __file__, "--child", bag, str(record), str(table)],
+                                            check=True, capture_output=True, text=True).stdout
+                finally:
+                    for loop in loops:
+                        loop.kill()
+                        loop.wait()
+                timing = json.loads(output.strip().splitlines()[-1])
+                runs.append((timing, read_recording(record, part)))
+                print(f"{bag} run {index + 1}: {timing['simulated_s']:.2f} s simulated in {timing['wall_s']:.2f} s",
+                      file=sys.stderr)
+            (first_timing, first), (second_timing, second) = runs
+            common = sorted(set(first["states"]) & set(second["states"]))
+            differing = sum(first["states"][stamp] != second["states"][stamp] for stamp in common)
+            interval = held_in_free_space(first["events"], float(first["part_t"][-1]))
+            metrics = (follow_metrics(first["hand_t"], first["hand_p"], first["part_t"], first["part_com"], *interval)
+                       if interval else None)
+            results["bags"][bag] = {
+                "part": part, "stamps": [len(first["states"]), len(second["states"])], "common_stamps": len(common),
+                "differing_stamps": differing,
+                "identical": differing == 0 and len(first["states"]) == len(second["states"]) == len(common),
+                "real_time_factor": [t["simulated_s"] / t["wall_s"] for t in (first_timing, second_timing)],
+                "held_free_s": None if interval is None else interval[1] - interval[0],
+                "follow": None if metrics is None else metrics.__dict__,
+            }
+    (BENCH / "lockstep_results.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+    write_report(results)
+    print(f"wrote {BENCH / 'lockstep_report.md'}", file=sys.stderr)
+    return 0
+
+
+def write_report(results: dict) -> None:
+    lines = ["# Replays on simulated time", "",
+             "Every shipped bag replayed twice through the composed graph on simulated time (the default of "
+             "`virdas run --bag`), the second run with "
+             f"{results['busy_loops']} busy loops (`python3 -c \"while True: pass\"`) beside it, on a "
+             f"{results['cpu_count']}-core machine (load average before: "
+             f"{', '.join(f'{v:.2f}' for v in results['load_average_before'])}). Made by "
+             "`.venv/bin/python bench/lockstep_replay.py`; figures in `bench/lockstep_results.json`.", "",
+             "Follow error: the held part's centre-of-mass displacement since the grasp against the hand's, "
+             "while held in free space (grasp to the first capture, joint or release), at the part states' "
+             "stamps on the session's own clock; lag: the delay of the hand's displacement that fits best "
+             "(5 ms grid). Real-time factor: simulated over wall seconds of the run.", "",
+             "| bag | part | states (run 1 / 2) | bitwise identical | held in free space [s] | follow RMS [mm] | "
+             "follow max [mm] | lag [ms] | real-time factor (idle / busy) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for bag, row in results["bags"].items():
+        follow = row["follow"] or {}
+
+        def mm(key: str) -> str:
+            return f"{1e3 * follow[key]:.2f}" if key in follow else "-"
+        identical = "yes" if row["identical"] else f"no ({row['differing_stamps']} stamps differ)"
+        lines.append(f"| {bag} | {row['part']} | {row['stamps'][0]} / {row['stamps'][1]} | {identical} | "
+                     f"{row['held_free_s'] or float('nan'):.2f} | {mm('rms_m')} | {mm('max_m')} | "
+                     f"{1e3 * follow.get('lag_s', float('nan')):.0f} | "
+                     f"{row['real_time_factor'][0]:.2f} / {row['real_time_factor'][1]:.2f} |")
+    (BENCH / "lockstep_report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
