@@ -1,13 +1,11 @@
-"""The hinge-door session on a machine too slow for the physics: every step is made to cost 1.25 ms
-of CPU, so the 1 kHz physics cannot keep real time on any machine.
+"""The hinge-door session in real-time mode on a machine too slow for the physics: every step is made
+to cost 1.25 ms of CPU, so the 1 kHz physics cannot keep real time on any machine.
 
-This is how the hinge session failed under heavy load (its recording held no release): one
-executor serves the whole composed graph, one message per subscription per wake-up, and a physics
-tick caught up to 100 steps (0.1 s) per wake-up while the stiffness controller took one 10 ms hand
-pose. The simulation ran ahead of the hand, the poses fell seconds behind (waiting so long that the
-tracker timeout released the door again and again) and the session ended before the glove opened.
-The composed graph now lets a tick catch up one input period at most, so the physics and the
-input slow down together.
+One executor serves the whole composed graph; were a physics tick to catch up many steps per
+wake-up while the stiffness controller takes one 10 ms hand pose, the simulation would run ahead of
+the hand, the poses would wait long enough to pass for tracker dropouts, and the session would end
+before the glove opened. The composed graph lets a tick catch up one input period at most, so the
+physics and the input slow down together. (The subject is wall time: this session runs --real-time.)
 """
 
 import math
@@ -30,7 +28,7 @@ def angle_deg(point) -> float:
 
 
 def test_an_overloaded_physics_slows_down_with_the_hand_instead_of_running_ahead(ros_graph, tmp_path):
-    graph = ComposedGraph(GraphOptions(scene=SCENE, bag=BAG, record=tmp_path / "session.mcap",
+    graph = ComposedGraph(GraphOptions(scene=SCENE, bag=BAG, record=tmp_path / "session.mcap", real_time=True,
                                        experience_table=tmp_path / "experience.json"), ros_graph.context)
     physics, controller = graph.nodes["physics"], graph.nodes["stiffness_controller"]
     engine_step, advance = physics.engine.step, physics.advance
