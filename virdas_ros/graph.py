@@ -54,6 +54,34 @@ class GraphOptions:
         return self.bag is not None and not self.real_time
 
 
+class RecorderThread:
+    """Runs a :class:`SessionRecorder` that no executor spins: takes what waits on its subscriptions
+    every ``RECORDER_POLL_PERIOD_S`` (``poll``), and runs its discovery and flushing, until stopped."""
+
+    def __init__(self, recorder: Node) -> None:
+        self.recorder = recorder
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._record, name="session_recorder", daemon=True)
+        self._thread.start()
+
+    def _record(self) -> None:
+        recorder = self.recorder
+        next_discovery_s = 0.0
+        while not self._stop.is_set() and recorder.context.ok():
+            recorder.poll()
+            if time.monotonic() >= next_discovery_s:
+                recorder.discover()
+                next_discovery_s = time.monotonic() + recorder.discovery_period_s
+            recorder.writer.flush_if_due()
+            self._stop.wait(RECORDER_POLL_PERIOD_S)
+        recorder.poll()
+
+    def stop(self) -> None:
+        """Record what is still waiting and end the thread (the recorder stays, for its owner to destroy)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
 def _overrides(values: dict[str, object]) -> list[Parameter]:
     return [Parameter(name, value=value) for name, value in values.items()]
 
@@ -81,8 +109,7 @@ class ComposedGraph:
         self.context = context
         self._started_s = time.monotonic()
         self.executor = EventsExecutor(context=context)
-        self._recorder_thread: threading.Thread | None = None
-        self._recorder_stop = threading.Event()
+        self._recorder_thread: RecorderThread | None = None
         self.nodes: dict[str, Node] = {}
         self._parameters: dict[str, dict[str, object]] = {}
         scene = str(options.scene)
@@ -198,19 +225,7 @@ class ComposedGraph:
         return node
 
     def _start_recorder_thread(self, recorder: Node) -> None:
-        def record() -> None:
-            next_discovery_s = 0.0
-            while not self._recorder_stop.is_set() and self.context.ok():
-                recorder.poll()
-                if time.monotonic() >= next_discovery_s:
-                    recorder.discover()
-                    next_discovery_s = time.monotonic() + recorder.discovery_period_s
-                recorder.writer.flush_if_due()
-                self._recorder_stop.wait(RECORDER_POLL_PERIOD_S)
-            recorder.poll()
-
-        self._recorder_thread = threading.Thread(target=record, name="session_recorder", daemon=True)
-        self._recorder_thread.start()
+        self._recorder_thread = RecorderThread(recorder)
 
     def _flush_removed(self) -> None:
         """Let the executor serve the events already queued for removed nodes before they are destroyed:
@@ -220,9 +235,8 @@ class ComposedGraph:
 
     def _remove(self, name: str, node: Node) -> None:
         if name == "session_recorder":
-            self._recorder_stop.set()
             if self._recorder_thread is not None:
-                self._recorder_thread.join(timeout=5.0)
+                self._recorder_thread.stop()
             self._recorder_thread = None
         else:
             self.executor.remove_node(node)

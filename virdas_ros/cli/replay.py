@@ -41,8 +41,10 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
     """Run player (the clock, in lockstep with the physics), physics (recorded inputs) and a recorder of /parts/states."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental.events_executor import EventsExecutor
     from rclpy.parameter import Parameter
+
+    from virdas_ros.graph import RecorderThread
 
     from virdas_ros.nodes.bag_player import BagPlayer
     from virdas_ros.nodes.physics import PhysicsNode
@@ -53,22 +55,25 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
         context = Context()
         use_graph_dds_profile()
         rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = EventsExecutor(context=context)
     nodes = []
+    recorder_thread = None
 
     def add(node_class, parameters):
         node = node_class(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
         nodes.append(node)
-        executor.add_node(node)
         return node
 
     try:
         recorder = add(SessionRecorder, {"output": str(output), "topics": ["/parts/states"], "overwrite": True})
+        recorder_thread = RecorderThread(recorder)  # the recorder needs message info, which EventsExecutor cannot pass
         add(PhysicsNode, {"scene": str(scene), "mode": mode, "use_clock_lockstep": True, "use_sim_time": True,
                           "replay_inputs": str(session)})
         # The player only drives the clock (one topic must play: the hand poses, under another name).
         player = add(BagPlayer, {"bag": str(session), "topics": ["/hand/pose"], "remap": ["/hand/pose:=/replay/hand_pose"],
                                  "lockstep": True, "lockstep_nodes": ["physics"], "start_paused": True})
+        for node in nodes[1:]:
+            executor.add_node(node)
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline and "/parts/states" not in recorder.recorded_topics:
             executor.spin_once(timeout_sec=0.01)
@@ -80,8 +85,13 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
         while time.monotonic() < settle_until:
             executor.spin_once(timeout_sec=0.01)
     finally:
-        for node in reversed(nodes):
+        if recorder_thread is not None:
+            recorder_thread.stop()
+        for node in nodes[1:]:
             executor.remove_node(node)
+        for _ in range(100):  # EventsExecutor serves events already queued for removed nodes
+            executor.spin_once(timeout_sec=0.0)
+        for node in reversed(nodes):
             node.destroy_node()
         executor.shutdown()
         if own_context:
