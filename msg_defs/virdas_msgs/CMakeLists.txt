@@ -19,6 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AssemblyEvent.msg"
   "msg/GraspState.msg"
   "msg/LockstepAck.msg"
+  "msg/HandSpring.msg"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )
 

@@ -440,6 +440,10 @@ class StiffnessConfig:
     message latency), seconds; 0 for a loop that runs in step with the physics. When set, the
     clamp also keeps ``C <= 0.25 m / tau^2`` and ``D <= 0.7 m / tau`` with tau = the update
     interval plus this delay (see DELAY_STIFFNESS_FACTOR)."""
+    spring_in_physics: bool = False
+    """The physics evaluates the spring at every step of ``timestep_s`` against its own newest
+    state (virdas_ros/core/coupling.py): the clamp then covers that step only (no update interval,
+    no loop delay) and the follower steps the same way."""
 
     def __post_init__(self) -> None:
         for name in ("timestep_s", "window_s", "min_commanded_translation_m", "min_commanded_rotation_rad",
@@ -540,6 +544,11 @@ class WrenchCommand:
     torque_world_nm: np.ndarray
     state: StiffnessState
     events: tuple[StiffnessEvent, ...]
+    target_position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """The part's COM target ``x0 + P0`` [m, world] and orientation (xyzw), the spring's other end."""
+    target_quat_xyzw: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+    hand_velocity_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hand_angular_velocity_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass
@@ -592,6 +601,47 @@ class _Follower:
         self.states: deque[_FollowerState] = deque()
         self.force_n = np.zeros(3)
         self.torque_nm = np.zeros(3)
+        self.spring: tuple | None = None  # the spring of the last update, for step_in_physics
+
+    def step_in_physics(self, time_s: float, dt_s: float, mass_kg: float, inertia_kgm2: float, timestep_s: float,
+                        target_position_m: np.ndarray, target_rotation: Rotation, hand_velocity: np.ndarray,
+                        hand_angular_velocity: np.ndarray, force_gains: CouplingGains,
+                        torque_gains: CouplingGains) -> _FollowerState:
+        """Advance to ``time_s`` as the physics does: the previous update's spring, its target moved on with
+        that update's hand velocity, evaluated at every step of ``timestep_s`` (semi-implicit Euler); then
+        keep this update's spring for the next interval."""
+        if self.states and self.spring is not None:
+            last = self.states[-1]
+            position, velocity = last.position_m.copy(), last.velocity_m_per_s.copy()
+            rotation, angular_velocity = last.rotation, last.angular_velocity_rad_per_s.copy()
+            target_m, target_rot, hand_v, hand_w, gains_f, gains_t = self.spring
+            steps = max(1, min(1000, int(round(dt_s / timestep_s))))
+            h = dt_s / steps
+            # the target's turn over one step, applied step after step
+            turn = Rotation.from_rotvec(h * hand_w)
+            for k in range(steps):
+                elapsed = k * h
+                force = gains_f.stiffness * (target_m + elapsed * hand_v - position) + gains_f.damping * (hand_v - velocity)
+                torque = (gains_t.stiffness * (target_rot * rotation.inv()).as_rotvec()
+                          + gains_t.damping * (hand_w - angular_velocity))
+                velocity = velocity + h * force / mass_kg
+                position = position + h * velocity
+                angular_velocity = angular_velocity + h * torque / inertia_kgm2
+                rotation = Rotation.from_rotvec(h * angular_velocity) * rotation
+                target_rot = turn * target_rot
+            state = _FollowerState(time_s, position, velocity, rotation, angular_velocity)
+            finite = math.isfinite(float(position.sum() + velocity.sum() + angular_velocity.sum()))
+            if not finite or float(np.linalg.norm(position - target_position_m)) > 1e3:
+                self.states.clear()
+            else:
+                self.states = deque([state])
+        if not self.states:
+            self.states.append(_FollowerState(time_s, np.array(target_position_m, dtype=float),
+                                              np.array(hand_velocity, dtype=float), target_rotation,
+                                              np.array(hand_angular_velocity, dtype=float)))
+        self.spring = (np.array(target_position_m, dtype=float), target_rotation, np.array(hand_velocity, dtype=float),
+                       np.array(hand_angular_velocity, dtype=float), force_gains, torque_gains)
+        return self.states[-1]
 
     def seen(self, time_s: float, delay_s: float) -> _FollowerState:
         """The newest state at least ``delay_s`` old (the oldest kept if none is)."""
@@ -830,7 +880,8 @@ class StiffnessController:
             grasp.window = deque([grasp.window[-1]])
         space = grasp.constrained
         dt_s = time_s - grasp.t_last_s
-        timestep_s = max(config.timestep_s, dt_s)
+        # Evaluated in the physics, the spring acts over one physics step whatever the update interval.
+        timestep_s = config.timestep_s if config.spring_in_physics else max(config.timestep_s, dt_s)
 
         # displacement of the hand since the grasp, and the part's target
         hand_translation_m = hand.position_m - grasp.hand_at_grasp.position_m
@@ -864,9 +915,14 @@ class StiffnessController:
             grasp.over_max_force = False
 
         # what a free part would do under this coupling, seen as late as the part is seen
-        followed = grasp.follower.step(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kgm2, target_position_m,
-                                       target_rotation, hand_velocity, hand_angular_velocity, force_gains,
-                                       torque_gains, config.loop_delay_s)
+        if config.spring_in_physics:
+            followed = grasp.follower.step_in_physics(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kgm2,
+                                                      config.timestep_s, target_position_m, target_rotation,
+                                                      hand_velocity, hand_angular_velocity, force_gains, torque_gains)
+        else:
+            followed = grasp.follower.step(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kgm2, target_position_m,
+                                           target_rotation, hand_velocity, hand_angular_velocity, force_gains,
+                                           torque_gains, config.loop_delay_s)
         follower_quat = followed.rotation.as_quat()
 
         # sliding window: the reference sample is the newest one at least window_s old
@@ -898,14 +954,15 @@ class StiffnessController:
         grasp.hand_last = hand
         state = self._state(grasp, time_s, timestep_s, force_gains, torque_gains, force_eval, torque_eval,
                             elongation_world_m, twist_error_world_rad)
-        return WrenchCommand(force_world_n, torque_world_nm, state, tuple(events))
+        return WrenchCommand(force_world_n, torque_world_nm, state, tuple(events), target_position_m,
+                             target_rotation.as_quat(), hand_velocity, hand_angular_velocity)
 
     def _stiffness_limit(self, inertia: float, timestep_s: float) -> float:
         """The largest stiffness the clamp lets through (inf when the clamp is off)."""
         if not self.config.clamp_enabled:
             return math.inf
         limit = stiffness_limit(inertia, timestep_s)
-        if self.config.loop_delay_s > 0.0:
+        if self.config.loop_delay_s > 0.0 and not self.config.spring_in_physics:
             limit = min(limit, stiffness_limit(inertia, timestep_s + self.config.loop_delay_s, DELAY_STIFFNESS_FACTOR))
         return limit
 
@@ -913,7 +970,9 @@ class StiffnessController:
         """The stability clamp for the step h and, with a loop delay, for tau = h + delay."""
         config = self.config
         gains = clamp_coupling(stiffness, config.damping_ratio, inertia, timestep_s, config.clamp_enabled)
-        if config.clamp_enabled and config.loop_delay_s > 0.0:
+        # The delay clamp is for a wrench computed from a stale state and held; a spring evaluated
+        # in the physics sees the newest state at every step, so only the step bound applies.
+        if config.clamp_enabled and config.loop_delay_s > 0.0 and not config.spring_in_physics:
             delayed = clamp_coupling(gains.stiffness, config.damping_ratio, inertia, timestep_s + config.loop_delay_s,
                                      True, DELAY_STIFFNESS_FACTOR, DELAY_DAMPING_FACTOR)
             gains = CouplingGains(delayed.stiffness, min(gains.damping, delayed.damping),

@@ -19,8 +19,11 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from virdas_msgs.msg import (
-    AssemblyEvent, ContactConstraint, ContactConstraintArray, JointSpecArray, PartState, PartStateArray, StiffnessState,
+    AssemblyEvent, ContactConstraint, ContactConstraintArray, HandSpring, JointSpecArray, PartState, PartStateArray,
+    StiffnessState,
 )
+from virdas_ros.core.coupling import HandSpring as Spring
+from virdas_ros.core.coupling import spring_target, spring_wrench
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
 from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
@@ -28,13 +31,14 @@ from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, make_engine
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import (
-    array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, seconds_to_time, wrench_to_arrays,
+    array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, quaternion_to_array,
+    seconds_to_time, wrench_to_arrays,
 )
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (
-    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
+    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
     STIFFNESS_STATE, STREAM_QOS,
 )
 
@@ -53,11 +57,11 @@ def load_replay_inputs(path: str) -> list[tuple[float, object]]:
 
     from virdas_ros.bag.reader import BagReader
 
-    types = {HAND_WRENCH: WrenchStamped, JOINT_SPECS: JointSpecArray}
+    types = {HAND_WRENCH: WrenchStamped, HAND_SPRING: HandSpring, JOINT_SPECS: JointSpecArray}
     inputs = sorted(((m.log_time_ns * 1e-9, deserialize_message(m.data, types[m.topic]))
                      for m in BagReader(path).messages(topics=list(types))), key=lambda item: item[0])
     if not inputs:
-        raise InputError(f"{path}: no {HAND_WRENCH} or {JOINT_SPECS} messages to re-simulate")
+        raise InputError(f"{path}: no {HAND_SPRING}, {HAND_WRENCH} or {JOINT_SPECS} messages to re-simulate")
     return inputs
 
 
@@ -145,6 +149,12 @@ class PhysicsNode(Node):
         self.steps_per_publish = max(1, int(round(rate_hz / publish_rate_hz))) if publish_rate_hz > 0 else 1
         self.markers_period_s = 1.0 / max(float(declare("markers_rate_hz", 10.0)), 1e-3)
         self.wrench_timeout_s = float(declare("wrench_timeout_s", 0.2))
+        # The hand spring (/hand/spring) is evaluated at every step; older than this it gives no force
+        # (the stiffness controller's tracker timeout: a silent controller lets go).
+        self.spring_timeout_s = float(declare("spring_timeout_s", 0.25))
+        self.spring_extrapolate = bool(declare("spring_extrapolate", True))
+        if not (math.isfinite(self.spring_timeout_s) and self.spring_timeout_s > 0):
+            raise InputError(f"parameter spring_timeout_s must be > 0, got {self.spring_timeout_s}")
         self.geometric_stiffness = (float(declare("geometric_stiffness_n_per_m", 100.0)),
                                     float(declare("geometric_stiffness_nm_per_rad", 1.0)))
         self.geometric_time_constant_s = float(declare("geometric_time_constant_s", 0.05))
@@ -174,6 +184,9 @@ class PhysicsNode(Node):
         engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
         self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
         self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+        self.springs: dict[str, tuple[Spring, float]] = {}  # part -> (spring, engine time received)
+        # Once a spring has come, /hand/wrench is the viewers' copy of its wrench, not an input.
+        self.spring_seen = False
         self.geometric_goals: dict[str, tuple[np.ndarray, Rotation]] = {}
         self.geometric_grasp_poses: dict[str, np.ndarray] = {}
         self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
@@ -195,6 +208,7 @@ class PhysicsNode(Node):
         if not replay_inputs:
             self._input_subscriptions += [
                 (self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS), self.on_joint_specs),
+                (self.create_subscription(HandSpring, HAND_SPRING, self.handle_spring, STREAM_QOS), self.handle_spring),
                 (self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS), self.handle_wrench)]
             self._wrench_subscription = self._input_subscriptions[-1][0]
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
@@ -297,6 +311,8 @@ class PhysicsNode(Node):
 
     def handle_wrench(self, message: WrenchStamped) -> None:
         self.end_resume_hold("the hand wrench is back")
+        if self.spring_seen:  # the spring is the input; this wrench is the copy for viewers
+            return
         part = message.header.frame_id
         if not part:  # the stiffness controller holds nothing: no hand force on any part
             self.wrenches.clear()
@@ -323,6 +339,29 @@ class PhysicsNode(Node):
             goal_rotation = Rotation.from_rotvec(com2world[:3, :3] @ torque_nm / self.geometric_stiffness[1]) \
                 * Rotation.from_matrix(at_grasp[:3, :3])
             self.geometric_goals[part] = (goal_m, goal_rotation)
+
+    def handle_spring(self, message: HandSpring) -> None:
+        """The stiffness controller's spring for the held part ("" = nothing held), evaluated from the next step on."""
+        self.end_resume_hold("the hand spring is back")
+        self.spring_seen = True
+        part = message.part
+        if not part:
+            self.springs.clear()
+            self.wrenches.clear()
+            return
+        try:
+            if part not in self.engine.part_names:
+                raise InputError(f"hand spring names unknown part {part!r}")
+            spring = Spring.validated(
+                part, _seconds(message.header.stamp), point_to_array(message.target_position),
+                quaternion_to_array(message.target_orientation), message.force_stiffness_n_per_m,
+                message.torque_stiffness_nm_per_rad, message.force_damping_n_s_per_m,
+                message.torque_damping_nm_s_per_rad, point_to_array(message.hand_linear_velocity),
+                point_to_array(message.hand_angular_velocity), point_to_array(message.carried_force), message.geometric)
+        except VirdasError as error:
+            self.reject(str(error), [part])
+            return
+        self.springs = {part: (spring, self.engine.time)}  # one part is held at a time
 
     def on_stiffness_state(self, message: StiffnessState) -> None:
         if (message.grasped and math.isfinite(message.force_stiffness_n_per_m) and message.force_stiffness_n_per_m > 0
@@ -429,6 +468,7 @@ class PhysicsNode(Node):
                 self.event(AssemblyEvent.KIND_ROLLBACK, f"rolled back: {result.message}", list(result.parts))
                 for part in result.parts:
                     self.wrenches.pop(part, None)
+                    self.springs.pop(part, None)
 
     def apply_replay_inputs(self) -> None:
         """Feed the recorded inputs whose time has come, in their recorded order."""
@@ -437,10 +477,42 @@ class PhysicsNode(Node):
             _, message = self.replay.popleft()
             if isinstance(message, JointSpecArray):
                 self.on_joint_specs(message)
+            elif isinstance(message, HandSpring):
+                self.handle_spring(message)
             else:
                 self.handle_wrench(message)
 
+    def apply_springs(self) -> None:
+        """Evaluate the held springs on the parts' state now (docs/stiffness.md, the loop)."""
+        now_s = self.engine.time
+        for part, (spring, received_s) in list(self.springs.items()):
+            age_s = now_s - received_s
+            if age_s > self.spring_timeout_s:
+                del self.springs[part]
+                self.get_logger().warning(f"hand spring on {part!r} older than spring_timeout_s "
+                                          f"{self.spring_timeout_s:g} s: no hand force", throttle_duration_sec=5.0)
+                continue
+            # Time since the hand pose it was computed for: by its stamp when that is on this clock
+            # (it then covers the transport delay too), else since it arrived.
+            elapsed_s = self.time_origin_s + now_s - spring.stamp_s
+            if not (0.0 <= elapsed_s <= self.spring_timeout_s):
+                elapsed_s = age_s
+            if self.engine.mode == "geometric":
+                target_m, target_rotation = spring_target(spring, elapsed_s, self.spring_extrapolate)
+                com2world = self.engine.com2world(part)
+                fraction = min(1.0, self.engine.timestep / self.geometric_time_constant_s)
+                rotation_to_goal = (target_rotation * Rotation.from_matrix(com2world[:3, :3]).inv()).as_rotvec()
+                self.engine.command_displacement(part, fraction * (target_m - com2world[:3, 3]), fraction * rotation_to_goal)
+                continue
+            state = next(s for s in self.engine.part_states() if s.name == part)
+            force_n, torque_nm = spring_wrench(spring, elapsed_s, state.position_m, state.quaternion_xyzw,
+                                               state.linear_m_s, state.angular_rad_s, self.spring_extrapolate)
+            self.engine.apply_wrench(part, force_n, torque_nm)
+
     def apply_wrenches(self) -> None:
+        if self.spring_seen:
+            self.apply_springs()
+            return
         now_s = self.engine.time
         for part, (force_n, torque_nm, received_s) in list(self.wrenches.items()):
             if now_s - received_s > self.wrench_timeout_s:
@@ -470,7 +542,7 @@ class PhysicsNode(Node):
                 name=state.name,
                 pose=arrays_to_pose(part2world[:3, 3], Rotation.from_matrix(part2world[:3, :3]).as_quat()),
                 twist=arrays_to_twist(state.linear_m_s, state.angular_rad_s), com=array_to_point(state.position_m),
-                fixed=state.fixed, constrained=state.constrained, grasped=state.name in self.wrenches))
+                fixed=state.fixed, constrained=state.constrained, grasped=state.name in self.wrenches or state.name in self.springs))
         self.state_publisher.publish(states)
         self.last_states_stamp = stamp
         contacts = self.engine.contacts()
@@ -536,6 +608,8 @@ class PhysicsNode(Node):
             com2world = self.engine.com2world(part)
             start = com2world[:3, 3]
             spring.points += [array_to_point(start), array_to_point(start + com2world[:3, :3] @ force_n / self.geometric_stiffness[0])]
+        for part, (held, _) in self.springs.items():  # from the COM to the spring's target
+            spring.points += [array_to_point(self.engine.com2world(part)[:3, 3]), array_to_point(held.target_position_m)]
         spring.action = Marker.ADD if spring.points else Marker.DELETE
         markers.markers.append(spring)
         return markers

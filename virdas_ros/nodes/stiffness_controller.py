@@ -6,6 +6,7 @@ import collections
 import dataclasses
 import math
 import sys
+import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, GraspState, HandSpring, JointSpecArray, PartStateArray
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 from virdas_ros.core.errors import InputError, StiffnessError, VirdasError
 from virdas_ros.core.experience import ExperienceTable, default_table_path
@@ -35,7 +36,10 @@ from virdas_ros.core.stiffness import (
     WrongDirection,
 )
 from virdas_ros.physics.scene_loader import load_scene
-from virdas_ros.ros.conversions import arrays_to_pose, arrays_to_wrench, point_to_array, pose_to_arrays
+from virdas_ros.ros.conversions import (
+    array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, point_to_array,
+    pose_to_arrays,
+)
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import MAX_TAKEN, take_waiting
@@ -44,6 +48,7 @@ from virdas_ros.ros.topics import (
     EVENT_QOS,
     GLOVE_GRASP,
     HAND_POSE,
+    HAND_SPRING,
     HAND_WRENCH,
     JOINT_SPECS,
     LATCHED_QOS,
@@ -81,6 +86,7 @@ class PartSample:
     twist: np.ndarray
     fixed: bool
     in_contact: bool
+    stamp: object = None  # builtin_interfaces/Time of the PartStateArray it came in
 
 
 def stamp_s(stamp) -> float:
@@ -148,10 +154,15 @@ class StiffnessControllerNode(Node):
                                 "geometric: F = Cf P0, Cf fixed, the physics moves the part by F / Cf = P0")
         if self.mode not in ("physical", "geometric"):
             raise InputError(f"parameter mode must be physical or geometric, got {self.mode!r}")
-        config = StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s, damping_ratio=damping_ratio)
+        self.spring_in_physics = bool(self._param(
+            "spring_in_physics", True, "publish the spring on /hand/spring for the physics to evaluate at every step "
+            "(the clamp then covers the physics step only); false: the physics applies /hand/wrench as held, and "
+            "the clamp also covers the loop delay"))
+        config = StiffnessConfig(timestep_s=self.timestep_s, loop_delay_s=loop_delay_s, damping_ratio=damping_ratio,
+                                 spring_in_physics=self.spring_in_physics)
         if self.mode == "geometric":
-            # No dynamics: the wrench only carries the hand's displacement, so no tuning, no
-            # damping, no clamp and no weight; the physics divides it by the stiffness again.
+            # No dynamics: the physics moves the part to the spring's target pose, so no tuning,
+            # no damping, no clamp and no weight.
             config = dataclasses.replace(config, damping_ratio=0.0, tuning_enabled=False, clamp_enabled=False)
             self.gravity_compensation = False
             self.measure_loop_delay = False
@@ -175,6 +186,7 @@ class StiffnessControllerNode(Node):
         self._destroyed = False
 
         self.wrench_publisher = self.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+        self.spring_publisher = self.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
         self.state_publisher = self.create_publisher(StiffnessStateMsg, STIFFNESS_STATE, STREAM_QOS)
         # Events as every events publisher should offer them (transient local, deep): a recorder that met
         # the constraint manager's first subscribes transient local, and a volatile publisher is then unheard.
@@ -336,7 +348,7 @@ class StiffnessControllerNode(Node):
                                   message.header.stamp)
                 continue
             self.part_states[state.name] = PartSample(position_m, quat_xyzw, com_m, twist, bool(state.fixed),
-                                                      bool(state.constrained))
+                                                      bool(state.constrained), message.header.stamp)
 
     def _on_joint_specs(self, message: JointSpecArray) -> None:
         joints = []
@@ -414,6 +426,11 @@ class StiffnessControllerNode(Node):
         self.get_logger().info(f"grasped {name!r}: Cf {state.force_stiffness_used_n_per_m:.4g} N/m "
                                f"({state.force_source}), Cs {state.torque_stiffness_used_nm_per_rad:.4g} N m/rad")
         self._publish_state(stamp, state, np.zeros(3), np.zeros(3))
+        # The spring unstretched at the grasp: the part is held (and carried) from this pose on.
+        carried_n = -info.mass_kg * self.gravity_m_s2 if self.gravity_compensation else np.zeros(3)
+        at_grasp = types.SimpleNamespace(state=state, target_position_m=sample.com_m, target_quat_xyzw=sample.quat_xyzw,
+                                         hand_velocity_m_s=np.zeros(3), hand_angular_velocity_rad_s=np.zeros(3))
+        self._publish_spring(stamp, name, at_grasp, carried_n, sample)
 
     def _motion(self, name: str, sample: PartSample):
         grounded = {n for n, info in self.parts.items() if info.fixed}
@@ -473,10 +490,11 @@ class StiffnessControllerNode(Node):
             self._release(f"the controller failed ({error})", stamp, publish_wrench=False)
             self._publish_zero_wrench(stamp)
             return
-        wrench = WrenchStamped()
-        wrench.header.stamp, wrench.header.frame_id = stamp, name
         # The spring carries the assembly force; the hand also carries the part's weight.
         carried_n = -self.parts[name].mass_kg * self.gravity_m_s2 if self.gravity_compensation else np.zeros(3)
+        self._publish_spring(stamp, name, command, carried_n, sample)
+        wrench = WrenchStamped()
+        wrench.header.stamp, wrench.header.frame_id = stamp, name
         wrench.wrench = arrays_to_wrench(*wrench_world_to_part(command.force_world_n + carried_n, command.torque_world_nm,
                                                                sample.quat_xyzw))
         self.wrench_publisher.publish(wrench)
@@ -539,7 +557,41 @@ class StiffnessControllerNode(Node):
     def _stamp_or_now(self, stamp):
         return stamp if (stamp.sec or stamp.nanosec) else self.get_clock().now().to_msg()
 
+    def _publish_spring(self, stamp, name: str, command, carried_n: np.ndarray, sample: PartSample) -> None:
+        """The spring of this update, for the physics to evaluate at every step (published before the wrench)."""
+        if not self.spring_in_physics:
+            return
+        state = command.state
+        spring = HandSpring()
+        spring.header.stamp, spring.header.frame_id = stamp, self.frame_id
+        spring.part = name
+        spring.target_position = array_to_point(command.target_position_m)
+        spring.target_orientation = array_to_quaternion(command.target_quat_xyzw)
+        spring.force_stiffness_n_per_m = float(state.force_stiffness_used_n_per_m)
+        spring.torque_stiffness_nm_per_rad = float(state.torque_stiffness_used_nm_per_rad)
+        spring.force_damping_n_s_per_m = float(state.force_damping_n_s_per_m)
+        spring.torque_damping_nm_s_per_rad = float(state.torque_damping_nm_s_per_rad)
+        spring.hand_linear_velocity = array_to_vector3(command.hand_velocity_m_s)
+        spring.hand_angular_velocity = array_to_vector3(command.hand_angular_velocity_rad_s)
+        spring.carried_force = array_to_vector3(carried_n)
+        spring.geometric = self.mode == "geometric"
+        if sample.stamp is not None:
+            spring.part_state_stamp = sample.stamp
+        spring.part_com = array_to_point(sample.com_m)
+        spring.part_orientation = array_to_quaternion(sample.quat_xyzw)
+        self.spring_publisher.publish(spring)
+
+    def _publish_empty_spring(self, stamp) -> None:
+        """Nothing held: the physics puts no hand force on any part."""
+        if self.spring_in_physics:
+            spring = HandSpring()
+            spring.header.stamp, spring.header.frame_id = stamp, self.frame_id
+            spring.target_orientation.w = 1.0
+            self.spring_publisher.publish(spring)
+
     def _publish_zero_wrench(self, stamp) -> None:
+        if self.held is None:
+            self._publish_empty_spring(stamp)
         wrench = WrenchStamped()
         wrench.header.stamp = stamp
         wrench.header.frame_id = self.held or ""

@@ -1,0 +1,113 @@
+"""The hand spring evaluated at every physics step: wrench of a given spring on the part's current state, and its stability bound."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.core.errors import InputError
+from virdas_ros.core.stiffness import as_positive, as_unit_quaternion, as_vector3
+
+EXPLICIT_STIFFNESS_LIMIT = 4.0
+"""``s = C h^2 / m`` below which an undamped spring evaluated once per semi-implicit Euler step is stable."""
+
+
+@dataclass(frozen=True)
+class HandSpring:
+    """The coupling spring the stiffness controller sends with a hand pose (scene frame, at the part's COM).
+
+    ``stamp_s``: the hand pose's stamp [s]; ``target_position_m`` (3,) [m] is ``x0 + P0``,
+    ``target_quat_xyzw`` (4,) the grasp orientation turned by the hand; gains after the
+    stability clamp; hand velocities (3,) [m/s], [rad/s]; ``carried_force_n`` (3,) [N] a
+    feed-forward force on the COM (the carried weight). ``part_name`` "" holds nothing.
+    """
+
+    part_name: str
+    stamp_s: float
+    target_position_m: np.ndarray
+    target_quat_xyzw: np.ndarray
+    force_stiffness_n_per_m: float
+    torque_stiffness_nm_per_rad: float
+    force_damping_n_s_per_m: float
+    torque_damping_nm_s_per_rad: float
+    hand_linear_velocity_m_s: np.ndarray
+    hand_angular_velocity_rad_s: np.ndarray
+    carried_force_n: np.ndarray
+    geometric: bool = False
+
+    @classmethod
+    def validated(cls, part_name: str, stamp_s: float, target_position_m: object, target_quat_xyzw: object,
+                  force_stiffness_n_per_m: float, torque_stiffness_nm_per_rad: float,
+                  force_damping_n_s_per_m: float, torque_damping_nm_s_per_rad: float,
+                  hand_linear_velocity_m_s: object, hand_angular_velocity_rad_s: object,
+                  carried_force_n: object, geometric: bool = False) -> HandSpring:
+        """A checked spring; InputError (one line) for NaN, a wrong shape, a non-unit quaternion or a negative gain."""
+        what = f"hand spring on {part_name!r}"
+        gains = []
+        for name, value in (("force_stiffness_n_per_m", force_stiffness_n_per_m),
+                            ("torque_stiffness_nm_per_rad", torque_stiffness_nm_per_rad),
+                            ("force_damping_n_s_per_m", force_damping_n_s_per_m),
+                            ("torque_damping_nm_s_per_rad", torque_damping_nm_s_per_rad)):
+            number = float(value)
+            if not (math.isfinite(number) and number >= 0.0):
+                raise InputError(f"{what}: {name} must be finite and >= 0, got {value!r}")
+            gains.append(number)
+        stamp = float(stamp_s)
+        if not math.isfinite(stamp):
+            raise InputError(f"{what}: stamp must be finite, got {stamp_s!r}")
+        return cls(part_name, stamp, as_vector3(target_position_m, f"{what} target position"),
+                   as_unit_quaternion(target_quat_xyzw, f"{what} target orientation", 1e-3), *gains,
+                   as_vector3(hand_linear_velocity_m_s, f"{what} hand linear velocity"),
+                   as_vector3(hand_angular_velocity_rad_s, f"{what} hand angular velocity"),
+                   as_vector3(carried_force_n, f"{what} carried force"), bool(geometric))
+
+
+def spring_target(spring: HandSpring, elapsed_s: float, extrapolate: bool = True) -> tuple[np.ndarray, Rotation]:
+    """The target ``elapsed_s`` after the spring's stamp: held, or moved on with the hand's velocity."""
+    rotation = Rotation.from_quat(spring.target_quat_xyzw)
+    if not extrapolate or elapsed_s <= 0.0:
+        return spring.target_position_m, rotation
+    return (spring.target_position_m + elapsed_s * spring.hand_linear_velocity_m_s,
+            Rotation.from_rotvec(elapsed_s * spring.hand_angular_velocity_rad_s) * rotation)
+
+
+def spring_wrench(spring: HandSpring, elapsed_s: float, com_m: np.ndarray, quat_xyzw: np.ndarray,
+                  linear_velocity_m_s: np.ndarray, angular_velocity_rad_s: np.ndarray,
+                  extrapolate: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Force [N] and torque [N m] (3,) each, scene frame, at the COM, of ``spring`` on the part's state now.
+
+    ``F = Cf (target - x) + D (v_hand - v) + carried``, ``tau = Cs theta k + Ds (w_hand - w)`` with
+    ``theta k`` the rotation from the part's orientation to the target's. ``elapsed_s``: time since
+    the spring's stamp (the target is extrapolated by it with ``extrapolate``).
+    """
+    target_m, target_rotation = spring_target(spring, elapsed_s, extrapolate)
+    twist_error_rad = (target_rotation * Rotation.from_quat(quat_xyzw).inv()).as_rotvec()
+    force_n = (spring.force_stiffness_n_per_m * (target_m - np.asarray(com_m, dtype=float))
+               + spring.force_damping_n_s_per_m * (spring.hand_linear_velocity_m_s - linear_velocity_m_s)
+               + spring.carried_force_n)
+    torque_nm = (spring.torque_stiffness_nm_per_rad * twist_error_rad
+                 + spring.torque_damping_nm_s_per_rad * (spring.hand_angular_velocity_rad_s - angular_velocity_rad_s))
+    return force_n, torque_nm
+
+
+def step_matrix(stiffness: float, damping: float, inertia: float, timestep_s: float) -> np.ndarray:
+    """(2, 2) map of (position error, velocity error) over one semi-implicit Euler step with the spring
+    and damper evaluated on the state at the start of the step (as the physics node does)."""
+    s = stiffness * timestep_s**2 / inertia
+    d = damping * timestep_s / inertia
+    return np.array([[1.0 - s, timestep_s * (1.0 - d)], [-s / timestep_s, 1.0 - d]])
+
+
+def explicit_step_stable(stiffness: float, damping: float, inertia: float, timestep_s: float) -> bool:
+    """Jury test of :func:`step_matrix`: stable iff ``0 <= d < 2``, ``s > 0`` and ``s + 2 d < 4``
+    (undamped: ``C h^2 / m < 4``); ``s = C h^2 / m``, ``d = D h / m``."""
+    inertia = as_positive(inertia, "inertia")
+    timestep_s = as_positive(timestep_s, "timestep_s")
+    s = stiffness * timestep_s**2 / inertia
+    d = damping * timestep_s / inertia
+    if d == 0.0:  # undamped: eigenvalues on the unit circle for 0 < s < 4 (marginal, bounded)
+        return 0.0 < s < EXPLICIT_STIFFNESS_LIMIT
+    return s > 0.0 and 0.0 < d < 2.0 and s + 2.0 * d < EXPLICIT_STIFFNESS_LIMIT
