@@ -228,3 +228,60 @@ def test_a_clock_jump_far_ahead_is_skipped_with_an_event_not_stepped(ros_graph):
     newest_ns = lambda: max(Time.from_msg(m.header.stamp).nanoseconds for m in states) if states else 0  # noqa: E731
     assert ros_graph.spin_until(lambda: node.engine.time >= 0.15 - 1e-9 and newest_ns() >= jump_s * 1e9)
     assert ros_graph.spin_until(lambda: newest_ns() == pytest.approx((jump_s + 0.05) * 1e9, abs=2e6))
+
+
+def hand_spring(part: str, stamp_s: float, target_m, stiffness: float = 50.0, damping: float = 1.5,
+                carried_n=(0.0, 0.0, 0.0)):
+    from virdas_msgs.msg import HandSpring
+
+    message = HandSpring()
+    message.header.stamp, message.header.frame_id = _stamp(stamp_s), "world"
+    message.part = part
+    message.target_position.x, message.target_position.y, message.target_position.z = (float(v) for v in target_m)
+    message.target_orientation.w = 1.0
+    message.force_stiffness_n_per_m, message.force_damping_n_s_per_m = stiffness, damping
+    message.torque_stiffness_nm_per_rad, message.torque_damping_nm_s_per_rad = 1e-4, 1e-6
+    message.carried_force.x, message.carried_force.y, message.carried_force.z = (float(v) for v in carried_n)
+    return message
+
+
+def test_the_hand_spring_is_evaluated_at_every_step_and_lets_go_when_it_is_old(ros_graph):
+    """A spring with its target 20 mm above the peg: the physics pulls the peg there on its own
+    state (the wrench that comes with it is ignored), and once the spring is older than
+    spring_timeout_s the peg gets no hand force and falls back."""
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_SPRING
+
+    node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True, spring_timeout_s=0.25)
+    helper = ros_graph.create_node("helper")
+    clock = helper.create_publisher(Clock, CLOCK, 10)
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
+    assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and springs.get_subscription_count() > 0
+                                and wrenches.get_subscription_count() > 0
+                                and node.event_publisher.get_subscription_count() > 0)
+    mass_kg = next(p.mass_kg for p in node.scene.parts if p.name == "peg")
+    start_m = node.engine.com2world("peg")[:3, 3].copy()
+    target_m = start_m + np.array([0.0, 0.0, 0.02])
+    clock.publish(Clock(clock=_stamp(0.0)))
+    assert ros_graph.spin_until(lambda: node.clock_started, 5.0)
+    for k in range(1, 101):  # 1 s, a spring every 10 ms as the controller sends one per hand pose
+        springs.publish(hand_spring("peg", 0.01 * (k - 1), target_m, carried_n=(0.0, 0.0, 9.81 * mass_kg)))
+        wrenches.publish(wrench("peg", fx=5.0))  # the viewers' copy: not applied once a spring has come
+        assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(0.01 * (k - 1)), 5.0)
+        clock.publish(Clock(clock=_stamp(0.01 * k)))
+        assert ros_graph.spin_until(lambda: node.engine.time >= 0.01 * k - 1e-9, 5.0)
+    held_m = node.engine.com2world("peg")[:3, 3].copy()
+    assert np.linalg.norm(held_m - target_m) < 5e-4, held_m - target_m
+    # a bad spring is one event and changes nothing
+    springs.publish(hand_spring("peg", 1.0, (math.nan, 0.0, 0.0)))
+    assert ros_graph.spin_until(lambda: any(e.kind == AssemblyEvent.KIND_REJECTED_INPUT for e in events), 5.0)
+    assert "target position" in events[-1].message
+    # no spring any more: after spring_timeout_s the peg falls
+    for k in range(101, 151):
+        clock.publish(Clock(clock=_stamp(0.01 * k)))
+        assert ros_graph.spin_until(lambda: node.engine.time >= 0.01 * k - 1e-9, 5.0)
+    assert "peg" not in node.springs
+    assert node.engine.com2world("peg")[2, 3] < held_m[2] - 0.005

@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 
-from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpec, JointSpecArray, PartState, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, GraspState, HandSpring, JointSpec, JointSpecArray, PartState, PartStateArray
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 from virdas_ros.core.errors import InputError, SceneError
 from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode, main
@@ -22,6 +22,7 @@ from virdas_ros.ros.topics import (
     CLOCK,
     GLOVE_GRASP,
     HAND_POSE,
+    HAND_SPRING,
     HAND_WRENCH,
     JOINT_SPECS,
     LATCHED_QOS,
@@ -71,11 +72,14 @@ class Rig:
         self.wrenches: list[WrenchStamped] = []
         self.states: list[StiffnessStateMsg] = []
         self.events: list[AssemblyEvent] = []
+        self.springs: list[HandSpring] = []
+        rig.create_subscription(HandSpring, HAND_SPRING, self.springs.append, STREAM_QOS)
         rig.create_subscription(WrenchStamped, HAND_WRENCH, self.wrenches.append, STREAM_QOS)
         rig.create_subscription(StiffnessStateMsg, STIFFNESS_STATE, self.states.append, STREAM_QOS)
         rig.create_subscription(AssemblyEvent, ASSEMBLY_EVENTS, self.events.append, STREAM_QOS)
         publishers = (self.hand_pub, self.glove_pub, self.parts_pub, self.joints_pub,
-                      self.node.wrench_publisher, self.node.state_publisher, self.node.event_publisher)
+                      self.node.wrench_publisher, self.node.spring_publisher, self.node.state_publisher,
+                      self.node.event_publisher)
         assert ros_graph.spin_until(lambda: all(p.get_subscription_count() > 0 for p in publishers), 10.0)
         self.t_s = 1.0
 
@@ -104,10 +108,15 @@ class Rig:
         message.pose.orientation = Quaternion(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3]))
         count = len(self.wrenches)
         self.hand_pub.publish(message)
+        springs = len(self.springs)
         assert self.graph.spin_until(lambda: len(self.wrenches) > count, 5.0)
         assert len(self.wrenches) == count + 1, "exactly one wrench per hand pose"
         wrench = self.wrenches[-1]
         assert wrench.header.stamp == message.header.stamp
+        if self.node.spring_in_physics and (wrench.header.frame_id == "" or not is_zero(wrench)):
+            # the spring is published before the wrench: one per hand pose (none for a rejected sample)
+            assert len(self.springs) == springs + 1, "exactly one spring per hand pose"
+            assert self.springs[-1].header.stamp == message.header.stamp
         return wrench
 
     def glove(self, grasping: bool) -> None:
@@ -415,7 +424,8 @@ def test_a_silent_physics_holds_the_stiffness_instead_of_clamping_it_for_the_out
     a killed physics restarted (2.5 s), and the resumed physics dropped the peg. The outage here
     is real (wall) time: the node ages part states by its monotonic clock.
     """
-    rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True)
+    rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True,
+              spring_in_physics=False)  # the delay clamp of the plain-wrench loop
     rig.grasp_peg()
     hand_held_still = (0.0, 0.0, 0.046)  # 1 mm from the grasp: below the band's commanded minimum, no tuning
     for _ in range(20):
@@ -439,7 +449,8 @@ def test_a_loop_too_slow_for_a_useful_spring_is_reported_and_its_end_too(ros_gra
     """Part states every ~0.15 s (a physics starved of CPU): the clamp softens the spring, and the
     node says so once; when states come at their rate again (the estimate keeps the last second's
     largest delay), it says that the loop is back."""
-    rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True)
+    rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True,
+              spring_in_physics=False)  # the delay clamp of the plain-wrench loop
     rig.grasp_peg()
     hand_held_still = (0.0, 0.0, 0.046)
     for _ in range(10):
@@ -504,3 +515,33 @@ def test_stamps_going_back_while_nothing_is_held_are_a_looped_recording_not_an_e
     assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
     assert not rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)
     assert force_of(rig.hand((0.01, 0.0, 0.045)))[0] > 0.0
+
+
+def test_every_hand_pose_gives_the_spring_the_physics_evaluates(rig) -> None:
+    """The spring: the part's COM target x0 + P0 in the scene frame, the clamped gains, the hand's
+    velocity, the part state it was computed against; empty when nothing is held."""
+    rig.parts(peg_quat=QUARTER_TURN_Z)
+    rig.hand((0.0, 0.0, 0.045))
+    assert rig.springs[-1].part == ""
+    rig.glove(True)
+    assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
+    assert rig.springs[-1].part == "peg"  # the grasp: unstretched at the part's pose
+    grasp_spring = rig.springs[-1]
+    assert [grasp_spring.target_position.x, grasp_spring.target_position.y, grasp_spring.target_position.z] == \
+        pytest.approx(PEG_POSITION)
+    wrench = rig.hand((0.01, 0.0, 0.045), dt_s=0.01)  # 1 cm along +x in 10 ms
+    spring, state = rig.springs[-1], rig.states[-1]
+    assert spring.part == "peg" and spring.header.frame_id == "world" and not spring.geometric
+    target = np.array([spring.target_position.x, spring.target_position.y, spring.target_position.z])
+    np.testing.assert_allclose(target, np.array(PEG_POSITION) + [0.01, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose([spring.target_orientation.x, spring.target_orientation.y, spring.target_orientation.z,
+                                spring.target_orientation.w], QUARTER_TURN_Z, atol=1e-9)
+    assert spring.force_stiffness_n_per_m == pytest.approx(state.force_stiffness_n_per_m)
+    assert spring.force_damping_n_s_per_m == pytest.approx(state.force_damping_n_s_per_m)
+    assert spring.hand_linear_velocity.x == pytest.approx(1.0)  # 1 cm in 10 ms
+    assert [spring.part_com.x, spring.part_com.y, spring.part_com.z] == pytest.approx(PEG_POSITION)
+    # the wrench is what that spring gives on that part state (force in the part frame, turned 90 deg)
+    expected_world = spring.force_stiffness_n_per_m * 0.01 + spring.force_damping_n_s_per_m * 1.0
+    np.testing.assert_allclose(force_of(wrench), [0.0, -expected_world, 0.0], atol=1e-9)
+    rig.glove(False)
+    assert rig.graph.spin_until(lambda: rig.springs[-1].part == "", 5.0)

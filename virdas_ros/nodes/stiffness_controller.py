@@ -501,7 +501,7 @@ class StiffnessControllerNode(Node):
         self._publish_state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:
             self._core_event(event, stamp, sample)
-        if self.measure_loop_delay:
+        if self.measure_loop_delay and not self.spring_in_physics:  # only a held wrench is clamped for the delay
             self._check_loop_speed(name, command.state)
 
     def _check_loop_speed(self, name: str, state) -> None:
