@@ -8,6 +8,7 @@ PYTEST_ARGS ?=
 help:
 	@echo "make demo   run the main job (sets up first)"
 	@echo "make test   run the test suite (sets up first)"
+	@echo "make bench  run the benchmarks (bench/report.md, bench/lockstep_report.md)"
 	@echo "make setup  create $(VENV), install pinned wheels, build virdas_msgs, install virdas_ros"
 	@echo "make clean  remove build/ and out/ (keeps $(VENV))"
 
@@ -22,6 +23,7 @@ demo: setup
 
 bench: setup
 	$(PYTHON) bench/run_all.py
+	$(PYTHON) bench/lockstep_replay.py
 
 clean:
 	rm -rf build out
