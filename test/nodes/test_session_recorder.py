@@ -185,3 +185,37 @@ def test_sigkill_leaves_a_file_readable_up_to_the_last_flush_and_recover_rewrite
     with RosbagsReader(recovered) as bag:
         assert bag.message_count == 300
         assert bag.topics["/hand/pose"].msgtype == "geometry_msgs/msg/PoseStamped"
+
+
+@pytest.mark.parametrize("polled", [False, True], ids=["spun", "polled"])
+def test_on_simulated_time_what_comes_before_the_clock_is_logged_at_its_first_time(ros_graph, tmp_path, polled) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    from virdas_ros.graph import RecorderThread
+
+    output = tmp_path / "sim.mcap"
+    source = ros_graph.create_node("source")
+    pose_pub = source.create_publisher(PoseStamped, "/hand/pose", STREAM_QOS)
+    clock_pub = source.create_publisher(Clock, "/clock", 10)
+    overrides = [Parameter("output", value=str(output)), Parameter("topics", value=["/hand/pose", "/clock"]),
+                 Parameter("use_sim_time", value=True)]
+    recorder = SessionRecorder(context=ros_graph.context, parameter_overrides=overrides)
+    thread = RecorderThread(recorder) if polled else None
+    if not polled:
+        ros_graph.add_node(recorder)
+    assert ros_graph.spin_until(lambda: pose_pub.get_subscription_count() and clock_pub.get_subscription_count(), 20.0)
+    pose_pub.publish(pose(0))  # before any clock: held
+    assert ros_graph.spin_until(lambda: recorder.received_counts.get("/hand/pose", 0) == 0 and recorder._before_clock, 10.0)
+    clock = Clock()
+    clock.clock.sec = 5
+    clock_pub.publish(clock)
+    assert ros_graph.spin_until(lambda: recorder.get_clock().now().nanoseconds > 0 or polled, 10.0)
+    pose_pub.publish(pose(1))
+    assert ros_graph.spin_until(lambda: recorder.received_counts.get("/hand/pose", 0) == 2, 10.0)
+    if thread is not None:
+        thread.stop()
+        recorder.destroy_node()  # closes the file; not in the harness's executor
+    else:
+        recorder.close()
+    log_times = [m.log_time_ns for m in BagReader(output).messages(topics=["/hand/pose"])]
+    assert log_times == [5_000_000_000, 5_000_000_000]

@@ -75,6 +75,7 @@ class SessionRecorder(Node):
             self._own_topics = {f"{self.get_fully_qualified_name()}/{s}" for s in ("transition_event",)}
             self._recording: list[tuple[str, int, object]] = []  # (topic, channel id, subscription)
             self._polled_clock_ns = 0  # poll(): the newest /clock received, on simulated time
+            self._before_clock: list[tuple[str, int, bytes, dict]] = []  # received before the simulated clock started
             self.discovery_period_s = discovery_period_s
             # Discovery and flushing run on wall time: on a simulated clock that has not started (or is
             # paused) the recorder must still subscribe to new topics and keep its file safe.
@@ -149,11 +150,7 @@ class SessionRecorder(Node):
             data, info = taken
             log_time_ns = (self.get_clock().now().nanoseconds if self._use_sim_time
                            else info.get("received_timestamp") or time.time_ns())
-            # The DDS publication sequence number (1, 2, ... per publisher) goes into the MCAP sequence:
-            # a gap in one publisher's numbers is a message lost on the way (bench/soak.py counts them).
-            self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns,
-                              sequence=info.get("publication_sequence_number"))
-            self.received_counts[topic] += 1
+            self._write(topic, channel_id, log_time_ns, data, info)
             with subscription.handle:
                 taken = subscription.handle.take_message(subscription.msg_type, True)
 
@@ -181,10 +178,23 @@ class SessionRecorder(Node):
                 clock = deserialize_message(data, ClockMessage).clock
                 self._polled_clock_ns = clock.sec * 1_000_000_000 + clock.nanosec
             log_time_ns = self._polled_clock_ns if self._use_sim_time else received_ns or time.time_ns()
-            self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns,
-                              sequence=info.get("publication_sequence_number"))
-            self.received_counts[topic] += 1
+            self._write(topic, channel_id, log_time_ns, data, info)
         return len(batch)
+
+    def _write(self, topic: str, channel_id: int, log_time_ns: int, data: bytes, info: dict) -> None:
+        """Write one message. On simulated time, messages that come before the clock has started (log time
+        0) are held and written at its first time, so that the recording starts where the session does."""
+        if self._use_sim_time and log_time_ns == 0:
+            self._before_clock.append((topic, channel_id, data, info))
+            return
+        held, self._before_clock = self._before_clock, []
+        for held_topic, held_channel, held_data, held_info in held:
+            self._write(held_topic, held_channel, log_time_ns, held_data, held_info)
+        # The DDS publication sequence number (1, 2, ... per publisher) goes into the MCAP sequence:
+        # a gap in one publisher's numbers is a message lost on the way (bench/soak.py counts them).
+        self.writer.write(channel_id, log_time_ns, data, info.get("source_timestamp") or log_time_ns,
+                          sequence=info.get("publication_sequence_number"))
+        self.received_counts[topic] += 1
 
     @property
     def recorded_topics(self) -> list[str]:
@@ -193,6 +203,11 @@ class SessionRecorder(Node):
     def close(self) -> None:
         """Finalize the file (metadata, summary); safe to call more than once."""
         if not self.writer.closed:
+            held, self._before_clock = self._before_clock, []
+            for topic, channel_id, data, info in held:  # the clock never started: written at their receive time
+                self.writer.write(channel_id, info.get("received_timestamp") or time.time_ns(), data,
+                                  info.get("source_timestamp") or 0, sequence=info.get("publication_sequence_number"))
+                self.received_counts[topic] += 1
             self.writer.close()
             text = f"recorded {self.writer.message_count} messages on {len(self._channels)} topics to {self.output}"
             if self.context.ok():
