@@ -74,6 +74,7 @@ class BagPlayer(Node):
             self.lockstep_step_ns = int(round(self._number("lockstep_step_s", 0.01) * 1e9))
             self.lockstep_tail_ns = int(round(self._number("lockstep_tail_s", 0.0) * 1e9))
             self.lockstep_nudge_s = self._number("lockstep_nudge_s", 2.0)
+            self.lockstep_max_gap_ns = int(round(self._number("lockstep_max_gap_s", 60.0) * 1e9))
             self.lockstep_nodes = list(self.declare_parameter("lockstep_nodes", LOCKSTEP_NODES).value)
             if self.lockstep_step_ns <= 0 or self.lockstep_tail_ns < 0 or self.lockstep_nudge_s <= 0.0:
                 raise InputError("parameters lockstep_step_s and lockstep_nudge_s must be > 0 and lockstep_tail_s >= 0")
@@ -338,7 +339,13 @@ class BagPlayer(Node):
                 if not self._advance_clock(clock_ns):
                     return
                 for message in self.reader.ordered_messages(list(self._topic_publishers), start_ns=self.bag_start_ns):
-                    while message.log_time_ns + self._input_offset_ns > clock_ns:
+                    due_ns = message.log_time_ns + self._input_offset_ns
+                    if due_ns - clock_ns > self.lockstep_max_gap_ns:
+                        # A gap this long is a break in the recording's clock, not a stretch to simulate.
+                        self.get_logger().warning(f"lockstep: skipping a {1e-9 * (due_ns - clock_ns):.1f} s gap before "
+                                                  f"{message.topic} (more than lockstep_max_gap_s)")
+                        clock_ns = due_ns - self.lockstep_step_ns
+                    while due_ns > clock_ns:
                         clock_ns += self.lockstep_step_ns
                         if not self._advance_clock(clock_ns):
                             return
