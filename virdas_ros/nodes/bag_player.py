@@ -345,7 +345,7 @@ class BagPlayer(Node):
                         self.get_logger().warning(f"lockstep: skipping a {1e-9 * (due_ns - clock_ns):.1f} s gap before "
                                                   f"{message.topic} (more than lockstep_max_gap_s)")
                         clock_ns = due_ns - self.lockstep_step_ns
-                    while due_ns > clock_ns:
+                    while message.log_time_ns + self._input_offset_ns > clock_ns:  # (hold_inputs may move it)
                         clock_ns += self.lockstep_step_ns
                         if not self._advance_clock(clock_ns):
                             return
