@@ -22,6 +22,10 @@ PART_KEYS = ("position", "orientation")
 FEATURE_KINDS = ("point", "axis", "plane")
 CONSTRAINT_KEYS = ("type", "a", "b", "name", "offset", "weak", "limits")
 LIMIT_KEYS = ("rotation", "translation")
+# Informational feature keys (written by `virdas scene from-step`), checked but not analysed:
+# the radius of the cylinder or sphere a feature was read from [m], and whether it is a hole or a pin.
+INFO_KEYS = ("radius", "role")
+FEATURE_ROLES = ("hole", "pin", "ball", "socket")
 
 
 @dataclass(frozen=True)
@@ -150,7 +154,8 @@ def _parse_features(value: object, parts: dict[str, np.ndarray] | None) -> dict[
 def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None) -> Feature:
     what = f"feature {name!r}"
     body = _mapping(value, what, SceneError)
-    _known_keys(body, ("part", *FEATURE_KINDS, "capture_radius"), what, SceneError)
+    _known_keys(body, ("part", *FEATURE_KINDS, "capture_radius", *INFO_KEYS), what, SceneError)
+    _check_info(body, what)
     radius = body.get("capture_radius")
     radius_m = None if radius is None else _number(radius, f"{what} capture_radius", SceneError)
     part = body.get("part")
@@ -174,6 +179,15 @@ def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None
     point = _numbers(geometry["point"], 3, f"{what} point", SceneError)
     direction = _numbers(geometry[label], 3, f"{what} {label}", SceneError)
     return Feature.make(name, part, kind, point, direction, capture_radius_m=radius_m)
+
+
+def _check_info(body: Mapping, what: str) -> None:
+    if "radius" in body:
+        radius = _number(body["radius"], f"{what} radius", SceneError)
+        if radius <= 0:
+            raise SceneError(f"{what} radius: expected a positive number of metres, got {body['radius']!r}")
+    if "role" in body and body["role"] not in FEATURE_ROLES:
+        raise SceneError(f"{what} role: expected one of {', '.join(FEATURE_ROLES)}, got {body['role']!r}")
 
 
 def _parse_constraints(value: object) -> dict[str, Constraint]:

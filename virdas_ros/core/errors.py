@@ -29,5 +29,9 @@ class PhysicsError(VirdasError):
     """The physics engine was given something it cannot simulate."""
 
 
+class CadError(VirdasError):
+    """A CAD file (STEP) cannot be read or holds no usable solid part."""
+
+
 class BagError(VirdasError):
     """An MCAP recording cannot be read or written."""

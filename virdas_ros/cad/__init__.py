@@ -1,0 +1,1 @@
+"""CAD import: parts, B-rep features, mass properties and suggested relations from STEP files (Open CASCADE via OCP)."""
