@@ -30,7 +30,7 @@ try:
     from OCP.TDataStd import TDataStd_Name
     from OCP.TDF import TDF_Label
     from OCP.TDocStd import TDocStd_Document
-    from OCP.TopAbs import TopAbs_COMPOUND, TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID
+    from OCP.TopAbs import TopAbs_COMPOUND, TopAbs_EDGE, TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID, TopAbs_VERTEX, TopAbs_WIRE
     from OCP.TopExp import TopExp_Explorer
     from OCP.TopLoc import TopLoc_Location
     from OCP.TopoDS import TopoDS, TopoDS_Shape
@@ -162,12 +162,14 @@ class _EntityNames:
         return shape.ShapeType().name.replace("TopAbs_", "").lower()
 
     def describe_free(self, shapes: XCAFDoc_ShapeTool, free: Sequence_TDF_Label) -> str:
-        kinds = []
-        for index in range(1, free.Length() + 1):
-            shape = XCAFDoc_ShapeTool.GetShape_s(free.Value(index))
-            if not shape.IsNull():
-                kinds.append(shape.ShapeType().name.replace("TopAbs_", "").lower())
-        return ", ".join(sorted(set(kinds))) or "no shapes"
+        """The highest kind of B-rep the free shapes hold (shells, faces, wires, edges or vertices)."""
+        for kind, label in ((TopAbs_SHELL, "shells"), (TopAbs_FACE, "faces"), (TopAbs_WIRE, "wires"),
+                            (TopAbs_EDGE, "edges"), (TopAbs_VERTEX, "vertices")):
+            for index in range(1, free.Length() + 1):
+                shape = XCAFDoc_ShapeTool.GetShape_s(free.Value(index))
+                if not shape.IsNull() and TopExp_Explorer(shape, kind).More():
+                    return label
+        return "empty shapes"
 
 
 def _step_type_name(class_name: str) -> str:
@@ -231,8 +233,6 @@ def _solids_of(shape: TopoDS_Shape, name: str, path: Path, entities: _EntityName
             if not BRep_Tool.IsClosed_s(TopoDS.Shell(shells.Current())):
                 raise CadError(f"{what}: the solid is bounded by an open shell")
             shells.Next()
-        if not BRepCheck_Analyzer(solid).IsValid():
-            raise CadError(f"{what}: the solid is not valid B-rep (Open CASCADE's shape check fails)")
         properties = GProp_GProps()
         BRepGProp.VolumeProperties_s(solid, properties)
         volume = properties.Mass()
@@ -240,6 +240,8 @@ def _solids_of(shape: TopoDS_Shape, name: str, path: Path, entities: _EntityName
             raise CadError(f"{what}: the solid has zero volume ({volume:.3g} mm^3)")
         if volume < 0:
             raise CadError(f"{what}: the solid is inside out (volume {volume:.3g} mm^3)")
+        if not BRepCheck_Analyzer(solid).IsValid():
+            raise CadError(f"{what}: the solid is not valid B-rep (Open CASCADE's shape check fails)")
     return solids
 
 
