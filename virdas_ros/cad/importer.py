@@ -7,6 +7,7 @@ pieces of concave parts) into ``meshes/<scene name>/`` beside the scene, and the
 
 from __future__ import annotations
 
+import multiprocessing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,10 +106,53 @@ def _check_settings(settings: ImportSettings) -> None:
         raise CadError(f"sectors: expected at least 3 half-planes per hole, got {settings.sectors}")
 
 
-def analyze_step(step_path: str | Path, settings: ImportSettings = ImportSettings()) -> list[ImportedPart]:
-    """Read a STEP file and analyse every solid (no files written); CadError for unusable input."""
+def analyze_step(step_path: str | Path, settings: ImportSettings = ImportSettings(),
+                 isolated: bool = True) -> list[ImportedPart]:
+    """Read a STEP file and analyse every solid (no files written); CadError for unusable input.
+
+    ``isolated``: do the work in a forked child process. Open CASCADE's STEP translator can
+    crash (a segmentation fault) on some malformed files; in a child that is a CadError
+    instead of the end of the caller. The results (numpy arrays, meshes) come back pickled.
+    """
     _check_settings(settings)
     step_path = Path(step_path)
+    if isolated and "fork" in multiprocessing.get_all_start_methods():
+        return _in_child(step_path, settings)
+    return _analyze_step(step_path, settings)
+
+
+def _in_child(step_path: Path, settings: ImportSettings) -> list[ImportedPart]:
+    context = multiprocessing.get_context("fork")
+    receiver, sender = context.Pipe(duplex=False)
+    child = context.Process(target=_child_main, args=(sender, step_path, settings), daemon=True)
+    child.start()
+    sender.close()
+    try:
+        kind, payload = receiver.recv()
+    except EOFError:
+        child.join()
+        raise CadError(f"{step_path}: Open CASCADE crashed reading the file (exit code {child.exitcode}); "
+                       f"the STEP data is malformed") from None
+    finally:
+        receiver.close()
+    child.join()
+    if kind == "error":
+        raise CadError(payload)
+    return payload
+
+
+def _child_main(sender, step_path: Path, settings: ImportSettings) -> None:
+    try:
+        result = ("parts", _analyze_step(step_path, settings))
+    except VirdasError as error:
+        result = ("error", str(error))
+    except Exception as error:  # noqa: BLE001 - reported to the parent as one line
+        result = ("error", f"{step_path}: the import failed: {type(error).__name__}: {error}".splitlines()[0])
+    sender.send(result)
+    sender.close()
+
+
+def _analyze_step(step_path: Path, settings: ImportSettings) -> list[ImportedPart]:
     solids = read_step(step_path)
     names = _unique_names([s.name for s in solids])
     unknown = sorted(set(settings.fixed) - set(names))
