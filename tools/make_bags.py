@@ -38,6 +38,13 @@ class Session:
 
 
 SESSIONS: dict[str, Session] = {
+    # Peg in block (scenes/peg_in_block.yaml, imported from STEP): the geometry of peg_in_hole,
+    # so the same path: grasp beside the block, lift, carry over the hole, insert, release.
+    "peg_in_block": Session(
+        WaypointMotion(waypoints_m=((0.05, 0.0, 0.015), (0.05, 0.0, 0.055), (0.0, 0.0, 0.055), (0.0, 0.0, 0.022)),
+                       move_s=(1.0, 1.5, 2.0), hold_s=0.5, start_s=1.0, total_duration_s=8.5),
+        grasp_time_s=0.8, release_time_s=7.5,
+        description="peg-in-block (from STEP): grasp beside the block, lift, carry over the hole, insert, release"),
     # Peg in hole: start above the hole at 0.10 m, grasp, insert straight down along -z to 0.02 m, release.
     # Peg in hole: grasp the peg standing beside the block, lift it, carry it over the hole
     # (the insert is captured there), push it down into the hole, release.

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+from virdas_ros.cad.collision import PYBULLET_MESH_MARGIN_M
 from virdas_ros.cad.importer import ImportSettings, analyze_step, import_step
 from virdas_ros.cad.occ import read_step
 from virdas_ros.cli.main import main
@@ -90,13 +91,15 @@ def test_a_box_with_a_blind_hole_has_a_hole_axis_a_bottom_and_pieces_that_keep_t
     assert rel(part.inertia_kg_m2[2, 2], izz) < 1e-6
     choice = part.collision
     assert choice.method == "brep_pieces" and len(choice.pieces_m) >= 16
-    # The pieces leave the hole open to its radius minus the chord sag, more than the 5 mm peg needs.
+    # PyBullet pads each convex piece by its 1 mm mesh margin: the padded pieces leave the hole open
+    # to its radius minus the chord sag, more than the 5 mm peg needs.
     free_m = 0.0052 - choice.hole_sag_m - 1e-6
     ring = np.array([[free_m * np.cos(t), free_m * np.sin(t), z] for t in np.linspace(0, 2 * np.pi, 90, endpoint=False)
                      for z in np.linspace(0.0105, 0.0195, 7)])
     for points in choice.pieces_m:
         equations = ConvexHull(points).equations
-        assert not np.any(np.all(ring @ equations[:, :3].T + equations[:, 3] < -1e-12, axis=1))
+        clearance_m = np.max(ring @ equations[:, :3].T + equations[:, 3], axis=1)  # a lower bound of the distance
+        assert np.all(clearance_m > PYBULLET_MESH_MARGIN_M)
     assert free_m > 0.005
 
 

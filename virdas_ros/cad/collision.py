@@ -31,6 +31,11 @@ from OCP.TopoDS import TopoDS, TopoDS_Shape
 # A solid is convex when its volume is within this fraction of its hull's (tessellation noise).
 CONVEX_VOLUME_REL = 1e-3
 DEFAULT_SECTORS = 16
+# PyBullet pads a convex mesh shape by a collision margin of 1 mm (measured: a box resting on a
+# 10 mm mesh plate settles 0.99 mm high); the pieces are shrunk by it so that the padded shape
+# is the solid again. A piece's faces on a hole's radial cuts are not shrunk: a sector is only
+# about 2 mm wide at the hole's wall and would vanish, and padding into a neighbour is harmless.
+PYBULLET_MESH_MARGIN_M = 1e-3
 
 
 @dataclass
@@ -62,6 +67,8 @@ def choose_collision(solid: TopoDS_Shape, analysis: SolidAnalysis, unit_m: float
                                overfill_rel=hull_volume / analysis.volume_m3 - 1.0)
     pieces, sag_m = decompose(solid, analysis, sectors)
     volume = sum(ConvexHull(p).volume for p in pieces)
+    holes = [(f.point, f.direction) for f in analysis.features if f.kind == "axis" and f.role == "hole"]
+    pieces = [shrink_piece(p, PYBULLET_MESH_MARGIN_M, holes) for p in pieces]
     return CollisionChoice({"shape": "compound"}, "brep_pieces",
                            f"concave solid (volume {analysis.volume_m3 / hull_volume:.3f} of its hull): "
                            f"{len(pieces)} convex pieces cut along its faces' planes and {sectors} half-planes per hole",
@@ -183,6 +190,28 @@ def _merge_convex(pieces: list[tuple[np.ndarray, float]]) -> list[np.ndarray]:
             if merged:
                 break
     return [np.asarray(p[0]) for p in pieces]
+
+
+def shrink_piece(points_m: np.ndarray, margin_m: float, axes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The vertices of a convex piece with its faces moved inwards by ``margin_m``, except faces
+    containing one of ``axes`` (point, direction); the piece unchanged if it is too thin for that."""
+    from scipy.spatial import HalfspaceIntersection
+
+    equations = np.unique(np.round(ConvexHull(points_m).equations, 12), axis=0)  # n . x + d <= 0 inside
+    shrunk = equations.copy()
+    for row in shrunk:
+        normal, offset = row[:3], row[3]
+        radial = any(abs(normal @ direction) < 1e-9 and abs(normal @ point + offset) < 1e-9 for point, direction in axes)
+        if not radial:
+            row[3] = offset + margin_m
+    interior = points_m.mean(axis=0)
+    if np.any(shrunk[:, :3] @ interior + shrunk[:, 3] >= -1e-9):
+        return points_m
+    try:
+        vertices = HalfspaceIntersection(shrunk, interior).intersections
+    except Exception:  # noqa: BLE001 - qhull on a degenerate piece: keep the piece as it is
+        return points_m
+    return np.unique(np.round(vertices, 12), axis=0) if len(vertices) >= 4 else points_m
 
 
 def piece_mesh(points_m: np.ndarray) -> trimesh.Trimesh:
