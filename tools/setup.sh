@@ -15,12 +15,13 @@ hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
 stamp_ok() { [[ -f "$venv_dir/.stamp-$1" && "$(cat "$venv_dir/.stamp-$1")" == "$2" ]]; }
 write_stamp() { printf '%s' "$2" >"$venv_dir/.stamp-$1"; }
 
-# 1. Virtual environment (CPython 3.10 to 3.13: the ROS wheels exist for those).
+# 1. Virtual environment (CPython 3.11 to 3.13: the ROS wheels exist for 3.10 to 3.13, the
+#    Open CASCADE wheel of the STEP import, cadquery-ocp-novtk, for 3.11 and later).
 if [[ ! -x "$venv_dir/bin/python" ]]; then
   version=$("$python_for_venv" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
   case "$version" in
-    3.10|3.11|3.12|3.13) ;;
-    *) echo "[setup] error: $python_for_venv is Python $version; ROS Jazzy wheels need 3.10 to 3.13 (set PYTHON=...)" >&2; exit 1 ;;
+    3.11|3.12|3.13) ;;
+    *) echo "[setup] error: $python_for_venv is Python $version; the ROS Jazzy and Open CASCADE wheels need 3.11 to 3.13 (set PYTHON=...)" >&2; exit 1 ;;
   esac
   say "creating $venv_dir with Python $version"
   "$python_for_venv" -m venv "$venv_dir"

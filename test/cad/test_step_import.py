@@ -189,3 +189,18 @@ def test_the_command_writes_a_scene_and_reports_bad_input_in_one_line(step_files
     assert error == f"virdas scene: error: {tmp_path / 'nope.step'}: no such STEP file"
     assert main(["scene", "from-step", str(step_files["box"]), "-o", str(out), "--fixed", "lid"]) == 2
     assert "--fixed names no part 'lid'" in capsys.readouterr().err
+
+
+def test_a_crash_of_open_cascade_in_the_import_is_a_one_line_error(step_files, monkeypatch):
+    import os
+    import signal
+
+    import virdas_ros.cad.importer as importer
+
+    # Open CASCADE's STEP translator segfaults on some malformed files (the fuzz test found such
+    # files); the forked child that does the import dies the same way here.
+    monkeypatch.setattr(importer, "_analyze_step", lambda *_: os.kill(os.getpid(), signal.SIGSEGV))
+    with pytest.raises(CadError) as error:
+        analyze_step(step_files["box"])
+    assert str(error.value) == (f"{step_files['box']}: Open CASCADE crashed reading the file (exit code -11); "
+                                f"the STEP data is malformed")

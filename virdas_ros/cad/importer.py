@@ -142,6 +142,9 @@ def _in_child(step_path: Path, settings: ImportSettings) -> list[ImportedPart]:
 
 
 def _child_main(sender, step_path: Path, settings: ImportSettings) -> None:
+    import faulthandler
+
+    faulthandler.disable()  # a crash here is reported by the parent in one line, not as a dump
     try:
         result = ("parts", _analyze_step(step_path, settings))
     except VirdasError as error:
