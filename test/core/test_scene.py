@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -133,3 +134,15 @@ def test_loaded_spec_round_trip(tmp_path):
     spec = load_scene_spec(scene_file(tmp_path))
     scene = load_scene_from_spec(spec)
     assert scene.part("box").spec is spec.parts[0]
+
+
+@pytest.mark.parametrize("meshes, message", [
+    ("meshes/piece.obj", "collision meshes: expected a list of mesh files, got a string"),
+    ([["meshes/piece.obj"]], "collision meshes[0]: expected a mesh file"),
+    (["meshes/piece.step"], "collision meshes[0]: expected a mesh file"),
+])
+def test_compound_mesh_pieces_must_be_a_list_of_mesh_files(meshes, message):
+    data = {"parts": [{"name": "block", "mesh": "block.obj", "fixed": True,
+                       "collision": {"shape": "compound", "meshes": meshes}}]}
+    with pytest.raises(SceneError, match=re.escape(message)):
+        parse_scene(data, source="s.yaml")

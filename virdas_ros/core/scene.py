@@ -364,7 +364,13 @@ def _parse_collision(value: object, what: str, scale: float, fixed: bool, base_d
         position = _numbers(box.get("position", [0, 0, 0]), 3, f"{where} boxes[{index}] position") * scale
         orientation = _numbers(box.get("orientation", [0, 0, 0, 1]), 4, f"{where} boxes[{index}] orientation")
         boxes.append(BoxPiece(box_size, pose_to_matrix(position, orientation, f"{where} boxes[{index}]")))
-    meshes = tuple((base_dir / m) for m in (body.get("meshes") or []))
+    raw_meshes = body.get("meshes") or []
+    if not isinstance(raw_meshes, list):
+        raise SceneError(f"{where} meshes: expected a list of mesh files, got {_type_name(raw_meshes)}")
+    for index, piece in enumerate(raw_meshes):
+        if not isinstance(piece, str) or Path(piece).suffix.lower() not in MESH_SUFFIXES:
+            raise SceneError(f"{where} meshes[{index}]: expected a mesh file ({', '.join(MESH_SUFFIXES)}), got {piece!r}")
+    meshes = tuple((base_dir / m) for m in raw_meshes)
     if shape == "compound" and not boxes and not meshes:
         raise SceneError(f"{where}: a compound shape needs boxes or meshes")
     return CollisionSpec(shape, size, center, radius, height, tuple(boxes), meshes)
