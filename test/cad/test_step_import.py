@@ -204,3 +204,12 @@ def test_a_crash_of_open_cascade_in_the_import_is_a_one_line_error(step_files, m
         analyze_step(step_files["box"])
     assert str(error.value) == (f"{step_files['box']}: Open CASCADE crashed reading the file (exit code -11); "
                                 f"the STEP data is malformed")
+
+
+def test_the_python_api_imports_no_rclpy():
+    import subprocess
+    import sys
+
+    code = ("import sys, virdas_ros.cad.importer, virdas_ros.cli.scene; "
+            "sys.exit(1 if any(m == 'rclpy' or m.startswith('rclpy.') for m in sys.modules) else 0)")
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -126,7 +126,8 @@ def mesh_solid(shape: TopoDS_Shape, linear_deflection_mm: float, angular_deflect
     BRepMesh_IncrementalMesh(shape, linear_deflection_mm, False, angular_deflection_rad, True)
 
 
-def _face_triangles(face) -> tuple[np.ndarray, np.ndarray]:
+def face_triangles(face) -> tuple[np.ndarray, np.ndarray]:
+    """A meshed face's nodes [mm] and triangles (outward winding: reversed faces flipped)."""
     location = TopLoc_Location()
     triangulation = BRep_Tool.Triangulation_s(face, location)
     if triangulation is None:
@@ -162,8 +163,8 @@ def analyze_solid(solid: TopoDS_Shape, part: str, lead_in_m: float = 0.02,
     explorer = TopExp_Explorer(solid, TopAbs_FACE)
     while explorer.More():
         face = TopoDS.Face(explorer.Current())
-        nodes_mm, face_triangles = _face_triangles(face)
-        triangles.append(face_triangles + sum(len(v) for v in vertices))
+        nodes_mm, local_triangles = face_triangles(face)
+        triangles.append(local_triangles + sum(len(v) for v in vertices))
         vertices.append(nodes_mm)
         faces.append(_classify(face, len(faces), edge_map, nodes_mm))
         explorer.Next()

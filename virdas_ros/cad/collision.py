@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
 
-from virdas_ros.cad.brep import SolidAnalysis, _face_triangles, mesh_solid
+from virdas_ros.cad.brep import SolidAnalysis, face_triangles, mesh_solid
 from virdas_ros.cad.occ import MM_TO_M
 
 from OCP.BRepAlgoAPI import BRepAlgoAPI_Splitter
@@ -163,7 +163,7 @@ def _piece_points(piece: TopoDS_Shape) -> np.ndarray:
     points = []
     explorer = TopExp_Explorer(piece, TopAbs_FACE)
     while explorer.More():
-        nodes, _ = _face_triangles(TopoDS.Face(explorer.Current()))
+        nodes, _ = face_triangles(TopoDS.Face(explorer.Current()))
         points.append(nodes)
         explorer.Next()
     return np.unique(np.round(np.concatenate(points), 9), axis=0)

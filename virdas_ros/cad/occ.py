@@ -30,7 +30,7 @@ try:
     from OCP.TDataStd import TDataStd_Name
     from OCP.TDF import TDF_Label
     from OCP.TDocStd import TDocStd_Document
-    from OCP.TopAbs import TopAbs_COMPOUND, TopAbs_EDGE, TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID, TopAbs_VERTEX, TopAbs_WIRE
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID, TopAbs_VERTEX, TopAbs_WIRE
     from OCP.TopExp import TopExp_Explorer
     from OCP.TopLoc import TopLoc_Location
     from OCP.TopoDS import TopoDS, TopoDS_Shape
@@ -280,5 +280,3 @@ def write_step(path: str | Path, parts: list[tuple[str, TopoDS_Shape, np.ndarray
         raise CadError(f"{path}: the STEP file could not be written")
     return path
 
-
-__all__ = ["MM_TO_M", "StepSolid", "read_step", "write_step", "trsf_to_matrix", "TopAbs_COMPOUND"]
