@@ -10,6 +10,7 @@ code as `virdas scene from-step scenes/cad/peg_in_block.step -o scenes/peg_in_bl
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +26,14 @@ def make_step(path: Path) -> Path:
     peg2world = np.eye(4)
     peg2world[:3, 3] = PEG_START_MM
     path.parent.mkdir(parents=True, exist_ok=True)
-    return write_step(path, [
+    write_step(path, [
         ("block", shapes.block_with_hole((60.0, 60.0, 20.0), hole_radius_mm=5.2, hole_depth_mm=10.0), np.eye(4), None),
         ("peg", shapes.cylinder(5.0, 30.0, (0.0, 0.0, -15.0)), peg2world, 7850.0),
     ], assembly_name="peg_in_block")
+    # A fixed time stamp in the header, so that a regenerated file is identical.
+    text = re.sub(r"(FILE_NAME\('[^']*',)'[^']*'", r"\1'2025-01-01T00:00:00'", path.read_text(encoding="utf-8"), count=1)
+    path.write_text(text, encoding="utf-8")
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:
