@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
@@ -213,3 +215,13 @@ def test_the_python_api_imports_no_rclpy():
     code = ("import sys, virdas_ros.cad.importer, virdas_ros.cli.scene; "
             "sys.exit(1 if any(m == 'rclpy' or m.startswith('rclpy.') for m in sys.modules) else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_the_shipped_scene_is_what_the_importer_makes_of_the_shipped_step_file(tmp_path):
+    import yaml
+
+    from virdas_ros.cad.importer import ImportSettings as Settings
+
+    scenes = Path(__file__).resolve().parents[2] / "scenes"
+    fresh = import_step(scenes / "cad" / "peg_in_block.step", tmp_path / "peg_in_block.yaml", Settings(fixed=("block",)))
+    assert yaml.safe_load((scenes / "peg_in_block.yaml").read_text()) == fresh.scene  # else: tools/make_step_scene.py
