@@ -54,11 +54,12 @@ SESSIONS: dict[str, Session] = {
         grasp_time_s=0.8, release_time_s=7.5,
         description="peg-in-hole: grasp beside the block, lift, carry over the hole, insert, release"),
     # Hinge: grasp the door leaf at its centre and swing it 60 degrees about the post's axis
-    # (x = -0.08 m, y = 0.02 m), on a polyline of 10-degree chords around the hinge.
+    # (x = -0.08 m, y = 0.02 m), on a polyline of 10-degree chords around the hinge, turning with it.
     "hinge_door": Session(
         WaypointMotion(waypoints_m=tuple((-0.08 + 0.035 * np.cos(np.radians(a)), 0.02 + 0.035 * np.sin(np.radians(a)), 0.04)
                                          for a in range(0, 70, 10)),
-                       move_s=(0.5,) * 6, hold_s=0.0, start_s=1.0, total_duration_s=7.0),
+                       move_s=(0.5,) * 6, hold_s=0.0, start_s=1.0, total_duration_s=7.0,
+                       yaw_rad=tuple(np.radians(a) for a in range(0, 70, 10))),  # the hand turns with the door
         grasp_time_s=0.6, release_time_s=6.4,
         description="hinge: grasp the door at its centre, swing it 60 degrees about the post, release"),
     # Slider: grasp the carriage at the origin region and push it 0.05 m along +x, then release.

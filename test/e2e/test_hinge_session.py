@@ -31,8 +31,8 @@ def test_the_door_swings_with_the_hand_about_the_post(ros_graph, tmp_path):
         return math.degrees(math.atan2(point[1] - POST_AXIS_XY_M[1], point[0] - POST_AXIS_XY_M[0]))
 
     swung_deg = angle_deg(end) - angle_deg(start)
-    # The hand swung 60 degrees; the door follows on a soft, delay-clamped spring that lags and sways.
-    assert 35.0 < swung_deg < 80.0, swung_deg
+    # The hand swung (and turned) 60 degrees; the spring evaluated in the physics keeps the door with it.
+    assert 57.0 < swung_deg < 63.0, swung_deg
     # It stayed on its hinge: same distance from the post's axis, same height.
     assert abs(math.dist(end[:2], POST_AXIS_XY_M) - math.dist(start[:2], POST_AXIS_XY_M)) < 1e-4
     assert abs(end[2] - start[2]) < 1e-4

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
 
@@ -474,9 +475,14 @@ class WaypointMotion:
     start_s: float = 1.0
     total_duration_s: float = 10.0
     quaternion_xyzw: tuple[float, float, float, float] = IDENTITY_XYZW
+    yaw_rad: tuple[float, ...] = ()
+    """Optional turn of the hand about the scene's z axis at each waypoint [rad], reached with the
+    position (a hand that swings a door turns with it); empty: orientation fixed."""
 
     def __post_init__(self) -> None:
         points = np.asarray(self.waypoints_m, dtype=float)
+        if self.yaw_rad and (len(self.yaw_rad) != len(points) or not np.all(np.isfinite(self.yaw_rad))):
+            raise InputError(f"waypoints: yaw_rad needs one finite angle per waypoint ({len(points)}), got {self.yaw_rad!r}")
         if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2 or not np.all(np.isfinite(points)):
             raise InputError(f"waypoints: need at least two finite [x, y, z] points [m], got {self.waypoints_m!r}")
         if len(self.move_s) != len(points) - 1 or not all(m > 0 for m in self.move_s):
@@ -495,14 +501,20 @@ class WaypointMotion:
         points = np.asarray(self.waypoints_m, dtype=float)
         t = time_s - self.start_s
         position_m = points[0]
+        yaws = np.asarray(self.yaw_rad, dtype=float) if self.yaw_rad else np.zeros(len(points))
+        yaw = yaws[0]
         for index, move_s in enumerate(self.move_s):
             if t <= 0.0:
                 break
             s = float(minimum_jerk(t / move_s))
             position_m = points[index] + s * (points[index + 1] - points[index])
+            yaw = yaws[index] + s * (yaws[index + 1] - yaws[index])
             t -= move_s + self.hold_s
         q = np.asarray(self.quaternion_xyzw, dtype=float)
-        return np.array(position_m, dtype=float), q / np.linalg.norm(q)
+        q = q / np.linalg.norm(q)
+        if self.yaw_rad:
+            q = (Rotation.from_rotvec([0.0, 0.0, yaw]) * Rotation.from_quat(q)).as_quat()
+        return np.array(position_m, dtype=float), q
 
 
 @dataclass(frozen=True)
