@@ -4,7 +4,7 @@ Each session is one composed replay on simulated time in a fresh process (bench/
 run_session); the recording is read with rosbags. Writes bench/spring_report.md and
 bench/spring_results.json.
 
-Run:  .venv/bin/python bench/spring_sessions.py [--only peg_in_hole hinge_door hand_held]
+Run:  .venv/bin/python bench/spring_sessions.py [--only peg_in_hole hinge_door hand_held] [--hold peg_in_hole]
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ KIND_GRASPED, KIND_UNGRASPED, KIND_ROLLBACK = 8, 9, 10
 HINGE_POST_XY_M = (-0.08, 0.02)
 
 
-def run_child(bag: str, record: Path, table: Path) -> None:
+def run_child(bag: str, record: Path, table: Path, hold: bool = False) -> None:
     import rclpy
     from rclpy.context import Context
 
@@ -47,7 +47,8 @@ def run_child(bag: str, record: Path, table: Path) -> None:
     rclpy.init(context=context)
     try:
         graph = ComposedGraph(GraphOptions(scene=REPO / "scenes" / scene, bag=BAGS.get(bag, REPO / "bags" / f"{bag}.mcap"),
-                                           record=record, experience_table=table), context)
+                                           record=record, experience_table=table,
+                                           extra_parameters={"physics": {"spring_extrapolate": not hold}}), context)
         try:
             graph.run()
         finally:
@@ -122,19 +123,25 @@ def session_metrics(bag: str, record: Path) -> dict[str, object]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", choices=sorted(SESSIONS), help="these sessions only")
-    parser.add_argument("--child", nargs=3, metavar=("BAG", "RECORD", "TABLE"), help=argparse.SUPPRESS)
+    parser.add_argument("--hold", nargs="*", choices=sorted(SESSIONS), default=[],
+                        help="also run these sessions with the target held between springs (physics "
+                        "spring_extrapolate:=false)")
+    parser.add_argument("--child", nargs=4, metavar=("BAG", "RECORD", "TABLE", "HOLD"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
-        run_child(args.child[0], Path(args.child[1]), Path(args.child[2]))
+        run_child(args.child[0], Path(args.child[1]), Path(args.child[2]), args.child[3] == "hold")
         return 0
     results = {}
     with tempfile.TemporaryDirectory() as scratch:
-        for bag in args.only or ["peg_in_hole", "hinge_door", "hand_held"]:
-            record, table = Path(scratch) / f"{bag}.mcap", Path(scratch) / f"{bag}.json"
-            subprocess.run([sys.executable, __file__, "--child", bag, str(record), str(table)], check=True,
-                           capture_output=True, text=True)
-            results[bag] = session_metrics(bag, record)
-            print(bag, json.dumps(results[bag]), file=sys.stderr)
+        runs = [(bag, hold) for bag in args.only or ["peg_in_hole", "hinge_door", "hand_held"]
+                for hold in ((False, True) if bag in args.hold else (False,))]
+        for bag, hold in runs:
+            label = f"{bag}, target held" if hold else bag
+            record, table = Path(scratch) / f"{bag}-{hold}.mcap", Path(scratch) / f"{bag}-{hold}.json"
+            subprocess.run([sys.executable, __file__, "--child", bag, str(record), str(table),
+                            "hold" if hold else "extrapolate"], check=True, capture_output=True, text=True)
+            results[label] = session_metrics(bag, record)
+            print(label, json.dumps(results[label]), file=sys.stderr)
     (REPO / "bench" / "spring_results.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
     lines = ["# The hand spring evaluated in the physics", "",
              "Composed replays on simulated time, one fresh process each. Made by "
