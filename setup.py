@@ -30,6 +30,7 @@ setup(
             "virdas_constraint_manager = virdas_ros.nodes.constraint_manager:main",
             "virdas_stiffness_controller = virdas_ros.nodes.stiffness_controller:main",
             "virdas_physics = virdas_ros.nodes.physics:main",
+            "virdas_web_view = virdas_ros.nodes.web_view:main",
         ],
     },
 )

@@ -28,7 +28,9 @@ class GraphOptions:
 
     ``record``: an MCAP file for the whole session (every topic). ``duration_s``: stop after
     this much wall time (default: the bag's length plus ``settle_s``). ``lockstep``: the
-    physics steps in lockstep with the player's /clock instead of on wall time.
+    physics steps in lockstep with the player's /clock instead of on wall time. ``view``: the
+    web view node's parameters (docs/web-view.md), None for no view; with ``virtual_hand`` true
+    it is the hand and glove driver in place of the synthetic ones.
     """
 
     scene: Path
@@ -42,6 +44,7 @@ class GraphOptions:
     physics_rate_hz: float | None = None
     experience_table: Path | None = None
     extra_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
+    view: dict[str, object] | None = None
 
 
 def _overrides(values: dict[str, object]) -> list[Parameter]:
@@ -101,6 +104,15 @@ class ComposedGraph:
         physics_rate_hz = options.physics_rate_hz or DEFAULT_PHYSICS_RATE_HZ
         physics["max_steps_per_tick"] = max(1, int(round(physics_rate_hz / INPUT_RATE_HZ)))
         self._add("physics", PhysicsNode, {**physics, **extra.get("physics", {})})
+        virtual_hand = bool((options.view or {}).get("virtual_hand", False))
+        if options.view is not None:
+            from virdas_ros.nodes.web_view import WebViewNode
+
+            if virtual_hand and options.bag is not None:
+                from virdas_ros.core.errors import InputError
+
+                raise InputError("the virtual hand drives the hand itself: it cannot be used with a bag")
+            self._add("web_view", WebViewNode, {"scene": scene, **options.view, **extra.get("web_view", {})})
         if options.bag is not None:
             from virdas_ros.nodes.bag_player import BagPlayer
 
@@ -113,7 +125,7 @@ class ComposedGraph:
             self._wait_for_inputs(player_node)
             if player_node.playback_clock.resume():
                 player_node.get_logger().info("resumed: the graph is up")
-        else:
+        elif not virtual_hand:
             from virdas_ros.nodes.glove_driver import GloveDriver
             from virdas_ros.nodes.tracker_driver import TrackerDriver
 

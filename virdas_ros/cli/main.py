@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES = {
     "run": "virdas_ros.cli.run",
     "demo": "virdas_ros.cli.demo",
     "replay": "virdas_ros.cli.replay",
+    "view": "virdas_ros.cli.view",
 }
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
 
+VIRTUAL_HAND_DURATION_S = 600.0
+
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -27,13 +29,22 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--physics-rate", type=float, metavar="HZ", help="physics step rate (default: the node's)")
     parser.add_argument("--experience-table", type=Path, help="stiffness experience table (JSON)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    from virdas_ros.cli.view import add_view_arguments
+
+    add_view_arguments(parser, with_view_flag=True)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_session(args.scene, bag=args.bag, mode=args.mode, record=args.record, duration_s=args.duration,
+    from virdas_ros.cli.view import view_parameters
+
+    view = view_parameters(args)
+    duration_s = args.duration
+    if duration_s is None and view is not None and view.get("virtual_hand"):
+        duration_s = VIRTUAL_HAND_DURATION_S  # a person at the mouse: no recording sets the length
+    summary = run_session(args.scene, bag=args.bag, mode=args.mode, record=args.record, duration_s=duration_s,
                           rate=args.rate, physics_rate_hz=args.physics_rate,
-                          experience_table=args.experience_table, progress=not args.quiet)
+                          experience_table=args.experience_table, progress=not args.quiet, view=view)
     for key, value in summary.items():
         print(f"{key}: {value}")
     return 0
@@ -42,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical", record: Path | None = None,
                 duration_s: float | None = None, rate: float = 1.0, physics_rate_hz: float | None = None,
                 experience_table: Path | None = None, progress: bool = True,
-                extra_parameters: dict | None = None) -> dict[str, str]:
+                extra_parameters: dict | None = None, view: dict | None = None) -> dict[str, str]:
     """Run one composed session and return a summary: final joints and part positions."""
     import rclpy
     from rclpy.context import Context
@@ -53,7 +64,7 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
 
     options = GraphOptions(scene=Path(scene), bag=bag, mode=mode, record=record, duration_s=duration_s, rate=rate,
                            physics_rate_hz=physics_rate_hz, experience_table=experience_table,
-                           extra_parameters=extra_parameters or {})
+                           extra_parameters=extra_parameters or {}, view=view)
     context = Context()
     use_graph_dds_profile()
     rclpy.init(context=context)
