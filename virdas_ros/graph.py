@@ -125,7 +125,9 @@ class ComposedGraph:
             self._wait_for_inputs(player_node)
             if player_node.playback_clock.resume():
                 player_node.get_logger().info("resumed: the graph is up")
-        elif not virtual_hand:
+        elif virtual_hand:
+            self._wait_for_recorder()  # the hand is the browser's: record it from its first pose
+        else:
             from virdas_ros.nodes.glove_driver import GloveDriver
             from virdas_ros.nodes.tracker_driver import TrackerDriver
 

@@ -1,0 +1,111 @@
+"""A real browser on the live view: headless Chromium opens the page while the peg recording is replayed
+through the composed graph, and the page shows the peg moving, the events arriving and a scene that is drawn."""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from virdas_ros.graph import ComposedGraph, GraphOptions
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
+BAG = REPOSITORY / "bags" / "peg_in_hole.mcap"
+PEG_ROW = re.compile(r"peg\s+(-?\d+\.\d), (-?\d+\.\d), (-?\d+\.\d)")
+# The README's screenshot is this test's, written there when this is set (tools/view_screenshot.sh).
+SCREENSHOT_ENV = "VIRDAS_VIEW_SCREENSHOT"
+
+
+class PagePoll:
+    """The page's text, read over CDP at most every ``period_s`` (a condition the graph spins on)."""
+
+    def __init__(self, browser, period_s: float = 0.25) -> None:
+        self.browser, self.period_s = browser, period_s
+        self.text, self._read_s = "", -1.0
+        self.peg_positions_mm: list[tuple[float, float, float]] = []
+
+    def read(self) -> str:
+        now_s = time.monotonic()
+        if now_s - self._read_s >= self.period_s:
+            self._read_s = now_s
+            self.text = self.browser.evaluate("document.body ? document.body.innerText : ''") or ""
+            match = PEG_ROW.search(self.text)
+            if match:
+                position = tuple(float(v) for v in match.groups())
+                if not self.peg_positions_mm or self.peg_positions_mm[-1] != position:
+                    self.peg_positions_mm.append(position)
+        return self.text
+
+
+def dismiss_notifications(browser) -> None:
+    """Close the page's toasts (viser warns that WebGL runs in software here) so the screenshot shows the scene."""
+    browser.evaluate("""document.querySelectorAll('.mantine-Notification-root button, .mantine-Notification-closeButton')
+        .forEach(b => b.click()); true""")
+
+
+def image_statistics(png: bytes) -> tuple[tuple[int, int], float, int]:
+    """(size, standard deviation of the grey levels, number of distinct colours) of a PNG."""
+    from PIL import Image
+
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    pixels = np.asarray(image, dtype=float)
+    return image.size, float(pixels.mean(axis=2).std()), len(np.unique(pixels.reshape(-1, 3), axis=0))
+
+
+def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_path):
+    from virdas_ros.testing.browser import HeadlessChromium
+
+    with HeadlessChromium("about:blank", executable=chromium) as browser:
+        graph = ComposedGraph(GraphOptions(scene=SCENE, bag=BAG, experience_table=tmp_path / "experience.json",
+                                           view={"port": port}), ros_graph.context)
+        try:
+            player = graph.nodes["bag_player"]
+            view = graph.nodes["web_view"]
+            # Hold the recording until the page is up: the test is about what the page shows while
+            # the peg moves, and Chromium's first page load on a busy machine takes seconds.
+            player.playback_clock.pause()
+            browser.call("Page.navigate", url=view.view.url)
+            page = PagePoll(browser)
+            assert graph.spin_until(lambda: "t = " in page.read() and "peg" in page.read(), timeout_s=120), page.text
+            start_mm = page.peg_positions_mm[-1]
+            player.playback_clock.resume()
+
+            # The peg is carried over the hole and pushed in; the page must show it moving and the joint form.
+            moved = graph.spin_until(lambda: bool(page.read()) and len(page.peg_positions_mm) >= 5
+                                     and "joint formed" in page.text, timeout_s=120)
+            assert moved, (page.peg_positions_mm, page.text)
+            assert graph.spin_until(lambda: "joint changed" in page.read() and "(revolute)" in page.text, timeout_s=60), page.text
+            graph.run()  # to the end of the recording: the peg released in its seat
+            page.period_s = 0.0
+            graph.spin_until(lambda: "ungrasped" in page.read(), timeout_s=30)
+            dismiss_notifications(browser)
+            graph.spin_for(1.0)  # let the page draw the last state before the screenshot
+            text = page.read()
+            png = browser.screenshot_png()
+        finally:
+            graph.close()
+
+    assert view.frames_pushed > 0 and view.push_errors == 0
+    for kind in ("grasped", "captured", "joint formed", "joint changed", "ungrasped"):
+        assert kind in text, (kind, text)
+    # The peg went up (carried), over (x 50 mm to 0) and down into the hole (centre at z = 25 mm).
+    positions_mm = np.array(page.peg_positions_mm)
+    assert positions_mm[:, 2].max() > start_mm[2] + 20.0, positions_mm
+    end_mm = positions_mm[-1]
+    assert abs(end_mm[0]) < 1.5 and abs(end_mm[1]) < 1.5 and abs(end_mm[2] - 25.0) < 1.5, end_mm
+    assert "Cf force stiffness" in text and "beta/alpha translation" in text
+
+    (tmp_path / "view.png").write_bytes(png)
+    size, grey_std, colours = image_statistics(png)
+    assert size == (1280, 800)
+    # A blank page is one colour; the scene has the grid, two shaded meshes and the panel.
+    assert grey_std > 10.0 and colours > 500, (grey_std, colours)
+    target = os.environ.get(SCREENSHOT_ENV)
+    if target:
+        Path(target).write_bytes(png)

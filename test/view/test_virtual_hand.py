@@ -1,0 +1,78 @@
+"""The virtual hand driven through the page's websocket, as the page does: grasp the peg with the G key,
+drag the gizmo to carry it over the hole and push it in, release with the button; the joint forms, and
+the recorder records the hand and glove topics like any driver's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from virdas_ros.core.grasp import smoothstep
+from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.report.session import read_session
+from virdas_ros.testing.viser_client import ViserClient
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
+# The path of the recorded peg session (tools/make_bags.py): up 40 mm, over the hole, down into it.
+WAYPOINTS_M = np.array([(0.05, 0.0, 0.015), (0.05, 0.0, 0.055), (0.0, 0.0, 0.055), (0.0, 0.0, 0.022)])
+MOVE_S = (1.0, 1.5, 2.0)
+DRAG_PERIOD_S = 0.02  # a mouse drag reports about 50 poses a second
+
+
+def hand_path_m(elapsed_s: float) -> np.ndarray:
+    for start, end, duration_s in zip(WAYPOINTS_M[:-1], WAYPOINTS_M[1:], MOVE_S):
+        if elapsed_s < duration_s:
+            return start + float(smoothstep(elapsed_s / duration_s)) * (end - start)
+        elapsed_s -= duration_s
+    return WAYPOINTS_M[-1]
+
+
+def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
+    record = tmp_path / "session.mcap"
+    graph = ComposedGraph(GraphOptions(scene=SCENE, record=record, experience_table=tmp_path / "experience.json",
+                                       view={"port": port, "virtual_hand": True}), ros_graph.context)
+    try:
+        assert "tracker_driver" not in graph.nodes and "glove_driver" not in graph.nodes
+        view, stiffness, physics = graph.nodes["web_view"], graph.nodes["stiffness_controller"], graph.nodes["physics"]
+        with ViserClient(view.view.url) as page:
+            page.wait_for("TransformControlsMessage", name="/virtual_hand")
+            assert graph.spin_until(lambda: set(stiffness.parts) <= set(stiffness.part_states), timeout_s=30)
+
+            page.press_hotkey("G")  # the hand starts at the peg: close it
+            assert graph.spin_until(lambda: stiffness.held == "peg", timeout_s=30), stiffness.held
+
+            # Drag the gizmo along the path; the graph spins between two reports of the mouse.
+            elapsed_s = 0.0
+            while elapsed_s <= sum(MOVE_S) + 0.5:
+                page.drag_gizmo("/virtual_hand", hand_path_m(elapsed_s))
+                graph.spin_for(DRAG_PERIOD_S)
+                elapsed_s += DRAG_PERIOD_S
+            assert graph.spin_until(lambda: "block__peg" in physics.engine.joints, timeout_s=30), physics.engine.joints
+            graph.spin_for(1.0)  # pushed on into its seat
+
+            page.click_button("Grasp / release (G)")
+            assert graph.spin_until(lambda: stiffness.held is None, timeout_s=30)
+            graph.spin_for(1.0)
+            peg2world = physics.engine.part2world("peg")
+            joints = {name: joint.type for name, joint in physics.engine.joints.items()}
+        hand_published = view.hand_published
+    finally:
+        graph.close()
+
+    assert joints.get("block__peg") in ("cylindrical", "revolute"), joints
+    # In the hole: on its axis, its lower end (15 mm below the centre) below the block's top (z = 20 mm).
+    assert np.linalg.norm(peg2world[:2, 3]) < 1.0e-3, peg2world[:3, 3]
+    assert peg2world[2, 3] - 0.015 < 0.020 - 0.005, peg2world[:3, 3]
+
+    session = read_session(record)
+    kinds = [event.kind for event in session.events]
+    assert "grasped" in kinds and "joint_formed" in kinds and "ungrasped" in kinds, kinds
+    assert kinds.index("grasped") < kinds.index("joint_formed") < kinds.index("ungrasped")
+    from virdas_ros.bag.reader import BagReader
+
+    topics = BagReader(record).scan().topics
+    for topic in ("/hand/pose", "/glove/grasp", "/glove/joint_states"):
+        assert topics[topic].message_count > 100, (topic, topics.get(topic))
+    assert topics["/hand/pose"].message_count <= hand_published
