@@ -81,13 +81,13 @@ def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_
                                      and "joint formed" in page.text, timeout_s=120)
             assert moved, (page.peg_positions_mm, page.text)
             assert graph.spin_until(lambda: "joint changed" in page.read() and "(revolute)" in page.text, timeout_s=60), page.text
+            dismiss_notifications(browser)
+            graph.spin_for(0.5)  # the page draws the newest state before the screenshot
+            png = browser.screenshot_png()  # the peg held in its seat: the hand, the spring, the joint's axis
             graph.run()  # to the end of the recording: the peg released in its seat
             page.period_s = 0.0
             graph.spin_until(lambda: "ungrasped" in page.read(), timeout_s=30)
-            dismiss_notifications(browser)
-            graph.spin_for(1.0)  # let the page draw the last state before the screenshot
             text = page.read()
-            png = browser.screenshot_png()
         finally:
             graph.close()
 

@@ -107,7 +107,7 @@ class WebViewNode(Node):
 
             self.foxglove = FoxgloveLive(self.scene, host=self.host, port=foxglove_port)
         self._seen = {name: 0 for name in self.slots}
-        self._held = ""
+        self._sim_time_s = 0.0
         self.frames_pushed = 0
         self.push_errors = 0
         self._stop = threading.Event()
@@ -232,7 +232,11 @@ class WebViewNode(Node):
                 stiffness.rotation_ratio, stiffness.band, stiffness.rotation_band, stiffness.force_n,
                 stiffness.torque_nm, stiffness.hard_to_assemble)
         events = self.event_queue.drain()
-        frame.events = [event_line(_stamp_s(e.header.stamp), e.kind, list(e.parts), list(e.constraints), e.joint_type,
+        if frame.sim_time_s is not None:
+            self._sim_time_s = frame.sim_time_s
+        # Events are listed at the physics' time of their arrival, the Parts panel's clock: the
+        # nodes stamp them on different clocks (the hand's, the physics').
+        frame.events = [event_line(self._sim_time_s, e.kind, list(e.parts), list(e.constraints), e.joint_type,
                                    e.value, e.message) for e in events]
         self.view.push(frame)
         if self.foxglove is not None:

@@ -74,6 +74,9 @@ class HeadlessChromium:
             raise
         self._reader = threading.Thread(target=self._read, name="cdp-reader", daemon=True)
         self._reader.start()
+        # The window size includes a headless window's frame; the page's viewport is set exactly.
+        self.call("Emulation.setDeviceMetricsOverride", width=self.width, height=self.height,
+                  deviceScaleFactor=1, mobile=False)
         return self
 
     def _devtools_port(self) -> int:

@@ -66,7 +66,7 @@ class FoxgloveLive:
     def log_parts(self, parts: list, log_time_ns: int) -> None:
         """Frame transforms of the parts ((name, position [m], quaternion (x, y, z, w), ...) each) and,
         every SCENE_REPEAT_S or when a panel subscribes, the meshes."""
-        from foxglove import schemas
+        from foxglove import messages as schemas
 
         stamp = schemas.Timestamp.from_epoch_secs(log_time_ns * 1e-9)
         transforms = [schemas.FrameTransform(
@@ -82,7 +82,7 @@ class FoxgloveLive:
 
     def scene_update(self, stamp=None):
         """One SceneUpdate with each part's mesh (STL, metres) as a model entity in the part's frame."""
-        from foxglove import schemas
+        from foxglove import messages as schemas
 
         entities = []
         for part in self.scene.parts:

@@ -28,7 +28,7 @@ CONTACT_RGB = (230, 30, 200)
 JOINT_RGB = (30, 90, 230)
 GRASP_HOTKEY = "G"
 EVENT_LIST_STYLE = ("max-height: 220px; overflow-y: auto; font-family: monospace; font-size: 11px; "
-                    "white-space: pre; line-height: 1.35")
+                    "white-space: pre-wrap; overflow-wrap: anywhere; line-height: 1.35; margin: 0")
 
 
 @dataclass
