@@ -580,10 +580,17 @@ def case_profile(folder: Path, quick: bool) -> dict:
     return {"title": "Profile of a projection-design step (mechanism, 1 kHz; profiler overhead included)", "rows": rows}
 
 
+def case_web_view(folder: Path, quick: bool) -> dict:
+    """The live view's cost to the physics (bench/web_view_bench.py)."""
+    import web_view_bench
+
+    return web_view_bench.measure(rounds=1 if quick else 2, folder=folder)
+
+
 CASES = {
     "pendulum": case_pendulum, "slider_spring": case_slider_spring, "coulomb_block": case_coulomb_block,
     "spinning_body": case_spinning_body, "chain": case_chain, "peg": case_peg, "stiff_spring": case_stiff_spring,
-    "mechanism": case_mechanism, "ablation": case_ablation, "profile": case_profile,
+    "mechanism": case_mechanism, "ablation": case_ablation, "profile": case_profile, "web_view": case_web_view,
 }
 
 
@@ -717,6 +724,8 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
         else:
             keys = sorted({k for row in case["rows"] for k in row}, key=lambda k: (k not in ("variant", "part"), k))
             lines += table(case["rows"], keys) + [""]
+            if case.get("note"):
+                lines += [case["note"], ""]
     choice = results["choice"]
     lines += ["## Choice of the default joint design and rate", "", choose.__doc__.replace("\n    ", " "), "",
               f"**Chosen: {choice['design']} at {choice['rate_hz']:.0f} Hz** ({choice['why']}): drift "

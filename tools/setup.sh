@@ -98,4 +98,17 @@ say "compiling the joint-projection kernel (first time: about 15 s)"
 "$venv_python" -m virdas_ros.physics.projection_kernel \
   || { echo "[setup] error: the numba projection kernel (virdas_ros/physics/projection_kernel.py) did not compile" >&2; exit 1; }
 
+# 7. Headless Chromium for the web view's browser tests (test/view): Debian's package, installed
+#    only where it is missing and this runs as root; elsewhere those tests skip and say why.
+if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; then
+  if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null 2>&1; then
+    say "installing Debian's chromium for the browser tests (about a minute)"
+    if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; } >"$venv_dir/chromium-install.log" 2>&1; then
+      say "warning: chromium did not install (see $venv_dir/chromium-install.log); the browser tests will skip"
+    fi
+  else
+    say "no chromium and not root: the browser tests (test/view) will skip; apt-get install chromium to run them"
+  fi
+fi
+
 say "ready in $(( $(date +%s) - started_s )) s: $venv_dir ($(du -sh "$venv_dir" | cut -f1))"
