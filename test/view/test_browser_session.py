@@ -6,7 +6,7 @@ from __future__ import annotations
 import io
 import os
 import re
-import time
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -23,24 +23,37 @@ SCREENSHOT_ENV = "VIRDAS_VIEW_SCREENSHOT"
 
 
 class PagePoll:
-    """The page's text, read over CDP at most every ``period_s`` (a condition the graph spins on)."""
+    """The page's text, read over CDP every ``period_s`` by a thread of its own: the graph spins on,
+    never waiting for the browser (on simulated time a graph that waits slows the session down)."""
 
     def __init__(self, browser, period_s: float = 0.25) -> None:
         self.browser, self.period_s = browser, period_s
-        self.text, self._read_s = "", -1.0
+        self.text = ""
         self.peg_positions_mm: list[tuple[float, float, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.read_now()
+
+    def read_now(self) -> str:
+        text = self.browser.evaluate("document.body ? document.body.innerText : ''") or ""
+        match = PEG_ROW.search(text)
+        if match:
+            position = tuple(float(v) for v in match.groups())
+            if not self.peg_positions_mm or self.peg_positions_mm[-1] != position:
+                self.peg_positions_mm.append(position)
+        self.text = text
+        return text
 
     def read(self) -> str:
-        now_s = time.monotonic()
-        if now_s - self._read_s >= self.period_s:
-            self._read_s = now_s
-            self.text = self.browser.evaluate("document.body ? document.body.innerText : ''") or ""
-            match = PEG_ROW.search(self.text)
-            if match:
-                position = tuple(float(v) for v in match.groups())
-                if not self.peg_positions_mm or self.peg_positions_mm[-1] != position:
-                    self.peg_positions_mm.append(position)
         return self.text
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=30)
 
 
 def dismiss_notifications(browser) -> None:
@@ -58,6 +71,7 @@ def image_statistics(png: bytes) -> tuple[tuple[int, int], float, int]:
     return image.size, float(pixels.mean(axis=2).std()), len(np.unique(pixels.reshape(-1, 3), axis=0))
 
 
+@pytest.mark.timeout(900)
 def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_path):
     from virdas_ros.testing.browser import HeadlessChromium
 
@@ -67,27 +81,29 @@ def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_
         try:
             player = graph.nodes["bag_player"]
             view = graph.nodes["web_view"]
-            # Hold the recording until the page is up: the test is about what the page shows while
-            # the peg moves, and Chromium's first page load on a busy machine takes seconds.
+            # Hold the recording (and so the simulated time) until the page is up: the test is about
+            # what the page shows while the peg moves, and Chromium's first page load takes seconds.
             player.playback_clock.pause()
             browser.call("Page.navigate", url=view.view.url)
             page = PagePoll(browser)
-            assert graph.spin_until(lambda: "t = " in page.read() and "peg" in page.read(), timeout_s=120), page.text
-            start_mm = page.peg_positions_mm[-1]
+            assert graph.spin_until(lambda: view.view.client_count > 0 and "Stiffness" in page.read(),
+                                    timeout_s=180), page.text
             player.playback_clock.resume()
+            assert graph.spin_until(lambda: bool(page.read()) and page.peg_positions_mm, timeout_s=60), page.text
+            start_mm = page.peg_positions_mm[0]
 
             # The peg is carried over the hole and pushed in; the page must show it moving and the joint form.
             moved = graph.spin_until(lambda: bool(page.read()) and len(page.peg_positions_mm) >= 5
-                                     and "joint formed" in page.text, timeout_s=120)
+                                     and "joint formed" in page.text, timeout_s=300)
             assert moved, (page.peg_positions_mm, page.text)
-            assert graph.spin_until(lambda: "joint changed" in page.read() and "(revolute)" in page.text, timeout_s=60), page.text
+            assert graph.spin_until(lambda: "joint changed" in page.read() and "(revolute)" in page.text, timeout_s=120), page.text
             dismiss_notifications(browser)
             graph.spin_for(0.5)  # the page draws the newest state before the screenshot
             png = browser.screenshot_png()  # the peg held in its seat: the hand, the spring, the joint's axis
             graph.run()  # to the end of the recording: the peg released in its seat
-            page.period_s = 0.0
-            graph.spin_until(lambda: "ungrasped" in page.read(), timeout_s=30)
-            text = page.read()
+            graph.spin_until(lambda: "ungrasped" in page.read(), timeout_s=60)
+            page.stop()
+            text = page.read_now()
         finally:
             graph.close()
 

@@ -108,6 +108,7 @@ class WebViewNode(Node):
             self.foxglove = FoxgloveLive(self.scene, host=self.host, port=foxglove_port)
         self._seen = {name: 0 for name in self.slots}
         self._sim_time_s = 0.0
+        self._first_stamp_s: float | None = None
         self.frames_pushed = 0
         self.push_errors = 0
         self._stop = threading.Event()
@@ -205,7 +206,11 @@ class WebViewNode(Node):
         frame = ViewFrame()
         parts = self._take("parts")
         if parts is not None:
-            frame.sim_time_s = _stamp_s(parts.header.stamp)
+            if self._first_stamp_s is None:
+                self._first_stamp_s = _stamp_s(parts.header.stamp)
+            # Session time from the first part state seen: a replay's clock is the recording's
+            # absolute time, live sessions the wall clock's.
+            frame.sim_time_s = _stamp_s(parts.header.stamp) - self._first_stamp_s
             frame.parts = [(s.name, point_to_array(s.pose.position), quaternion_to_array(s.pose.orientation),
                             point_to_array(s.com), s.grasped, s.constrained) for s in parts.parts]
         hand = self._take("hand")
@@ -234,7 +239,7 @@ class WebViewNode(Node):
         events = self.event_queue.drain()
         if frame.sim_time_s is not None:
             self._sim_time_s = frame.sim_time_s
-        # Events are listed at the physics' time of their arrival, the Parts panel's clock: the
+        # Events are listed at the session time of their arrival, the Parts panel's clock: the
         # nodes stamp them on different clocks (the hand's, the physics').
         frame.events = [event_line(self._sim_time_s, e.kind, list(e.parts), list(e.constraints), e.joint_type,
                                    e.value, e.message) for e in events]
