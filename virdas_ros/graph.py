@@ -80,6 +80,10 @@ class ComposedGraph:
             from virdas_ros.core.errors import InputError
 
             raise InputError(f"mode must be one of {', '.join(MODES)}, got {options.mode!r}")
+        if (options.view or {}).get("virtual_hand") and options.bag is not None:
+            from virdas_ros.core.errors import InputError
+
+            raise InputError("the virtual hand drives the hand itself: it cannot be used with a bag")
         self.options = options
         self.context = context
         self._started_s = time.monotonic()
@@ -133,10 +137,6 @@ class ComposedGraph:
         if options.view is not None:
             from virdas_ros.nodes.web_view import WebViewNode
 
-            if virtual_hand and options.bag is not None:
-                from virdas_ros.core.errors import InputError
-
-                raise InputError("the virtual hand drives the hand itself: it cannot be used with a bag")
             self._add("web_view", WebViewNode, {"scene": scene, **options.view, **extra.get("web_view", {})})
         if options.bag is not None:
             from virdas_ros.nodes.bag_player import BagPlayer
