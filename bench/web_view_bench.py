@@ -21,6 +21,11 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 SCENE = REPO / "scenes" / "peg_in_hole.yaml"
 BAG = REPO / "bags" / "peg_in_hole.mcap"
+NOTE = ("Real-time factor: simulated seconds over wall seconds of the session; the replay runs on simulated time, "
+        "as fast as the graph keeps up (docs/simulated-time.md), so it is the graph's throughput, not capped at 1. "
+        "Physics CPU: the wall time inside the physics' steps and publications per simulated second (it includes "
+        "time the physics thread was preempted by other processes). The browser is headless Chromium drawing WebGL "
+        "in software on the same 2 CPUs as the graph.")
 CONDITIONS = ("no view", "view, no browser", "view, browser connected")
 
 
@@ -113,10 +118,7 @@ def measure(rounds: int = 2, folder: Path | None = None) -> dict:
     note = ("" if chromium else " No Chromium on this machine: the browser condition was not run.")
     return {"title": "Live view: the physics with and without the view and a connected browser (peg recording, composed graph)",
             "rows": rows, "sessions": sessions, "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]},
-            "note": ("Medians over the rounds, conditions interleaved in one run. Real-time factor: simulated seconds "
-                     "over wall seconds of the session (the composed graph's physics never runs ahead of real time, so "
-                     "1 is the most); physics CPU: the physics' time in its steps and publications per simulated "
-                     "second. The browser is headless Chromium drawing WebGL in software on the same CPUs." + note)}
+            "note": ("Medians over the rounds, conditions interleaved in one run. " + NOTE + note)}
 
 
 def main(argv: list[str] | None = None) -> int:
