@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 
 
@@ -69,10 +71,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"virdas view: Foxglove live at ws://{args.host}:{node.foxglove.port}", flush=True)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        stop = threading.Event()
+        # Ctrl-C and SIGTERM end the spin here: rclpy's own handler did not stop this
+        # process's context (it spun on after SIGINT), and viser's threads keep it alive.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: stop.set())
         try:
-            executor.spin()
+            while context.ok() and not stop.is_set():
+                executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        print("virdas view: stopped", flush=True)
         return 0
     finally:
         if node is not None:
