@@ -1,6 +1,6 @@
 """The virtual hand driven through the page's websocket, as the page does: grasp the peg with the G key,
-drag the gizmo to carry it over the hole and push it in, release with the button; the joint forms, and
-the recorder records the hand and glove topics like any driver's."""
+drag the gizmo to carry it over the hole and push it in to its seat, release with the button; the joints
+form as with the recorded session, and the recorder records the hand and glove topics like any driver's."""
 
 from __future__ import annotations
 
@@ -50,7 +50,13 @@ def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
                 graph.spin_for(DRAG_PERIOD_S)
                 elapsed_s += DRAG_PERIOD_S
             assert graph.spin_until(lambda: "block__peg" in physics.engine.joints, timeout_s=30), physics.engine.joints
-            graph.spin_for(1.0)  # pushed on into its seat
+            # The hand rests below the seat (the gizmo stays where it was dropped): the spring pushes
+            # the peg down its hole until the seat is captured and the joint becomes revolute.
+            def seated() -> bool:
+                joint = physics.engine.joints.get("block__peg")
+                return joint is not None and joint.type == "revolute"
+
+            assert graph.spin_until(seated, timeout_s=120), physics.engine.part2world("peg")[:3, 3]
 
             page.click_button("Grasp / release (G)")
             assert graph.spin_until(lambda: stiffness.held is None, timeout_s=30)
@@ -61,10 +67,10 @@ def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
     finally:
         graph.close()
 
-    assert joints.get("block__peg") in ("cylindrical", "revolute"), joints
-    # In the hole: on its axis, its lower end (15 mm below the centre) below the block's top (z = 20 mm).
-    assert np.linalg.norm(peg2world[:2, 3]) < 1.0e-3, peg2world[:3, 3]
-    assert peg2world[2, 3] - 0.015 < 0.020 - 0.005, peg2world[:3, 3]
+    assert joints == {"block__peg": "revolute"}, joints  # as with the recorded session
+    # Seated: on the hole's axis, its lower end (15 mm below its centre) on the hole's bottom (z = 10 mm),
+    # within the capture distance (1 mm) that made the seat.
+    np.testing.assert_allclose(peg2world[:3, 3], [0.0, 0.0, 0.025], atol=1.0e-3)
 
     session = read_session(record)
     kinds = [event.kind for event in session.events]
