@@ -32,7 +32,9 @@ class GraphOptions:
     ``record``: an MCAP file for the whole session (every topic). ``duration_s``: stop after this
     much session time (default: the bag's length plus ``settle_s``). A bag is replayed on simulated
     time (lockstep: the player's /clock, advanced as the graph keeps up; docs/simulated-time.md)
-    unless ``real_time``, which plays it on the wall clock as live input would come.
+    unless ``real_time``, which plays it on the wall clock as live input would come. ``view``: the
+    web view node's parameters (docs/web-view.md), None for no view; with ``virtual_hand`` true
+    it is the hand and glove driver in place of the synthetic ones.
     """
 
     scene: Path
@@ -46,6 +48,7 @@ class GraphOptions:
     physics_rate_hz: float | None = None
     experience_table: Path | None = None
     extra_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
+    view: dict[str, object] | None = None
 
 
     @property
@@ -105,6 +108,10 @@ class ComposedGraph:
             from virdas_ros.core.errors import InputError
 
             raise InputError(f"mode must be one of {', '.join(MODES)}, got {options.mode!r}")
+        if (options.view or {}).get("virtual_hand") and options.bag is not None:
+            from virdas_ros.core.errors import InputError
+
+            raise InputError("the virtual hand drives the hand itself: it cannot be used with a bag")
         self.options = options
         self.context = context
         self._started_s = time.monotonic()
@@ -153,6 +160,11 @@ class ComposedGraph:
         if not options.lockstep:
             physics["max_steps_per_tick"] = max(1, int(round(physics_rate_hz / INPUT_RATE_HZ)))
         self._add("physics", PhysicsNode, {**physics, **extra.get("physics", {})})
+        virtual_hand = bool((options.view or {}).get("virtual_hand", False))
+        if options.view is not None:
+            from virdas_ros.nodes.web_view import WebViewNode
+
+            self._add("web_view", WebViewNode, {"scene": scene, **options.view, **extra.get("web_view", {})})
         if options.bag is not None:
             from virdas_ros.nodes.bag_player import BagPlayer
 
@@ -168,6 +180,8 @@ class ComposedGraph:
             self._wait_for_inputs(player_node)
             if player_node.playback_clock.resume():
                 player_node.get_logger().info("resumed: the graph is up")
+        elif virtual_hand:
+            self._wait_for_recorder()  # the hand is the browser's: record it from its first pose
         else:
             from virdas_ros.nodes.glove_driver import GloveDriver
             from virdas_ros.nodes.tracker_driver import TrackerDriver

@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = {
     "demo": "virdas_ros.cli.demo",
     "replay": "virdas_ros.cli.replay",
     "scene": "virdas_ros.cli.scene",
+    "view": "virdas_ros.cli.view",
 }
 
 
