@@ -3,6 +3,14 @@
 Usage (the whole benchmark, about 5 minutes)::
 
     .venv/bin/python bench/graph_latency.py [--duration 60] [--rates 100,1000] [--modes composed,separate]
+    .venv/bin/python bench/graph_latency.py --transports loopback,shm   # the two one-host transports, same run
+
+``--transports`` (default ``loopback``): the DDS transport of every process, the probe's included
+(``virdas_ros.ros.dds_profile.transport_environment``): ``loopback`` is the graph's one-host
+profile (UDP on 127.0.0.1, no shared memory), ``shm`` the graph's timing with rmw_fastrtps's
+LOCALHOST transports (shared memory and UDP). With more than one, each runs in its own
+invocation of this script one after the other (Fast DDS reads its profile once per process),
+and one report holds them all.
 
 It writes ``bench/graph_latency.md`` (tables), ``bench/graph_latency.json`` (every figure) and
 ``bench/graph_latency_cdf.png``. For each graph layout (``composed``: constraint manager,
@@ -580,7 +588,8 @@ def plot(results: list[dict], path: Path) -> None:
             if not values_ms:
                 continue
             axis.plot(values_ms, np.asarray(result["cdf_ms"]["percent"]) / 100.0,
-                      label=f"{result['layout']}, poses {result['pose_rate_hz_nominal']:g} Hz, "
+                      label=f"{result.get('transport', 'loopback')}, {result['layout']}, "
+                            f"poses {result['pose_rate_hz_nominal']:g} Hz, "
                             f"states {result['publish_rate_hz']:g} Hz")
         for layout, target in TARGET_P99_MS.items():
             if key == "pose_to_state_received":
@@ -599,10 +608,10 @@ def plot(results: list[dict], path: Path) -> None:
 
 
 def _label(r: dict) -> list[object]:
-    return [r["layout"], int(round(r["pose_rate_hz_nominal"])), int(r["publish_rate_hz"])]
+    return [r.get("transport", "loopback"), r["layout"], int(round(r["pose_rate_hz_nominal"])), int(r["publish_rate_hz"])]
 
 
-LABEL = ["layout", "poses [Hz]", "states [Hz]"]
+LABEL = ["transport", "layout", "poses [Hz]", "states [Hz]"]
 
 
 def write_report(results: list[dict], meta: dict, path: Path) -> None:
@@ -712,7 +721,7 @@ def discussion(results: list[dict]) -> list[str]:
         verdict = ("reached" if b["p99_ms"] <= target
                    else f"missed by {b['p99_ms'] - target:.0f} ms ({b['p99_ms'] / target:.0f}x)")
         dropped = r["loss"]["poses_to_wrenches_published"]["lost_percent"]
-        out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.1f} ms "
+        out.append(f"- {r.get('transport', 'loopback')}, {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.1f} ms "
                    f"against {target:g} ms: **{verdict}**; {dropped:.1f} % of the poses gave no wrench of their "
                    "own (separate: superseded by a newer pose already waiting, `newest_pose_only`; composed: "
                    "dropped from the queue).")
@@ -761,9 +770,9 @@ def discussion(results: list[dict]) -> list[str]:
             f"on the machine: the two cores averaged {min(machine, default=math.nan):.0f} to "
             f"{max(machine, default=math.nan):.0f} % busy in the 1 kHz cases, so every process also waits for "
             "a core. The composed layout serializes everything on one single-threaded executor instead."]
-    by_key = {(r["layout"], r["publish_rate_hz"]): r for r in at_1khz}
-    for layout in TARGET_P99_MS:
-        slow, fast = by_key.get((layout, 100.0)), by_key.get((layout, 1000.0))
+    by_key = {(r.get("transport", "loopback"), r["layout"], r["publish_rate_hz"]): r for r in at_1khz}
+    for transport, layout in sorted({key[:2] for key in by_key}):
+        slow, fast = by_key.get((transport, layout, 100.0)), by_key.get((transport, layout, 1000.0))
         if slow and fast:
             p_slow = slow["latency"]["pose_to_state_received"]["p50_ms"]
             p_fast = fast["latency"]["pose_to_state_received"]["p50_ms"]
@@ -778,7 +787,7 @@ def discussion(results: list[dict]) -> list[str]:
                        f"{_served(slow):.0f}); the difference is downstream of it")
             if word == "about the same":
                 word += " (the queue pins it near 1 s; the losses carry the difference)"
-            out.append(f"  - {layout}: states at 1000 Hz instead of 100 Hz made the end-to-end p50 {word} "
+            out.append(f"  - {transport}, {layout}: states at 1000 Hz instead of 100 Hz made the end-to-end p50 {word} "
                        f"({p_fast:.0f} ms against {p_slow:.0f} ms): {why}.")
     for r in at_1khz:
         if r["layout"] != "separate":
@@ -823,6 +832,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modes", default="composed,separate", help="layouts (default composed,separate)")
     parser.add_argument("--reference-rate", type=float, default=100.0,
                         help="also run each layout with hand poses at this rate [Hz], below saturation (0: no)")
+    parser.add_argument("--transports", default="loopback",
+                        help="DDS transports, comma-separated: loopback (the graph's), shm (default loopback)")
     parser.add_argument("--out", type=Path, default=OUT_DIR, help="where to write graph_latency.{md,json,_cdf.png}")
     parser.add_argument("--report-only", action="store_true",
                         help="rewrite the report and the plot from graph_latency.json without measuring")
@@ -831,6 +842,14 @@ def main(argv: list[str] | None = None) -> int:
         saved = json.loads((options.out / "graph_latency.json").read_text(encoding="utf-8"))
         publish(saved["cases"], saved["meta"], options.out)
         return 0
+    from virdas_ros.ros.dds_profile import PROFILE_VARIABLES, transport_environment
+
+    transports = [t.strip() for t in options.transports.split(",") if t.strip()]
+    for transport in transports:
+        transport_environment(transport)  # an unknown name fails here, before anything runs
+    if len(transports) > 1:
+        return _run_transports(argv, transports, options.out)
+    transport = transports[0]
     import platform
 
     import psutil
@@ -846,9 +865,10 @@ def main(argv: list[str] | None = None) -> int:
     tmp = tempfile.mkdtemp(prefix="graph_latency_")  # kept: the nodes' logs and records of every case
     print(f"logs and records in {tmp}", flush=True)
     with free_domain_id() as domain_id:
-        env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-               "PYTHONUNBUFFERED": "1"}
-        os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        for name in PROFILE_VARIABLES:
+            os.environ.pop(name, None)
+        os.environ.update(transport_environment(transport))  # the probe's transport too: before rclpy.init
+        env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "PYTHONUNBUFFERED": "1"}
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
         probe = Probe(context)
@@ -860,6 +880,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{layout}, physics publish_rate_hz {rate:g}, hand poses at {pose_rate:g} Hz", flush=True)
                 results.append(run_case(layout, rate, duration, Path(tmp), env, probe,
                                         lambda text: print(text, flush=True), pose_rate_hz=pose_rate))
+                results[-1]["transport"] = transport
                 if True:
                     b = results[-1]["latency"]["pose_to_state_received"]
                     a = results[-1]["latency"]["pose_to_wrench_at_probe"]
@@ -869,6 +890,7 @@ def main(argv: list[str] | None = None) -> int:
             probe.node.destroy_node()
             rclpy.try_shutdown(context=context)
     command = ".venv/bin/python bench/graph_latency.py" + ("" if options.duration == 60 else f" --duration {options.duration:g}")
+    command += "" if transport == "loopback" else f" --transports {transport}"
     meta = {"command": command, "duration_s": options.duration, "date": time.strftime("%Y-%m-%d %H:%M"),
             "machine": f"{psutil.cpu_count()} cores ({platform.processor() or platform.machine()}), "
                        f"{platform.system()} {platform.release()}, Python {platform.python_version()}, rclpy with Fast DDS",
@@ -877,6 +899,36 @@ def main(argv: list[str] | None = None) -> int:
     (options.out / "graph_latency.json").write_text(json.dumps({"meta": meta, "cases": results}, indent=1),
                                                     encoding="utf-8")
     publish(results, meta, options.out)
+    return 0
+
+
+def _run_transports(argv: list[str], transports: list[str], out: Path) -> int:
+    """Each transport in its own invocation, one after the other; one report of all their cases."""
+    forwarded, skip = [], False
+    for argument in argv:  # this invocation's options, without --transports and --out
+        if skip:
+            skip = False
+            continue
+        if argument in ("--transports", "--out"):
+            skip = True
+            continue
+        if not argument.startswith(("--transports=", "--out=")):
+            forwarded.append(argument)
+    cases, meta = [], None
+    for transport in transports:
+        part = Path(tempfile.mkdtemp(prefix=f"graph_latency_{transport}_"))
+        print(f"=== transport {transport} (report part in {part})", flush=True)
+        code = subprocess.call([_python(), str(Path(__file__).resolve()), *forwarded, "--transports", transport,
+                                "--out", str(part)])
+        if code != 0:
+            return code
+        saved = json.loads((part / "graph_latency.json").read_text(encoding="utf-8"))
+        cases += saved["cases"]
+        meta = meta or saved["meta"]
+    meta["command"] = " ".join([".venv/bin/python bench/graph_latency.py", *forwarded, "--transports", ",".join(transports)])
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "graph_latency.json").write_text(json.dumps({"meta": meta, "cases": cases}, indent=1), encoding="utf-8")
+    publish(cases, meta, out)
     return 0
 
 

@@ -6,9 +6,13 @@ Usage::
     .venv/bin/python bench/rediscovery.py --restarts 3 --out-dir /tmp/rd   # a smoke run
     .venv/bin/python bench/rediscovery.py --report-only   # the report again from bench/rediscovery_results.json
 
-What it runs, on a private ROS domain (``free_domain_id``, discovery LOCALHOST), for each DDS
-profile (Fast DDS's defaults, then the graph's ``virdas_ros/ros/fastdds_graph.xml``) and each
-load (none, then one busy loop per core): ``--peers`` long-lived peer processes and one victim.
+    .venv/bin/python bench/rediscovery.py --profiles shm loopback   # two of the three profiles
+
+What it runs, on a private ROS domain (``free_domain_id``), for each DDS profile (``--profiles``:
+``defaults``, Fast DDS's defaults with rmw_fastrtps's LOCALHOST transports, shared memory and
+UDP; ``shm``, the graph's timing with those transports, the graph's one-host transport before
+``fastdds_loopback.xml``; ``loopback``, the graph's one-host profile, UDP on 127.0.0.1 only) and
+each load (none, then one busy loop per core): ``--peers`` long-lived peer processes and one victim.
 Every process publishes a 100 Hz stream on its own topic (RELIABLE, KEEP_LAST 1000, VOLATILE:
 the graph's STREAM_QOS) and subscribes to all the others, as the graph's nodes do. The victim is
 SIGKILLed and restarted ``--restarts`` times, 7.5 s apart (as the kill drill
@@ -22,7 +26,7 @@ Measured for each restart, from the moment the victim's node is built:
 
 A restart whose victim has not heard (or been heard by) every peer within the deadline
 (``--deadline-s``, 4 s) counts as missed: its time is not in the percentiles. This is a
-benchmark, never a timed test; both profiles run in the same invocation, so they meet the same
+benchmark, never a timed test; the profiles run in the same invocation, so they meet the same
 machine.
 """
 
@@ -42,12 +46,17 @@ from pathlib import Path
 import numpy as np
 
 from virdas_ros.report.tables import markdown_table
-from virdas_ros.ros.dds_profile import GRAPH_DDS_PROFILE, PROFILE_VARIABLES
+from virdas_ros.ros.dds_profile import PROFILE_VARIABLES, transport_environment
 
 BENCH = Path(__file__).resolve().parent
 STREAM_PERIOD_S = 0.01
 RESTART_PERIOD_S = 7.5
-PROFILES = {"Fast DDS defaults": None, "graph profile": GRAPH_DDS_PROFILE}
+# Name -> (label in the report, the variables of that profile).
+PROFILES = {
+    "defaults": ("Fast DDS defaults, SHM + UDP", {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}),
+    "shm": ("graph timing, SHM + UDP", transport_environment("shm")),
+    "loopback": ("graph profile, UDP loopback", transport_environment("loopback")),
+}
 
 
 # --- the peer process -----------------------------------------------------------------------------
@@ -104,15 +113,13 @@ def _peer(index: int, peers: int, duration_s: float, deadline_s: float, victim: 
 
 # --- one configuration ----------------------------------------------------------------------------
 
-def _environment(domain_id: int, profile: Path | None) -> dict[str, str]:
+def _environment(domain_id: int, profile: str) -> dict[str, str]:
     environment = {k: v for k, v in os.environ.items() if k not in PROFILE_VARIABLES}
-    environment.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    if profile is not None:
-        environment["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+    environment.update(PROFILES[profile][1], ROS_DOMAIN_ID=str(domain_id))
     return environment
 
 
-def run_configuration(profile: Path | None, busy_loops: int, peers: int, restarts: int, deadline_s: float,
+def run_configuration(profile: str, busy_loops: int, peers: int, restarts: int, deadline_s: float,
                       work_dir: Path) -> dict:
     """Peers up, the victim killed and restarted ``restarts`` times; the parsed logs."""
     from virdas_ros.testing.ros_harness import free_domain_id
@@ -148,7 +155,7 @@ def run_configuration(profile: Path | None, busy_loops: int, peers: int, restart
     victims = [json.loads(line) for line in victim_log.read_text().splitlines()] if victim_log.exists() else []
     heard = [json.loads(line) for line in peer_log.read_text().splitlines()] if peer_log.exists() else []
     rows = restart_rows(victims, heard, peers, deadline_s)
-    return {"profile": "Fast DDS defaults" if profile is None else "graph profile", "busy_loops": busy_loops,
+    return {"profile": PROFILES[profile][0], "busy_loops": busy_loops,
             "peers": peers, "restarts_run": restarts, "restarts_reported": len(rows), "rows": rows}
 
 
@@ -191,7 +198,7 @@ def write_report(results: dict, out_dir: Path) -> Path:
             rows.append([configuration["profile"], configuration["busy_loops"], what.replace("_s", "").replace("_", " "),
                          len(values)] + summary(values))
     lines = [
-        "# Rediscovery after a crash: Fast DDS defaults against the graph's profile",
+        "# Rediscovery after a crash: Fast DDS defaults against the graph's profiles",
         "",
         f"Generated by `.venv/bin/python bench/rediscovery.py` on {results['machine']} ({results['cpus']} CPUs), "
         f"{results['date']}. {results['peers']} peers and a victim, each publishing 100 Hz (RELIABLE, KEEP_LAST 1000, "
@@ -200,9 +207,12 @@ def write_report(results: dict, out_dir: Path) -> Path:
         "",
         markdown_table(["profile", "busy loops", "measured", "restarts", "median [s]", "p90 [s]", "max [s]", "missed"], rows),
         "",
-        "The graph's profile (`virdas_ros/ros/fastdds_graph.xml`) changes only timing: a reliable writer's heartbeat "
-        "0.1 s instead of 3 s, a participant announcement every 1 s instead of 3 s, 10 initial announcements instead "
-        "of 5, and a lease of 10 s instead of 20 s. `virdas_ros/ros/dds_profile.py` explains how the processes load it.",
+        "The graph's timing (`virdas_ros/ros/fastdds_graph.xml`, repeated in `fastdds_loopback.xml`): a reliable "
+        "writer's heartbeat 0.1 s instead of 3 s, a participant announcement every 1 s instead of 3 s, 10 initial "
+        "announcements instead of 5, and a lease of 10 s instead of 20 s. *SHM + UDP*: rmw_fastrtps's transports for "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; *UDP loopback*: the graph's one-host profile "
+        "(`fastdds_loopback.xml`: UDPv4 on 127.0.0.1 only, no shared memory, no data-sharing). "
+        "`virdas_ros/ros/dds_profile.py` explains how the processes load them.",
         "",
         "What the two rows measure: *all hear victim* waits mostly for the peers' writers to repair the new volatile "
         "reader (the gap of samples it must skip), which the writer's heartbeat paces; *victim hears all* also waits "
@@ -226,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--deadline-s", type=float, default=4.0, help="a restart not heard within this is missed")
     parser.add_argument("--busy-loops", type=int, nargs="+", default=[0, os.cpu_count() or 1],
                         help="the loads to run: busy-loop processes (default: none, then one per CPU)")
+    parser.add_argument("--profiles", nargs="+", choices=list(PROFILES), default=list(PROFILES),
+                        help="the DDS profiles to compare (default: all three)")
     parser.add_argument("--out-dir", type=Path, default=BENCH)
     parser.add_argument("--report-only", action="store_true", help="rewrite the report from the results file")
     parser.add_argument("--child-peer", type=int, help=argparse.SUPPRESS)
@@ -243,8 +255,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out_dir.mkdir(parents=True, exist_ok=True)
     configurations = []
     for busy_loops in args.busy_loops:
-        for name, profile in PROFILES.items():
-            print(f"{name}, {busy_loops} busy loops ...", flush=True)
+        for profile in args.profiles:
+            print(f"{PROFILES[profile][0]}, {busy_loops} busy loops ...", flush=True)
             configurations.append(run_configuration(profile, busy_loops, args.peers, args.restarts, args.deadline_s,
                                                     Path(tempfile.mkdtemp(prefix="rediscovery-"))))
     results = {"machine": platform.node() or "this machine", "cpus": os.cpu_count(), "date": time.strftime("%Y-%m-%d"),

@@ -304,6 +304,7 @@ def run_soak(duration_s: float, work: Path, *, tracker_rate_hz: float = TRACKER_
     from tqdm import tqdm
 
     from virdas_ros.launch import ros_args
+    from virdas_ros.ros.dds_profile import use_graph_dds_profile
     from virdas_ros.testing.ros_harness import free_domain_id
 
     work.mkdir(parents=True, exist_ok=True)
@@ -315,6 +316,7 @@ def run_soak(duration_s: float, work: Path, *, tracker_rate_hz: float = TRACKER_
         env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
                COUNTS_ENV: str(counts_dir), "PYTHONUNBUFFERED": "1",
                "RCUTILS_CONSOLE_OUTPUT_FORMAT": "[{severity}] [{time}] [{name}]: {message}"}
+        use_graph_dds_profile(env)  # one host: the loopback profile, as every node would choose
         table = node_table(work, tracker_rate_hz)
         started_wall = time.time()
         try:

@@ -2,6 +2,8 @@
 
 import math
 
+import pytest
+
 
 def test_a_restart_counts_only_when_every_peer_is_heard_within_the_deadline(rediscovery):
     victims = [
@@ -21,7 +23,7 @@ def test_a_restart_counts_only_when_every_peer_is_heard_within_the_deadline(redi
 
 def test_the_summary_leaves_missed_restarts_out_of_the_percentiles_and_counts_them(rediscovery):
     median, p90, largest, missed = rediscovery.summary([1.0, None, 3.0, 2.0, None])
-    assert (median, largest, missed) == (2.0, 3.0, 2)
+    assert (median, largest) == pytest.approx((2.0, 3.0), rel=1e-12) and missed == 2
     assert 2.0 < p90 <= 3.0
     assert rediscovery.summary([None, None]) == [None, None, None, 2]
 

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from virdas_ros.cli.analyze import ROUND_OFF, clean_geometry, clean_round_off
 from virdas_ros.cli.main import main
+from virdas_ros.core.relations import load_assembly_or_scene
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "analyze"
 
@@ -30,8 +34,44 @@ def test_fig1_with_weak_align_is_prismatic_along_the_slot(capsys):
     [pair] = analyze_json(capsys, EXAMPLES / "fig1_weak.yaml")
     assert (pair["joint"], pair["rotation"], pair["translation"], pair["dof"]) == ("prismatic", "R4", "T2", 1)
     assert pair["weak"] == ["cc"]
+    # The computed axis carries round-off of the order of 1e-15 that depends on the CPU...
+    [result] = load_assembly_or_scene(EXAMPLES / "fig1_weak.yaml").analyze()
+    np.testing.assert_allclose(result.axis_direction_scene, [-1.0, 0.0, 0.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(result.axis_point_scene[1:], [0.0, 0.0], rtol=0, atol=1e-12)
+    # ...and the JSON printed is cleaned of it, so a user (and this test) reads exact values.
     assert pair["axis"]["direction"] == [-1.0, 0.0, 0.0]
     assert pair["axis"]["point"][1:] == [0.0, 0.0]
+
+
+def test_round_off_within_1e_12_of_0_and_1_is_cleaned_and_nothing_else():
+    assert ROUND_OFF == 1e-12
+    noisy = [-1.0 + 3e-16, 1.54e-15, -1.24e-15, 1.0 - 1e-13, -0.0]
+    cleaned = clean_round_off(noisy)
+    assert cleaned == [-1.0, 0.0, 0.0, 1.0, 0.0]
+    assert all(math.copysign(1.0, c) == 1.0 for c in cleaned[1:])  # no -0.0 left
+    genuine = [2e-12, -0.999999999998, 1.000000000002, 0.025, 0.7071067811865476]
+    assert clean_round_off(genuine) == genuine
+
+
+def test_every_geometric_entry_of_a_pair_is_cleaned():
+    data = {"joint": "fixed", "axis": {"point": [0.025, 1e-15, -2e-16], "direction": [-1.0 + 2e-16, 1.5e-15, 0.0]},
+            "plane": {"point": [1e-14, 0.5, 0.0], "normal": [0.0, -1e-15, 1.0 - 1e-16]},
+            "center": [3e-15, 0.1, 0.2], "relative": {"position": [0.0, 5e-13, 0.3],
+                                                       "orientation": [1e-16, 0.0, 0.0, 1.0 - 1e-15]},
+            "limits": {"translation": [1e-15, 0.02]}, "dof": 0}
+    cleaned = clean_geometry(data)
+    assert cleaned["axis"] == {"point": [0.025, 0.0, 0.0], "direction": [-1.0, 0.0, 0.0]}
+    assert cleaned["plane"] == {"point": [0.0, 0.5, 0.0], "normal": [0.0, 0.0, 1.0]}
+    assert cleaned["center"] == [0.0, 0.1, 0.2]
+    assert cleaned["relative"] == {"position": [0.0, 0.0, 0.3], "orientation": [0.0, 0.0, 0.0, 1.0]}
+    assert cleaned["limits"] == data["limits"] and cleaned["dof"] == 0  # ranges are not geometry: untouched
+    assert data["axis"]["direction"][0] == -1.0 + 2e-16  # the input is not modified
+
+
+def test_help_states_the_round_off_cleaning(capsys):
+    with pytest.raises(SystemExit):
+        main(["analyze", "--help"])
+    assert "within 1e-12 of 0, 1 or -1" in capsys.readouterr().out
 
 
 def test_peg_in_hole_and_hinge_are_revolute(capsys):

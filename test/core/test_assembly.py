@@ -8,7 +8,6 @@ import yaml
 
 from virdas_ros.core.assembly import load_assembly, parse_assembly
 from virdas_ros.core.errors import ConstraintError, SceneError
-from virdas_ros.core.dof import Limits
 
 
 def parse(text: str):
@@ -17,8 +16,8 @@ def parse(text: str):
 
 def test_parts_default_to_identity_and_are_implied_by_features():
     assembly = parse("features:\n  f1: {part: p1, point: [1, 2, 3]}\n")
-    np.testing.assert_array_equal(assembly.part2scene["p1"], np.eye(4))
-    np.testing.assert_array_equal(assembly.features["f1"].point_part, [1, 2, 3])
+    np.testing.assert_allclose(assembly.part2scene["p1"], np.eye(4), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(assembly.features["f1"].point_part, [1, 2, 3], rtol=0, atol=1e-12)
 
 
 def test_pose_uses_scipy_xyzw_order_and_normalises():
@@ -32,7 +31,7 @@ def test_features_are_in_the_part_frame():
     text = ("parts:\n  p1: {position: [0, 0, 1], orientation: [1, 0, 0, 0]}\n"
             "features:\n  f1: {part: p1, plane: {point: [0, 0, 0.5], normal: [0, 0, 3]}}\n")
     feature = parse(text).features["f1"]
-    np.testing.assert_array_equal(feature.direction_part, [0, 0, 1])
+    np.testing.assert_allclose(feature.direction_part, [0, 0, 1], rtol=0, atol=1e-12)
     scene = feature.in_scene(parse(text).part2scene["p1"])
     np.testing.assert_allclose(scene.point_scene, [0, 0, 0.5], atol=1e-12)
     np.testing.assert_allclose(scene.direction_scene, [0, 0, -1], atol=1e-12)
@@ -45,7 +44,8 @@ def test_constraint_fields_and_limits():
             " limits: {rotation: [-1, 1], translation: [0, 0.2]}}\n")
     constraint = parse(text).constraints["pin"]
     assert (constraint.type, constraint.a, constraint.b, constraint.weak) == ("insert", "x1", "x2", True)
-    assert constraint.limits == Limits(rotation_rad=(-1.0, 1.0), translation_m=(0.0, 0.2))
+    assert constraint.limits.rotation_rad == pytest.approx((-1.0, 1.0), rel=1e-12)
+    assert constraint.limits.translation_m == pytest.approx((0.0, 0.2), rel=1e-12, abs=1e-15)
 
 
 @pytest.mark.parametrize("text, error, message", [

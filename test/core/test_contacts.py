@@ -90,4 +90,4 @@ def test_tracker_keeps_ids_while_contacts_persist_and_never_reuses_them():
 def test_friction_models_combine():
     assert combine_friction(2, 0.5, 2, 0.4) == (2, pytest.approx(0.2))
     assert combine_friction(1, 0.5, 0, 0.4)[0] == 1
-    assert combine_friction(0, 0.5, 2, 0.4) == (0, 0.0)
+    assert combine_friction(0, 0.5, 2, 0.4) == (0, pytest.approx(0.0, abs=1e-12))

@@ -172,7 +172,8 @@ def test_plane_sphere_and_cylinder_parameters():
 def test_limits_are_intersected_and_empty_ranges_reported():
     hinge = [Constraint("ins", "insert", "hole", "peg", limits=Limits(rotation_rad=(-1.0, 2.0))),
              Constraint("sh", "mate", "top", "shoulder", limits=Limits(rotation_rad=(0.0, 3.0)))]
-    assert run(PEG, hinge).limits == Limits(rotation_rad=(0.0, 2.0), translation_m=None)
+    limits = run(PEG, hinge).limits
+    assert limits.rotation_rad == pytest.approx((0.0, 2.0), rel=1e-12, abs=1e-15) and limits.translation_m is None
     clash = [hinge[0], Constraint("sh", "mate", "top", "shoulder", limits=Limits(rotation_rad=(2.5, 3.0)))]
     result = run(PEG, clash)
     assert kinds(result) == {"empty_limits"} and not result.ok

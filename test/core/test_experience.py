@@ -57,11 +57,11 @@ def test_record_skips_a_column_whose_stiffness_is_none() -> None:
     table = ExperienceTable()
     default = table.row(0.1)
     row = table.record_force(0.1, 5.0, 0.0)
-    assert (row.c1_n_per_m, row.n1) == (5.0, 1)
+    assert row.c1_n_per_m == pytest.approx(5.0, rel=1e-12) and row.n1 == 1
     assert (row.c2_n_per_m, row.n2) == (default.c2_n_per_m, 0)
     row = table.record_torque(0.1, 0.0, 0.02)
     assert (row.cs1_nm_per_rad, row.ns1) == (default.cs1_nm_per_rad, 0)
-    assert (row.cs2_nm_per_rad, row.ns2) == (0.02, 1)
+    assert row.cs2_nm_per_rad == pytest.approx(0.02, rel=1e-12) and row.ns2 == 1
 
 
 def test_record_rejects_negative_or_nan_stiffness() -> None:

@@ -59,7 +59,8 @@ def quiet_config(**overrides) -> StiffnessConfig:
 )
 def test_select_stiffness_rule(same, other, expected, history_same, source) -> None:
     selection = select_stiffness(same, other, 7.0)
-    assert (selection.stiffness, selection.history_same, selection.source) == (expected, history_same, source)
+    assert (selection.history_same, selection.source) == (history_same, source)
+    assert selection.stiffness == pytest.approx(expected, rel=1e-12)
     assert selection.history_other == other  # never changed
 
 
@@ -94,8 +95,8 @@ def test_grasp_applies_the_selection_rule_to_force_and_torsion(constrained, befo
     elif expected_force == "C2":
         expected_force, after = row.c2_n_per_m, PartHistory(0.0, row.c2_n_per_m, 0.0, row.cs2_nm_per_rad)
     expected_torque = after.hs2_nm_per_rad if constrained else after.hs1_nm_per_rad
-    assert state.force_stiffness_n_per_m == expected_force
-    assert state.torque_stiffness_nm_per_rad == expected_torque
+    assert state.force_stiffness_n_per_m == pytest.approx(expected_force, rel=1e-12)
+    assert state.torque_stiffness_nm_per_rad == pytest.approx(expected_torque, rel=1e-12)
     assert state.force_source == source and state.torque_source == source
     assert state.constrained is constrained
     assert controller.history("r") == after
@@ -105,12 +106,12 @@ def test_a_new_part_gets_the_table_value_and_keeps_it_as_history_on_regrasp() ->
     table = ExperienceTable()
     table.record_force(0.5, 33.0, 0.0)
     controller = StiffnessController(table, quiet_config())
-    assert controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 0.0).force_stiffness_n_per_m == 33.0
+    assert controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 0.0).force_stiffness_n_per_m == pytest.approx(33.0, rel=1e-12)
     assert controller.release() == controller.history("new")
     assert controller.grasped_part is None
     table.record_force(0.5, 99.0, 0.0)  # the table moves on; the part's history does not
     state = controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 1.0)
-    assert (state.force_stiffness_n_per_m, state.force_source) == (33.0, "history")
+    assert state.force_source == "history" and state.force_stiffness_n_per_m == pytest.approx(33.0, rel=1e-12)
 
 
 def test_entering_constrained_space_during_a_grasp_selects_for_that_space() -> None:
@@ -118,10 +119,11 @@ def test_entering_constrained_space_during_a_grasp_selects_for_that_space() -> N
     controller.set_history("r", PartHistory(h1_n_per_m=80.0, hs1_nm_per_rad=0.5))
     controller.grasp("r", MASS_KG, 0.01, ORIGIN, ORIGIN, False, 0.0)
     state = controller.update(0.01, ORIGIN, ORIGIN, ZERO_TWIST, True).state
-    assert (state.constrained, state.force_stiffness_n_per_m, state.force_source) == (True, 80.0, "other_history")
-    assert controller.history("r").h2_n_per_m == 80.0
+    assert (state.constrained, state.force_source) == (True, "other_history")
+    assert state.force_stiffness_n_per_m == pytest.approx(80.0, rel=1e-12)
+    assert controller.history("r").h2_n_per_m == pytest.approx(80.0, rel=1e-12)
     state = controller.update(0.02, ORIGIN, ORIGIN, ZERO_TWIST, False).state
-    assert (state.constrained, state.force_stiffness_n_per_m) == (False, 80.0)
+    assert not state.constrained and state.force_stiffness_n_per_m == pytest.approx(80.0, rel=1e-12)
 
 
 # -- the spring law ----------------------------------------------------------------------
@@ -275,10 +277,10 @@ def test_clamp_coupling_limits_and_reports() -> None:
     assert gains.stiffness_clamped and gains.clamp_active
     assert gains.damping == pytest.approx(min(2 * 0.7 * math.sqrt(100.0 * 0.01), 0.01 / 0.01))
     soft = clamp_coupling(10.0, 0.7, 1.0, 0.01)
-    assert (soft.stiffness, soft.clamp_active) == (10.0, False)
+    assert soft.stiffness == pytest.approx(10.0, rel=1e-12) and not soft.clamp_active
     assert soft.damping == pytest.approx(2 * 0.7 * math.sqrt(10.0))
     unclamped = clamp_coupling(1e6, 0.7, 0.01, 0.01, clamp=False)
-    assert unclamped.stiffness == 1e6 and not unclamped.clamp_active
+    assert unclamped.stiffness == pytest.approx(1e6, rel=1e-12) and not unclamped.clamp_active
 
 
 def _hold_against_a_step(mass_kg: float, timestep_s: float, stiffness: float, clamp: bool, steps: int,
@@ -308,7 +310,7 @@ def test_clamp_keeps_a_ten_gram_part_stable_at_ten_milliseconds() -> None:
     body, state = _hold_against_a_step(0.01, 0.01, 1000.0, clamp=True, steps=200)
     assert state.force_clamp_active and state.torque_clamp_active
     assert state.force_stiffness_used_n_per_m == pytest.approx(100.0)
-    assert state.force_stiffness_n_per_m == 1000.0
+    assert state.force_stiffness_n_per_m == pytest.approx(1000.0, rel=1e-12)
     np.testing.assert_allclose(body.position_m, [0.05, 0.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(body.rotation.as_rotvec(), [0.0, 0.0, 0.3], atol=1e-9)
 
@@ -353,8 +355,8 @@ def test_clamp_uses_the_longer_measured_update_interval() -> None:
 def test_band_status(actual, status) -> None:
     evaluation = evaluate_band(np.array([1.0, 0.0, 0.0]), np.array(actual), 0.005)
     assert evaluation.status == status
-    assert evaluation.alpha == 1.0
-    assert evaluation.ratio == actual[0]
+    assert evaluation.alpha == pytest.approx(1.0, rel=1e-12)
+    assert evaluation.ratio == pytest.approx(actual[0], rel=1e-12, abs=1e-15)
 
 
 def test_band_not_evaluated_when_the_hand_barely_moved() -> None:
@@ -407,7 +409,7 @@ def test_below_the_band_raises_the_stiffness_once_per_window() -> None:
     stiffnesses = [c.state.force_stiffness_n_per_m for c in commands]
     changes = [(round(c.state.t_s, 2), c.state.force_stiffness_n_per_m) for prev, c in zip(commands, commands[1:])
                if c.state.force_stiffness_n_per_m != prev.state.force_stiffness_n_per_m]
-    assert stiffnesses[0] == 100.0
+    assert stiffnesses[0] == pytest.approx(100.0, rel=1e-12)
     first_evaluated = next(c for c in commands if c.state.force_band != "not_evaluated")
     assert first_evaluated.state.force_band == "below" and first_evaluated.state.force_ratio == pytest.approx(0.5)
     # the first evaluation (hand moved 5 mm) raises by 1.5, then one raise per 0.3 s window
@@ -431,7 +433,7 @@ def test_below_the_band_at_the_clamp_reports_the_limit() -> None:
     controller.grasp("r", MASS_KG, 0.01, ORIGIN, ORIGIN, False, 0.0)
     commands = _drive(controller, 0.5, 0.0, 0.2)
     assert commands[-1].state.force_at_limit
-    assert commands[-1].state.force_stiffness_n_per_m == 1e4
+    assert commands[-1].state.force_stiffness_n_per_m == pytest.approx(1e4, rel=1e-12)
 
 
 def test_staying_in_the_band_commits_the_stiffness_once() -> None:
@@ -442,12 +444,13 @@ def test_staying_in_the_band_commits_the_stiffness_once() -> None:
     t_commit, event = commits[0]
     first_in_band = next(c.state.t_s for c in commands if c.state.force_band == "in")
     assert t_commit - first_in_band == pytest.approx(0.5 - 0.01)  # 0.5 s of in-band evaluations
-    assert (event.spring, event.constrained, event.stiffness, event.part_name) == ("force", False, 100.0, "r")
-    assert controller.history("r").h1_n_per_m == 100.0
+    assert (event.spring, event.constrained, event.part_name) == ("force", False, "r")
+    assert event.stiffness == pytest.approx(100.0, rel=1e-12)
+    assert controller.history("r").h1_n_per_m == pytest.approx(100.0, rel=1e-12)
     row = controller.table.row(MASS_KG)
     default = ExperienceTable().row(MASS_KG)
     # the paper's update of the record: C1 with the settled value, C2 skipped as the part has none
-    assert (row.c1_n_per_m, row.n1) == (100.0, 1)
+    assert row.c1_n_per_m == pytest.approx(100.0, rel=1e-12) and row.n1 == 1
     assert (row.c2_n_per_m, row.n2) == (default.c2_n_per_m, 0)
     assert event.row == row
 
@@ -455,7 +458,7 @@ def test_staying_in_the_band_commits_the_stiffness_once() -> None:
 def test_an_out_of_band_evaluation_restarts_the_settle_time() -> None:
     controller = _tuning_controller(tuning_enabled=True)
     commands = _drive(controller, 1.0, 0.0, 0.4) + _drive(controller, 0.0, 0.4, 0.41)
-    assert commands[-1].state.force_in_band_time_s == 0.0
+    assert commands[-1].state.force_in_band_time_s == pytest.approx(0.0, abs=1e-12)
     assert commands[-2].state.force_in_band_time_s > 0.3
 
 
@@ -481,13 +484,13 @@ def test_wrong_direction_emits_one_event_and_keeps_the_stiffness() -> None:
     assert events[0].spring == "force" and events[0].free_fraction == pytest.approx(0.0)
     np.testing.assert_allclose(events[0].commanded_direction_world, [0.0, 1.0, 0.0])
     assert commands[-1].state.force_band == "wrong_direction"
-    assert commands[-1].state.force_stiffness_n_per_m == 100.0
+    assert commands[-1].state.force_stiffness_n_per_m == pytest.approx(100.0, rel=1e-12)
 
 
 def test_tuning_off_keeps_the_stiffness() -> None:
     controller = _tuning_controller(tuning_enabled=False)
     commands = _drive(controller, 0.5, 0.0, 1.0)
-    assert {c.state.force_stiffness_n_per_m for c in commands} == {100.0}
+    assert [c.state.force_stiffness_n_per_m for c in commands] == pytest.approx([100.0] * len(commands), rel=1e-12)
     assert commands[-1].state.force_band == "below"
 
 
@@ -519,7 +522,7 @@ def test_force_above_the_maximum_flags_hard_to_assemble_once_per_exceedance() ->
     assert [len(e) for e in events] == [0, 1, 0, 0, 1]
     event = events[1][0]
     assert isinstance(event, HardToAssemble)
-    assert event.part_name == "bolt" and event.max_force_n == 50.0
+    assert event.part_name == "bolt" and event.max_force_n == pytest.approx(50.0, rel=1e-12)
     assert event.force_norm_n == pytest.approx(60.0)
     np.testing.assert_allclose(event.force_world_n, [60.0, 0.0, 0.0])
     np.testing.assert_allclose(event.part2world.position_m, part.position_m)
@@ -553,7 +556,7 @@ def test_bad_hand_pose_is_rejected_and_gives_no_force(hand, match) -> None:
         controller.update(0.01, hand, ORIGIN, ZERO_TWIST, False)
     # the rejected update left no trace: the same time is accepted next
     command = controller.update(0.01, ORIGIN, ORIGIN, ZERO_TWIST, False)
-    np.testing.assert_array_equal(command.force_world_n, np.zeros(3))
+    np.testing.assert_allclose(command.force_world_n, np.zeros(3), rtol=0, atol=1e-12)
 
 
 def test_nearly_unit_quaternion_is_normalised() -> None:
@@ -618,8 +621,8 @@ def test_bad_grasp_input_is_rejected(kwargs, match) -> None:
 
 
 def test_inertia_forms_give_the_smallest_principal_moment() -> None:
-    assert smallest_principal_inertia_kgm2(0.5) == 0.5
-    assert smallest_principal_inertia_kgm2([3.0, 1.0, 2.0]) == 1.0
+    assert smallest_principal_inertia_kgm2(0.5) == pytest.approx(0.5, rel=1e-12)
+    assert smallest_principal_inertia_kgm2([3.0, 1.0, 2.0]) == pytest.approx(1.0, rel=1e-12)
     tensor = Rotation.from_rotvec([0.3, 0.2, 0.1]).as_matrix() @ np.diag([3.0, 1.0, 2.0]) @ Rotation.from_rotvec(
         [0.3, 0.2, 0.1]).as_matrix().T
     assert smallest_principal_inertia_kgm2(tensor) == pytest.approx(1.0)

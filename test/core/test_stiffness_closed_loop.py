@@ -82,8 +82,8 @@ def test_free_part_reaches_the_band_for_force_and_torque(mass_kg: float) -> None
           f"{force_commits[-1][0]} steps), torque after {torque_commits[0][0]} steps "
           f"(Cs = {torque_commits[0][1].stiffness:.4g} N m/rad)")
     # every settled stiffness went into the part's history and the table
-    assert controller.history("part").h1_n_per_m == force_commits[-1][1].stiffness
-    assert controller.history("part").hs1_nm_per_rad == torque_commits[-1][1].stiffness
+    assert controller.history("part").h1_n_per_m == pytest.approx(force_commits[-1][1].stiffness, rel=1e-12)
+    assert controller.history("part").hs1_nm_per_rad == pytest.approx(torque_commits[-1][1].stiffness, rel=1e-12)
     row = controller.table.row(mass_kg)
     assert (row.n1, row.ns1) == (len(force_commits), len(torque_commits))
     assert row.n2 == 0 and row.ns2 == 0  # never constrained: no constrained stiffness to average in
@@ -117,7 +117,7 @@ def test_constrained_part_on_a_loaded_slide_reaches_the_band(mass_kg: float) -> 
           f"{force_commits[-1][1].stiffness / default_c2:.3g} x after {force_commits[-1][0]} steps)")
     # the band needs C / (C + k_load) >= 0.8, i.e. C >= 4 k_load = 12 x the default
     assert event.stiffness >= 12.0 * default_c2
-    assert controller.history("part").h2_n_per_m == force_commits[-1][1].stiffness
+    assert controller.history("part").h2_n_per_m == pytest.approx(force_commits[-1][1].stiffness, rel=1e-12)
     row = table.row(mass_kg)
     assert row.n2 == len(force_commits) and row.c2_n_per_m > default_c2
     assert row.n1 == 0  # the part never had a free-space stiffness
@@ -138,7 +138,7 @@ def test_pushing_across_the_slide_is_the_wrong_direction_not_a_soft_spring() -> 
     assert {e.spring for e in wrong} == {"force", "torque"}
     assert all(e.free_fraction < 0.5 for e in wrong)
     # the stiffness is not raised against the joint
-    assert history[-1][1].state.force_stiffness_n_per_m == start_c2
+    assert history[-1][1].state.force_stiffness_n_per_m == pytest.approx(start_c2, rel=1e-12)
     assert not any(isinstance(e, ExperienceUpdated) for _, c in history for e in c.events)
 
 

@@ -151,7 +151,7 @@ def test_above_the_band_while_clamped_leaves_the_stiffness_to_the_clamp() -> Non
     states = [controller.update(i * 0.01, (np.array([0.001 * i, 0, 0]), IDENTITY), (np.array([0.0015 * i, 0, 0]), IDENTITY),
                                 np.zeros(6), False).state for i in range(1, 21)]
     assert states[-1].force_band == "above" and states[-1].force_clamp_active
-    assert {s.force_stiffness_n_per_m for s in states} == {1e5}
+    assert [s.force_stiffness_n_per_m for s in states] == pytest.approx([1e5] * len(states), rel=1e-12)
     assert all(s.force_stiffness_used_n_per_m == pytest.approx(1e4) for s in states)
 
 

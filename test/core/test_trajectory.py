@@ -160,7 +160,7 @@ def test_approach_insert_goes_from_above_down_to_the_hole_smoothly() -> None:
     assert np.all(np.diff(z_m) <= 1e-12)  # monotonic descent along -z
     speed_m_per_s = np.abs(np.diff(z_m)) * 100.0
     assert speed_m_per_s.max() == pytest.approx(1.875 * 0.08 / 3.0, rel=1e-2)  # min-jerk peak speed
-    assert np.all(trajectory.positions_m[:, :2] == 0.0)
+    np.testing.assert_allclose(trajectory.positions_m[:, :2], 0.0, rtol=0, atol=1e-12)
 
 
 def test_approach_insert_is_parametric_and_validated() -> None:
@@ -184,8 +184,8 @@ def test_circle_keeps_radius_and_period() -> None:
 
 def test_motion_time_loops_or_holds() -> None:
     assert motion_time_s(7.0, 3.0, loop=True) == pytest.approx(1.0)
-    assert motion_time_s(7.0, 3.0, loop=False) == 3.0
-    assert motion_time_s(-1.0, 3.0, loop=True) == 0.0
+    assert motion_time_s(7.0, 3.0, loop=False) == pytest.approx(3.0, rel=1e-12)
+    assert motion_time_s(-1.0, 3.0, loop=True) == pytest.approx(0.0, abs=1e-12)
 
 
 def test_trajectory_validates_shapes() -> None:

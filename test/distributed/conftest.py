@@ -6,6 +6,7 @@ import os
 
 import pytest
 
+from virdas_ros.ros.dds_profile import NETWORK_DDS_PROFILE, PROFILE_VARIABLES
 from virdas_ros.testing.netns import UDP_ONLY_ENV, Processes, two_hosts
 from virdas_ros.testing.ros_harness import free_domain_id
 
@@ -13,7 +14,9 @@ from virdas_ros.testing.ros_harness import free_domain_id
 @pytest.fixture
 def hosts():
     with free_domain_id() as domain_id, two_hosts() as pair:
-        environment = dict(os.environ)
+        # The graph's profile for several hosts (this test process has the one-host profile).
+        environment = {k: v for k, v in os.environ.items() if k not in PROFILE_VARIABLES}
+        environment["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(NETWORK_DDS_PROFILE)
         environment.update(UDP_ONLY_ENV)
         environment.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
                            PYTHONUNBUFFERED="1")

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pytest
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from std_srvs.srv import SetBool
 
@@ -111,14 +110,6 @@ class Observer:
         assert self.graph.spin_until(condition, timeout_s), f"{what} (waited {timeout_s:g} s)"
 
 
-# Not strict: 2 of 8 fresh-clone suite runs in session 4 failed it the same way, a process that went
-# deaf after another was SIGKILLed (the restarted recorder heard nothing for 21 s; in the other run
-# the glove driver's output stopped reaching every subscriber the moment the stiffness controller
-# was killed, so the restarted controller never grasped). That is the symptom of Fast DDS's
-# shared-memory transport after a kill -9 (eProsima/Fast-DDS#5469, #5053; 2.14.x, open), which
-# rmw_fastrtps always adds in the LOCALHOST range. docs/reliability.md, "Found, not fixed".
-@pytest.mark.xfail(strict=False, reason="Fast DDS shared memory after a SIGKILL can leave peers deaf "
-                   "(eProsima/Fast-DDS#5469); see docs/reliability.md")
 def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_graph, tmp_path):
     device_bag = tmp_path / "devices.mcap"
     write_long_session(device_bag)

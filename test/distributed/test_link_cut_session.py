@@ -220,8 +220,8 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     assert TRACKER_TIMEOUT_S - 0.02 <= delay_s <= TRACKER_TIMEOUT_S + MARGIN_S  # 0.02: one pose may miss one reader
     # At once a zero wrench, and nothing else while the link was down (no stale force).
     cut_wrenches = [w for log, _, w in b["/hand/wrench"] if cut_ns + 50_000_000 < log < restore_ns]
-    assert cut_wrenches and all(w.header.frame_id == "" and w.wrench.force.x == w.wrench.force.y == w.wrench.force.z == 0.0
-                                for w in cut_wrenches)
+    assert cut_wrenches and all(w.header.frame_id == "" and [w.wrench.force.x, w.wrench.force.y, w.wrench.force.z]
+                                == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) for w in cut_wrenches)
     # A heard nothing from B while the link was down, and the release only once it was back.
     assert not [log for log, _, _ in a["/parts/states"] if cut_ns + 50_000_000 < log < restore_ns]
     released_a = [(log, e) for log, _, e in events(a, AssemblyEvent.KIND_UNGRASPED) if e.header.stamp == release.header.stamp]

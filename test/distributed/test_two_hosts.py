@@ -1,8 +1,9 @@
 """The graph across two "hosts" (network namespaces joined by a veth pair): messages cross, stop when the link is cut, resume.
 
 Needs root and iproute2 (skipped with the reason otherwise). Processes run with
-``ip netns exec``, on a reserved ROS domain, ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET and UDP only
-(Fast DDS would otherwise take shared memory, which crosses namespaces on one machine).
+``ip netns exec``, on a reserved ROS domain, ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET with the graph's
+profile for several hosts, and UDP only (Fast DDS would otherwise take shared memory, which crosses
+namespaces on one machine); one test runs the graph's one-host profile beside them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from virdas_ros.testing.netns import unavailable_reason, wait_for
+from virdas_ros.ros.dds_profile import LOOPBACK_DDS_PROFILE, PROFILE_VARIABLES, use_graph_dds_profile
+from virdas_ros.testing.netns import Processes, unavailable_reason, wait_for
 
 REASON = unavailable_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
@@ -98,6 +100,34 @@ def test_messages_cross_stop_when_the_link_is_cut_and_resume(hosts) -> None:
     seqs = [int(line) for _, line in received]
     assert seqs == sorted(seqs)  # in order, no duplicates
     assert len(set(seqs)) == len(seqs)
+
+
+def test_the_one_host_profile_keeps_the_graph_off_the_network(hosts) -> None:
+    """A talker with the graph's one-host profile (the default) in A: a listener beside it hears it, a
+    SUBNET listener on B never does, while B's SUBNET discovery reaches A over the veth (the test above)."""
+    pair, processes = hosts
+    one_host = {k: v for k, v in processes.environment.items() if k not in PROFILE_VARIABLES and k != "FASTDDS_BUILTIN_TRANSPORTS"}
+    one_host.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    assert use_graph_dds_profile(one_host) == LOOPBACK_DDS_PROFILE
+    private = Processes(one_host)
+    heard_on_a: list[tuple[float, str]] = []
+    heard_on_b: list[tuple[float, str]] = []
+    try:
+        listener_b = processes.start(pair.command(pair.b, [sys.executable, "-c", LISTENER]), stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE)
+        collect_lines(listener_b.stdout, heard_on_b)
+        listener_a = private.start(pair.command(pair.a, [sys.executable, "-c", LISTENER]), stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE)
+        collect_lines(listener_a.stdout, heard_on_a)
+        private.start(pair.command(pair.a, [sys.executable, "-c", TALKER]), stdout=subprocess.DEVNULL,
+                      stderr=subprocess.PIPE)
+        assert wait_for(lambda: len(heard_on_a) >= 10, 20.0), "the talker was not heard on its own host"
+        # SUBNET discovery crossed the veth within 2 s in the test above (participants announce every 1 s);
+        # 3 s more after the talker is heard at home is three announcements of B's listener.
+        wait_for(lambda: False, 3.0)
+        assert heard_on_b == [], f"{len(heard_on_b)} messages of a one-host graph reached the other host"
+    finally:
+        private.stop_all()
 
 
 GRAPH_TOPICS = ["/hand/pose", "/glove/grasp", "/parts/states", "/hand/wrench", "/assembly/joint_specs"]

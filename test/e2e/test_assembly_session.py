@@ -117,4 +117,5 @@ def test_after_the_glove_opens_there_is_no_stale_force(session):
     release = next(e for e in data.events if e.kind == "ungrasped")
     assert "glove opened" in release.message
     after = data.wrench_time_s > release.time_s + 0.01
-    assert after.sum() > 50 and np.all(data.wrench_force_norm_n[after] == 0.0)
+    assert after.sum() > 50
+    np.testing.assert_allclose(data.wrench_force_norm_n[after], 0.0, rtol=0, atol=1e-12)  # N

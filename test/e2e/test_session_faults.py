@@ -68,7 +68,8 @@ def test_a_tracker_dropout_releases_the_part_at_once_and_the_session_goes_on(ros
     # (the tracker was silent for the timeout before the release: the only wrench near it is the
     # release's own zero wrench)
     after = (session.wrench_time_s > dropout[0] - 0.05) & (session.wrench_time_s < regrasp[0])
-    assert np.count_nonzero(after) >= 1 and np.all(session.wrench_force_norm_n[after] == 0.0)
+    assert np.count_nonzero(after) >= 1
+    np.testing.assert_allclose(session.wrench_force_norm_n[after], 0.0, rtol=0, atol=1e-12)  # N
     # The session went on: the player finished and the physics kept publishing after the dropout.
     assert session.part_time_s[-1] > dropout[0] + 3.0
     assert session.topic_counts["/hand/pose"] == 851

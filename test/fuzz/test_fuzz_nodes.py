@@ -273,7 +273,7 @@ def test_glove_relay_rejects_bad_joint_states_and_keeps_relaying(glove, message,
     count, joint_count = len(grasps), len(joints)
     deliver(graph, handled, publisher, JointState(name=["index", "middle"], position=[0.1, 0.123]))
     assert graph.spin_until(lambda: new_since(joints, joint_count, lambda m: list(m.name) == ["index", "middle"]
-                                              and list(m.position) == [0.1, 0.123]), 5.0)
+                                              and list(m.position) == pytest.approx([0.1, 0.123], abs=1e-12)), 5.0)
     assert graph.spin_until(lambda: new_since(grasps, count, lambda m: m.flexion_rad == pytest.approx(0.1115)), 5.0)
     assert new_since(grasps, count, lambda m: m.flexion_rad == pytest.approx(0.1115))[0].grasping is False
 
@@ -460,7 +460,8 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
         out = rig.send_hand(message)  # exactly one wrench per hand pose, also for a bad one
         if wire(frame_id) not in ("", "world") or pose_is_valid(pose, 1e-3) is False:
             COUNTS["node: stiffness controller, of which must be rejected"] += 1
-            assert out.wrench.force == Vector3() and out.wrench.torque == Vector3()  # no force from it
+            assert [out.wrench.force.x, out.wrench.force.y, out.wrench.force.z, out.wrench.torque.x, out.wrench.torque.y,
+                    out.wrench.torque.z] == pytest.approx([0.0] * 6, abs=1e-12)  # no force from it
             assert rig.state()[:2] == (hand, held)
     elif kind == "parts":
         states.header.stamp = stamp

@@ -94,7 +94,7 @@ def test_joint_specs_are_applied_and_an_unknown_part_is_rejected(ros_graph):
     assert ros_graph.spin_until(lambda: events and set(node.engine.joints) == {"rail__slider"}, 5.0)
     assert events[0].kind == AssemblyEvent.KIND_REJECTED_INPUT
     assert "joint 'ghost__door': unknown parent part 'ghost'" in events[0].message
-    assert node.engine.joints["rail__slider"].translation_range_m == (-math.inf, 0.04)
+    assert node.engine.joints["rail__slider"].translation_range_m == pytest.approx((-math.inf, 0.04), rel=1e-12)
     assert node.engine.joints["rail__slider"].rotation_range_rad is None
 
 
@@ -152,6 +152,7 @@ def test_a_restarted_physics_node_resumes_from_its_checkpoint(ros_graph, tmp_pat
     second = physics_node(ros_graph, **options)
     resumed = second.engine.get_state()
     assert resumed.time_s == pytest.approx(killed.time_s) and second.steps_done == steps
+    # Exact: the checkpoint's JSON keeps every float (repr round trip), so the resumed state is the saved one.
     np.testing.assert_array_equal(resumed.positions_m, killed.positions_m)
     np.testing.assert_array_equal(resumed.linear_m_s, killed.linear_m_s)
     assert set(second.engine.joints) == joints
@@ -188,8 +189,8 @@ def test_an_unusable_checkpoint_is_reported_and_the_node_starts_from_the_scene(r
     else:
         checkpoint.write_text(checkpoint.read_text()[:100])
     second = physics_node(ros_graph, **options)
-    assert second.engine.time == 0.0 and second.steps_done == 0
-    np.testing.assert_array_equal(second.engine.get_state().positions_m, state.positions_m)
+    assert second.engine.time == pytest.approx(0.0, abs=1e-12) and second.steps_done == 0
+    np.testing.assert_allclose(second.engine.get_state().positions_m, state.positions_m, rtol=0, atol=1e-12)
 
 
 def test_a_resumed_node_without_a_hand_wrench_goes_on_after_resume_wait(ros_graph, tmp_path):

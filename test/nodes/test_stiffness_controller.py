@@ -46,9 +46,13 @@ def force_of(wrench: WrenchStamped) -> np.ndarray:
     return np.array([wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z])
 
 
+ZERO_WRENCH_TOLERANCE = 1e-12  # N, N m: a zero wrench is written as zeros; a stale one is millinewtons or more
+
+
 def is_zero(wrench: WrenchStamped) -> bool:
     w = wrench.wrench
-    return all(v == 0.0 for v in (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+    return bool(np.allclose([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z], 0.0,
+                            rtol=0.0, atol=ZERO_WRENCH_TOLERANCE))
 
 
 class Rig:

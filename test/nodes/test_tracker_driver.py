@@ -94,7 +94,7 @@ def test_relay_rejects_nan_poses_and_keeps_running(ros_graph) -> None:
     assert ros_graph.spin_until(lambda: driver.rejected_count >= 2, 10.0)
     assert received == []
     assert ros_graph.spin_until(lambda: (publisher.publish(good), len(received) > 0)[1], 10.0)
-    assert all(m.pose.position.x == 0.5 for m in received)
+    assert all(m.pose.position.x == pytest.approx(0.5, abs=1e-12) for m in received)  # through the axis transform
     assert driver.rejected_count == 2
 
 

@@ -64,7 +64,7 @@ def test_state_round_trip_and_part_frames(scene_builder):
     engine.step(50)
     moved = engine.com2world("bob")
     engine.set_state(snapshot)
-    assert engine.time == 0.0
+    assert engine.time == pytest.approx(0.0, abs=1e-15)
     assert np.allclose(engine.get_state().positions_m, snapshot.positions_m, atol=1e-15)
     engine.step(50)
     assert np.allclose(engine.com2world("bob"), moved, atol=1e-12)  # deterministic

@@ -11,9 +11,17 @@ from virdas_ros.core.dof import JointResult, Tolerances
 from virdas_ros.core.errors import InputError
 
 EPILOG = """\
-The file schema is in docs/assembly-schema.md. Exit status: 0 when every pair is
-consistent, 1 when a pair has a conflict or an empty range (reported, not an
-error), 2 for bad input (one error line on stderr)."""
+Points, directions and normals are printed cleaned of round-off: a component
+within 1e-12 of 0, 1 or -1 is written as exactly 0, 1 or -1 (the text output
+and --json alike). The file schema is in docs/assembly-schema.md. Exit status:
+0 when every pair is consistent, 1 when a pair has a conflict or an empty range
+(reported, not an error), 2 for bad input (one error line on stderr)."""
+
+# A computed unit vector comes out as [-1.0, 1.5e-15, 1.2e-15] on one CPU and [-1.0, 0.0, 0.0] on
+# another; below this a component is read as the exact value it stands for.
+ROUND_OFF = 1e-12
+# The geometric entries of JointResult.to_dict() that are cleaned (points in metres, unit vectors).
+GEOMETRY_KEYS = ("axis", "plane", "center", "relative")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -35,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     tolerances = _tolerances(args.tol_distance, args.tol_angle)
     results = load_assembly_or_scene(args.file).analyze(tolerances)
     if args.json:
-        print(json.dumps([r.to_dict() for r in results], indent=2))
+        print(json.dumps([clean_geometry(r.to_dict()) for r in results], indent=2))
     else:
         print(format_results(results, args.file))
     return 0 if all(r.ok for r in results) else 1
@@ -56,8 +64,32 @@ def format_results(results: list[JointResult], source: str) -> str:
     return "\n\n".join(_format_pair(r) for r in results)
 
 
+def clean_round_off(values: list[float], tolerance: float = ROUND_OFF) -> list[float]:
+    """``values`` with each component within ``tolerance`` of 0, 1 or -1 replaced by that value."""
+    cleaned = []
+    for value in values:
+        for exact in (0.0, 1.0, -1.0):
+            if abs(value - exact) <= tolerance:
+                value = exact  # also turns -0.0 into 0.0
+                break
+        cleaned.append(value)
+    return cleaned
+
+
+def clean_geometry(data: dict) -> dict:
+    """A pair's dictionary with its points, directions, normals and orientation cleaned of round-off."""
+    cleaned = dict(data)
+    for key in GEOMETRY_KEYS:
+        if key not in data:
+            continue
+        entry = data[key]
+        cleaned[key] = ({name: clean_round_off(vector) for name, vector in entry.items()}
+                        if isinstance(entry, dict) else clean_round_off(entry))
+    return cleaned
+
+
 def _format_pair(result: JointResult) -> str:
-    data = result.to_dict()
+    data = clean_geometry(result.to_dict())
     lines = [f"{result.parent} -> {result.child}: {result.joint}  "
              f"rotation {data['rotation']}  translation {data['translation']}  DOF {result.dof}"]
     if "axis" in data:
@@ -82,4 +114,4 @@ def _format_pair(result: JointResult) -> str:
 
 
 def _vec(values: list[float]) -> str:
-    return "[" + ", ".join(f"{(0.0 if abs(v) < 1e-12 else v):.6g}" for v in values) + "]"
+    return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"

@@ -1,14 +1,16 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  The Fast DDS profile every VIRDAS-ROS process loads unless FASTRTPS_DEFAULT_PROFILES_FILE
-  (or FASTDDS_DEFAULT_PROFILES_FILE) names another (virdas_ros/ros/dds_profile.py).
+  The Fast DDS profile of a VIRDAS-ROS graph across hosts: every process loads it, unless
+  FASTRTPS_DEFAULT_PROFILES_FILE (or FASTDDS_DEFAULT_PROFILES_FILE) names another, when
+  ROS_AUTOMATIC_DISCOVERY_RANGE is SUBNET or OFF or ROS_STATIC_PEERS is set
+  (virdas_ros/ros/dds_profile.py; one host uses fastdds_loopback.xml).
 
   Why: with Fast DDS's defaults a node restarted after a crash heard its peers 0.05 to 3.8 s
   after it was built, and a reliable reader matched to a writer could wait up to 3 s (one
   writer heartbeat period) for its first sample. Measured in docs/reliability.md ("Rediscovery
   after a restart"). Only timing is changed here: QoS compatibility, transports and the
   discovery range (ROS_AUTOMATIC_DISCOVERY_RANGE) stay as ROS 2 sets them, so these processes
-  talk to any other ROS 2 process.
+  talk to any other ROS 2 process. fastdds_loopback.xml repeats these timings.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
