@@ -107,7 +107,10 @@ class Observer:
         return [e for e in self.since(ASSEMBLY_EVENTS, since_s) if e.kind == kind and (source is None or e.source == source)]
 
     def wait(self, condition, what: str, timeout_s: float = RECOVERY_DEADLINE_S) -> None:
+        started_s = time.monotonic()
         assert self.graph.spin_until(condition, timeout_s), f"{what} (waited {timeout_s:g} s)"
+        # The margins above come from these figures (printed with -s).
+        print(f"\n{time.monotonic() - started_s:6.2f} s until not: {what}", end="")
 
 
 def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_graph, tmp_path):

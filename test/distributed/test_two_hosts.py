@@ -80,9 +80,11 @@ def test_messages_cross_stop_when_the_link_is_cut_and_resume(hosts) -> None:
     listener = processes.start(pair.command(pair.b, [sys.executable, "-c", LISTENER]), stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE)
     collect_lines(listener.stdout, received)
+    started_s = time.monotonic()
     processes.start(pair.command(pair.a, [sys.executable, "-c", TALKER]), stdout=subprocess.DEVNULL,
                     stderr=subprocess.PIPE)
     assert wait_for(lambda: len(received) >= 10, 20.0), f"no messages crossed from A to B: {received[:3]}"
+    print(f"\nfirst message crossed {received[0][0] - started_s:.2f} s after the talker's start", end="")
 
     pair.set_link(False)
     assert not pair.link_is_up()
@@ -119,9 +121,11 @@ def test_the_one_host_profile_keeps_the_graph_off_the_network(hosts) -> None:
         listener_a = private.start(pair.command(pair.a, [sys.executable, "-c", LISTENER]), stdout=subprocess.PIPE,
                                    stderr=subprocess.PIPE)
         collect_lines(listener_a.stdout, heard_on_a)
+        started_s = time.monotonic()
         private.start(pair.command(pair.a, [sys.executable, "-c", TALKER]), stdout=subprocess.DEVNULL,
                       stderr=subprocess.PIPE)
         assert wait_for(lambda: len(heard_on_a) >= 10, 20.0), "the talker was not heard on its own host"
+        print(f"\nheard on its own host {heard_on_a[0][0] - started_s:.2f} s after the talker's start", end="")
         # SUBNET discovery crossed the veth within 2 s in the test above (participants announce every 1 s);
         # 3 s more after the talker is heard at home is three announcements of B's listener.
         wait_for(lambda: False, 3.0)

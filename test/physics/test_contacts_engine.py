@@ -35,7 +35,8 @@ def test_box_resting_on_a_box_gives_four_vertex_face_records(scene_builder):
         assert record.position_m[2] == pytest.approx(0.02, abs=1e-3)
         assert record.friction_model == 2 and record.friction_coefficient == pytest.approx(0.6 * 0.5)
     corners = sorted((r.position_m[0], r.position_m[1]) for r in records)
-    assert corners == pytest.approx([(-0.02, -0.03), (-0.02, 0.07), (0.08, -0.03), (0.08, 0.07)], abs=5e-4)  # 0.5 mm
+    np.testing.assert_allclose(corners, [(-0.02, -0.03), (-0.02, 0.07), (0.08, -0.03), (0.08, 0.07)], rtol=0,
+                               atol=5e-4)  # 0.5 mm
     ids = {r.id for r in records}
     engine.step(10)
     again = engine.contacts()

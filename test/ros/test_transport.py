@@ -11,6 +11,7 @@ are removed by the harness's clean-up.
 from __future__ import annotations
 
 import os
+import time
 
 from geometry_msgs.msg import PoseStamped
 
@@ -35,12 +36,14 @@ def relaying_tracker(ros_graph, tmp_path, environment: dict[str, str]):
     pose.header.frame_id = "world"
     pose.pose.orientation.w = 1.0
     graph.start()
+    started_s = time.monotonic()
 
     def relayed() -> bool:
         pose.header.stamp = node.get_clock().now().to_msg()
         publisher.publish(pose)
         return len(received) >= 5
     assert ros_graph.spin_until(relayed, START_DEADLINE_S), graph.node("tracker_driver").log_path.read_text()
+    print(f"\nrelayed {time.monotonic() - started_s:.2f} s after the start", end="")
     return graph, received
 
 
