@@ -41,7 +41,12 @@ SEATED_PEG_POSITION_M = np.array([0.0, 0.0, 0.025])
 RESTING_PEG_Z_M = 0.015  # where the scene puts the peg, and where a physics restarted from the scene would
 DEVICE_POSE_TOPIC = "/mocap/hand/pose"
 DEVICE_GLOVE_TOPIC = "/glove/raw_joint_states"
-RECOVERY_DEADLINE_S = 25.0  # a restart on a loaded 2-core machine: Python, rclpy, PyBullet, discovery
+# A restart on a loaded 2-core machine: Python, rclpy, PyBullet, numba's cached kernel, discovery. Measured
+# (load average 8 to 13 from other jobs): the physics process alone took 10 s from its start to its node
+# being built (cProfile: 15 s of imports and 9 s loading numba's cache, under that load); beside the
+# running graph the restarted physics published its first state 19.9 s and 20.5 s after the kill (wait()
+# prints each wait), and once not within 25 s. 45 s.
+RECOVERY_DEADLINE_S = 45.0
 
 
 def write_long_session(path: Path) -> float:
@@ -247,7 +252,10 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
     assert not first.complete  # killed: no footer; the readable part is reported, not raised
     assert first.topics["/parts/states"].message_count > 100
     last_recorded_ns = max(m.log_time_ns for m in BagReader(first_recording).messages())
-    # Lost at the kill: at most the flush period (0.5 s) and a margin for the loaded machine.
-    assert (recorder_killed_wall_ns - last_recorded_ns) * 1e-9 < 0.5 + 0.5
+    # Lost at the kill: at most the flush period (0.5 s) and a margin for the loaded machine (0.5 s: the
+    # recorder-kill test measures 0.30 to 0.43 s lost at this flush period, test/distributed/test_recorder_kill.py).
+    lost_s = (recorder_killed_wall_ns - last_recorded_ns) * 1e-9
+    print(f"\nthe killed recorder lost the last {lost_s:.2f} s")
+    assert lost_s < 0.5 + 0.5
     second = BagReader(second_recording).scan()
     assert second.complete and second.topics["/parts/states"].message_count > 50

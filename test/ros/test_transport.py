@@ -10,7 +10,11 @@ are removed by the harness's clean-up.
 
 from __future__ import annotations
 
+import mmap
 import os
+import secrets
+import subprocess
+import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
@@ -18,10 +22,14 @@ from geometry_msgs.msg import PoseStamped
 from virdas_ros.launch import ProcessGraph
 from virdas_ros.ros.dds_profile import LOOPBACK_DDS_PROFILE, transport_environment
 from virdas_ros.ros.topics import HAND_POSE, STREAM_QOS
-from virdas_ros.testing.leftovers import fastdds_shm_files, fastdds_shm_mappings, remove_dead_fastdds_shm
+from virdas_ros.testing.leftovers import (
+    SHM_DIRECTORY, fastdds_shm_files, fastdds_shm_mappings, kill_children, remove_dead_fastdds_shm,
+)
 
 INPUT_TOPIC = "/transport_check/pose"
-START_DEADLINE_S = 30.0  # a Python node process and its discovery on a loaded 2-core machine: about 3 s measured
+# A node process's start and discovery: measured 2.1 s from the start to the first relayed pose, at a load average
+# of 14 on the 2-core machine (printed with -s); 30 s.
+START_DEADLINE_S = 30.0
 
 
 def relaying_tracker(ros_graph, tmp_path, environment: dict[str, str]):
@@ -72,11 +80,44 @@ def test_with_rmws_localhost_transports_it_maps_segments_and_a_kill_leaves_them_
         own_segments = {name for name in mapped if name.startswith("fastrtps_") and "port" not in name}
         assert own_segments, mapped
         assert graph.kill("tracker_driver") == -9
-        left = fastdds_shm_files()
-        assert own_segments <= left  # a SIGKILL runs no clean-up: the segments stay
+        # A SIGKILL runs no clean-up: the segments stay, unless another process's Fast DDS (any ROS 2
+        # process on the machine that starts a shared-memory participant) has removed them as zombies.
+        left = own_segments & fastdds_shm_files()
     finally:
         graph.stop()
     removed = remove_dead_fastdds_shm(baseline, fresh_s=0.0)
-    assert own_segments <= set(removed)
+    assert left <= set(removed)
     assert not own_segments & fastdds_shm_files()
     assert not set(removed) & baseline  # what was there before is not the run's to remove
+
+
+def test_the_clean_up_removes_dead_segments_and_keeps_used_ones_and_older_ones(tmp_path):
+    token = secrets.token_hex(6)
+    dead, used, fresh = (SHM_DIRECTORY / f"fastrtps_virdastest_{token}_{what}" for what in ("dead", "used", "fresh"))
+    before = SHM_DIRECTORY / f"fastrtps_virdastest_{token}_before"
+    unrelated = SHM_DIRECTORY / f"virdastest_{token}_unrelated"
+    for path in (before, dead, used, fresh, unrelated):
+        path.write_bytes(b"\0" * 4096)
+    try:
+        baseline = fastdds_shm_files()
+        assert before.name in baseline and unrelated.name not in baseline  # only Fast DDS's names count
+        baseline.discard(dead.name)
+        baseline.discard(used.name)
+        baseline.discard(fresh.name)
+        old_s = time.time() - 60.0
+        for path in (dead, used):
+            os.utime(path, (old_s, old_s))  # made a minute ago, by a process since killed
+        with open(used, "r+b") as handle, mmap.mmap(handle.fileno(), 4096):  # a live process maps it
+            removed = remove_dead_fastdds_shm(baseline, fresh_s=10.0)
+            assert removed == [dead.name]
+        assert not dead.exists() and used.exists() and fresh.exists() and before.exists()
+    finally:
+        for path in (before, dead, used, fresh, unrelated):
+            path.unlink(missing_ok=True)
+
+
+def test_a_child_process_left_running_is_ended():
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    found = kill_children(timeout_s=5.0)
+    assert any(line.startswith(f"{child.pid} ") for line in found), found
+    assert child.wait(timeout=5.0) is not None  # ended, and reaped here
