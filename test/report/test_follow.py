@@ -27,7 +27,7 @@ def test_a_part_that_moves_with_the_hand_has_no_error_and_no_lag():
     t_s = np.arange(0.0, 2.0, 0.01)
     metrics = follow_metrics(t_s, hand_path(t_s), t_s, hand_path(t_s) + 1.0, 0.2, 1.8)
     assert metrics.rms_m == pytest.approx(0.0, abs=1e-12) and metrics.max_m == pytest.approx(0.0, abs=1e-12)
-    assert metrics.lag_s == 0.0
+    assert metrics.lag_s == pytest.approx(0.0, abs=1e-12)
 
 
 def test_too_few_samples_give_nan_not_an_error():
