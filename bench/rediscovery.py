@@ -224,7 +224,7 @@ def write_report(results: dict, out_dir: Path) -> Path:
         "as it discovers a participant, and a peer that has not yet taken the new participant's announcement drops it; "
         "the builtin SEDP writers then resend at their own heartbeat, 1 s, a constant of Fast DDS (`edp_heartbeat_period` "
         "in `EDPSimple.cpp`) that no profile reaches, so a restarted process can still wait a second or two for some peers. "
-        "The graph's timeouts are set for that: `resume_wait_s` (20 s) in the physics, the recovery deadlines (25 s) "
+        "The graph's timeouts are set for that: `resume_wait_s` (20 s) in the physics, the recovery deadlines (45 s) "
         "of the kill drill.",
         "",
     ]

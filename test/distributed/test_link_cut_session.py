@@ -44,7 +44,9 @@ HOLD_S = 1.0
 # The controller's default is 0.1 s; on this loaded 2-core machine B once went 0.106 s without a pose
 # (100 Hz) and released the peg before any cut, so the test runs with 0.25 s, passed explicitly.
 TRACKER_TIMEOUT_S = 0.25
-MARGIN_S = 0.15                   # the check timer's period (timeout / 4 = 62.5 ms) plus scheduling on a loaded machine
+# The check timer's period (timeout / 4 = 62.5 ms) plus scheduling: measured 270 to 309 ms from the last pose to
+# the release in 7 runs (docs/reliability.md), at most 59 ms past the timeout; 0.15 s.
+MARGIN_S = 0.15
 CUT_S = 2.5                       # link down this long: far below the 20 s DDS lease
 HELD_TOPICS = ["/hand/pose", "/glove/grasp", "/parts/states", "/hand/wrench", "/assembly/events",
                "/assembly/stiffness"]

@@ -21,7 +21,9 @@ from virdas_ros.ros.topics import STREAM_QOS
 RECORDER = Path(sys.executable).parent / "virdas_session_recorder"
 FLUSH_PERIOD_S = 0.5   # the recorder's default
 RATE_HZ = 200.0
-MARGIN_S = 0.25        # scheduling of the flush timer and delivery on a loaded 2-core machine
+# Scheduling of the flush timer and delivery on a loaded 2-core machine: measured 0.43 s and 0.30 s of messages
+# lost at the 0.5 s flush period (kills after 1.3 s and 2.15 s; docs/reliability.md, printed with -s); 0.25 s.
+MARGIN_S = 0.25
 
 
 def stamp_ns(message: PoseStamped) -> int:
