@@ -24,6 +24,7 @@ from virdas_ros.ros.dds_profile import LOOPBACK_DDS_PROFILE, transport_environme
 from virdas_ros.ros.topics import HAND_POSE, STREAM_QOS
 from virdas_ros.testing.leftovers import (
     SHM_DIRECTORY, fastdds_shm_files, fastdds_shm_mappings, kill_children, remove_dead_fastdds_shm,
+    shm_files_in_use,
 )
 
 INPUT_TOPIC = "/transport_check/pose"
@@ -85,10 +86,16 @@ def test_with_rmws_localhost_transports_it_maps_segments_and_a_kill_leaves_them_
         left = own_segments & fastdds_shm_files()
     finally:
         graph.stop()
-    removed = remove_dead_fastdds_shm(baseline, fresh_s=0.0)
-    assert left <= set(removed)
+    # A dead segment was still open in some other process when the clean-up first looked, once in a
+    # full-suite run on the shared machine (which process was not caught): the clean-up is repeated, 10 s.
+    removed: set[str] = set()
+    deadline_s = time.monotonic() + 10.0
+    while not left <= removed and time.monotonic() < deadline_s:
+        removed |= set(remove_dead_fastdds_shm(baseline, fresh_s=0.0))
+        time.sleep(0.2)
+    assert left <= removed, (left - removed, shm_files_in_use() & left)
     assert not own_segments & fastdds_shm_files()
-    assert not set(removed) & baseline  # what was there before is not the run's to remove
+    assert not removed & baseline  # what was there before is not the run's to remove
 
 
 def test_the_clean_up_removes_dead_segments_and_keeps_used_ones_and_older_ones(tmp_path):
