@@ -15,12 +15,13 @@ hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
 stamp_ok() { [[ -f "$venv_dir/.stamp-$1" && "$(cat "$venv_dir/.stamp-$1")" == "$2" ]]; }
 write_stamp() { printf '%s' "$2" >"$venv_dir/.stamp-$1"; }
 
-# 1. Virtual environment (CPython 3.10 to 3.13: the ROS wheels exist for those).
+# 1. Virtual environment (CPython 3.11 to 3.13: the ROS wheels exist for 3.10 to 3.13, the
+#    Open CASCADE wheel of the STEP import, cadquery-ocp-novtk, for 3.11 and later).
 if [[ ! -x "$venv_dir/bin/python" ]]; then
   version=$("$python_for_venv" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
   case "$version" in
-    3.10|3.11|3.12|3.13) ;;
-    *) echo "[setup] error: $python_for_venv is Python $version; ROS Jazzy wheels need 3.10 to 3.13 (set PYTHON=...)" >&2; exit 1 ;;
+    3.11|3.12|3.13) ;;
+    *) echo "[setup] error: $python_for_venv is Python $version; the ROS Jazzy and Open CASCADE wheels need 3.11 to 3.13 (set PYTHON=...)" >&2; exit 1 ;;
   esac
   say "creating $venv_dir with Python $version"
   "$python_for_venv" -m venv "$venv_dir"
@@ -97,5 +98,18 @@ fi
 say "compiling the joint-projection kernel (first time: about 15 s)"
 "$venv_python" -m virdas_ros.physics.projection_kernel \
   || { echo "[setup] error: the numba projection kernel (virdas_ros/physics/projection_kernel.py) did not compile" >&2; exit 1; }
+
+# 7. Headless Chromium for the web view's browser tests (test/view): Debian's package, installed
+#    only where it is missing and this runs as root; elsewhere those tests skip and say why.
+if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; then
+  if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null 2>&1; then
+    say "installing Debian's chromium for the browser tests (about a minute)"
+    if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; } >"$venv_dir/chromium-install.log" 2>&1; then
+      say "warning: chromium did not install (see $venv_dir/chromium-install.log); the browser tests will skip"
+    fi
+  else
+    say "no chromium and not root: the browser tests (test/view) will skip; apt-get install chromium to run them"
+  fi
+fi
 
 say "ready in $(( $(date +%s) - started_s )) s: $venv_dir ($(du -sh "$venv_dir" | cut -f1))"

@@ -22,6 +22,8 @@ SUBCOMMAND_MODULES = {
     "run": "virdas_ros.cli.run",
     "demo": "virdas_ros.cli.demo",
     "replay": "virdas_ros.cli.replay",
+    "scene": "virdas_ros.cli.scene",
+    "view": "virdas_ros.cli.view",
 }
 
 
