@@ -94,8 +94,10 @@ fi
 # 6. The physics' joint-projection kernel, compiled once (numba keeps the machine code beside
 #    virdas_ros/physics/projection_kernel.py, or in its user cache): without this the first
 #    physics node to step a joint stalls about 15 s compiling it. Loading it again takes 1 s.
-say "compiling the joint-projection kernel (first time: about 15 s)"
+say "compiling the joint-projection and state kernels (first time: about 20 s)"
 "$venv_python" -m virdas_ros.physics.projection_kernel \
   || { echo "[setup] error: the numba projection kernel (virdas_ros/physics/projection_kernel.py) did not compile" >&2; exit 1; }
+"$venv_python" -m virdas_ros.physics.state_kernel \
+  || { echo "[setup] error: the numba state kernel (virdas_ros/physics/state_kernel.py) did not compile" >&2; exit 1; }
 
 say "ready in $(( $(date +%s) - started_s )) s: $venv_dir ($(du -sh "$venv_dir" | cut -f1))"

@@ -31,6 +31,8 @@ from virdas_ros.physics.joints import (
     joint_errors,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
+from virdas_ros.physics import state_kernel
+from virdas_ros.physics.state_kernel import copy_states, frames, guard_ok, matrices_to_quaternions, pack_rows, unpack_rows
 
 MODES = ("physical", "geometric")
 DEFAULT_TIMESTEP_S = 1e-3
@@ -93,6 +95,22 @@ class PartState:
     angular_rad_s: np.ndarray
     fixed: bool
     constrained: bool
+
+
+@dataclass(frozen=True)
+class PartOutputs:
+    """Every part at once, in ``part_names`` order, for publishing: part (mesh) frame positions (n, 3) [m]
+    and quaternions (n, 4) xyzw (the COM frame has the same axes), COM positions (n, 3) [m], linear (n, 3)
+    [m/s] and angular (n, 3) [rad/s] velocities (scene frame), fixed and constrained flags (n,)."""
+
+    names: tuple[str, ...]
+    part_positions_m: np.ndarray
+    quaternions_xyzw: np.ndarray
+    com_positions_m: np.ndarray
+    linear_m_s: np.ndarray
+    angular_rad_s: np.ndarray
+    fixed: tuple[bool, ...]
+    constrained: tuple[bool, ...]
 
 
 @dataclass(frozen=True)
@@ -164,7 +182,8 @@ def _vector(value, what: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape != (3,):
         raise PhysicsError(f"{what}: expected shape (3,), got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    x, y, z = array.tolist()  # three scalar tests: a numpy reduction costs more than the rest of the check
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise PhysicsError(f"{what}: non-finite value {array.tolist()}")
     return array
 
@@ -210,6 +229,7 @@ class BulletEngine:
         self._time = 0.0
         self._mode = "physical"
         self.mode = mode
+        state_kernel.warm_up()  # once per process: no step waits for numba
         self.client = pybullet.connect(pybullet.DIRECT)
         client = self.client
         pybullet.setGravity(*scene.spec.gravity_m_s2.tolist(), physicsClientId=client)
@@ -225,6 +245,12 @@ class BulletEngine:
         self._index = {body.name: i for i, body in enumerate(self.bodies)}
         self._by_id = {body.body_id: body.name for body in self.bodies}
         self._dynamic = [i for i, body in enumerate(self.bodies) if not body.fixed]
+        self._dynamic_indices = np.array(self._dynamic, dtype=np.int64)
+        self._part2principal_m = np.array([body.part2principal[:3, 3] for body in self.bodies]).reshape(-1, 3)
+        self._part2principal_rotations = np.array([body.part2principal[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
+        self._names = tuple(body.name for body in self.bodies)
+        self._fixed = tuple(body.fixed for body in self.bodies)
+        self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
         self._surface = {part.name: (part.spec.friction_model, part.spec.friction, part.spec.restitution) for part in scene.parts}
         self._features: dict[str, MeshFeatures] = {}
         self._states = self._read_all()
@@ -252,7 +278,7 @@ class BulletEngine:
 
     @property
     def part_names(self) -> tuple[str, ...]:
-        return tuple(body.name for body in self.bodies)
+        return self._names
 
     @property
     def mode(self) -> str:
@@ -296,30 +322,32 @@ class BulletEngine:
         self._read(states, list(range(n)))
         return states
 
-    def _read(self, states: BodyStates, indices: list[int]) -> None:
-        """Read the bodies ``indices`` from PyBullet into ``states`` (the rotations converted in one batch)."""
-        if not indices:
+    def _read(self, states: BodyStates, indices: list[int] | np.ndarray) -> None:
+        """Read the bodies ``indices`` from PyBullet into ``states`` (one compiled unpacking of every body)."""
+        if len(indices) == 0:
             return
         client = self.client
-        quaternions = np.empty((len(indices), 4))
-        for k, i in enumerate(indices):
-            body_id = self.bodies[i].body_id
-            states.positions[i], quaternions[k] = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
-            states.linear[i], states.angular[i] = pybullet.getBaseVelocity(body_id, physicsClientId=client)
-        states.rotations[indices] = Rotation.from_quat(quaternions).as_matrix()
+        bodies = self.bodies
+        rows = []
+        for i in indices:
+            body_id = bodies[i].body_id
+            position, quaternion = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
+            linear, angular = pybullet.getBaseVelocity(body_id, physicsClientId=client)
+            rows.append(position + quaternion + linear + angular)
+        unpack_rows(np.array(rows), np.asarray(indices, dtype=np.int64), states.positions, states.rotations,
+                    states.linear, states.angular)
 
-    def _write(self, indices: list[int], states: BodyStates | None = None) -> None:
+    def _write(self, indices: list[int] | np.ndarray, states: BodyStates | None = None) -> None:
         states = self._states if states is None else states
-        if not indices:
+        if len(indices) == 0:
             return
         client = self.client
-        quaternions = Rotation.from_matrix(states.rotations[indices]).as_quat().tolist()
-        positions, linear, angular = (states.positions[indices].tolist(), states.linear[indices].tolist(),
-                                      states.angular[indices].tolist())
-        for k, i in enumerate(indices):
+        indices = np.asarray(indices, dtype=np.int64)
+        rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular).tolist()
+        for i, row in zip(indices.tolist(), rows):
             body_id = self.bodies[i].body_id
-            pybullet.resetBasePositionAndOrientation(body_id, positions[k], quaternions[k], physicsClientId=client)
-            pybullet.resetBaseVelocity(body_id, linear[k], angular[k], physicsClientId=client)
+            pybullet.resetBasePositionAndOrientation(body_id, row[0:3], row[3:7], physicsClientId=client)
+            pybullet.resetBaseVelocity(body_id, row[7:10], row[10:13], physicsClientId=client)
 
     def _com2world(self, i: int, states: BodyStates | None = None) -> tuple[np.ndarray, np.ndarray]:
         states = self._states if states is None else states
@@ -347,6 +375,16 @@ class BulletEngine:
                                     self._states.linear[i].copy(), self._states.angular[i].copy(),
                                     body.fixed, body.fixed or body.name in constrained))
         return result
+
+    def part_outputs(self) -> PartOutputs:
+        """``part_states`` and every ``part2world`` in one batch: the frames computed and converted once."""
+        states = self._states
+        positions, rotations = frames(states.positions, states.rotations, self._part2principal_m,
+                                      self._part2principal_rotations)
+        constrained = self._constrained_parts()
+        return PartOutputs(self._names, positions, matrices_to_quaternions(rotations), states.positions.copy(),
+                           states.linear.copy(), states.angular.copy(), self._fixed,
+                           tuple(fixed or name in constrained for name, fixed in zip(self._names, self._fixed)))
 
     def _constrained_parts(self) -> set[str]:
         names = set()
@@ -390,18 +428,20 @@ class BulletEngine:
     # --- inputs ------------------------------------------------------------------------------
     def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None:
         """Add a force [N] and torque [N m] (scene frame) at the part's COM for the next step."""
-        i = self.index_of(part, "apply_wrench")
+        self._add_wrench(self.index_of(part, "apply_wrench"), part, force_world_n, torque_world_nm)
+
+    def _add_wrench(self, i: int, part: str, force_world_n, torque_world_nm) -> None:
         force = _vector(force_world_n, f"apply_wrench {part!r} force")
         torque = _vector(torque_world_nm, f"apply_wrench {part!r} torque")
-        previous = self._wrenches.get(i, (np.zeros(3), np.zeros(3)))
-        self._wrenches[i] = (previous[0] + force, previous[1] + torque)
+        previous = self._wrenches.get(i)
+        self._wrenches[i] = (force.copy(), torque.copy()) if previous is None else (previous[0] + force, previous[1] + torque)
 
     def apply_wrench_com(self, part: str, force_com_n, torque_com_nm) -> None:
         """``apply_wrench`` with force and torque given in the part's COM frame (the hand-wrench convention)."""
         i = self.index_of(part, "apply_wrench")
-        _, rotation = self._com2world(i)
-        self.apply_wrench(part, rotation @ _vector(force_com_n, f"apply_wrench {part!r} force"),
-                          rotation @ _vector(torque_com_nm, f"apply_wrench {part!r} torque"))
+        rotation = self._states.rotations[i] @ self.bodies[i].principal2part[:3, :3].T  # the COM frame's axes
+        self._add_wrench(i, part, rotation @ _vector(force_com_n, f"apply_wrench {part!r} force"),
+                         rotation @ _vector(torque_com_nm, f"apply_wrench {part!r} torque"))
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, rotation about its COM) at the next
@@ -471,6 +511,7 @@ class BulletEngine:
         if self.joint_design == "chain":
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
+        self._jointed_indices = None
         if joint.type in CONTACT_FREE_JOINTS:
             self._set_collision(record, enabled=False)
 
@@ -496,6 +537,7 @@ class BulletEngine:
         record = self._joints.pop(name, None)
         if record is None:
             raise PhysicsError(f"remove_joint: no joint named {name!r}")
+        self._jointed_indices = None
         if record.chain is not None:
             self._chains.remove(record.chain)
         if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index}
@@ -547,7 +589,9 @@ class BulletEngine:
                 self._rollback(parts)
                 return StepResult(False, self._time, done, True, message, parts)
             self._time += self._timestep
-            self._last_good = self._states.copy()
+            states, good = self._states, self._last_good
+            copy_states(states.positions, states.rotations, states.linear, states.angular,
+                        good.positions, good.rotations, good.linear, good.angular)
             self._consecutive_rollbacks = 0
         return StepResult(True, self._time, steps, joint_error_m=self._last_report.after_m,
                           joint_error_rad=self._last_report.after_rad)
@@ -562,12 +606,14 @@ class BulletEngine:
         self._wrenches.clear()
         self._displacements.clear()
         pybullet.stepSimulation(physicsClientId=client)
-        self._read(self._states, self._dynamic)
+        self._read(self._states, self._dynamic_indices)
         if self.joint_design == "projection" and self._joints:
             records = list(self._joints.values())
             self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
-            jointed = {i for r in records for i in (r.parent_index, r.child_index) if i is not None and not self.bodies[i].fixed}
-            self._write(sorted(jointed))
+            if self._jointed_indices is None:
+                jointed = {i for r in records for i in (r.parent_index, r.child_index) if i is not None and not self.bodies[i].fixed}
+                self._jointed_indices = np.array(sorted(jointed), dtype=np.int64)
+            self._write(self._jointed_indices)
         else:
             self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
 
@@ -605,13 +651,10 @@ class BulletEngine:
         dynamic = self._dynamic
         if not dynamic:
             return None
-        total = float(np.sum(states.positions[dynamic]) + np.sum(states.linear[dynamic]) + np.sum(states.angular[dynamic])
-                      + np.sum(states.rotations[dynamic]))
-        speed2 = float(np.max(np.einsum("ij,ij->i", states.linear[dynamic], states.linear[dynamic])))
-        spin2 = float(np.max(np.einsum("ij,ij->i", states.angular[dynamic], states.angular[dynamic])))
-        distance2 = float(np.max(np.einsum("ij,ij->i", states.positions[dynamic], states.positions[dynamic])))
-        if (math.isfinite(total) and speed2 <= self.guard.max_speed_m_s ** 2 and spin2 <= self.guard.max_spin_rad_s ** 2
-                and distance2 <= self.guard.max_distance_m ** 2):
+        # Every step: one compiled pass over the moving bodies; the diagnosis below only on a failure.
+        guard = self.guard
+        if guard_ok(self._dynamic_indices, states.positions, states.rotations, states.linear, states.angular,
+                    guard.max_speed_m_s ** 2, guard.max_spin_rad_s ** 2, guard.max_distance_m ** 2):
             return None
         finite = (np.isfinite(states.positions[dynamic]).all(axis=1) & np.isfinite(states.linear[dynamic]).all(axis=1)
                   & np.isfinite(states.angular[dynamic]).all(axis=1) & np.isfinite(states.rotations[dynamic]).all(axis=(1, 2)))
@@ -721,6 +764,18 @@ class BulletEngine:
                              float(distance), float(force), result.exact)
 
 
+def outputs_from_part_states(engine) -> PartOutputs:
+    """``PartOutputs`` from an engine's ``part_states`` and ``part2world`` (an engine without a batched path)."""
+    states = engine.part_states()
+    names = tuple(state.name for state in states)
+    part_positions = np.array([engine.part2world(name)[:3, 3] for name in names]).reshape(-1, 3)
+    return PartOutputs(names, part_positions, np.array([s.quaternion_xyzw for s in states]).reshape(-1, 4),
+                       np.array([s.position_m for s in states]).reshape(-1, 3),
+                       np.array([s.linear_m_s for s in states]).reshape(-1, 3),
+                       np.array([s.angular_rad_s for s in states]).reshape(-1, 3),
+                       tuple(s.fixed for s in states), tuple(s.constrained for s in states))
+
+
 def joint_def_from_fields(name: str, joint_type: str, parent: str, child: str, **fields) -> JointDef:
     """A JointDef built from message-like fields, with InputError turned into PhysicsError."""
     try:
@@ -748,6 +803,6 @@ def make_engine(scene: LoadedScene, engine: str = "bullet", **options) -> Physic
 
 
 __all__: Sequence[str] = (
-    "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartState",
+    "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartOutputs", "PartState", "outputs_from_part_states",
     "PhysicsEngine", "StepResult", "make_engine", "ENGINES", "joint_def_from_fields", "MODES",
 )

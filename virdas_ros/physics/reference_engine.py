@@ -23,8 +23,8 @@ from virdas_ros.core.reference_integrator import (
     STABILIZATIONS, JointConstraint, ReferenceIntegrator, RigidBody, RigidState, rotate_quaternions,
 )
 from virdas_ros.physics.engine import (
-    DEFAULT_TIMESTEP_S, MODES, ContactSet, EngineState, GuardLimits, JointChanges, PartState, StepResult, _same_geometry,
-    _vector,
+    DEFAULT_TIMESTEP_S, MODES, ContactSet, EngineState, GuardLimits, JointChanges, PartOutputs, PartState, StepResult,
+    _same_geometry, _vector, outputs_from_part_states,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
 
@@ -185,6 +185,9 @@ class ReferenceEngine:
             result.append(PartState(name, pose[:3, 3], Rotation.from_matrix(pose[:3, :3]).as_quat(), linear, angular,
                                     fixed, fixed or name in constrained))
         return result
+
+    def part_outputs(self) -> PartOutputs:
+        return outputs_from_part_states(self)
 
     def get_state(self) -> EngineState:
         states = self.part_states()
