@@ -21,6 +21,7 @@ from virdas_ros.ros.conversions import (
     array_to_point, array_to_quaternion, array_to_vector3, pose_to_arrays, wrench_to_arrays,
 )
 from virdas_ros.ros.node_main import run_node
+from virdas_ros.ros.log_gate import log_due
 
 EVENT_KINDS = {
     "captured": AssemblyEvent.KIND_CAPTURED,
@@ -168,7 +169,8 @@ class ConstraintManagerNode(Node):
         self._event_publisher.publish(event)
 
     def _reject(self, text: str) -> None:
-        self.get_logger().error(text, throttle_duration_sec=1.0)
+        if log_due(self, "reject", 1.0):
+            self.get_logger().error(text)
         self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=text)
 
 

@@ -26,6 +26,7 @@ from virdas_ros.ros.conversions import seconds_to_time
 from virdas_ros.ros.parameters import declare_choice, declare_number
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import GLOVE_GRASP, GLOVE_JOINT_STATES, RELAY_QOS, STREAM_QOS
+from virdas_ros.ros.log_gate import log_due
 
 SOURCES = ("relay", "file", "synthetic")
 
@@ -114,8 +115,8 @@ class GloveDriver(Node):
             self._publish(list(message.name), positions_rad, stamp, velocities, list(message.effort))
         except InputError as error:
             self.rejected_count += 1
-            self.get_logger().warning(f"rejected joint state from relay (#{self.rejected_count}): {error}",
-                                      throttle_duration_sec=1.0)
+            if log_due(self, "relay", 1.0):
+                self.get_logger().warning(f"rejected joint state from relay (#{self.rejected_count}): {error}")
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()

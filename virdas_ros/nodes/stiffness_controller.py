@@ -52,6 +52,7 @@ from virdas_ros.ros.topics import (
     STIFFNESS_STATE,
     STREAM_QOS,
 )
+from virdas_ros.ros.log_gate import log_due
 
 BAND_CODES = {
     "not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
@@ -356,7 +357,8 @@ class StiffnessControllerNode(Node):
             # Nothing known yet (a controller restarted while the glove is closed hears the glove
             # before the physics): the grasp waits for the part states instead of being refused.
             self.grasp_pending = True
-            self.get_logger().info("grasp waits for the first part states", throttle_duration_sec=1.0)
+            if log_due(self, "grasp_waits", 1.0):
+                self.get_logger().info("grasp waits for the first part states")
             return
         self.grasp_pending = False
         hand_position_m, _ = self.hand
@@ -390,8 +392,9 @@ class StiffnessControllerNode(Node):
         grounded |= {n for n, s in self.part_states.items() if s.fixed}
         poses = {n: (s.position_m, s.quat_xyzw) for n, s in self.part_states.items()}
         motion = part_motion(name, sample.com_m, self.joints, poses, grounded, sample.in_contact)
-        for warning in motion.warnings:
-            self.get_logger().warning(f"free motion of {name!r} unknown: {warning}", throttle_duration_sec=1.0)
+        if motion.warnings and log_due(self, "free_motion", 1.0):  # _motion runs on every update of a held part
+            for warning in motion.warnings:
+                self.get_logger().warning(f"free motion of {name!r} unknown: {warning}")
         return motion
 
     def measured_loop_delay_s(self) -> float:
@@ -572,8 +575,8 @@ class StiffnessControllerNode(Node):
         self.rejected_count += 1
         if throttle_s is None:
             self.get_logger().warning(text)
-        else:
-            self.get_logger().warning(text, throttle_duration_sec=throttle_s)
+        elif log_due(self, "reject", throttle_s):
+            self.get_logger().warning(text)
         self._event(AssemblyEvent.KIND_REJECTED_INPUT, self._stamp_or_now(stamp), text)
 
     def _reject_once(self, key: str, text: str, stamp) -> None:
@@ -582,7 +585,8 @@ class StiffnessControllerNode(Node):
         if key not in self._reported:
             self._reported.add(key)
             self._event(AssemblyEvent.KIND_REJECTED_INPUT, self._stamp_or_now(stamp), text)
-        self.get_logger().warning(text, throttle_duration_sec=1.0)
+        if log_due(self, f"reject_once:{key}", 1.0):
+            self.get_logger().warning(text)
 
     # -- shutdown ------------------------------------------------------------------------
 

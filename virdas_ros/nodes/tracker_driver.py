@@ -27,6 +27,7 @@ from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, seco
 from virdas_ros.ros.parameters import declare_choice, declare_number, declare_numbers
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import HAND_POSE, RELAY_QOS, SCENE_FRAME, STREAM_QOS
+from virdas_ros.ros.log_gate import log_due
 
 SOURCES = ("relay", "file", "synthetic")
 STAMP_SOURCES = ("receive", "device")
@@ -127,8 +128,8 @@ class TrackerDriver(Node):
             position_m, quaternion_xyzw = self.conversion.apply([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
         except InputError as error:
             self.rejected_count += 1
-            self.get_logger().warning(f"rejected pose from relay (#{self.rejected_count}): {error}",
-                                      throttle_duration_sec=1.0)
+            if log_due(self, "relay", 1.0):
+                self.get_logger().warning(f"rejected pose from relay (#{self.rejected_count}): {error}")
             return
         stamp = message.header.stamp if self.stamp_source == "device" else self.get_clock().now().to_msg()
         self._publish(position_m, quaternion_xyzw, stamp)
@@ -150,8 +151,8 @@ class TrackerDriver(Node):
         if first_index > self.last_sample_index + 1:
             skipped = first_index - self.last_sample_index - 1
             self.skipped_count += skipped
-            self.get_logger().warning(f"{skipped} samples skipped after a stall ({self.skipped_count} in all)",
-                                      throttle_duration_sec=1.0)
+            if log_due(self, "skipped", 1.0):
+                self.get_logger().warning(f"{skipped} samples skipped after a stall ({self.skipped_count} in all)")
         for index in range(first_index, due_index + 1):
             self._publish_sample(index)
         self.last_sample_index = max(self.last_sample_index, due_index)
