@@ -228,3 +228,21 @@ def test_a_clock_jump_far_ahead_is_skipped_with_an_event_not_stepped(ros_graph):
     newest_ns = lambda: max(Time.from_msg(m.header.stamp).nanoseconds for m in states) if states else 0  # noqa: E731
     assert ros_graph.spin_until(lambda: node.engine.time >= 0.15 - 1e-9 and newest_ns() >= jump_s * 1e9)
     assert ros_graph.spin_until(lambda: newest_ns() == pytest.approx((jump_s + 0.05) * 1e9, abs=2e6))
+
+
+def test_a_physics_that_cannot_keep_real_time_says_so_once_with_the_factor_it_reaches(ros_graph):
+    """One step per 10 ms tick where ten are due: the node runs at about a tenth of real time whatever
+    the machine (a late timer only lowers it), and tells it with one event, not one per tick."""
+    node = physics_node(ros_graph, scene="peg_in_hole", max_steps_per_tick=1)
+    node.pace.measure_s = 0.5
+    helper = ros_graph.create_node("helper")
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS, qos=10)
+    behind = lambda: [e for e in events if e.kind == AssemblyEvent.KIND_BEHIND_REAL_TIME]  # noqa: E731
+    assert ros_graph.spin_until(lambda: behind(), 15.0)
+    engine_time_s = node.engine.time
+    ros_graph.spin_until(lambda: node.engine.time >= engine_time_s + 0.15, 15.0)  # 1.5 s of ticks or more
+    assert len(behind()) == 1
+    event = behind()[0]
+    assert 0.0 < event.value <= 0.15 and event.source == "physics"
+    assert f"{event.value:.2f} of real time" in event.message
+    assert node.pace.in_slow_spell and node.steps_behind > 0

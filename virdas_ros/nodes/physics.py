@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import ColorRGBA
@@ -23,12 +23,13 @@ from virdas_msgs.msg import (
 )
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
+from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
-from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, make_engine
+from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, PartOutputs, make_engine
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import (
-    array_to_point, array_to_vector3, arrays_to_pose, arrays_to_twist, point_to_array, seconds_to_time, wrench_to_arrays,
+    array_to_point, array_to_vector3, arrays_to_pose, point_to_array, seconds_to_time, wrench_to_arrays,
 )
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import take_waiting
@@ -36,6 +37,7 @@ from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
     STIFFNESS_STATE, STREAM_QOS,
 )
+from virdas_ros.ros.log_gate import log_due
 
 
 def _seconds(stamp: Time) -> float:
@@ -170,6 +172,8 @@ class PhysicsNode(Node):
         if not (math.isfinite(self.checkpoint_period_s) and self.checkpoint_period_s > 0):
             raise InputError(f"parameter checkpoint_period_s must be > 0, got {self.checkpoint_period_s}")
         self.scene = load_scene(scene_path)
+        # resolved once: a path resolution per part per marker message is a filesystem walk
+        self.mesh_uris = {part.name: Path(part.spec.mesh_path).resolve().as_uri() for part in self.scene.parts}
         engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
         self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
         self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
@@ -198,6 +202,7 @@ class PhysicsNode(Node):
         self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS)
         self.last_markers_s = -math.inf
         self.steps_behind = 0
+        self.pace = PaceMonitor()
         self.scene_sha256 = scene_digest(scene_path) if self.checkpoint_file else ""
         self.last_checkpoint_wall_s = -math.inf
         resumed_outage_s = self.resume_from_checkpoint(checkpoint_max_age_s) if self.checkpoint_file else None
@@ -275,8 +280,8 @@ class PhysicsNode(Node):
                 self.scene_sha256, self.engine.get_state(), tuple(self.engine.joints.values()),
                 self.time_origin_s, time.time()))
         except (OSError, ValueError) as error:  # ValueError: a non-finite state, which JSON cannot hold
-            self.get_logger().error(f"cannot write checkpoint {self.checkpoint_file}: {error}",
-                                    throttle_duration_sec=10.0)
+            if log_due(self, "checkpoint", 10.0):
+                self.get_logger().error(f"cannot write checkpoint {self.checkpoint_file}: {error}")
 
     # --- inputs ------------------------------------------------------------------------------
     def on_wrench(self, message: WrenchStamped) -> None:
@@ -379,17 +384,32 @@ class PhysicsNode(Node):
     def on_tick(self) -> None:
         if self.holding_for_resume():
             return
-        due = int((time.monotonic() - self.wall_start_s) / self.engine.timestep) - self.steps_done - self.steps_behind
+        wall_s = time.monotonic()
+        due = int((wall_s - self.wall_start_s) / self.engine.timestep) - self.steps_done - self.steps_behind
         steps = min(due, self.max_steps_per_tick)
         if due > steps:  # cannot keep up: let the simulation run slower than real time
             self.steps_behind += due - steps
-            self.get_logger().warning(f"physics behind real time by {self.steps_behind} steps", throttle_duration_sec=5.0)
+        # Told once per slow spell, with the factor reached, not per tick: an rclpy logger call costs
+        # a caller lookup every time, throttled or not, and a late tick has no time to spare.
+        pace = self.pace.update(wall_s, self.engine.time, due > steps)
+        if pace is not None:
+            self.report_pace(pace)
         if steps > 0:
             self.advance(steps)
             self.publish_outputs()
             self.maybe_checkpoint()
 
     steps_done = 0
+
+    def report_pace(self, pace: PaceReport) -> None:
+        if pace.behind:
+            self.event(AssemblyEvent.KIND_BEHIND_REAL_TIME,
+                       f"physics cannot keep real time: it reaches {pace.real_time_factor:.2f} of real time over "
+                       f"{pace.window_s:.1f} s ({self.steps_behind} steps behind so far; the simulation runs slower "
+                       "than the wall clock)", [], value=pace.real_time_factor)
+        else:
+            self.get_logger().info(f"physics keeps real time again after a slow spell of {pace.window_s:.1f} s "
+                                   f"({self.steps_behind} steps behind in all)")
 
     def advance(self, steps: int) -> None:
         """Step the engine ``steps`` times, applying the held wrenches; rollbacks become events."""
@@ -434,17 +454,8 @@ class PhysicsNode(Node):
     # --- outputs -----------------------------------------------------------------------------
     def publish_outputs(self) -> None:
         stamp = seconds_to_time(self.time_origin_s + self.engine.time)
-        states = PartStateArray()
-        states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
-        for state in self.engine.part_states():
-            # PartState.pose is the part frame (that of its mesh and features); com is the COM.
-            part2world = self.engine.part2world(state.name)
-            states.parts.append(PartState(
-                name=state.name,
-                pose=arrays_to_pose(part2world[:3, 3], Rotation.from_matrix(part2world[:3, :3]).as_quat()),
-                twist=arrays_to_twist(state.linear_m_s, state.angular_rad_s), com=array_to_point(state.position_m),
-                fixed=state.fixed, constrained=state.constrained, grasped=state.name in self.wrenches))
-        self.state_publisher.publish(states)
+        outputs = self.engine.part_outputs()
+        self.state_publisher.publish(self.states_message(stamp, outputs))
         contacts = self.engine.contacts()
         if contacts.changed:
             self.contact_publisher.publish(self.contact_message(contacts.records, stamp))
@@ -452,7 +463,24 @@ class PhysicsNode(Node):
             self.clock_publisher.publish(Clock(clock=stamp))
         if self.engine.time - self.last_markers_s >= self.markers_period_s:
             self.last_markers_s = self.engine.time
-            self.marker_publisher.publish(self.markers(stamp, contacts.records))
+            self.marker_publisher.publish(self.markers(stamp, contacts.records, outputs))
+
+    def states_message(self, stamp: Time, outputs: PartOutputs) -> PartStateArray:
+        """Every part's state from the engine's batched outputs (its frames converted once per part)."""
+        states = PartStateArray()
+        states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
+        # Python floats from one tolist() each, not a float() per component
+        rows = zip(outputs.names, outputs.part_positions_m.tolist(), outputs.quaternions_xyzw.tolist(),
+                   outputs.com_positions_m.tolist(), outputs.linear_m_s.tolist(), outputs.angular_rad_s.tolist(),
+                   outputs.fixed, outputs.constrained)
+        parts = states.parts
+        for name, (x, y, z), (qx, qy, qz, qw), (cx, cy, cz), (vx, vy, vz), (wx, wy, wz), fixed, constrained in rows:
+            # PartState.pose is the part frame (that of its mesh and features); com is the COM.
+            parts.append(PartState(
+                name=name, pose=Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
+                twist=Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(x=wx, y=wy, z=wz)),
+                com=Point(x=cx, y=cy, z=cz), fixed=fixed, constrained=constrained, grasped=name in self.wrenches))
+        return states
 
     @staticmethod
     def contact_message(records, stamp: Time) -> ContactConstraintArray:
@@ -467,7 +495,7 @@ class PhysicsNode(Node):
                 normal_force_n=float(r.normal_force_n)))
         return message
 
-    def markers(self, stamp: Time, contact_records) -> MarkerArray:
+    def markers(self, stamp: Time, contact_records, outputs: PartOutputs) -> MarkerArray:
         markers = MarkerArray()
         lifetime = Duration(sec=1)
 
@@ -478,11 +506,12 @@ class PhysicsNode(Node):
             m.pose.orientation.w = 1.0
             return m
 
+        frames = {name: (position, quaternion) for name, position, quaternion
+                  in zip(outputs.names, outputs.part_positions_m, outputs.quaternions_xyzw)}
         for index, part in enumerate(self.scene.parts):
             m = marker("parts", index, Marker.MESH_RESOURCE, part.spec.color_rgba)
-            part2world = self.engine.part2world(part.name)
-            m.pose = arrays_to_pose(part2world[:3, 3], Rotation.from_matrix(part2world[:3, :3]).as_quat())
-            m.mesh_resource = Path(part.spec.mesh_path).resolve().as_uri()
+            m.pose = arrays_to_pose(*frames[part.name])
+            m.mesh_resource = self.mesh_uris[part.name]
             m.scale.x = m.scale.y = m.scale.z = float(part.spec.mesh_scale)
             markers.markers.append(m)
         for index, joint in enumerate(self.engine.joints.values()):
@@ -512,12 +541,12 @@ class PhysicsNode(Node):
         markers.markers.append(spring)
         return markers
 
-    def event(self, kind: int, message: str, parts: list[str]) -> None:
-        event = AssemblyEvent(kind=kind, source=self.get_name(), parts=parts, value=float("nan"), message=message)
+    def event(self, kind: int, message: str, parts: list[str], value: float = math.nan) -> None:
+        event = AssemblyEvent(kind=kind, source=self.get_name(), parts=parts, value=float(value), message=message)
         event.header.stamp, event.header.frame_id = seconds_to_time(self.time_origin_s + self.engine.time), SCENE_FRAME
         self.event_publisher.publish(event)
         # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
-        if kind == AssemblyEvent.KIND_ROLLBACK:
+        if kind in (AssemblyEvent.KIND_ROLLBACK, AssemblyEvent.KIND_BEHIND_REAL_TIME):
             self.get_logger().warning(message)
         else:
             self.get_logger().error(message)

@@ -14,7 +14,7 @@ import numpy as np
 
 from virdas_ros.core.errors import BagError
 from virdas_ros.ros_free_topics import (
-    ASSEMBLY_EVENTS, EVENT_KIND_NAMES, HAND_POSE, HAND_WRENCH, JOINT_SPECS, PART_STATES, STIFFNESS_STATE,
+    ASSEMBLY_EVENTS, CLOCK, EVENT_KIND_NAMES, HAND_POSE, HAND_WRENCH, JOINT_SPECS, PART_STATES, STIFFNESS_STATE,
 )
 
 
@@ -55,6 +55,7 @@ class SessionData:
     events: list[Event] = field(default_factory=list)
     stiffness: dict[str, StiffnessSeries] = field(default_factory=dict)
     part_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    part_stamp_s: np.ndarray = field(default_factory=lambda: np.zeros(0))         # header stamps [s], the physics' clock
     part_positions_m: dict[str, np.ndarray] = field(default_factory=dict)      # (n, 3)
     part_quaternions_xyzw: dict[str, np.ndarray] = field(default_factory=dict)  # (n, 4)
     joint_timeline: list[tuple[float, list[tuple[str, str]]]] = field(default_factory=list)
@@ -62,6 +63,18 @@ class SessionData:
     hand_positions_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     wrench_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     wrench_force_norm_n: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def clock(self) -> str:
+        """The clock the session ran on: simulated when the recording holds /clock, else the wall clock."""
+        return "simulated (/clock)" if self.topic_counts.get(CLOCK, 0) else "wall clock"
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated time of the /parts/states stamps over their log-time span [s/s]; NaN with fewer than two."""
+        if self.part_stamp_s.size < 2 or self.part_time_s[-1] <= self.part_time_s[0]:
+            return float("nan")
+        return float((self.part_stamp_s[-1] - self.part_stamp_s[0]) / (self.part_time_s[-1] - self.part_time_s[0]))
 
     def pose_at(self, time_s: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Each part's (position (3,), quaternion (4,)) at the last state at or before ``time_s``."""
@@ -85,6 +98,7 @@ def read_session(path: str | Path) -> SessionData:
     events: list[Event] = []
     stiffness_rows: dict[str, list[tuple]] = defaultdict(list)
     part_rows: list[tuple[int, dict[str, tuple]]] = []
+    part_stamps: list[float] = []
     joints: list[tuple[int, list[tuple[str, str]]]] = []
     hand_rows: list[tuple[int, tuple]] = []
     wrench_rows: list[tuple[int, float]] = []
@@ -109,6 +123,7 @@ def read_session(path: str | Path) -> SessionData:
                     message.displacement_ratio, message.force_n, message.band, message.constrained,
                     message.clamp_active))
             elif topic == PART_STATES:
+                part_stamps.append(message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec)
                 part_rows.append((t_ns, {p.name: ((p.pose.position.x, p.pose.position.y, p.pose.position.z),
                                                   (p.pose.orientation.x, p.pose.orientation.y,
                                                    p.pose.orientation.z, p.pose.orientation.w))
@@ -144,6 +159,7 @@ def read_session(path: str | Path) -> SessionData:
     if part_rows:
         names = sorted({name for _, parts in part_rows for name in parts})
         session.part_time_s = np.array([seconds(t) for t, _ in part_rows])
+        session.part_stamp_s = np.array(part_stamps)
         for name in names:
             last = ((np.nan,) * 3, (0.0, 0.0, 0.0, 1.0))
             positions, quaternions = [], []

@@ -17,7 +17,7 @@ from virdas_ros.report.session import SessionData  # noqa: E402
 BAND_NAMES = {0: "not evaluated", 1: "below", 2: "in", 3: "above", 4: "wrong direction"}
 TIMELINE_KINDS = ("captured", "joint_formed", "joint_changed", "joint_removed", "released", "conflict",
                   "redundant", "grasped", "ungrasped", "hard_to_assemble", "wrong_direction", "rollback",
-                  "rejected_input")
+                  "rejected_input", "behind_real_time")
 
 
 def plot_stiffness(session: SessionData, path: Path) -> Path | None:
@@ -149,6 +149,12 @@ def write_report(session: SessionData, out_dir: Path, scene_path: Path | None = 
     lines = [f"# Assembly session report: {session.path.name}", ""]
     if summary:
         lines += ["| | |", "|---|---|"] + [f"| {key} | {value} |" for key, value in summary.items()] + [""]
+    factor = session.real_time_factor
+    behind = [e.value for e in session.events if e.kind == "behind_real_time" and math.isfinite(e.value)]
+    lines += [f"Clock: {session.clock}. Real-time factor reached: "
+              + (f"{factor:.3f}" if math.isfinite(factor) else "unknown (fewer than two part states)")
+              + " (simulated time of the `/parts/states` stamps over their log-time span)"
+              + (f"; the physics reported falling behind real time, down to {min(behind):.2f}." if behind else "."), ""]
     lines += [f"Duration {session.duration_s:.2f} s. Messages per topic:", "", "| topic | messages |", "|---|---|"]
     lines += [f"| `{topic}` | {count} |" for topic, count in sorted(session.topic_counts.items())] + [""]
 

@@ -13,6 +13,7 @@ uint8 KIND_ROLLBACK = 10            # physics state was non-finite or exploding 
 uint8 KIND_REJECTED_INPUT = 11      # a malformed input was rejected (message says which)
 uint8 KIND_WRONG_DIRECTION = 12     # force applied the wrong way (part blocked along the command)
 uint8 KIND_EXPERIENCE_UPDATED = 13  # a settled stiffness updated the experience table (value: stiffness)
+uint8 KIND_BEHIND_REAL_TIME = 14     # the physics cannot keep real time (value: the real-time factor it reaches)
 
 std_msgs/Header header              # frame_id: the scene frame
 uint8 kind                          # KIND_*
