@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from virdas_ros.ros.executors import make_executor
 
 MODES = ("physical", "geometric")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
@@ -62,7 +63,7 @@ class ComposedGraph:
             raise InputError(f"mode must be one of {', '.join(MODES)}, got {options.mode!r}")
         self.options = options
         self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
+        self.executor = make_executor(context, message_info=options.record is not None)  # the recorder's callbacks
         self.nodes: dict[str, Node] = {}
         self._parameters: dict[str, dict[str, object]] = {}
         scene = str(options.scene)

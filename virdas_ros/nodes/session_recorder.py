@@ -38,6 +38,8 @@ class SessionRecorder(Node):
     ``flush_period_s`` old.
     """
 
+    NEEDS_MESSAGE_INFO = True  # its callbacks take the MessageInfo (virdas_ros.ros.executors)
+
     def __init__(self, *, context=None, node_name: str = "session_recorder", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         try:

@@ -18,6 +18,7 @@ from rclpy.publisher import Publisher
 
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
+from virdas_ros.ros.executors import make_executor, needs_message_info
 
 # A directory: when set, run_node counts what the node's publishers publish and writes the
 # counts there at shutdown (also after SIGINT or SIGTERM), one file per process,
@@ -145,7 +146,13 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         node = make_node()
         if counter is not None:
             counter.mark_built()
-        rclpy.spin(node)
+        executor = make_executor(message_info=needs_message_info(node))
+        executor.add_node(node)
+        try:
+            executor.spin()
+        finally:
+            executor.remove_node(node)
+            executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:

@@ -10,10 +10,11 @@ from dataclasses import dataclass, field
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
+from virdas_ros.ros.executors import handles_message_info, make_executor, needs_message_info
 
 
 @contextlib.contextmanager
@@ -35,10 +36,17 @@ class RosTestGraph:
 
     context: Context
     domain_id: int
-    executor: SingleThreadedExecutor
+    executor: Executor
     nodes: list[Node] = field(default_factory=list)
 
     def add_node(self, node: Node) -> Node:
+        if needs_message_info(node) and not handles_message_info(self.executor):
+            # a session recorder joins: every node moves to an executor that serves its callbacks
+            previous, self.executor = self.executor, make_executor(self.context, message_info=True)
+            for existing in self.nodes:
+                previous.remove_node(existing)
+                self.executor.add_node(existing)
+            previous.shutdown()
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
@@ -69,7 +77,7 @@ class RosTestGraph:
 
 
 def spin_until(
-    executor: SingleThreadedExecutor, condition: Callable[[], bool], timeout_s: float = 10.0
+    executor: Executor, condition: Callable[[], bool], timeout_s: float = 10.0
 ) -> bool:
     deadline = time.monotonic() + timeout_s
     while not condition():
@@ -87,13 +95,13 @@ def ros_graph() -> Iterator[RosTestGraph]:
         context = Context()
         use_graph_dds_profile()  # as every node of the graph does (a no-op after this process's first participant)
         rclpy.init(context=context, domain_id=domain_id)
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         graph = RosTestGraph(context=context, domain_id=domain_id, executor=executor)
         try:
             yield graph
         finally:
             for node in graph.nodes:
-                executor.remove_node(node)
+                graph.executor.remove_node(node)
                 node.destroy_node()
-            executor.shutdown()
+            graph.executor.shutdown()
             rclpy.try_shutdown(context=context)

@@ -1,0 +1,55 @@
+"""The one place that chooses the rclpy executor every node, the composed graph and the test harness spin on.
+
+``VIRDAS_EXECUTOR`` selects it: ``single`` (rclpy's ``SingleThreadedExecutor``, the default) or
+``events`` (``rclpy.experimental.events_executor.EventsExecutor``, Jazzy rclpy 7.1: a C++ event
+queue instead of a wait set rebuilt in Python on every wake-up). bench/executor_bench.py measures
+both; docs/benchmarks.md gives the figures, and why the default stays single-threaded: the
+EventsExecutor spends about 2.6 times less CPU per message on a bare timer and subscription, but
+the graph did not hold up on it (the exception below; a node process on it that the test harness
+did not hear and that did not end on SIGINT; a composed session that stalled).
+
+One exception whatever the choice: rclpy 7.1's EventsExecutor fails on a subscription whose
+callback takes a ``MessageInfo`` (``SystemError: null argument to internal routine`` at the first
+message), which the session recorder needs for the receive time and the publication sequence
+number. A node that declares ``NEEDS_MESSAGE_INFO = True`` is spun by a SingleThreadedExecutor.
+"""
+
+from __future__ import annotations
+
+import os
+
+from rclpy.context import Context
+from rclpy.executors import Executor, SingleThreadedExecutor
+
+from virdas_ros.core.errors import InputError
+
+EXECUTOR_ENV = "VIRDAS_EXECUTOR"
+EXECUTORS = ("single", "events")
+DEFAULT_EXECUTOR = "single"
+
+
+def needs_message_info(node: object) -> bool:
+    """Whether ``node`` takes MessageInfo callbacks (declared by the class: it may subscribe later)."""
+    return bool(getattr(node, "NEEDS_MESSAGE_INFO", False))
+
+
+def handles_message_info(executor: Executor) -> bool:
+    return isinstance(executor, SingleThreadedExecutor)
+
+
+def executor_kind(kind: str | None = None) -> str:
+    """``kind``, else ``VIRDAS_EXECUTOR``, else the default; InputError for an unknown name."""
+    kind = kind or os.environ.get(EXECUTOR_ENV) or DEFAULT_EXECUTOR
+    if kind not in EXECUTORS:
+        raise InputError(f"{EXECUTOR_ENV}={kind!r}: expected one of {', '.join(EXECUTORS)}")
+    return kind
+
+
+def make_executor(context: Context | None = None, kind: str | None = None, message_info: bool = False) -> Executor:
+    """A new executor of the chosen kind on ``context`` (rclpy's default context when None);
+    ``message_info``: it will spin a node with MessageInfo callbacks (then single-threaded, see above)."""
+    if executor_kind(kind) == "events" and not message_info:
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
