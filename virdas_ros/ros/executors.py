@@ -1,6 +1,7 @@
 """The one place that chooses the rclpy executor every node, the composed graph and the test harness spin on.
 
-``VIRDAS_EXECUTOR`` selects it: ``single`` (rclpy's ``SingleThreadedExecutor``, the default) or
+``VIRDAS_EXECUTOR`` selects it: ``single`` (rclpy's ``SingleThreadedExecutor``, the default for node
+processes and the test harness; the composed graph's default is ``COMPOSED_EXECUTOR``) or
 ``events`` (``rclpy.experimental.events_executor.EventsExecutor``, Jazzy rclpy 7.1: a C++ event
 queue instead of a wait set rebuilt in Python on every wake-up). bench/executor_bench.py measures
 both; docs/benchmarks.md gives the figures, and why the default stays single-threaded: the
@@ -26,6 +27,9 @@ from virdas_ros.core.errors import InputError
 EXECUTOR_ENV = "VIRDAS_EXECUTOR"
 EXECUTORS = ("single", "events")
 DEFAULT_EXECUTOR = "single"
+# The composed graph (virdas_ros/graph.py) runs on the EventsExecutor: its recorder is not on the
+# executor but polled by a thread of its own, and the other nodes held up there.
+COMPOSED_EXECUTOR = "events"
 
 
 def needs_message_info(node: object) -> bool:
@@ -45,10 +49,12 @@ def executor_kind(kind: str | None = None) -> str:
     return kind
 
 
-def make_executor(context: Context | None = None, kind: str | None = None, message_info: bool = False) -> Executor:
-    """A new executor of the chosen kind on ``context`` (rclpy's default context when None);
-    ``message_info``: it will spin a node with MessageInfo callbacks (then single-threaded, see above)."""
-    if executor_kind(kind) == "events" and not message_info:
+def make_executor(context: Context | None = None, kind: str | None = None, message_info: bool = False,
+                  default: str = DEFAULT_EXECUTOR) -> Executor:
+    """A new executor on ``context`` (rclpy's default context when None): ``kind``, else
+    ``VIRDAS_EXECUTOR``, else ``default``; ``message_info``: it will spin a node with MessageInfo
+    callbacks (then single-threaded, see above)."""
+    if executor_kind(kind or os.environ.get(EXECUTOR_ENV) or default) == "events" and not message_info:
         from rclpy.experimental.events_executor import EventsExecutor
 
         return EventsExecutor(context=context)
