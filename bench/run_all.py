@@ -580,7 +580,17 @@ def case_profile(folder: Path, quick: bool) -> dict:
     return {"title": "Profile of a projection-design step (mechanism, 1 kHz; profiler overhead included)", "rows": rows}
 
 
+def case_loop_cost(folder: Path, quick: bool) -> dict:
+    """The engine step and the physics node's tick against Bullet's own step (bench/loop_cost.py)."""
+    import loop_cost
+
+    case = loop_cost.measure(quick)
+    case["rows"] = [{("variant" if key == "scene" else key): value for key, value in row.items()} for row in case["rows"]]
+    return case
+
+
 CASES = {
+    "loop_cost": case_loop_cost,
     "pendulum": case_pendulum, "slider_spring": case_slider_spring, "coulomb_block": case_coulomb_block,
     "spinning_body": case_spinning_body, "chain": case_chain, "peg": case_peg, "stiff_spring": case_stiff_spring,
     "mechanism": case_mechanism, "ablation": case_ablation, "profile": case_profile,
@@ -730,6 +740,13 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
 
 def targets(results: dict) -> list[str]:
     lines = []
+    loop = results["cases"].get("loop_cost")
+    for row in (loop or {}).get("rows", []):
+        if row.get("target") is not None:
+            lines.append(f"- **Engine step on {row['variant']}: {row['engine_over_bare']:.2f}x Bullet's own step** (median per "
+                         f"step, {row['engine_step_us']:.0f} against {row['bare_step_us']:.0f} us; target {row['target']:g}x: "
+                         f"{'reached' if row['engine_within_target'] else 'missed'}); the node's tick "
+                         f"{row['tick_over_bare']:.1f}x ({row['tick_real_time_load']:.2f} of each simulated ms).")
     mech = results["cases"].get("mechanism")
     if mech:
         at_rate = [p for p in mech["points"] if p["engine"] in ("bullet chain", "bullet projection") and p["real_time_factor"] >= 1.0]
