@@ -4,7 +4,7 @@ An independent reader (rosbags, not the project's own): from a session recording
 ... --record s.mcap``) it gives
 
 - the real-time factor: simulated time of the ``/parts/states`` stamps over the wall time of
-  their log times (the recorder's clock);
+  their log times (the recorder's clock), up to the first stamp that goes back;
 - for the part held longest (``/assembly/events`` grasped ... ungrasped): the RMS and the largest
   distance between its centre-of-mass displacement and the hand's displacement since the grasp,
   both on the recorder's clock, and the lag: the delay of the hand's displacement that fits the
@@ -69,8 +69,11 @@ def follow(path: Path) -> dict:
     parts = data["parts"]
     log_s = np.array([p[0] for p in parts])
     stamp_s = np.array([p[1] for p in parts])
-    result = {"recording": str(path), "part_states": len(parts),
-              "real_time_factor": float((stamp_s[-1] - stamp_s[0]) / (log_s[-1] - log_s[0])) if len(parts) > 1 else None}
+    # up to the first stamp that goes back (a node restarted, or one last state at shutdown on another clock)
+    back = np.flatnonzero(np.diff(stamp_s) < 0)
+    end = int(back[0]) + 1 if back.size else len(parts)
+    result = {"recording": str(path), "part_states": len(parts), "stamps_going_back": int(back.size),
+              "real_time_factor": float((stamp_s[end - 1] - stamp_s[0]) / (log_s[end - 1] - log_s[0])) if end > 1 else None}
     interval = held_interval(data["events"], log_s[-1] if len(parts) else 0.0)
     hand = np.array(data["hand"])
     if interval is None or hand.size == 0:

@@ -71,10 +71,13 @@ class SessionData:
 
     @property
     def real_time_factor(self) -> float:
-        """Simulated time of the /parts/states stamps over their log-time span [s/s]; NaN with fewer than two."""
-        if self.part_stamp_s.size < 2 or self.part_time_s[-1] <= self.part_time_s[0]:
+        """Simulated time of the /parts/states stamps over their log-time span [s/s], up to the first
+        stamp that goes back (a restarted physics); NaN with fewer than two."""
+        back = np.flatnonzero(np.diff(self.part_stamp_s) < 0)
+        end = int(back[0]) + 1 if back.size else self.part_stamp_s.size
+        if end < 2 or self.part_time_s[end - 1] <= self.part_time_s[0]:
             return float("nan")
-        return float((self.part_stamp_s[-1] - self.part_stamp_s[0]) / (self.part_time_s[-1] - self.part_time_s[0]))
+        return float((self.part_stamp_s[end - 1] - self.part_stamp_s[0]) / (self.part_time_s[end - 1] - self.part_time_s[0]))
 
     def pose_at(self, time_s: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Each part's (position (3,), quaternion (4,)) at the last state at or before ``time_s``."""
