@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rclpy.context import Context
-from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
 
 MODES = ("physical", "geometric")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
@@ -115,7 +116,7 @@ class ComposedGraph:
         self.options = options
         self.context = context
         self._started_s = time.monotonic()
-        self.executor = EventsExecutor(context=context)
+        self.executor = make_executor(context, default=COMPOSED_EXECUTOR)
         self._recorder_thread: RecorderThread | None = None
         self.nodes: dict[str, Node] = {}
         self._parameters: dict[str, dict[str, object]] = {}

@@ -41,7 +41,7 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
     """Run player (the clock, in lockstep with the physics), physics (recorded inputs) and a recorder of /parts/states."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.experimental.events_executor import EventsExecutor
+    from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
     from rclpy.parameter import Parameter
 
     from virdas_ros.graph import RecorderThread
@@ -55,7 +55,7 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
         context = Context()
         use_graph_dds_profile()
         rclpy.init(context=context)
-    executor = EventsExecutor(context=context)
+    executor = make_executor(context, default=COMPOSED_EXECUTOR)
     nodes = []
     recorder_thread = None
 

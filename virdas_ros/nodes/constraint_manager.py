@@ -23,6 +23,7 @@ from virdas_ros.ros.conversions import (
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import take_waiting
+from virdas_ros.ros.log_gate import log_due
 
 EVENT_KINDS = {
     "captured": AssemblyEvent.KIND_CAPTURED,
@@ -187,7 +188,8 @@ class ConstraintManagerNode(Node):
         self._event_publisher.publish(event)
 
     def _reject(self, text: str) -> None:
-        self.get_logger().error(text, throttle_duration_sec=1.0)
+        if log_due(self, "reject", 1.0):
+            self.get_logger().error(text)
         self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=text)
 
 
