@@ -4,10 +4,10 @@ An 18 g peg (the peg-in-hole scene's) is driven by the controller through a poin
 1 kHz; the controller updates at 100 Hz from part states 10 to 40 ms old, holds each wrench until
 the next update and the weight is carried (gravity compensation, as the stiffness node adds it).
 The hand lifts 4 cm in 1 s (minimum jerk), holds, carries 5 cm sideways in 1.5 s, holds, and comes
-back the same way. Before the fix the band read the follower's lead while the hand braked (and, with
-a delay, the part running ahead of its stale state) as "too stiff": at 40 ms Cf fell from the table's
-8.4 N/m to 0.63 N/m over four such trips, and a soft 1 N/m spring fell at 10 ms as well; stalls of
-the part states wrote the momentary clamp limit into the tuned stiffness and took it to the floor.
+back the same way. A band that read the follower's lead while the hand brakes (and, with a delay,
+the part running ahead of its stale state) as "too stiff" would ratchet Cf down trip after trip (from
+the table's 8.4 N/m towards 0.6 N/m at 40 ms), and a stall of the part states that wrote the
+momentary clamp limit into the tuned stiffness would take it to the floor: both are checked here.
 """
 
 import dataclasses
