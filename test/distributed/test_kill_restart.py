@@ -50,17 +50,20 @@ RECOVERY_DEADLINE_S = 45.0
 
 
 def write_long_session(path: Path) -> float:
-    """Grasp the peg beside the block, lift it, hold it up 7 s, carry it over the hole, insert, hold 30 s, release.
+    """Grasp the peg beside the block, lift it, hold it up 25 s, carry it over the hole, insert, hold 30 s, release.
+
+    The lifted hold outlasts a physics restart (up to about 20 s measured on a loaded 2-core machine, see
+    RECOVERY_DEADLINE_S): the restarted physics must find the hand where the peg was, not already over the hole.
 
     Repeated waypoints make the long holds (a move between equal points stands still). Returns
     the recording's length [s].
     """
     beside, up = (0.05, 0.0, 0.015), (0.05, 0.0, 0.055)
     over, seated = (0.0, 0.0, 0.055), (0.0, 0.0, 0.022)
-    motion = WaypointMotion(waypoints_m=(beside, up, up, over, seated, seated), move_s=(1.0, 7.0, 1.5, 2.0, 30.0),
-                            hold_s=0.5, start_s=1.0, total_duration_s=46.0)
+    motion = WaypointMotion(waypoints_m=(beside, up, up, over, seated, seated), move_s=(1.0, 25.0, 1.5, 2.0, 30.0),
+                            hold_s=0.5, start_s=1.0, total_duration_s=64.0)
     trajectory = sample_motion(motion, 100.0)
-    glove = SyntheticGlove(grasp_time_s=0.8, release_time_s=44.5, total_duration_s=motion.duration_s)
+    glove = SyntheticGlove(grasp_time_s=0.8, release_time_s=62.5, total_duration_s=motion.duration_s)
     positions_rad = np.array([glove.positions_at(float(t)) for t in trajectory.times_s])
     write_session(path, trajectory, (trajectory.times_s, glove.joint_names, positions_rad),
                   time_offset_s=1_735_689_600.0, detector=GraspDetector())

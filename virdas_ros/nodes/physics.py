@@ -524,9 +524,9 @@ class PhysicsNode(Node):
                 rotation_to_goal = (target_rotation * Rotation.from_matrix(com2world[:3, :3]).inv()).as_rotvec()
                 self.engine.command_displacement(part, fraction * (target_m - com2world[:3, 3]), fraction * rotation_to_goal)
                 continue
-            state = next(s for s in self.engine.part_states() if s.name == part)
-            force_n, torque_nm = spring_wrench(spring, elapsed_s, state.position_m, state.quaternion_xyzw,
-                                               state.linear_m_s, state.angular_rad_s, self.spring_extrapolate)
+            position_m, quaternion_xyzw, linear_m_s, angular_rad_s = self.engine.com_state(part)
+            force_n, torque_nm = spring_wrench(spring, elapsed_s, position_m, quaternion_xyzw,
+                                               linear_m_s, angular_rad_s, self.spring_extrapolate)
             self.engine.apply_wrench(part, force_n, torque_nm)
 
     def apply_wrenches(self) -> None:

@@ -175,6 +175,7 @@ class PhysicsEngine(Protocol):
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None: ...
     def set_joints(self, joints: Iterable[JointDef]) -> JointChanges: ...
     def part_states(self) -> list[PartState]: ...
+    def com_state(self, part: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
     def contacts(self) -> ContactSet: ...
 
 
@@ -365,6 +366,14 @@ class BulletEngine:
         pose = np.eye(4)
         pose[:3, :3], pose[:3, 3] = rotation, position
         return pose
+
+    def com_state(self, part: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One part's COM position [m], orientation (quaternion xyzw), linear [m/s] and angular [rad/s]
+        velocity in the scene frame: what a per-step force law needs, without building every part's state."""
+        i = self.index_of(part)
+        position, rotation = self._com2world(i)
+        return (position, matrices_to_quaternions(rotation[None])[0], self._states.linear[i].copy(),
+                self._states.angular[i].copy())
 
     def part_states(self) -> list[PartState]:
         constrained = self._constrained_parts()

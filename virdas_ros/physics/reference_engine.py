@@ -189,6 +189,11 @@ class ReferenceEngine:
     def part_outputs(self) -> PartOutputs:
         return outputs_from_part_states(self)
 
+    def com_state(self, part: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One part's COM position, orientation (xyzw), linear and angular velocity (see BulletEngine.com_state)."""
+        state = next(s for s in self.part_states() if s.name == part)
+        return state.position_m, state.quaternion_xyzw, state.linear_m_s, state.angular_rad_s
+
     def get_state(self) -> EngineState:
         states = self.part_states()
         return EngineState(self._time, self._names, np.array([s.position_m for s in states]),
