@@ -167,7 +167,7 @@ def write_report(results: dict) -> None:
              "stamps on the session's own clock; lag: the delay of the hand's displacement that fits best "
              "(5 ms grid). Real-time factor: simulated over wall seconds of the run.", "",
              "| bag | part | states (run 1 / 2) | bitwise identical | held in free space [s] | follow RMS [mm] | "
-             "follow max [mm] | lag [ms] | real-time factor (idle / busy) |",
+             "follow max [mm] | lag [ms] | real-time factor (run 1 / run 2, beside the busy loops) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for bag, row in results["bags"].items():
         follow = row["follow"] or {}
