@@ -25,7 +25,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from virdas_ros.report.follow import follow_metrics  # noqa: E402
+from virdas_ros.report.follow import follow_metrics, read_follow_series  # noqa: E402
 
 BENCH = REPO / "bench"
 # bag -> (scene, the part the hand holds)
@@ -64,32 +64,20 @@ def run_session(bag: str, record: Path, experience_table: Path) -> dict[str, flo
 
 
 def read_recording(path: Path, part: str) -> dict[str, object]:
-    """Hand poses, the part's states (by header stamp) and the events of a recording, read with rosbags."""
+    """Every part state's poses by header stamp [ns] (for the bitwise comparison), and the follow series
+    of ``part`` (hand poses, its centre of mass, the events), both read with rosbags."""
     from rosbags.highlevel import AnyReader
 
-    hand_t, hand_p, part_t, part_com, states, events = [], [], [], [], {}, []
+    states = {}
     with AnyReader([path]) as reader:
-        connections = [c for c in reader.connections if c.topic in ("/hand/pose", "/parts/states", "/assembly/events")]
+        connections = [c for c in reader.connections if c.topic == "/parts/states"]
         for connection, _, raw in reader.messages(connections=connections):
             message = reader.deserialize(raw, connection.msgtype)
             stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-            if connection.topic == "/hand/pose":
-                position = message.pose.position
-                hand_t.append(stamp_ns * 1e-9)
-                hand_p.append((position.x, position.y, position.z))
-            elif connection.topic == "/parts/states":
-                states[stamp_ns] = tuple((p.name, p.pose.position.x, p.pose.position.y, p.pose.position.z,
-                                          p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
-                                          p.pose.orientation.w) for p in message.parts)
-                for p in message.parts:
-                    if p.name == part:
-                        part_t.append(stamp_ns * 1e-9)
-                        part_com.append((p.com.x, p.com.y, p.com.z))
-            else:
-                events.append((stamp_ns * 1e-9, int(message.kind)))
-    order = np.argsort(hand_t)
-    return {"hand_t": np.array(hand_t)[order], "hand_p": np.array(hand_p)[order], "part_t": np.array(part_t),
-            "part_com": np.array(part_com), "states": states, "events": events}
+            states[stamp_ns] = tuple((p.name, p.pose.position.x, p.pose.position.y, p.pose.position.z,
+                                      p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                                      p.pose.orientation.w) for p in message.parts)
+    return {"states": states, "series": read_follow_series(path, part)}
 
 
 def held_in_free_space(events: list[tuple[float, int]], end_s: float) -> tuple[float, float] | None:
@@ -137,9 +125,10 @@ def main(argv: list[str] | None = None) -> int:
             (first_timing, first), (second_timing, second) = runs
             common = sorted(set(first["states"]) & set(second["states"]))
             differing = sum(first["states"][stamp] != second["states"][stamp] for stamp in common)
-            interval = held_in_free_space(first["events"], float(first["part_t"][-1]))
-            metrics = (follow_metrics(first["hand_t"], first["hand_p"], first["part_t"], first["part_com"], *interval)
-                       if interval else None)
+            series = first["series"]
+            interval = held_in_free_space(series.events, float(series.part_time_s[-1]))
+            metrics = (follow_metrics(series.hand_time_s, series.hand_position_m, series.part_time_s, series.part_com_m,
+                                      *interval) if interval else None)
             results["bags"][bag] = {
                 "part": part, "stamps": [len(first["states"]), len(second["states"])], "common_stamps": len(common),
                 "differing_stamps": differing,

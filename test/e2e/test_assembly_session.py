@@ -132,32 +132,13 @@ def test_a_second_replay_on_simulated_time_gives_bitwise_identical_part_states(s
 
 
 def test_on_the_sessions_clock_the_held_peg_follows_the_hands_displacement(session):
-    from virdas_ros.report.follow import follow_metrics
+    from virdas_ros.report.follow import follow_metrics, read_follow_series
 
     record, _, _ = session
-    hand_t, hand_p, peg_t, peg_com, events = [], [], [], [], []
-    with RosbagsReader(record) as reader:  # an independent reader, on the header stamps
-        store = get_typestore(Stores.ROS2_JAZZY)
-        for connection in reader.connections:
-            if connection.msgtype not in store.types:
-                store.register(get_types_from_msg(connection.msgdef.data, connection.msgtype))
-        wanted = [c for c in reader.connections if c.topic in ("/hand/pose", "/parts/states", "/assembly/events")]
-        for connection, _, raw in reader.messages(connections=wanted):
-            message = store.deserialize_cdr(raw, connection.msgtype)
-            t_s = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-            if connection.topic == "/hand/pose":
-                hand_t.append(t_s)
-                hand_p.append((message.pose.position.x, message.pose.position.y, message.pose.position.z))
-            elif connection.topic == "/parts/states":
-                peg = next(p for p in message.parts if p.name == "peg")
-                peg_t.append(t_s)
-                peg_com.append((peg.com.x, peg.com.y, peg.com.z))
-            else:
-                events.append((t_s, int(message.kind)))
-    grasp_s = min(t for t, kind in events if kind == 8)        # KIND_GRASPED
-    capture_s = min(t for t, kind in events if kind == 0)      # KIND_CAPTURED: free space ends
-    order = np.argsort(hand_t)
-    metrics = follow_metrics(np.array(hand_t)[order], np.array(hand_p)[order], np.array(peg_t), np.array(peg_com),
+    series = read_follow_series(record, "peg")  # rosbags, on the header stamps
+    grasp_s = min(t for t, kind in series.events if kind == 8)        # KIND_GRASPED
+    capture_s = min(t for t, kind in series.events if kind == 0)      # KIND_CAPTURED: free space ends
+    metrics = follow_metrics(series.hand_time_s, series.hand_position_m, series.part_time_s, series.part_com_m,
                              grasp_s, capture_s)
     assert metrics.duration_s > 3.0, metrics
     assert metrics.rms_m < 3.0e-3 and metrics.lag_s <= 0.050, metrics

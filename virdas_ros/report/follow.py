@@ -8,6 +8,7 @@ header stamps), so a replay on simulated time is judged on the time the physics 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -61,3 +62,41 @@ def follow_metrics(hand_time_s: np.ndarray, hand_position_m: np.ndarray, part_ti
     return FollowMetrics(samples=int(times_s.size), duration_s=float(times_s[-1] - times_s[0]),
                          rms_m=float(np.sqrt(np.mean(errors_m ** 2))), max_m=float(errors_m.max()),
                          lag_s=float(lags_s[best]), rms_at_lag_m=float(rms_by_lag_m[best]))
+
+
+@dataclass(frozen=True)
+class FollowSeries:
+    """What :func:`follow_metrics` needs from a recording, on its header stamps [s]: the hand's poses
+    (sorted by stamp), one part's centre of mass, and the events as (stamp, kind) pairs."""
+
+    hand_time_s: np.ndarray
+    hand_position_m: np.ndarray
+    part_time_s: np.ndarray
+    part_com_m: np.ndarray
+    events: list[tuple[float, int]]
+
+
+def read_follow_series(path, part: str) -> FollowSeries:
+    """Read hand poses, ``part``'s states and the events of a session recording with rosbags (an
+    independent reader: the message definitions stored in the file, not the project's)."""
+    from rosbags.highlevel import AnyReader
+
+    hand_t, hand_p, part_t, part_com, events = [], [], [], [], []
+    with AnyReader([Path(path)]) as reader:
+        wanted = [c for c in reader.connections if c.topic in ("/hand/pose", "/parts/states", "/assembly/events")]
+        for connection, _, raw in reader.messages(connections=wanted):
+            message = reader.deserialize(raw, connection.msgtype)
+            t_s = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+            if connection.topic == "/hand/pose":
+                hand_t.append(t_s)
+                hand_p.append((message.pose.position.x, message.pose.position.y, message.pose.position.z))
+            elif connection.topic == "/parts/states":
+                for state in message.parts:
+                    if state.name == part:
+                        part_t.append(t_s)
+                        part_com.append((state.com.x, state.com.y, state.com.z))
+            else:
+                events.append((t_s, int(message.kind)))
+    order = np.argsort(hand_t)
+    return FollowSeries(np.array(hand_t)[order], np.array(hand_p).reshape(-1, 3)[order], np.array(part_t),
+                        np.array(part_com).reshape(-1, 3), events)
