@@ -58,6 +58,13 @@ class GraphOptions:
         return self.bag is not None and not self.real_time
 
 
+def serve_queued_events(executor, limit: int = 100) -> None:
+    """Let ``executor`` serve the events already queued, e.g. for nodes just removed, before they are destroyed:
+    rclpy's EventsExecutor dispatches those too, and a destroyed subscription's handle raises."""
+    for _ in range(limit):
+        executor.spin_once(timeout_sec=0.0)
+
+
 class RecorderThread:
     """Runs a :class:`SessionRecorder` that no executor spins: takes what waits on its subscriptions
     every ``RECORDER_POLL_PERIOD_S`` (``poll``), and runs its discovery and flushing, until stopped."""
@@ -243,10 +250,7 @@ class ComposedGraph:
         self._recorder_thread = RecorderThread(recorder)
 
     def _flush_removed(self) -> None:
-        """Let the executor serve the events already queued for removed nodes before they are destroyed:
-        rclpy's EventsExecutor dispatches those too, and a destroyed subscription's handle raises."""
-        for _ in range(100):
-            self.executor.spin_once(timeout_sec=0.0)
+        serve_queued_events(self.executor)
 
     def _remove(self, name: str, node: Node) -> None:
         if name == "session_recorder":

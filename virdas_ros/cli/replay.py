@@ -44,7 +44,7 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
     from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
     from rclpy.parameter import Parameter
 
-    from virdas_ros.graph import RecorderThread
+    from virdas_ros.graph import RecorderThread, serve_queued_events
 
     from virdas_ros.nodes.bag_player import BagPlayer
     from virdas_ros.nodes.physics import PhysicsNode
@@ -89,8 +89,7 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
             recorder_thread.stop()
         for node in nodes[1:]:
             executor.remove_node(node)
-        for _ in range(100):  # EventsExecutor serves events already queued for removed nodes
-            executor.spin_once(timeout_sec=0.0)
+        serve_queued_events(executor)
         for node in reversed(nodes):
             node.destroy_node()
         executor.shutdown()
