@@ -77,7 +77,9 @@ def read_recording(path: Path, part: str) -> dict[str, object]:
             states[stamp_ns] = tuple((p.name, p.pose.position.x, p.pose.position.y, p.pose.position.z,
                                       p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
                                       p.pose.orientation.w) for p in message.parts)
-    return {"states": states, "series": read_follow_series(path, part)}
+    series = read_follow_series(path, part)
+    return {"states": states, "series": series, "hand_t": series.hand_time_s, "hand_p": series.hand_position_m,
+            "part_t": series.part_time_s, "part_com": series.part_com_m, "events": series.events}
 
 
 def held_in_free_space(events: list[tuple[float, int]], end_s: float) -> tuple[float, float] | None:
