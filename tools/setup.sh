@@ -63,8 +63,8 @@ ld_path="$venv_dir/lib"
 for libs in "$site_packages"/ros_*.libs "$site_packages"/*.libs; do
   [[ -d "$libs" ]] && ld_path="$ld_path:$libs"
 done
-msgs_hash=$(hash_of "$repo_dir"/msg_defs/virdas_msgs/CMakeLists.txt "$repo_dir"/msg_defs/virdas_msgs/package.xml "$repo_dir"/msg_defs/virdas_msgs/msg/*.msg)
-if ! stamp_ok msgs "$msgs_hash" || ! "$venv_python" -c 'import virdas_msgs.msg' 2>/dev/null; then
+msgs_hash=$(hash_of "$repo_dir"/msg_defs/virdas_msgs/CMakeLists.txt "$repo_dir"/msg_defs/virdas_msgs/package.xml "$repo_dir"/msg_defs/virdas_msgs/msg/*.msg "$repo_dir"/msg_defs/virdas_msgs/srv/*.srv)
+if ! stamp_ok msgs "$msgs_hash" || ! "$venv_python" -c 'import virdas_msgs.msg, virdas_msgs.srv' 2>/dev/null; then
   say "building the virdas_msgs interface package"
   rm -rf "$build_dir"
   mkdir -p "$build_dir"

@@ -24,6 +24,7 @@ SUBCOMMAND_MODULES = {
     "replay": "virdas_ros.cli.replay",
     "scene": "virdas_ros.cli.scene",
     "view": "virdas_ros.cli.view",
+    "constraint": "virdas_ros.cli.constraint",
 }
 
 

@@ -118,6 +118,51 @@ class CaptureManager:
         """
         return dict(self._joints)
 
+    @property
+    def constraints(self) -> dict[str, Constraint]:
+        """The declared constraints by name."""
+        return dict(self._constraints)
+
+    @property
+    def part2scene(self) -> dict[str, np.ndarray]:
+        """The last pose (4, 4) [m] of every part that carries a feature."""
+        return {part: pose.copy() for part, pose in self._part2scene.items()}
+
+    def pair_of(self, constraint: Constraint) -> tuple[str, str]:
+        """The (parent, child) pair ``constraint`` would belong to among the declared ones."""
+        parts = {self._features[constraint.a].part, self._features[constraint.b].part}
+        others = [c for c in self._constraints.values() if c.name != constraint.name]
+        return next(pair for pair in group_pairs([*others, constraint], self._features) if set(pair) == parts)
+
+    def trial(self, pair: tuple[str, str], constraints: Sequence[Constraint]) -> JointResult:
+        """The joint ``constraints`` (validated, all on ``pair``) would give at the current poses (nothing changes)."""
+        return analyze_pair(*pair, list(constraints), self._features, self._part2scene, self._settings.release_tolerances)
+
+    def set_constraints(self, constraints: Sequence[Constraint]) -> list[CaptureEvent]:
+        """Replace the declared constraints (validated first: ConstraintError and nothing changes).
+
+        A kept constraint keeps its state (active, disarmed); a changed one (e.g. marked weak) stays
+        captured if it was. The joints of the pairs touched are re-derived, then the relations whose
+        features hold at the current poses are captured, as by ``update``.
+        """
+        for constraint in constraints:
+            validate_constraint(constraint, self._features)
+        names = [c.name for c in constraints]
+        if len(set(names)) != len(names):
+            raise ConstraintError(f"duplicate constraint names in {sorted(n for n in set(names) if names.count(n) > 1)}")
+        old, new = self._constraints, {c.name: c for c in constraints}
+        touched = {self._pair_of[n] for n in old if new.get(n) != old[n]}
+        self._pairs = group_pairs(list(constraints), self._features)
+        self._pair_of = {c.name: pair for pair, group in self._pairs.items() for c in group}
+        self._constraints = new
+        touched |= {self._pair_of[n] for n in new if old.get(n) != new[n]}
+        self._active &= set(new)
+        self._disarmed &= set(new)
+        events = []
+        for pair in sorted(touched | (set(self._joints) - set(self._pairs))):
+            events += self._rederive(pair)
+        return events + self.update({})
+
     def update(self, part2scene: Mapping[str, ArrayLike], forces_n: Mapping[str, ArrayLike] | None = None) -> list[CaptureEvent]:
         """Take new part poses and applied forces; return the events, in order.
 
@@ -221,7 +266,7 @@ class CaptureManager:
         return analyze_pair(*pair, group, self._features, self._part2scene, self._settings.release_tolerances)
 
     def _rederive(self, pair: tuple[str, str]) -> list[CaptureEvent]:
-        names = {c.name for c in self._pairs[pair] if c.name in self._active}
+        names = {c.name for c in self._pairs.get(pair, ()) if c.name in self._active}
         before = self._joints.get(pair)
         if not names:
             self._joints.pop(pair, None)

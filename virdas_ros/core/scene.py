@@ -253,7 +253,7 @@ def _parse_scene(data: Mapping, source: str, base_dir: Path) -> SceneSpec:
     features = top.get("features") or {}
     constraints = top.get("constraints") or {}
     _check_assembly_sections(features, constraints, parts)
-    joints = tuple(_parse_joint(raw, index, names) for index, raw in enumerate(top.get("joints") or []))
+    joints = tuple(parse_joint(raw, index, names) for index, raw in enumerate(top.get("joints") or []))
     if len({joint.name for joint in joints}) != len(joints):
         raise SceneError("joints: joint names must be unique")
     default_force = defaults.get("max_assembly_force_n")
@@ -396,7 +396,8 @@ def _check_assembly_sections(features: object, constraints: object, parts: list[
         raise SceneError(str(error)) from None
 
 
-def _parse_joint(raw: object, index: int, part_names: set[str]) -> JointDef:
+def parse_joint(raw: object, index: int, part_names: set[str]) -> JointDef:
+    """One entry of a scene's `joints:` list as a JointDef; SceneError or InputError naming the joint."""
     body = _mapping(raw, f"joints[{index}]")
     name = body.get("name", f"joint_{index}")
     what = f"joint {name!r}"

@@ -1,4 +1,4 @@
-"""Constraint manager node: captures assembly relations from part poses and publishes joint specs."""
+"""Constraint manager node: captures assembly relations from part poses, publishes joint specs, takes relation edits."""
 
 from __future__ import annotations
 
@@ -11,11 +11,14 @@ from rclpy.node import Node
 from rclpy.time import Time
 from scipy.spatial.transform import Rotation
 
-from virdas_msgs.msg import AssemblyEvent, JointSpec, JointSpecArray, PartStateArray
-from virdas_ros.core.capture import CaptureEvent, CaptureManager, CaptureSettings
+from virdas_msgs.msg import AssemblyConstraint, AssemblyEvent, ConstraintRequest, JointSpec, JointSpecArray, PartStateArray
+from virdas_msgs.srv import EditConstraint
+from virdas_ros.core.capture import CaptureEvent, CaptureSettings
 from virdas_ros.core.dof import JointResult
 from virdas_ros.core.errors import InputError, VirdasError
-from virdas_ros.core.relations import joint_in_parent_frame, load_relations
+from virdas_ros.core.joint_ranges import JointRanges
+from virdas_ros.core.relation_edits import EditRequest, LiveRelations, feature_of, load_live_relations
+from virdas_ros.core.relations import joint_in_parent_frame
 from virdas_ros.ros import topics
 from virdas_ros.ros.conversions import (
     array_to_point, array_to_quaternion, array_to_vector3, pose_to_arrays, wrench_to_arrays,
@@ -69,23 +72,26 @@ class ConstraintManagerNode(Node):
         self._joint_publisher = self.create_publisher(JointSpecArray, topics.JOINT_SPECS, topics.LATCHED_QOS)
         self._event_publisher = self.create_publisher(AssemblyEvent, topics.ASSEMBLY_EVENTS, topics.EVENT_QOS)
 
-        relations = load_relations(scene_path)
-        for line in relations.rejected:
+        self._request_publisher = self.create_publisher(
+            ConstraintRequest, topics.CONSTRAINT_REQUESTS, topics.EVENT_QOS)
+
+        self._live: LiveRelations = load_live_relations(scene_path, settings)
+        for line in self._live.rejected:
             self.get_logger().error(f"rejected relation: {line}")
             self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=line)
-        self._capture = CaptureManager(relations.features, list(relations.constraints.values()), settings)
         # Only parts that carry features take part in capture; the others are not this node's.
-        self._known_parts = {feature.part for feature in relations.features.values()}
-        self._part2scene = {part: pose for part, pose in relations.part2scene.items() if part in self._known_parts}
+        self._known_parts = self._live.parts
         self._part_quaternions: dict[str, np.ndarray] = {}
         self._force_world_n: dict[str, np.ndarray] = {}
         self._last_update_ns: int | None = None
         self.get_logger().info(
-            f"serving {len(relations.constraints)} constraints between {len(self._known_parts)} parts from {scene_path}"
-            + (f" ({len(relations.rejected)} rejected)" if relations.rejected else ""))
+            f"serving {len(self._live.constraints)} constraints between {len(self._known_parts)} parts from {scene_path}"
+            + (f" ({len(self._live.rejected)} rejected)" if self._live.rejected else "")
+            + (f", ranges of {len(self._live.declared)} declared joints" if self._live.declared else ""))
 
-        self._handle(self._capture.update(self._part2scene), Time(nanoseconds=0))
+        self._handle(self._live.initial_events, Time(nanoseconds=0))
         self._publish_joints()
+        self._edit_service = self.create_service(EditConstraint, topics.EDIT_CONSTRAINT, self._on_edit)
 
         states = self.create_subscription(PartStateArray, topics.PART_STATES, self._on_part_states, topics.STREAM_QOS)
         self._wrench_subscription = self.create_subscription(
@@ -126,13 +132,12 @@ class ConstraintManagerNode(Node):
             poses[state.name] = (position_m, quaternion_xyzw)
         for name, (_, quaternion_xyzw) in poses.items():
             self._part_quaternions[name] = quaternion_xyzw
-        self._part2scene.update(poses)
         # Throttle on the message stamps, not on a timer, so that a replay is deterministic.
         if self._last_update_ns is not None and 0 <= stamp_ns - self._last_update_ns < self._min_interval_ns:
             return
         self._last_update_ns = stamp_ns
         try:
-            events = self._capture.update(poses, self._force_world_n)
+            events = self._live.capture.update(poses, self._force_world_n)
         except VirdasError as error:
             self._reject(f"capture update failed: {error}")
             return
@@ -151,6 +156,46 @@ class ConstraintManagerNode(Node):
             return
         quaternion_xyzw = self._part_quaternions.get(part, np.array([0.0, 0.0, 0.0, 1.0]))
         self._force_world_n = {part: Rotation.from_quat(quaternion_xyzw).apply(force_part_n)}
+
+    def _on_edit(self, request: EditConstraint.Request, response: EditConstraint.Response) -> EditConstraint.Response:
+        edit = edit_request(request)
+        outcome = self._live.edit(edit)
+        stamp = self.get_clock().now()
+        if outcome.accepted:
+            if edit.operation != "list":
+                self.get_logger().info(f"edit accepted: {outcome.reason}")
+        else:
+            self.get_logger().warning(f"edit refused: {outcome.reason}")
+            self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, constraints=[edit.name] if edit.name else [],
+                                message=f"{edit.operation} refused: {outcome.reason}", stamp=stamp)
+        record = ConstraintRequest(source=self.get_name(), operation=request.operation, constraint=request.constraint,
+                                   rotation_range_rad=list(request.rotation_range_rad),
+                                   translation_range_m=list(request.translation_range_m),
+                                   accepted=outcome.accepted, reason=outcome.reason)
+        record.header.frame_id = self._frame_id
+        record.header.stamp = stamp.to_msg()
+        self._request_publisher.publish(record)
+        if outcome.accepted and edit.operation != "list":
+            self._handle(outcome.events, stamp)
+            self._publish_joints(stamp)  # a weak flag or a redundant relation changes the spec, not always the joint
+        response.accepted = outcome.accepted
+        response.reason = outcome.reason
+        response.constraints = [self._constraint_message(c) for _, c in sorted(self._live.constraints.items())]
+        response.active = sorted(self._live.capture.active)
+        response.joints = self._joint_specs(stamp)
+        return response
+
+    def _constraint_message(self, constraint) -> AssemblyConstraint:
+        message = AssemblyConstraint(name=constraint.name, type=constraint.type, offset_m=float(constraint.offset_m),
+                                     weak=bool(constraint.weak))
+        for side, feature_name in (("a", constraint.a), ("b", constraint.b)):
+            kind, point, direction = feature_of(self._live.features, feature_name)
+            setattr(message, f"part_{side}", self._live.features[feature_name].part)
+            setattr(message, f"feature_{side}", feature_name)
+            setattr(message, f"feature_{side}_kind", kind)
+            setattr(message, f"feature_{side}_point_part", array_to_point(point))
+            setattr(message, f"feature_{side}_direction_part", array_to_vector3(direction))
+        return message
 
     # -- outputs ------------------------------------------------------------------------------
 
@@ -174,8 +219,20 @@ class ConstraintManagerNode(Node):
         message = JointSpecArray()
         message.header.frame_id = self._frame_id
         message.header.stamp = (stamp or self.get_clock().now()).to_msg()
-        message.joints = [joint_spec_message(result) for _, result in sorted(self._capture.joints.items())]
+        message.joints = self._joint_specs(stamp)
         self._joint_publisher.publish(message)
+
+    def _joint_specs(self, stamp: Time | None = None) -> list[JointSpec]:
+        specs = []
+        for _, result in sorted(self._live.capture.joints.items()):
+            ranges, problem = self._live.ranges_of(result)
+            if problem is not None:
+                self.get_logger().warning(f"conflict: {problem}")
+                self._publish_event(AssemblyEvent.KIND_CONFLICT, parts=[result.parent, result.child],
+                                    constraints=list(result.strong), joint_type=result.joint, message=problem,
+                                    stamp=stamp)
+            specs.append(joint_spec_message(result, ranges))
+        return specs
 
     def _publish_event(self, kind: int, *, parts=(), constraints=(), joint_type: str = "",
                        message: str = "", stamp: Time | None = None) -> None:
@@ -193,8 +250,20 @@ class ConstraintManagerNode(Node):
         self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=text)
 
 
-def joint_spec_message(result: JointResult) -> JointSpec:
-    """A JointSpec with the result's geometry in the parent frame; unset ranges are [-inf, inf]."""
+def edit_request(request: EditConstraint.Request) -> EditRequest:
+    """The core's EditRequest of a service request (features by name; their geometry fields are not read)."""
+    constraint = request.constraint
+    return EditRequest(
+        operation=request.operation.strip().lower(), name=constraint.name, type=constraint.type,
+        feature_a=constraint.feature_a, feature_b=constraint.feature_b, part_a=constraint.part_a,
+        part_b=constraint.part_b, offset_m=float(constraint.offset_m), weak=bool(constraint.weak),
+        rotation_range_rad=tuple(float(v) for v in request.rotation_range_rad),
+        translation_range_m=tuple(float(v) for v in request.translation_range_m))
+
+
+def joint_spec_message(result: JointResult, ranges: JointRanges | None = None) -> JointSpec:
+    """A JointSpec with the result's geometry in the parent frame and ``ranges`` (default: the
+    result's own limits); unset ranges are [-inf, inf]."""
     geometry = joint_in_parent_frame(result)
     spec = JointSpec(
         name=f"{result.parent}__{result.child}", type=result.joint, parent=result.parent, child=result.child,
@@ -210,9 +279,11 @@ def joint_spec_message(result: JointResult) -> JointSpec:
         spec.plane_normal = array_to_vector3(geometry.plane_normal)
     if geometry.center is not None:
         spec.center = array_to_point(geometry.center)
-    limits = result.limits
-    translation = limits.translation_m if limits and limits.translation_m else (-math.inf, math.inf)
-    rotation = limits.rotation_rad if limits and limits.rotation_rad else (-math.inf, math.inf)
+    if ranges is None:
+        limits = result.limits
+        ranges = JointRanges(limits.rotation_rad if limits and limits.rotation_rad else (-math.inf, math.inf),
+                             limits.translation_m if limits and limits.translation_m else (-math.inf, math.inf))
+    translation, rotation = ranges.translation_m, ranges.rotation_rad
     spec.translation_lower_m, spec.translation_upper_m = (float(v) for v in translation)
     spec.rotation_lower_rad, spec.rotation_upper_rad = (float(v) for v in rotation)
     spec.child2parent.position = array_to_point(geometry.child2parent_position_m)

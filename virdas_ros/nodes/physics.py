@@ -26,6 +26,7 @@ from virdas_ros.core.coupling import HandSpring as Spring
 from virdas_ros.core.coupling import spring_target, spring_wrench
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
 from virdas_ros.core.joint_motion import WORLD, JointDef
+from virdas_ros.core.joint_ranges import UNLIMITED, JointRanges, RangeConflict, declared_joints, guard_ranges
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
 from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, PartOutputs, make_engine
@@ -183,6 +184,8 @@ class PhysicsNode(Node):
         if not (math.isfinite(self.checkpoint_period_s) and self.checkpoint_period_s > 0):
             raise InputError(f"parameter checkpoint_period_s must be > 0, got {self.checkpoint_period_s}")
         self.scene = load_scene(scene_path)
+        # The scene's joints bound every joint spec of the same pair: a spec may narrow their ranges, never widen them.
+        self.declared_joints = declared_joints(self.scene.spec.joints, {p.name: p.part2world for p in self.scene.spec.parts})
         # resolved once: a path resolution per part per marker message is a filesystem walk
         self.mesh_uris = {part.name: Path(part.spec.mesh_path).resolve().as_uri() for part in self.scene.parts}
         engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
@@ -387,8 +390,15 @@ class PhysicsNode(Node):
                     joint = dataclasses.replace(joint, child2parent=_pose_matrix(spec.child2parent))
                 if joint is None:
                     continue
+                joint = self._within_declared_ranges(spec, joint)
                 self.engine.validate_joint(joint)
                 joints.append(joint)
+            except RangeConflict as error:
+                kept = self.engine.joints.get(spec.name)
+                self.reject(f"{error}; {'the joint is kept as it was' if kept else 'the joint is not formed'}",
+                            [p for p in (spec.parent, spec.child) if p and p != WORLD])
+                if kept is not None:
+                    joints.append(kept)
             except VirdasError as error:
                 self.reject(str(error), [p for p in (spec.parent, spec.child) if p and p != WORLD])
         try:
@@ -399,6 +409,22 @@ class PhysicsNode(Node):
         if changes.added or changes.changed or changes.removed:
             self.get_logger().info(f"joints added {list(changes.added)}, changed {list(changes.changed)}, "
                                    f"removed {list(changes.removed)}")
+
+    def _within_declared_ranges(self, spec, joint: JointDef) -> JointDef:
+        """``joint`` with its ranges bounded by the scene's joint of the pair (an event says when they were narrowed)."""
+        sent = JointRanges(joint.rotation_range_rad or UNLIMITED, joint.translation_range_m or UNLIMITED)
+        axis = point_to_array(spec.axis_direction)
+        guard = guard_ranges(self.declared_joints.get((spec.parent, spec.child)), spec.type,
+                             axis if np.linalg.norm(axis) > 0 else None, _pose_matrix(spec.child2parent), sent, spec.name)
+        if guard.note is not None:
+            self.reject(guard.note, [p for p in (spec.parent, spec.child) if p != WORLD])
+        if guard.ranges == sent:
+            return joint
+
+        def bounded(bounds):
+            return None if bounds == UNLIMITED else bounds
+        return dataclasses.replace(joint, rotation_range_rad=bounded(guard.ranges.rotation_rad),
+                                   translation_range_m=bounded(guard.ranges.translation_m))
 
     def on_clock(self, message: Clock) -> None:
         """Step to the clock and acknowledge it (the bag player's lockstep barrier).
