@@ -155,6 +155,7 @@ class LiveRelations:
                     what = f"relation {current.name!r} marked {request.operation}"
             if constraint is not None:
                 self._check_consistent(constraint, wanted)
+            self._check_parents(wanted, request.name)
             events = self.capture.set_constraints(wanted)
         except (EditRefused, ConstraintError, InputError) as error:
             return EditOutcome(False, str(error))
@@ -193,17 +194,24 @@ class LiveRelations:
         return Constraint(request.name, request.type, request.feature_a, request.feature_b,
                           float(request.offset_m), bool(request.weak), limits)
 
+    def _check_parents(self, wanted: Sequence[Constraint], name: str) -> None:
+        """EditRefused if the edit would swap parent and child of a pair (its joint's name and frame would change)."""
+        from virdas_ros.core.dof import group_pairs
+
+        before = {frozenset(pair): pair for pair in group_pairs(list(self.constraints.values()), self.features)}
+        for pair in group_pairs(list(wanted), self.features):
+            old = before.get(frozenset(pair))
+            if old is not None and old != pair:
+                raise EditRefused(f"relation {name!r}: the edit would make {pair[0]!r} the parent of the pair where "
+                                  f"{old[0]!r} is (the pair's parent owns feature a of its relation with the smallest "
+                                  f"name); give feature a on {old[0]!r}, or a name after the pair's others")
+
     def _check_consistent(self, constraint: Constraint, wanted: Sequence[Constraint]) -> None:
         """EditRefused if the DOF analysis of ``constraint``'s pair with it finds the relations inconsistent."""
         from virdas_ros.core.dof import validate_constraint
 
         validate_constraint(constraint, self.features)
         pair = self.capture.pair_of(constraint)
-        existing = {p for p in (self.capture.pair_of(c) for c in self.constraints.values()) if set(p) == set(pair)}
-        if existing and pair not in existing:
-            (parent, _), = existing
-            raise EditRefused(f"relation {constraint.name!r} would make {pair[0]!r} the parent of the pair where "
-                              f"{parent!r} is; name feature a on {parent!r}, or choose a name after the pair's others")
         if constraint.weak:
             return
         group = [c for c in wanted if not c.weak and self.capture.pair_of(c) == pair]
