@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -199,6 +200,15 @@ def _same_geometry(a: JointDef, b: JointDef, tolerance: float = 1e-9) -> bool:
     return True
 
 
+def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
+    """Same ranges measured from the same configuration."""
+    if (a.translation_range_m, a.rotation_range_rad) != (b.translation_range_m, b.rotation_range_rad):
+        return False
+    if (a.child2parent is None) != (b.child2parent is None):
+        return False
+    return a.child2parent is None or bool(np.allclose(a.child2parent, b.child2parent, atol=tolerance))
+
+
 class BulletEngine:
     """PyBullet (DIRECT) engine for one scene.
 
@@ -259,6 +269,9 @@ class BulletEngine:
         self._initial_states = self._states.copy()
         self._consecutive_rollbacks = 0
         self._joints: dict[str, JointRecord] = {}
+        # Each joint as it was asked for (set_joints compares new requests with these, not with the
+        # realized joints, whose ranges are moved to the anchors' zero).
+        self._requested_joints: dict[str, JointDef] = {}
         self._projection = ProjectionSolver(compiled=compiled_projection)  # False: its numpy path (benchmarks)
         self._chains = ChainBuilder(client)
         self._wrenches: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -489,9 +502,9 @@ class BulletEngine:
         for joint in joints:
             record = self._joints.get(joint.name)
             if record is not None and _same_geometry(record.joint, joint):
-                if (record.joint.translation_range_m, record.joint.rotation_range_rad) != (
-                        joint.translation_range_m, joint.rotation_range_rad):
-                    record.joint = joint  # ranges changed: keep the anchors
+                if not _same_ranges(self._requested_joints.get(joint.name, record.joint), joint):
+                    record.joint = self._ranges_from_anchors(record, joint)  # ranges changed: keep the anchors
+                    self._requested_joints[joint.name] = joint
                     if record.chain is not None:
                         self._chains.remove(record.chain)
                         record.chain = self._chains.build(record, self._states, self.bodies)
@@ -517,6 +530,8 @@ class BulletEngine:
         anchor2world = anchor_frame_world(joint, child_pose[:3, 3])
         record = JointRecord(joint, parent, child, np.linalg.inv(parent_pose) @ anchor2world,
                              np.linalg.inv(child_pose) @ anchor2world)
+        record.joint = self._ranges_from_anchors(record, joint)
+        self._requested_joints[joint.name] = joint
         if self.joint_design == "chain":
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
@@ -542,7 +557,32 @@ class BulletEngine:
             return seated
         return child_pose
 
+    def _ranges_from_anchors(self, record: JointRecord, joint: JointDef) -> JointDef:
+        """``joint`` realized on ``record``'s anchors: its ranges measured from their zero.
+
+        A JointDef with ``child2parent`` (a JointSpec's) measures its ranges from that configuration,
+        but the anchors are where the joint formed (the child too far from it to snap) or formed
+        earlier (kept when only the ranges change): the ranges move by that configuration's
+        coordinates in the anchors.
+        """
+        if joint.child2parent is None:
+            return joint
+        realized = dataclasses.replace(joint, child2parent=None)
+        if joint.translation_range_m is None and joint.rotation_range_rad is None:
+            return realized
+        parent = record.parent_index
+        parent_pose = self._states.pose(parent)
+        parent_part2world = np.eye(4) if parent is None else parent_pose @ self.bodies[parent].part2principal
+        child_pose = parent_part2world @ joint.child2parent @ np.linalg.inv(self.bodies[record.child_index].part2principal)
+        at = joint_coordinates(joint.type, parent_pose @ record.anchor2parent, child_pose @ record.anchor2child)
+
+        def moved(bounds, offset):
+            return None if bounds is None else (bounds[0] + offset, bounds[1] + offset)
+        return dataclasses.replace(realized, rotation_range_rad=moved(joint.rotation_range_rad, at.get("rotation_rad", 0.0)),
+                                   translation_range_m=moved(joint.translation_range_m, at.get("translation_m", 0.0)))
+
     def remove_joint(self, name: str) -> None:
+        self._requested_joints.pop(name, None)
         record = self._joints.pop(name, None)
         if record is None:
             raise PhysicsError(f"remove_joint: no joint named {name!r}")
