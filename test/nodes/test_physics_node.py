@@ -91,11 +91,33 @@ def test_joint_specs_are_applied_and_an_unknown_part_is_rejected(ros_graph):
     bad = JointSpec(name="ghost__door", type="revolute", parent="ghost", child="door")
     bad.axis_direction.z = 1.0
     specs.publish(JointSpecArray(joints=[good, bad]))
-    assert ros_graph.spin_until(lambda: events and set(node.engine.joints) == {"rail__slider"}, 5.0)
-    assert events[0].kind == AssemblyEvent.KIND_REJECTED_INPUT
-    assert "joint 'ghost__door': unknown parent part 'ghost'" in events[0].message
-    assert node.engine.joints["rail__slider"].translation_range_m == pytest.approx((-math.inf, 0.04), rel=1e-12)
+    assert ros_graph.spin_until(lambda: len(events) >= 2 and set(node.engine.joints) == {"rail__slider"}, 5.0)
+    assert [event.kind for event in events[:2]] == [AssemblyEvent.KIND_REJECTED_INPUT] * 2
+    # The scene declares the slider's stroke at +-50 mm: the spec's open lower side is bounded by it.
+    assert "joint 'rail__slider': the spec's rotation [-inf, inf] deg, translation [-inf, 40] mm is wider than " \
+           "the scene declares; applying rotation [-inf, inf] deg, translation [-50, 40] mm" in events[0].message
+    assert "joint 'ghost__door': unknown parent part 'ghost'" in events[1].message
+    assert node.engine.joints["rail__slider"].translation_range_m == pytest.approx((-0.05, 0.04), rel=1e-12)
     assert node.engine.joints["rail__slider"].rotation_range_rad is None
+
+
+def test_a_spec_whose_range_contradicts_the_scene_is_refused_and_the_joint_kept(ros_graph):
+    node = physics_node(ros_graph, use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
+    specs = helper.create_publisher(JointSpecArray, JOINT_SPECS, LATCHED_QOS)
+    before = dict(node.engine.joints)
+    beyond = JointSpec(name="rail__slider", type="prismatic", parent="rail", child="slider")
+    beyond.axis_point.x, beyond.axis_point.y, beyond.axis_point.z = 0.03, -0.03, 0.02
+    beyond.axis_direction.x = 1.0
+    beyond.translation_lower_m, beyond.translation_upper_m = 0.06, 0.08  # beyond the scene's +-50 mm stroke
+    beyond.rotation_lower_rad, beyond.rotation_upper_rad = -math.inf, math.inf
+    specs.publish(JointSpecArray(joints=[beyond]))
+    assert ros_graph.spin_until(lambda: events, 5.0)
+    assert events[0].kind == AssemblyEvent.KIND_REJECTED_INPUT
+    assert events[0].message == ("rejected: joint 'rail__slider': translation range [60, 80] mm does not overlap the "
+                                 "scene's [-50, 50] mm; the joint is kept as it was")
+    assert node.engine.joints["rail__slider"] is before["rail__slider"]
 
 
 def test_free_running_publishes_states_and_contacts(ros_graph):
