@@ -1,38 +1,40 @@
 """Every node of a running session killed with SIGKILL and restarted in turn: the session goes on.
 
-One process per node (``virdas_ros.launch.ProcessGraph``), as on a real set-up. The "devices"
-are a bag player playing a peg-in-hole recording on the device topics (``/mocap/hand/pose``,
-``/glove/raw_joint_states``); the tracker and glove drivers relay them, so they can be killed
-like any other node. The recording has two long holds: the peg lifted in the air (the physics
-is killed there: it must resume with the peg in the air, from its checkpoint, not back on the
-table), and the peg seated in the hole (the other nodes are killed there in turn). Each kill is
-followed by its node's own recovery check; at the end the peg must be assembled as in an
+One process per node (``virdas_ros.launch.ProcessGraph``), as on a real set-up. The test plays the
+devices itself, live: an in-process node publishes the tracker's poses and the glove's joint
+angles on the device topics (``/mocap/hand/pose``, ``/glove/raw_joint_states``) at 100 Hz, and the
+tracker and glove drivers relay them, so they can be killed like any other node. The hand stays
+where it is until the test moves it on, so a restart may take as long as the machine needs: the
+physics is killed with the peg held up in the air (it must resume with the peg in the air, from
+its checkpoint, not back on the table), the other nodes with the peg seated in the hole. Each
+kill is followed by its node's own recovery check; at the end the peg must be assembled as in an
 undisturbed session, and every process must stop cleanly.
 
-An in-process observer on the same ROS domain watches the topics; every wait is a spin until a
-condition or a deadline.
+The same in-process node watches the topics; every wait is a spin until a condition or a deadline.
 """
 
 from __future__ import annotations
 
+import bisect
+import re
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from std_srvs.srv import SetBool
+from sensor_msgs.msg import JointState
 
 from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
-from virdas_ros.bag.importer import write_session
 from virdas_ros.bag.reader import BagReader
-from virdas_ros.core.grasp import GraspDetector, SyntheticGlove
-from virdas_ros.core.trajectory import WaypointMotion, sample_motion
+from virdas_ros.core.grasp import DEFAULT_JOINT_NAMES, SyntheticGlove
 from virdas_ros.launch import ProcessGraph
-from virdas_ros.physics.checkpoint import read_checkpoint, scene_digest
+from virdas_ros.physics.checkpoint import CheckpointError, read_checkpoint, scene_digest
 from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (
-    ASSEMBLY_EVENTS, EVENT_QOS, GLOVE_GRASP, HAND_POSE, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_STATES, STREAM_QOS,
+    ASSEMBLY_EVENTS, EVENT_QOS, GLOVE_GRASP, HAND_POSE, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_STATES, RELAY_QOS,
+    STREAM_QOS,
 )
 
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -42,32 +44,88 @@ RESTING_PEG_Z_M = 0.015  # where the scene puts the peg, and where a physics res
 DEVICE_POSE_TOPIC = "/mocap/hand/pose"
 DEVICE_GLOVE_TOPIC = "/glove/raw_joint_states"
 # A restart on a loaded 2-core machine: Python, rclpy, PyBullet, numba's cached kernel, discovery. Measured
-# (load average 8 to 13 from other jobs): the physics process alone took 10 s from its start to its node
-# being built (cProfile: 15 s of imports and 9 s loading numba's cache, under that load); beside the
-# running graph the restarted physics published its first state 19.9 s and 20.5 s after the kill (wait()
-# prints each wait), and once not within 25 s. 45 s.
-RECOVERY_DEADLINE_S = 45.0
+# beside the running graph (load average 8 to 14 from other jobs): the restarted physics published its
+# first state 9 s to 25 s after the kill (wait() prints each wait). The hand waits for the restart, so
+# this is only the deadline of a node that does not come back.
+RECOVERY_DEADLINE_S = 90.0
 
 
-def write_long_session(path: Path) -> float:
-    """Grasp the peg beside the block, lift it, hold it up 25 s, carry it over the hole, insert, hold 30 s, release.
+BESIDE_M, UP_M = (0.05, 0.0, 0.015), (0.05, 0.0, 0.055)
+OVER_M, SEATED_HAND_M = (0.0, 0.0, 0.055), (0.0, 0.0, 0.022)
 
-    The lifted hold outlasts a physics restart (up to about 20 s measured on a loaded 2-core machine, see
-    RECOVERY_DEADLINE_S): the restarted physics must find the hand where the peg was, not already over the hole.
 
-    Repeated waypoints make the long holds (a move between equal points stands still). Returns
-    the recording's length [s].
-    """
-    beside, up = (0.05, 0.0, 0.015), (0.05, 0.0, 0.055)
-    over, seated = (0.0, 0.0, 0.055), (0.0, 0.0, 0.022)
-    motion = WaypointMotion(waypoints_m=(beside, up, up, over, seated, seated), move_s=(1.0, 25.0, 1.5, 2.0, 30.0),
-                            hold_s=0.5, start_s=1.0, total_duration_s=64.0)
-    trajectory = sample_motion(motion, 100.0)
-    glove = SyntheticGlove(grasp_time_s=0.8, release_time_s=62.5, total_duration_s=motion.duration_s)
-    positions_rad = np.array([glove.positions_at(float(t)) for t in trajectory.times_s])
-    write_session(path, trajectory, (trajectory.times_s, glove.joint_names, positions_rad),
-                  time_offset_s=1_735_689_600.0, detector=GraspDetector())
-    return motion.duration_s
+class Devices:
+    """The tracker and the glove, played live at ``rate_hz`` from their own thread (as devices are: a
+    test executor busy with six streams must not make the tracker fall silent): the hand holds still
+    where it is until :meth:`move_to` moves it on (a smoothstep from where it is), the glove is open
+    or closed."""
+
+    def __init__(self, node, start_m, rate_hz: float = 100.0) -> None:
+        self.node = node
+        self.pose_publisher = node.create_publisher(PoseStamped, DEVICE_POSE_TOPIC, RELAY_QOS)
+        self.glove_publisher = node.create_publisher(JointState, DEVICE_GLOVE_TOPIC, RELAY_QOS)
+        self.glove = SyntheticGlove()
+        self.closed = False
+        self._lock = threading.Lock()
+        self._from_m = self._to_m = np.array(start_m, dtype=float)
+        self._move_start_s, self._move_s = time.monotonic(), 1e-9
+        self._period_s = 1.0 / rate_hz
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="devices", daemon=True)
+        self._thread.start()
+
+    def position_m(self, now_s: float) -> np.ndarray:
+        with self._lock:
+            fraction = min(1.0, max(0.0, (now_s - self._move_start_s) / self._move_s))
+            return self._from_m + (3.0 * fraction**2 - 2.0 * fraction**3) * (self._to_m - self._from_m)
+
+    def move_to(self, target_m, duration_s: float) -> None:
+        now_s = time.monotonic()
+        start_m = self.position_m(now_s)
+        with self._lock:
+            self._from_m, self._to_m = start_m, np.array(target_m, dtype=float)
+            self._move_start_s, self._move_s = now_s, duration_s
+
+    def arrived(self) -> bool:
+        with self._lock:
+            return time.monotonic() >= self._move_start_s + self._move_s
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            self._publish()
+            next_s = max(next_s + self._period_s, time.monotonic())  # a late sample is not caught up
+            self._stop.wait(next_s - time.monotonic())  # the devices' own rate
+
+    def _publish(self) -> None:
+        stamp = self.node.get_clock().now().to_msg()
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, "world"
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in self.position_m(time.monotonic()))
+        pose.pose.orientation.w = 1.0
+        self.pose_publisher.publish(pose)
+        glove = JointState(name=list(DEFAULT_JOINT_NAMES))
+        glove.header.stamp = stamp
+        glove.position = [self.glove.closed_rad if self.closed else self.glove.open_rad] * len(DEFAULT_JOINT_NAMES)
+        self.glove_publisher.publish(glove)
+
+
+JOINT_CHANGE = re.compile(r"^\[\w+\] \[(?P<stamp>[0-9.]+)\] \[physics\]: joints added \[(?P<added>[^]]*)\], "
+                          r"changed \[(?P<changed>[^]]*)\]", re.MULTILINE)
+REVOLUTE_FORMED = re.compile(r"^\[\w+\] \[(?P<stamp>[0-9.]+)\] \[constraint_manager\]: joint_(formed|changed): "
+                             r"block -> peg: revolute", re.MULTILINE)
+
+
+def physics_took_revolute(physics_log: str, manager_log: str) -> bool:
+    """The physics set up or changed the peg's joint after the manager made it revolute (both logs
+    stamp on the same wall clock; the latched spec may reach the physics as its first, or as a change)."""
+    revolute = [float(m["stamp"]) for m in REVOLUTE_FORMED.finditer(manager_log)]
+    taken = [float(m["stamp"]) for m in JOINT_CHANGE.finditer(physics_log) if "block__peg" in m["added"] + m["changed"]]
+    return bool(revolute and taken and max(taken) >= revolute[-1])
 
 
 @dataclass
@@ -103,7 +161,10 @@ class Observer:
         return keep
 
     def since(self, topic: str, at_s: float) -> list:
-        return [h.message for h in self.heard[topic] if h.at_s > at_s]
+        # Conditions call this after every callback: a scan of everything heard (tens of thousands
+        # of part states) made the observer itself the slow part of the graph.
+        heard = self.heard[topic]
+        return [h.message for h in heard[bisect.bisect_right(heard, at_s, key=lambda h: h.at_s):]]
 
     def peg(self, states: PartStateArray):
         return next(p for p in states.parts if p.name == "peg")
@@ -122,8 +183,6 @@ class Observer:
 
 
 def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_graph, tmp_path):
-    device_bag = tmp_path / "devices.mcap"
-    write_long_session(device_bag)
     first_recording, second_recording = tmp_path / "session.mcap", tmp_path / "session.after_kill.mcap"
     graph = ProcessGraph({
         "session_recorder": {"output": str(first_recording), "all": True},
@@ -132,40 +191,49 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         "physics": {"scene": SCENE},
         "tracker_driver": {"source": "relay", "input_topic": DEVICE_POSE_TOPIC},
         "glove_driver": {"source": "relay", "input_topic": DEVICE_GLOVE_TOPIC},
-        "bag_player": {"bag": str(device_bag), "start_paused": True, "topics": ["/hand/pose", "/glove/joint_states"],
-                       "remap": [f"/hand/pose:={DEVICE_POSE_TOPIC}", f"/glove/joint_states:={DEVICE_GLOVE_TOPIC}"]},
     }, tmp_path / "logs", env=ros_graph.env())
     observer = Observer(ros_graph)
+    devices = Devices(observer.node, BESIDE_M)
 
     def logs() -> str:
         return "\n".join(f"--- {p.name}\n{p.log_path.read_text()[-1500:]}" for p in graph.processes)
 
     graph.start()
     try:
-        # Play once the graph is up: part states flow, the drivers listen on the device topics.
+        # The hand closes once the graph is up: part states flow, the drivers listen on the device topics.
         observer.wait(lambda: observer.heard[PART_STATES] and observer.node.count_subscribers(DEVICE_POSE_TOPIC) > 0
                       and observer.node.count_subscribers(DEVICE_GLOVE_TOPIC) > 0
                       and observer.node.count_publishers(HAND_WRENCH) > 0, "the graph did not come up", 60.0)
-        set_paused = observer.node.create_client(SetBool, "/bag_player/set_paused")
-        observer.wait(lambda: set_paused.service_is_ready(), "the player's set_paused service", 30.0)
-        resumed = set_paused.call_async(SetBool.Request(data=False))
-        observer.wait(lambda: resumed.done(), "the player did not answer set_paused")
+        devices.closed = True
+        observer.wait(lambda: observer.events(AssemblyEvent.KIND_GRASPED), "no grasp of the peg")
+        assert observer.events(AssemblyEvent.KIND_GRASPED)[-1].parts == ["peg"]
+        devices.move_to(UP_M, 1.0)
 
         # 1. Physics, with the peg held up in the air.
-        # Killed once the peg hangs still in the hand: the checkpoint is up to 0.1 s old, and from
-        # a moving peg that would be centimetres.
+        # Killed once the peg hangs still in the hand and the checkpoint holds it there: the checkpoint
+        # is written every 0.1 s of the physics' wall time, and a physics starved of CPU writes it later.
+        checkpoint_path, scene_sha256 = tmp_path / "logs" / "physics.checkpoint.json", scene_digest(SCENE)
+
+        def checkpointed_peg_m() -> np.ndarray | None:
+            try:
+                checkpoint = read_checkpoint(checkpoint_path, scene_sha256)
+            except CheckpointError:  # not written yet
+                return None
+            return checkpoint.state.positions_m[checkpoint.state.names.index("peg")]
+
         def lifted_and_still() -> bool:
             peg = observer.last_peg()
-            return (peg is not None and peg.grasped and peg.pose.position.z > 0.045
-                    and np.linalg.norm([peg.twist.linear.x, peg.twist.linear.y, peg.twist.linear.z]) < 0.02)
-        observer.wait(lifted_and_still, f"the peg was not lifted and still: {observer.last_peg()}", 40.0)
+            if not (peg is not None and peg.grasped and peg.pose.position.z > 0.045
+                    and np.linalg.norm([peg.twist.linear.x, peg.twist.linear.y, peg.twist.linear.z]) < 0.02):
+                return False
+            checkpointed_m = checkpointed_peg_m()
+            return checkpointed_m is not None and np.linalg.norm(checkpointed_m - [peg.com.x, peg.com.y, peg.com.z]) < 0.002
+        observer.wait(lifted_and_still, f"the peg was not lifted and still: {observer.last_peg()}")
         before = observer.last_peg()
         killed_at = time.monotonic()
         assert graph.kill("physics") == -9
         # What the restart resumes from: the last checkpoint (every 0.1 s) of the killed process.
-        checkpoint = read_checkpoint(tmp_path / "logs" / "physics.checkpoint.json", scene_digest(SCENE))
-        peg_index = checkpoint.state.names.index("peg")
-        checkpoint_com_m = checkpoint.state.positions_m[peg_index]
+        checkpoint_com_m = checkpointed_peg_m()
         before_com_m = np.array([before.com.x, before.com.y, before.com.z])
         assert np.linalg.norm(checkpoint_com_m - before_com_m) < 0.005, (checkpoint_com_m, before_com_m)
         graph.restart("physics")
@@ -178,8 +246,11 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         assert "resumed from checkpoint" in graph.node("physics").log_path.read_text()
 
         # Then the peg is carried over the hole, inserted and seated, with the revolute joint.
+        devices.move_to(OVER_M, 1.5)
+        observer.wait(devices.arrived, "the hand did not arrive over the hole")
+        devices.move_to(SEATED_HAND_M, 2.0)
         # Seated in the graph, not only in the manager: the physics has realized the revolute joint
-        # (its log says the insert's joint changed). Killed before that, the manager can take the
+        # (its log says it took the insert's joint after the manager made it revolute). Killed before that, the manager can take the
         # joint spec with it (on a loaded machine the physics once never got it, and the peg,
         # still on a sliding joint, floated up off its seat).
         def seated() -> bool:
@@ -187,8 +258,9 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
             specs = observer.heard[JOINT_SPECS]
             return (peg is not None and peg.grasped and specs and any(j.type == "revolute" for j in specs[-1].message.joints)
                     and np.linalg.norm([peg.pose.position.x, peg.pose.position.y, peg.pose.position.z - 0.025]) < 1.5e-3
-                    and "changed ['block__peg']" in graph.node("physics").log_path.read_text())
-        observer.wait(seated, f"the peg was not seated and held: {observer.last_peg()}", 40.0)
+                    and physics_took_revolute(graph.node("physics").log_path.read_text(),
+                                              graph.node("constraint_manager").log_path.read_text()))
+        observer.wait(seated, f"the peg was not seated and held: {observer.last_peg()}")
         joints_before = {(j.name, j.type, j.parent, j.child) for j in observer.heard[JOINT_SPECS][-1].message.joints}
 
         # 2. The constraint manager: the new one re-captures from live part states and publishes the same joints.
@@ -231,17 +303,25 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         graph.kill("session_recorder")
         graph.restart("session_recorder", output=str(second_recording))
         observer.wait(lambda: second_recording.exists(), "the restarted recorder opened no file")
+        recorder_log = graph.node("session_recorder").log_path  # both recorders' output, one after the other
+        observer.wait(lambda: recorder_log.read_text().count(f"subscribed to {PART_STATES} ") == 2,
+                      "the restarted recorder does not record the part states")
+        subscribed_at = time.monotonic()
+        observer.wait(lambda: len(observer.since(PART_STATES, subscribed_at)) >= 100,
+                      "no part states after the recorder's restart")  # what the new file must hold
         running = graph.poll()
         assert all(code is None for code in running.values()), running
 
-        # The hand opens, the player ends; the peg stays seated.
-        player = graph.node("bag_player").process
-        observer.wait(lambda: player.poll() is not None, "the recording did not finish playing", 60.0)
-        assert player.returncode == 0
+        # The hand opens; the peg stays seated.
+        devices.closed = False
         observer.wait(lambda: any("glove opened" in e.message for e in observer.events(AssemblyEvent.KIND_UNGRASPED)),
                       "no release at the end")
         ros_graph.spin_for(1.0)  # the peg settles after the release: the assertion below is on where it rests
+    except AssertionError:
+        print(f"\n{logs()}")  # shown with the failure: what each node said
+        raise
     finally:
+        devices.stop()
         codes = graph.stop()
     assert all(code == 0 for code in codes.values()), (codes, logs())
 

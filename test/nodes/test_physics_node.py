@@ -304,3 +304,31 @@ def test_a_physics_that_cannot_keep_real_time_says_so_once_with_the_factor_it_re
     assert 0.0 < event.value <= 0.15 and event.source == "physics"
     assert f"{event.value:.2f} of real time" in event.message
     assert node.pace.in_slow_spell and node.steps_behind > 0
+
+
+def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ros_graph, monkeypatch):
+    """A burst of springs (a physics busy stepping while the controller sends one per hand pose) is
+    taken in a few callbacks, not one per spring: one per wake-up let the queue grow to seconds."""
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_SPRING
+
+    callbacks = []
+    on_spring = PhysicsNode.on_spring
+    monkeypatch.setattr(PhysicsNode, "on_spring", lambda self, message: (callbacks.append(1), on_spring(self, message)))
+    node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: springs.get_subscription_count() > 0)
+    handled = []
+    handle_spring = node.handle_spring
+    node.handle_spring = lambda message: (handled.append(message.header.stamp), handle_spring(message))
+    target_m = node.engine.com2world("peg")[:3, 3] + np.array([0.0, 0.0, 0.02])
+    count = 200
+    for k in range(count):
+        springs.publish(hand_spring("peg", 0.01 * k, target_m))
+    newest_s = 0.01 * (count - 1)
+    assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(newest_s), 10.0)
+    assert len(handled) == count  # every spring is checked, in order
+    assert [Time.from_msg(stamp).nanoseconds for stamp in handled] == sorted(Time.from_msg(stamp).nanoseconds for stamp in handled)
+    assert len(callbacks) < count

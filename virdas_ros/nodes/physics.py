@@ -212,13 +212,15 @@ class PhysicsNode(Node):
         if not replay_inputs:
             self._input_subscriptions += [
                 (self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS), self.on_joint_specs),
-                (self.create_subscription(HandSpring, HAND_SPRING, self.handle_spring, STREAM_QOS), self.handle_spring),
+                (self.create_subscription(HandSpring, HAND_SPRING, self.on_spring, STREAM_QOS), self.handle_spring),
                 (self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS), self.handle_wrench)]
-            self._wrench_subscription = self._input_subscriptions[-1][0]
+            self._spring_subscription, self._wrench_subscription = (self._input_subscriptions[1][0],
+                                                                    self._input_subscriptions[2][0])
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
-        self._input_subscriptions.append((self.create_subscription(
-            StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS), self.on_stiffness_state))
+        self._stiffness_subscription = self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_states,
+                                                                STREAM_QOS)
+        self._input_subscriptions.append((self._stiffness_subscription, self.on_stiffness_state))
         self.last_markers_s = -math.inf
         self.steps_behind = 0
         self.pace = PaceMonitor()
@@ -345,6 +347,14 @@ class PhysicsNode(Node):
                 * Rotation.from_matrix(at_grasp[:3, :3])
             self.geometric_goals[part] = (goal_m, goal_rotation)
 
+    def on_spring(self, message: HandSpring) -> None:
+        """A hand spring, and every one already waiting behind it, in order: the newest is the one
+        evaluated. One per executor wake-up let the queue (depth 1000) fill while the ticks took the
+        CPU, and the part then followed a hand of seconds ago."""
+        self.handle_spring(message)
+        for waiting in take_waiting(self._spring_subscription):
+            self.handle_spring(waiting)
+
     def handle_spring(self, message: HandSpring) -> None:
         """The stiffness controller's spring for the held part ("" = nothing held), evaluated from the next step on."""
         self.end_resume_hold("the hand spring is back")
@@ -367,6 +377,12 @@ class PhysicsNode(Node):
             self.reject(str(error), [part])
             return
         self.springs = {part: (spring, self.engine.time)}  # one part is held at a time
+
+    def on_stiffness_states(self, message: StiffnessState) -> None:
+        """A stiffness state and every one waiting behind it (the newest holds)."""
+        self.on_stiffness_state(message)
+        for waiting in take_waiting(self._stiffness_subscription):
+            self.on_stiffness_state(waiting)
 
     def on_stiffness_state(self, message: StiffnessState) -> None:
         if (message.grasped and math.isfinite(message.force_stiffness_n_per_m) and message.force_stiffness_n_per_m > 0
