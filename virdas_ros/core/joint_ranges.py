@@ -3,10 +3,10 @@
 A scene declares joints (``joints:``, docs/scene-format.md) with ranges measured from the
 scene's own configuration (the parts' poses in the file). The constraint manager derives
 joints from relations, whose ``limits`` (and its published JointSpec ranges) are measured from
-the analysed configuration, the child pose at which the joint was derived. ``spec_ranges``
-moves a declared range into that zero, flips it when the derived axis points the other way, and
-intersects it with the relations' limits; ``guard_ranges`` is the physics node's check of a
-JointSpec against the scene. A range never comes out wider than the scene declares; one that
+the analysed configuration, the child pose at which the joint was derived.
+``declared_in_spec_zero`` moves a declared range into that zero and flips it when the derived
+axis points the other way; ``merged`` intersects it with the relations' limits; ``guard_ranges``
+is the physics node's check of a JointSpec against the scene. A range never comes out wider than the scene declares; one that
 does not overlap the declared range raises RangeConflict, whose message says which and why.
 """
 
@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.joint_motion import AXIAL_COORDINATE_TYPES, ROTATION_COORDINATE_TYPES, WORLD, JointDef
+from virdas_ros.core.scene import parse_joint
 
 Range = tuple[float, float]
 UNLIMITED: Range = (-math.inf, math.inf)
@@ -74,8 +75,6 @@ def declared_joints(joints: Iterable[JointDef], part2scene: Mapping[str, np.ndar
 
 def parse_declared_joints(raw: object, part_names: Iterable[str], source: str) -> tuple[list[JointDef], list[str]]:
     """The ``joints:`` section of a scene file, one joint at a time: (good joints, one line per rejected one)."""
-    from virdas_ros.core.scene import parse_joint
-
     if raw is None:
         return [], []
     if not isinstance(raw, list):

@@ -17,12 +17,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from virdas_ros.core.capture import CaptureEvent, CaptureManager, CaptureSettings
-from virdas_ros.core.dof import Constraint, JointResult, Limits
+from virdas_ros.core.dof import Constraint, JointResult, Limits, group_pairs, validate_constraint
 from virdas_ros.core.errors import ConstraintError, InputError
 from virdas_ros.core.joint_ranges import (
-    Declared, JointRanges, RangeConflict, declared_in_spec_zero, describe, merged, relation_ranges,
+    Declared, JointRanges, RangeConflict, declared_in_spec_zero, declared_joints, describe, merged,
+    parse_declared_joints, relation_ranges,
 )
-from virdas_ros.core.relations import Relations, joint_in_parent_frame
+from virdas_ros.core.relations import Relations, joint_in_parent_frame, load_relations, read_yaml_mapping
 
 OPERATIONS = ("list", "add", "remove", "weak", "strong")
 
@@ -196,8 +197,6 @@ class LiveRelations:
 
     def _check_parents(self, wanted: Sequence[Constraint], name: str) -> None:
         """EditRefused if the edit would swap parent and child of a pair (its joint's name and frame would change)."""
-        from virdas_ros.core.dof import group_pairs
-
         before = {frozenset(pair): pair for pair in group_pairs(list(self.constraints.values()), self.features)}
         for pair in group_pairs(list(wanted), self.features):
             old = before.get(frozenset(pair))
@@ -208,8 +207,6 @@ class LiveRelations:
 
     def _check_consistent(self, constraint: Constraint, wanted: Sequence[Constraint]) -> None:
         """EditRefused if the DOF analysis of ``constraint``'s pair with it finds the relations inconsistent."""
-        from virdas_ros.core.dof import validate_constraint
-
         validate_constraint(constraint, self.features)
         pair = self.capture.pair_of(constraint)
         if constraint.weak:
@@ -252,9 +249,6 @@ def load_live_relations(path, settings: CaptureSettings = CaptureSettings()) -> 
     A malformed file raises SceneError; a bad relation or declared joint is left out and named
     in ``rejected``.
     """
-    from virdas_ros.core.joint_ranges import declared_joints, parse_declared_joints
-    from virdas_ros.core.relations import load_relations, read_yaml_mapping
-
     relations = load_relations(path)
     data = read_yaml_mapping(path)
     joints, rejected = parse_declared_joints(data.get("joints"), relations.part2scene, str(path))
