@@ -29,9 +29,9 @@ SLIDER_CENTRE_M = (0.03, -0.03, 0.028)
 DOOR_LIMIT_DEG = math.degrees(1.5708)
 SLIDER_STROKE_M = 0.05
 SESSION_START_S = 1_735_689_600.0
-# The hand pulls on past the stop, and the stop's reaction loads the pin across its axis: at the
-# constraint manager's default 5 N the insert would be pulled free (the release rule,
-# docs/assembly-schema.md) and the door would leave its hinge. These sessions are about the stop.
+# The hand pulls on past the door's stop, and the stop's reaction loads the pin across its axis: at
+# the constraint manager's default 5 N the insert would be pulled free (the release rule,
+# docs/assembly-schema.md) and the door would leave its hinge. The door's session is about the stop.
 RELEASE_FORCE_N = 1000.0
 
 
@@ -67,13 +67,14 @@ def recorded_joint_specs(path: Path) -> list:
         return [message for _, _, _, message in reader.iter_decoded_messages(topics=[JOINT_SPECS])]
 
 
-def run_session(ros_graph, tmp_path: Path, motion: WaypointMotion, release_s: float, joint_design: str):
+def run_session(ros_graph, tmp_path: Path, motion: WaypointMotion, release_s: float, joint_design: str,
+                manager: dict | None = None):
     bag = tmp_path / "hand.mcap"
     make_bag(bag, motion, release_s)
     recording = tmp_path / "session.mcap"
     graph = ComposedGraph(GraphOptions(scene=SCENE, bag=bag, record=recording, experience_table=tmp_path / "experience.json",
                                        extra_parameters={"physics": {"joint_design": joint_design},
-                                                         "constraint_manager": {"release_force_n": RELEASE_FORCE_N}}),
+                                                         "constraint_manager": manager or {}}),
                          ros_graph.context)
     try:
         graph.run()
@@ -94,7 +95,8 @@ def spec_named(specs, name):
 # the parts by fixed constraints: soft under load (test/physics/test_joints.py allows it 0.02 rad).
 @pytest.mark.parametrize("joint_design", ["projection"])
 def test_the_door_stops_at_its_90_degree_stop_and_the_specs_carry_the_scenes_range(ros_graph, tmp_path, joint_design):
-    session, specs, engine_joints, grasp_s, release_s = run_session(ros_graph, tmp_path, door_motion(), 6.0, joint_design)
+    session, specs, engine_joints, grasp_s, release_s = run_session(ros_graph, tmp_path, door_motion(), 6.0, joint_design,
+                                                                    {"release_force_n": RELEASE_FORCE_N})
     door_specs = spec_named(specs, "post__door")
     assert door_specs, "no joint spec for the door was recorded"
     for spec in door_specs:
