@@ -311,9 +311,9 @@ def part_states(stamp_s: float, **positions) -> PartStateArray:
 
 
 def manager_state(node) -> tuple:
-    return (sorted((k, v.joint) for k, v in node._capture.joints.items()),
+    return (sorted((k, v.joint) for k, v in node._live.capture.joints.items()),
             {k: (np.array(v[0]).tolist(), np.array(v[1]).tolist()) if isinstance(v, tuple) else np.array(v).tolist()
-             for k, v in node._part2scene.items()},
+             for k, v in node._live.capture.part2scene.items()},
             {k: v.tolist() for k, v in node._force_world_n.items()})
 
 
