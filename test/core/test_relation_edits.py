@@ -138,3 +138,28 @@ def test_marking_strong_a_relation_that_conflicts_is_refused(live):
     outcome = live.edit(EditRequest("strong", name="tilt"))
     assert not outcome.accepted and "cannot hold together" in outcome.reason
     assert snapshot(live) == before
+
+
+def test_a_joint_derived_beyond_the_scenes_range_keeps_the_scenes_range_and_says_why(tmp_path):
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    data = yaml.safe_load(SCENE.read_text())
+    data["constraints"]["door_on_pin"]["limits"] = {"rotation": [-0.1, 0.1]}
+    path = tmp_path / "limited.yaml"
+    path.write_text(yaml.safe_dump(data))
+    live = load_live_relations(path, SETTINGS)
+    assert live.rejected == []
+    # The door turned 100 degrees about the post's axis (past the hinge's 90), its relations still holding.
+    turn = Rotation.from_euler("z", 100.0, degrees=True)
+    axis_m = np.array([-0.08, 0.02, 0.04])
+    door2scene = np.eye(4)
+    door2scene[:3, :3] = turn.as_matrix()
+    door2scene[:3, 3] = axis_m + turn.apply(np.array([-0.045, 0.02, 0.04]) - axis_m)
+    assert live.capture.update({"door": door2scene}) == []
+    assert live.edit(EditRequest("weak", name="door_on_shoulder")).accepted  # re-derived there
+    ranges, problem = live.ranges_of(live.capture.joints[("post", "door")])
+    # From 100 degrees, the hinge's [-90, 90] is [-190, -10]: the pin's +-0.1 rad cannot hold within it.
+    assert ranges.rotation_rad == pytest.approx((-1.5708 - np.radians(100.0), 1.5708 - np.radians(100.0)), abs=1e-4)
+    assert problem.startswith("joint 'post__door': rotation range [-5.73, 5.73] deg does not overlap the scene's [-190, -10] deg")
+    assert problem.endswith("; the scene's rotation [-190, -10] deg, translation [-inf, inf] mm applies")

@@ -175,14 +175,17 @@ class ConstraintManagerNode(Node):
         record.header.frame_id = self._frame_id
         record.header.stamp = stamp.to_msg()
         self._request_publisher.publish(record)
-        if outcome.accepted and edit.operation != "list":
-            self._handle(outcome.events, stamp)
-            self._publish_joints(stamp)  # a weak flag or a redundant relation changes the spec, not always the joint
+        changed = outcome.accepted and edit.operation != "list"
+        if changed:
+            self._handle(outcome.events, stamp, publish=False)
+        joints = self._joint_specs(stamp, report=changed)
+        if changed:
+            self._publish_joints(stamp, joints)  # a weak flag or a redundant relation changes the spec, not always the joint
         response.accepted = outcome.accepted
         response.reason = outcome.reason
         response.constraints = [self._constraint_message(c) for _, c in sorted(self._live.constraints.items())]
         response.active = sorted(self._live.capture.active)
-        response.joints = self._joint_specs(stamp)
+        response.joints = joints
         return response
 
     def _constraint_message(self, constraint) -> AssemblyConstraint:
@@ -199,7 +202,7 @@ class ConstraintManagerNode(Node):
 
     # -- outputs ------------------------------------------------------------------------------
 
-    def _handle(self, events: list[CaptureEvent], stamp: Time) -> None:
+    def _handle(self, events: list[CaptureEvent], stamp: Time, publish: bool = True) -> None:
         joints_changed = False
         for event in events:
             # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
@@ -212,21 +215,22 @@ class ConstraintManagerNode(Node):
                 constraints=list(event.constraints), joint_type=event.joint or "", message=event.message,
                 stamp=stamp)
             joints_changed |= event.kind in ("joint_formed", "joint_changed", "joint_removed")
-        if joints_changed:
+        if joints_changed and publish:
             self._publish_joints(stamp)
 
-    def _publish_joints(self, stamp: Time | None = None) -> None:
+    def _publish_joints(self, stamp: Time | None = None, joints: list[JointSpec] | None = None) -> None:
         message = JointSpecArray()
         message.header.frame_id = self._frame_id
         message.header.stamp = (stamp or self.get_clock().now()).to_msg()
-        message.joints = self._joint_specs(stamp)
+        message.joints = self._joint_specs(stamp) if joints is None else joints
         self._joint_publisher.publish(message)
 
-    def _joint_specs(self, stamp: Time | None = None) -> list[JointSpec]:
+    def _joint_specs(self, stamp: Time | None = None, report: bool = True) -> list[JointSpec]:
+        """Every joint's spec with its ranges; ``report``: raise a conflict event where a relation's limits gave way."""
         specs = []
         for _, result in sorted(self._live.capture.joints.items()):
             ranges, problem = self._live.ranges_of(result)
-            if problem is not None:
+            if problem is not None and report:
                 self.get_logger().warning(f"conflict: {problem}")
                 self._publish_event(AssemblyEvent.KIND_CONFLICT, parts=[result.parent, result.child],
                                     constraints=list(result.strong), joint_type=result.joint, message=problem,
