@@ -25,8 +25,9 @@ examples (scenes/hinge_slider.yaml running, e.g. `virdas run scenes/hinge_slider
 
 A request is refused (exit status 1, the reason on stderr) when it names an unknown relation,
 feature or part, or when the DOF analysis finds it inconsistent with the pair's other relations;
-nothing changes then. Every request and its outcome is published on /assembly/constraint_requests
-(and so recorded with the session). Honours ROS_DOMAIN_ID like any ROS 2 process.
+nothing changes then. With no graph answering within --timeout the exit status is 2. Every
+request and its outcome is published on /assembly/constraint_requests (and so recorded with the
+session). Honours ROS_DOMAIN_ID like any ROS 2 process.
 """
 
 
