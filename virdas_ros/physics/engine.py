@@ -565,11 +565,10 @@ class BulletEngine:
         earlier (kept when only the ranges change): the ranges move by that configuration's
         coordinates in the anchors.
         """
-        if joint.child2parent is None:
+        if joint.child2parent is None or (joint.translation_range_m is None and joint.rotation_range_rad is None):
             return joint
+        # Realized ranges are measured from the anchors: the configuration they were measured from goes.
         realized = dataclasses.replace(joint, child2parent=None)
-        if joint.translation_range_m is None and joint.rotation_range_rad is None:
-            return realized
         parent = record.parent_index
         parent_pose = self._states.pose(parent)
         parent_part2world = np.eye(4) if parent is None else parent_pose @ self.bodies[parent].part2principal
