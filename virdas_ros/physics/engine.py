@@ -22,6 +22,10 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.contacts import ContactTracker, MeshFeatures, classify_contact, combine_friction
 from virdas_ros.core.errors import InputError, PhysicsError
+from virdas_ros.core.interference import (
+    DEFAULT_BISECTIONS, DEFAULT_TOLERANCE_M, allowed_depths, interpolate_pose, largest_free_fraction, motion_between,
+    slide_translation, within,
+)
 from virdas_ros.core.joint_motion import (
     WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, rotation_matrix, shift_rows,
 )
@@ -212,11 +216,18 @@ class BulletEngine:
             within their joints' free motion, no dynamics).
         collision_override: replace every part's collision shape (benchmarks), e.g. "hull".
         contact_tolerance_m: contact points farther apart than this are not contacts [m].
+        interference: geometric mode stops a moved part at contact (Bullet's closest-point queries,
+            no dynamics) instead of letting it enter another part; False lets parts pass through.
+        interference_tolerance_m: the penetration a geometric motion may reach [m].
     """
 
     def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = DEFAULT_JOINT_DESIGN,
                  mode: str = "physical", collision_override: str | None = None, guard: GuardLimits = GuardLimits(),
-                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50, compiled_projection: bool = True):
+                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50, compiled_projection: bool = True,
+                 interference: bool = True, interference_tolerance_m: float = DEFAULT_TOLERANCE_M):
+        if not (isinstance(interference_tolerance_m, (int, float)) and math.isfinite(interference_tolerance_m)
+                and interference_tolerance_m >= 0.0):
+            raise PhysicsError(f"interference_tolerance_m {interference_tolerance_m!r}: expected a number >= 0")
         if joint_design not in JOINT_DESIGNS:
             raise PhysicsError(f"joint_design {joint_design!r}: expected one of {', '.join(JOINT_DESIGNS)}")
         timestep = timestep_s if timestep_s is not None else (scene.spec.timestep_s or DEFAULT_TIMESTEP_S)
@@ -226,6 +237,9 @@ class BulletEngine:
         self.joint_design = joint_design
         self.guard = guard
         self.contact_tolerance_m = contact_tolerance_m
+        self.interference = bool(interference)
+        self.interference_tolerance_m = float(interference_tolerance_m)
+        self.interference_bisections = DEFAULT_BISECTIONS
         self._timestep = float(timestep)
         self._time = 0.0
         self._mode = "physical"
@@ -265,6 +279,11 @@ class BulletEngine:
         self._displacements: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._tracker = ContactTracker()
         self._last_report = ProjectionReport()
+        # Interference queries: pairs a joint has filtered (body ids), each body's bounding radius about
+        # its COM [m] (a sphere test before asking Bullet), and what the last geometric step blocked.
+        self._filtered_pairs: set[frozenset[int]] = set()
+        self._bounding_radius_m = np.array([self._bounding_radius(i) for i in range(len(self.bodies))])
+        self._blocked: dict[str, dict[str, float]] = {}
         if scene.spec.joints:
             self.set_joints(scene.spec.joints)
 
@@ -564,6 +583,8 @@ class BulletEngine:
         parent_id = self.ground_id if record.parent_index is None else self.bodies[record.parent_index].body_id
         if parent_id >= 0:
             pybullet.setCollisionFilterPair(parent_id, child_id, -1, -1, int(enabled), physicsClientId=self.client)
+            # Bullet's closest-point queries do not read the filter: the interference check keeps its own.
+            (self._filtered_pairs.discard if enabled else self._filtered_pairs.add)(frozenset((parent_id, child_id)))
 
     def joint_errors(self) -> dict[str, tuple[float, float]]:
         """Current violation of every joint: (translation [m], rotation [rad])."""
@@ -627,33 +648,135 @@ class BulletEngine:
             self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
 
     def _step_geometric(self) -> None:
-        """Move commanded parts within their joints' free motion; no dynamics."""
+        """Move commanded parts within their joints' free motion, stopped at contact; no dynamics."""
         self._wrenches.clear()
+        self._blocked = {}
         for i, (translation, rotation) in self._displacements.items():
             if self.bodies[i].fixed:
                 continue
             records = [r for r in self._joints.values() if i in (r.parent_index, r.child_index)]
-            com = self._states.positions[i]
-            rows = []
-            for record in records:
-                parent_anchor = self._states.pose(record.parent_index) @ record.anchor2parent
-                child_anchor = self._states.pose(record.child_index) @ record.anchor2child
-                _, joint_rows = equality_rows(record.joint.type, parent_anchor, child_anchor)
-                if joint_rows.size:
-                    rows.append(shift_rows(joint_rows, child_anchor[:3, 3], com))
-            stacked = np.vstack(rows) if rows else np.zeros((0, 6))
-            twist = project_twist(np.concatenate([rotation, translation]), stacked, max(self.bodies[i].size_m, 1e-3))
-            self._states.rotations[i] = rotation_matrix(twist[:3]) @ self._states.rotations[i]
+            com = self._states.positions[i].copy()
+            start_rotation = self._states.rotations[i].copy()
+            twist = self._free_twist(i, records, np.concatenate([rotation, translation]))
+            self._states.rotations[i] = rotation_matrix(twist[:3]) @ start_rotation
             self._states.positions[i] = com + twist[3:]
-            if records:
-                for _ in range(3):  # remove the second-order drift of the finite motion, and clamp ranges
-                    self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep,
-                                                                 velocities=False, mobile={i})
+            self._settle_joints(i, records, passes=3)
+            if self.interference:
+                self._stop_at_contact(i, records, com, start_rotation)
         self._displacements.clear()
         self._states.linear[:] = 0.0
         self._states.angular[:] = 0.0
         self._write(self._dynamic)
         self._resync_chains()
+
+    def _free_twist(self, i: int, records: list[JointRecord], twist: np.ndarray) -> np.ndarray:
+        """``twist`` (6,: rotation, translation at the COM) projected onto body i's joints' free motion now."""
+        com = self._states.positions[i]
+        rows = []
+        for record in records:
+            parent_anchor = self._states.pose(record.parent_index) @ record.anchor2parent
+            child_anchor = self._states.pose(record.child_index) @ record.anchor2child
+            _, joint_rows = equality_rows(record.joint.type, parent_anchor, child_anchor)
+            if joint_rows.size:
+                rows.append(shift_rows(joint_rows, child_anchor[:3, 3], com))
+        stacked = np.vstack(rows) if rows else np.zeros((0, 6))
+        return project_twist(twist, stacked, max(self.bodies[i].size_m, 1e-3))
+
+    def _settle_joints(self, i: int, records: list[JointRecord], passes: int) -> None:
+        """Remove the second-order drift of a finite motion from body i's joints, and clamp their ranges."""
+        for _ in range(passes if records else 0):
+            self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep,
+                                                         velocities=False, mobile={i})
+
+    # --- interference (geometric mode) -------------------------------------------------------
+    def _bounding_radius(self, i: int) -> float:
+        """Radius [m] about body i's COM of a sphere holding its collision shape (from Bullet's AABB)."""
+        lower, upper = (np.array(v) for v in pybullet.getAABB(self.bodies[i].body_id, physicsClientId=self.client))
+        corners = np.array([[x, y, z] for x in (lower[0], upper[0]) for y in (lower[1], upper[1]) for z in (lower[2], upper[2])])
+        return float(np.max(np.linalg.norm(corners - self._states.positions[i], axis=1)))
+
+    def _depths_at(self, i: int, position_m: np.ndarray, rotation: np.ndarray) -> dict[str, tuple[float, np.ndarray]]:
+        """Body i placed at this COM pose (state rotation): the penetration [m] into each part (or "world")
+        it overlaps, with the unit normal from that one towards it at the deepest point. Leaves body i there."""
+        client = self.client
+        body_id = self.bodies[i].body_id
+        pybullet.resetBasePositionAndOrientation(body_id, position_m.tolist(), matrices_to_quaternions(rotation[None])[0].tolist(),
+                                                 physicsClientId=client)
+        reach_m = self._bounding_radius_m[i] + self.interference_tolerance_m
+        found = {}
+        candidates = []
+        if self.ground_id >= 0 and position_m[2] - reach_m <= self.scene.spec.ground.height_m:
+            candidates.append((WORLD, self.ground_id))
+        positions = self._states.positions
+        for j, other in enumerate(self.bodies):
+            if j != i and float(np.sum((positions[j] - position_m) ** 2)) <= (reach_m + self._bounding_radius_m[j]) ** 2:
+                candidates.append((other.name, other.body_id))
+        for name, other_id in candidates:
+            if frozenset((body_id, other_id)) in self._filtered_pairs:
+                continue
+            points = pybullet.getClosestPoints(body_id, other_id, 0.0, physicsClientId=client)
+            if points:
+                deepest = min(points, key=lambda point: point[8])
+                if deepest[8] < 0.0:
+                    found[name] = (-float(deepest[8]), np.array(deepest[7]))
+        return found
+
+    def _stop_at_contact(self, i: int, records: list[JointRecord], start_m: np.ndarray, start_rotation: np.ndarray) -> None:
+        """Keep body i's step (from the start pose to the state pose) out of the other parts: stop it
+        at contact (bisection of the step) and slide what is left along the contacts, in its joints."""
+        tolerance_m = self.interference_tolerance_m
+        states = self._states
+        end_m, end_rotation = states.positions[i].copy(), states.rotations[i].copy()
+        end_depths = self._depths_at(i, end_m, end_rotation)
+        if all(depth <= tolerance_m for depth, _ in end_depths.values()):
+            return
+        allowed = allowed_depths({name: depth for name, (depth, _) in self._depths_at(i, start_m, start_rotation).items()},
+                                 tolerance_m)
+        if within({name: depth for name, (depth, _) in end_depths.items()}, allowed, tolerance_m):
+            return
+        self._blocked[self.bodies[i].name] = {name: depth for name, (depth, _) in end_depths.items()
+                                              if depth > allowed.get(name, tolerance_m)}
+        normals = [normal for name, (depth, normal) in end_depths.items() if depth > allowed.get(name, tolerance_m)]
+
+        def free_at(position_m: np.ndarray, rotation: np.ndarray) -> bool:
+            depths = self._depths_at(i, position_m, rotation)
+            blocking = [normal for name, (depth, normal) in depths.items() if depth > allowed.get(name, tolerance_m)]
+            if blocking:
+                normals[:] = blocking  # the contacts nearest the stop: those the rest slides along
+            return not blocking
+
+        translation_m, turn_rad = motion_between(start_m, start_rotation, end_m, end_rotation)
+        fraction = largest_free_fraction(lambda s: free_at(*interpolate_pose(start_m, start_rotation, translation_m, turn_rad, s)),
+                                         self.interference_bisections)
+        states.positions[i], states.rotations[i] = interpolate_pose(start_m, start_rotation, translation_m, turn_rad, fraction)
+        # The rest of the translation along the contacts, within the joints (a peg's tip on a hole's chamfer).
+        rest_m = self._free_twist(i, records, np.concatenate([np.zeros(3), slide_translation((1.0 - fraction) * translation_m, normals)]))[3:]
+        if float(np.linalg.norm(rest_m)) > 1e-9:
+            stop_m, stop_rotation = states.positions[i].copy(), states.rotations[i].copy()
+            if free_at(stop_m + rest_m, stop_rotation):
+                states.positions[i] = stop_m + rest_m
+            else:
+                slid = largest_free_fraction(lambda s: free_at(stop_m + s * rest_m, stop_rotation), self.interference_bisections)
+                states.positions[i] = stop_m + slid * rest_m
+        self._settle_joints(i, records, passes=1)
+
+    def blocked(self) -> dict[str, dict[str, float]]:
+        """What the last geometric step stopped at contact: moved part -> {part or "world" it would have
+        entered: the depth [m] its commanded pose had}."""
+        return {part: dict(others) for part, others in self._blocked.items()}
+
+    def penetration(self, part: str, com_position_m, com_quat_xyzw) -> dict[str, float]:
+        """The depth [m] by which ``part`` with its COM frame at this pose (scene frame) would enter each
+        part (or "world") it would overlap; the part stays where it is."""
+        i = self.index_of(part, "penetration")
+        position_m = _vector(com_position_m, f"penetration {part!r} position")
+        quaternion = np.asarray(com_quat_xyzw, dtype=float)
+        if quaternion.shape != (4,) or not np.all(np.isfinite(quaternion)) or np.linalg.norm(quaternion) < 1e-9:
+            raise PhysicsError(f"penetration {part!r}: expected a finite quaternion xyzw, got {quaternion.tolist()}")
+        rotation = Rotation.from_quat(quaternion).as_matrix() @ self.bodies[i].principal2part[:3, :3]
+        depths = {name: depth for name, (depth, _) in self._depths_at(i, position_m, rotation).items()}
+        self._write([i])
+        return depths
 
     def _check_guard(self) -> tuple[str, tuple[str, ...]] | None:
         states = self._states
