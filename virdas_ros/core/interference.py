@@ -26,17 +26,21 @@ hole's axis slides in, and more than Bullet's contact noise on faces that touch.
 DEFAULT_BISECTIONS = 8
 """Halvings of a blocked step: the part stops within 1/256 of that step's motion of the contact."""
 
+DEPTH_NOISE_M = 1.0e-9
+"""Bullet's depth of a face sliding along another at a constant depth varies by less than this [m]."""
+
 DEFAULT_EPISODE_GAP_S = 0.1
 """A pair unblocked for longer than this [s] ends its contact episode: the next block is a new one."""
 
 
-def allowed_depths(start_depths_m: Mapping[str, float], tolerance_m: float) -> dict[str, float]:
-    """The depth [m] each pair may reach: the tolerance, or the depth it starts at if deeper.
+def allowed_depths(start_depths_m: Mapping[str, float], tolerance_m: float,
+                   noise_m: float = DEPTH_NOISE_M) -> dict[str, float]:
+    """The depth [m] each pair may reach: the tolerance, or the depth it starts at (within Bullet's noise) if deeper.
 
     A part that already overlaps another (placed so by the scene, or by a joint's snap) may move
     out of it or along it, not deeper; one that does not may touch it within the tolerance.
     """
-    return {other: max(tolerance_m, depth) for other, depth in start_depths_m.items()}
+    return {other: max(tolerance_m, depth + noise_m) for other, depth in start_depths_m.items()}
 
 
 def within(depths_m: Mapping[str, float], allowed_m: Mapping[str, float], tolerance_m: float) -> bool:
