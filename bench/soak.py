@@ -94,7 +94,7 @@ MULTI_PUBLISHER_TOPICS = {
 }
 EVENT_KINDS = {0: "captured", 1: "joint_formed", 2: "joint_changed", 3: "joint_removed", 4: "released",
                5: "redundant", 6: "conflict", 7: "hard_to_assemble", 8: "grasped", 9: "ungrasped", 10: "rollback",
-               11: "rejected_input", 12: "wrong_direction", 13: "experience_updated", 14: "behind_real_time"}  # AssemblyEvent.KIND_*
+               11: "rejected_input", 12: "wrong_direction", 13: "experience_updated", 14: "behind_real_time", 15: "interference"}  # AssemblyEvent.KIND_*
 UNCOUNTED_TOPICS = ("/rosout",)  # published by rcl in C: no publication counter
 READER_DEPTH = 10000  # virdas_ros.bag.qos.recording_qos: the recorder's history per topic
 WRITER_DEPTH = 1000   # virdas_ros.ros.topics.STREAM_QOS: the streams' publisher history

@@ -18,5 +18,5 @@ EVENT_KIND_NAMES = {
     0: "captured", 1: "joint_formed", 2: "joint_changed", 3: "joint_removed", 4: "released",
     5: "redundant", 6: "conflict", 7: "hard_to_assemble", 8: "grasped", 9: "ungrasped",
     10: "rollback", 11: "rejected_input", 12: "wrong_direction", 13: "experience_updated",
-    14: "behind_real_time",
+    14: "behind_real_time", 15: "interference",
 }

@@ -25,6 +25,7 @@ from virdas_msgs.msg import (
 from virdas_ros.core.coupling import HandSpring as Spring
 from virdas_ros.core.coupling import spring_target, spring_wrench
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
+from virdas_ros.core.interference import DEFAULT_EPISODE_GAP_S, DEFAULT_TOLERANCE_M, InterferenceEpisodes
 from virdas_ros.core.joint_motion import WORLD, JointDef
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
@@ -118,7 +119,8 @@ class PhysicsNode(Node):
     engine (bullet|reference: the RK4 reference integrator, scenes without contacts only),
     use_clock_lockstep, publish_clock, publish_rate_hz (100), markers_rate_hz (10),
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
-    geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
+    geometric_time_constant_s (0.05), interference (true: in geometric mode a moved part stops at contact),
+    interference_tolerance_m (1e-4), interference_episode_gap_s (0.1), max_steps_per_tick (100), checkpoint_file (""),
     checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (20), max_clock_jump_s (1: a
     lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped).
 
@@ -160,6 +162,9 @@ class PhysicsNode(Node):
         self.geometric_stiffness = (float(declare("geometric_stiffness_n_per_m", 100.0)),
                                     float(declare("geometric_stiffness_nm_per_rad", 1.0)))
         self.geometric_time_constant_s = float(declare("geometric_time_constant_s", 0.05))
+        interference = bool(declare("interference", True))
+        interference_tolerance_m = float(declare("interference_tolerance_m", DEFAULT_TOLERANCE_M))
+        interference_gap_s = float(declare("interference_episode_gap_s", DEFAULT_EPISODE_GAP_S))
         self.max_steps_per_tick = int(declare("max_steps_per_tick", 100))
         self.checkpoint_file = declare("checkpoint_file", "")
         self.checkpoint_period_s = float(declare("checkpoint_period_s", 0.1))
@@ -168,6 +173,10 @@ class PhysicsNode(Node):
         self.max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
         if not scene_path:
             raise InputError("parameter scene must name a scene file (docs/scene-format.md)")
+        if not (math.isfinite(interference_tolerance_m) and interference_tolerance_m >= 0.0):
+            raise InputError(f"parameter interference_tolerance_m must be >= 0, got {interference_tolerance_m}")
+        if not (math.isfinite(interference_gap_s) and interference_gap_s >= 0.0):
+            raise InputError(f"parameter interference_episode_gap_s must be >= 0, got {interference_gap_s}")
         if not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 100_000.0):
             raise InputError(f"parameter rate_hz must be in [10, 100000], got {rate_hz}")
         if mode not in MODES:
@@ -186,6 +195,8 @@ class PhysicsNode(Node):
         # resolved once: a path resolution per part per marker message is a filesystem walk
         self.mesh_uris = {part.name: Path(part.spec.mesh_path).resolve().as_uri() for part in self.scene.parts}
         engine_option = {} if engine == "bullet" else {"engine": engine}  # a factory for one engine needs no choice
+        if engine == "bullet" and mode == "geometric":  # the reference engine has no contacts to check
+            engine_option.update(interference=interference, interference_tolerance_m=interference_tolerance_m)
         self.engine = engine_factory(self.scene, timestep_s=1.0 / rate_hz, mode=mode, joint_design=design, **engine_option)
         self.wrenches: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
         self.springs: dict[str, tuple[Spring, float]] = {}  # part -> (spring, engine time received)
@@ -193,6 +204,9 @@ class PhysicsNode(Node):
         self.spring_seen = False
         self.geometric_goals: dict[str, tuple[np.ndarray, Rotation]] = {}
         self.geometric_grasp_poses: dict[str, np.ndarray] = {}
+        # Where the hand asks each held part to be (geometric mode): the depth an interference event reports.
+        self.geometric_targets: dict[str, tuple[np.ndarray, Rotation]] = {}
+        self.interference_episodes = InterferenceEpisodes(interference_gap_s)
         self.state_publisher = self.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
         self.contact_publisher = self.create_publisher(ContactConstraintArray, PART_CONTACTS, STREAM_QOS)
         self.marker_publisher = self.create_publisher(MarkerArray, MARKERS, 10)
@@ -484,11 +498,29 @@ class PhysicsNode(Node):
             self.apply_wrenches()
             result = self.engine.step(1)
             self.steps_done += 1
+            if self.engine.mode == "geometric":
+                self.report_interference()
             if result.rolled_back:
                 self.event(AssemblyEvent.KIND_ROLLBACK, f"rolled back: {result.message}", list(result.parts))
                 for part in result.parts:
                     self.wrenches.pop(part, None)
                     self.springs.pop(part, None)
+
+    def report_interference(self) -> None:
+        """An interference event for each pair whose contact episode the last step began: the hand asked
+        for a pose inside another part. Value: the depth [m] of the pose the hand asks for (at least that
+        of the step the engine stopped)."""
+        blocked = getattr(self.engine, "blocked", None)
+        if blocked is None:
+            return
+        for start in self.interference_episodes.update(self.engine.time, blocked()):
+            depth_m = start.depth_m
+            target = self.geometric_targets.get(start.part)
+            if target is not None:
+                depth_m = max(depth_m, self.engine.penetration(start.part, target[0], target[1].as_quat()).get(start.other, 0.0))
+            self.event(AssemblyEvent.KIND_INTERFERENCE,
+                       f"interference: the hand asks {start.part!r} {1e3 * depth_m:.2f} mm into {start.other!r}; "
+                       "it stops at contact", [start.part, start.other], value=depth_m)
 
     def apply_replay_inputs(self) -> None:
         """Feed the recorded inputs whose time has come, in their recorded order."""
@@ -519,6 +551,7 @@ class PhysicsNode(Node):
                 elapsed_s = age_s
             if self.engine.mode == "geometric":
                 target_m, target_rotation = spring_target(spring, elapsed_s, self.spring_extrapolate)
+                self.geometric_targets = {part: (target_m, target_rotation)}
                 com2world = self.engine.com2world(part)
                 fraction = min(1.0, self.engine.timestep / self.geometric_time_constant_s)
                 rotation_to_goal = (target_rotation * Rotation.from_matrix(com2world[:3, :3]).inv()).as_rotvec()
@@ -542,6 +575,7 @@ class PhysicsNode(Node):
                 goal = self.geometric_goals.get(part)
                 if goal is None:
                     continue
+                self.geometric_targets = {part: goal}
                 com2world = self.engine.com2world(part)
                 fraction = min(1.0, self.engine.timestep / self.geometric_time_constant_s)
                 rotation_to_goal = (goal[1] * Rotation.from_matrix(com2world[:3, :3]).inv()).as_rotvec()
@@ -649,7 +683,7 @@ class PhysicsNode(Node):
         event.header.stamp, event.header.frame_id = seconds_to_time(self.time_origin_s + self.engine.time), SCENE_FRAME
         self.event_publisher.publish(event)
         # One call site per severity: rclpy refuses a second severity at the same line (ValueError).
-        if kind in (AssemblyEvent.KIND_ROLLBACK, AssemblyEvent.KIND_BEHIND_REAL_TIME):
+        if kind in (AssemblyEvent.KIND_ROLLBACK, AssemblyEvent.KIND_BEHIND_REAL_TIME, AssemblyEvent.KIND_INTERFERENCE):
             self.get_logger().warning(message)
         else:
             self.get_logger().error(message)

@@ -282,7 +282,7 @@ class BulletEngine:
         # Interference queries: pairs a joint has filtered (body ids), each body's bounding radius about
         # its COM [m] (a sphere test before asking Bullet), and what the last geometric step blocked.
         self._filtered_pairs: set[frozenset[int]] = set()
-        self._bounding_radius_m = np.array([self._bounding_radius(i) for i in range(len(self.bodies))])
+        self._bounding_radius_list = [self._bounding_radius(i) for i in range(len(self.bodies))]
         self._blocked: dict[str, dict[str, float]] = {}
         if scene.spec.joints:
             self.set_joints(scene.spec.joints)
@@ -702,15 +702,16 @@ class BulletEngine:
         body_id = self.bodies[i].body_id
         pybullet.resetBasePositionAndOrientation(body_id, position_m.tolist(), matrices_to_quaternions(rotation[None])[0].tolist(),
                                                  physicsClientId=client)
-        reach_m = self._bounding_radius_m[i] + self.interference_tolerance_m
-        found = {}
+        # Python floats: a numpy reduction per body would cost more than Bullet's query it avoids
+        x, y, z = position_m.tolist()
+        reach_m = self._bounding_radius_list[i] + self.interference_tolerance_m
         candidates = []
-        if self.ground_id >= 0 and position_m[2] - reach_m <= self.scene.spec.ground.height_m:
+        if self.ground_id >= 0 and z - reach_m <= self.scene.spec.ground.height_m:
             candidates.append((WORLD, self.ground_id))
-        positions = self._states.positions
-        for j, other in enumerate(self.bodies):
-            if j != i and float(np.sum((positions[j] - position_m) ** 2)) <= (reach_m + self._bounding_radius_m[j]) ** 2:
-                candidates.append((other.name, other.body_id))
+        for j, ((xj, yj, zj), radius_m) in enumerate(zip(self._states.positions.tolist(), self._bounding_radius_list)):
+            if j != i and (xj - x) ** 2 + (yj - y) ** 2 + (zj - z) ** 2 <= (reach_m + radius_m) ** 2:
+                candidates.append((self._names[j], self.bodies[j].body_id))
+        found = {}
         for name, other_id in candidates:
             if frozenset((body_id, other_id)) in self._filtered_pairs:
                 continue

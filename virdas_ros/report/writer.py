@@ -17,7 +17,7 @@ from virdas_ros.report.session import SessionData  # noqa: E402
 BAND_NAMES = {0: "not evaluated", 1: "below", 2: "in", 3: "above", 4: "wrong direction"}
 TIMELINE_KINDS = ("captured", "joint_formed", "joint_changed", "joint_removed", "released", "conflict",
                   "redundant", "grasped", "ungrasped", "hard_to_assemble", "wrong_direction", "rollback",
-                  "rejected_input", "behind_real_time")
+                  "rejected_input", "behind_real_time", "interference")
 
 
 def plot_stiffness(session: SessionData, path: Path) -> Path | None:

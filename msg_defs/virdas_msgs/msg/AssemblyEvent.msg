@@ -14,6 +14,7 @@ uint8 KIND_REJECTED_INPUT = 11      # a malformed input was rejected (message sa
 uint8 KIND_WRONG_DIRECTION = 12     # force applied the wrong way (part blocked along the command)
 uint8 KIND_EXPERIENCE_UPDATED = 13  # a settled stiffness updated the experience table (value: stiffness)
 uint8 KIND_BEHIND_REAL_TIME = 14     # the physics cannot keep real time (value: the real-time factor it reaches)
+uint8 KIND_INTERFERENCE = 15        # geometric mode: the hand asked for a pose inside another part, stopped at contact (value: depth [m])
 
 std_msgs/Header header              # frame_id: the scene frame
 uint8 kind                          # KIND_*
