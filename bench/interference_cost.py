@@ -10,9 +10,10 @@ Cases:
 - **peg carried**: the peg of scenes/peg_in_hole.yaml carried in a circle 20 mm above the block (near
   it, so the block is queried at every step; nothing is hit: one query a step);
 - **peg pushed on the bottom**: the peg on its cylindrical joint pushed down on the hole's bottom at
-  every step (blocked at every step: the start and end queries, the bisection, the slide);
-- **mechanism slider**: the slider of scenes/mechanism.yaml moved to and fro along its joint among
-  the mechanism's parts.
+  every step (blocked at every step: the end and start queries, the bisection, the slide);
+- **mechanism slider**: the slider of scenes/mechanism.yaml moved to and fro along its prismatic joint
+  among the mechanism's parts (its hull rests within Bullet's 1 mm hull margin of the rail's, so the
+  start of each step is queried too).
 
 Run: ``.venv/bin/python bench/interference_cost.py [--quick]`` (prints the table, writes
 bench/interference_cost.md and bench/interference_cost.json).
@@ -68,9 +69,9 @@ def peg_pushed(interference: bool):
                                    axis_direction=[0, 0, 1]))
 
     def command(k: int) -> None:
-        # down 0.2 mm a step, and back up by as much every 10th step so that the engine without the
-        # check does not run away through the block: each step that goes down is blocked with the check
-        engine.command_displacement("peg", [0.0, 0.0, 1.8e-3 if k % 10 == 9 else -0.2e-3], [0.0, 0.0, 0.0])
+        # down 0.1 mm a step: with the check every step is stopped on the bottom; without it the peg
+        # goes on down through the block (the same joint work a step)
+        engine.command_displacement("peg", [0.0, 0.0, -0.1e-3], [0.0, 0.0, 0.0])
     return engine, command
 
 
@@ -112,7 +113,7 @@ def measure(quick: bool) -> dict:
             blocked_steps += bool(with_check.blocked())
         on_us, off_us = 1e6 * statistics.median(on), 1e6 * statistics.median(off)
         rows[name] = {"with_us": on_us, "without_us": off_us, "check_us": on_us - off_us, "ratio": on_us / off_us,
-                      "samples": samples, "blocked_at_sample_end": blocked_steps}
+                      "samples": samples, "samples_ending_blocked": blocked_steps}
         with_check.close()
         without_check.close()
         print(f"{name:26s} with {on_us:8.1f} us/step  without {off_us:8.1f}  check {on_us - off_us:8.1f}  "
@@ -126,9 +127,11 @@ def write_report(result: dict) -> None:
              "geometric mode with and without the interference check, same commands, same run, medians of "
              f"{next(iter(result['cases'].values()))['samples']} samples of {result['steps_per_sample']} steps, "
              f"load average {result['load_average']:.1f} at the end.", "",
-             "| case | with the check [us/step] | without [us/step] | the check [us/step] | ratio |", "|---|---|---|---|---|"]
+             "| case | with the check [us/step] | without [us/step] | the check [us/step] | ratio | samples ending blocked |",
+             "|---|---|---|---|---|---|"]
     for name, row in result["cases"].items():
-        lines.append(f"| {name} | {row['with_us']:.1f} | {row['without_us']:.1f} | {row['check_us']:.1f} | {row['ratio']:.2f} |")
+        lines.append(f"| {name} | {row['with_us']:.1f} | {row['without_us']:.1f} | {row['check_us']:.1f} | {row['ratio']:.2f} "
+                     f"| {row['samples_ending_blocked']} of {row['samples']} |")
     (BENCH / "interference_cost.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     (BENCH / "interference_cost.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
 

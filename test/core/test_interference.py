@@ -8,14 +8,15 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.interference import (
-    InterferenceEpisodes, allowed_depths, interpolate_pose, largest_free_fraction, motion_between, slide_translation,
-    within,
+    InterferenceEpisodes, allowed_depths, interpolate_pose, largest_free_fraction, motion_between, secant_fraction,
+    slide_translation, within,
 )
 
 
 def test_a_pair_may_reach_the_tolerance_or_stay_as_deep_as_it_starts():
-    allowed = allowed_depths({"block": 0.0, "world": 2e-3}, tolerance_m=1e-4, noise_m=1e-9)
-    assert allowed == {"block": 1e-4, "world": 2e-3 + 1e-9}
+    allowed = allowed_depths({"block": 0.0, "world": 2e-3, "lid": 1e-4 + 0.5e-9}, tolerance_m=1e-4, noise_m=1e-9)
+    # within Bullet's noise on top; a pair at the tolerance within the noise gets no more (no ratchet)
+    assert allowed == pytest.approx({"block": 1e-4 + 1e-9, "world": 2e-3 + 1e-9, "lid": 1e-4 + 1e-9}, abs=1e-15)
     assert within({"block": 0.9e-4, "world": 2e-3}, allowed, 1e-4)
     assert not within({"block": 1.1e-4}, allowed, 1e-4)
     assert not within({"world": 2.001e-3}, allowed, 1e-4)  # deeper than it started
@@ -42,6 +43,38 @@ def test_the_bisection_with_no_halvings_does_not_move_and_a_negative_count_is_an
     assert largest_free_fraction(lambda s: True, bisections=0) == 0.0
     with pytest.raises(InputError, match="bisections"):
         largest_free_fraction(lambda s: True, bisections=-1)
+
+
+def test_a_free_guess_is_taken_with_one_query_and_a_blocked_one_bounds_the_bisection():
+    queried = []
+
+    def free_at(s):
+        queried.append(s)
+        return s <= 0.3
+
+    assert largest_free_fraction(free_at, bisections=8, guess=0.25) == 0.25 and queried == [0.25]
+    queried.clear()
+    fraction = largest_free_fraction(free_at, bisections=8, guess=0.5)
+    assert queried[0] == 0.5 and len(queried) == 9 and all(s <= 0.5 for s in queried)
+    assert 0.3 - 0.5 / 256 <= fraction <= 0.3
+    queried.clear()
+    assert largest_free_fraction(free_at, bisections=8, guess=0.0) == 0.0 and queried == []  # held at contact
+
+
+def test_the_secant_guess_meets_a_face_where_a_translation_reaches_the_allowed_depth():
+    # 0.1 mm deep at the start, 0.5 mm at the end, 0.3 mm allowed: half way (less the shortfall)
+    assert secant_fraction({"wall": 1e-4}, {"wall": 5e-4}, {"wall": 3e-4}, 1e-4, shortfall=0.0, noise_m=0.0) == pytest.approx(0.5)
+    assert secant_fraction({"wall": 1e-4}, {"wall": 5e-4}, {"wall": 3e-4}, 1e-4, noise_m=0.0) == pytest.approx(0.495)
+    # the aim is the allowance less the noise on it
+    assert secant_fraction({"wall": 1e-4}, {"wall": 5e-4}, {"wall": 3e-4 + 1e-9}, 1e-4, shortfall=0.0) == pytest.approx(0.5)
+    # a pair met on the way counts from 0: never past the face when the gap is unknown
+    assert secant_fraction({}, {"wall": 4e-4}, {}, 1e-4, shortfall=0.0) == pytest.approx(0.25)
+    # already at its allowed depth (held against the face): no motion into it
+    assert secant_fraction({"wall": 1e-4}, {"wall": 3e-4}, allowed_depths({"wall": 1e-4}, 1e-4), 1e-4) == 0.0
+    # a pair that started 2 mm deep aims at that depth, not into its allowance's noise: it does not ratchet in
+    assert secant_fraction({"wall": 2e-3}, {"wall": 3e-3}, allowed_depths({"wall": 2e-3}, 1e-4), 1e-4) == 0.0
+    # the first pair to reach its limit decides; pairs within theirs do not count
+    assert secant_fraction({}, {"wall": 4e-4, "floor": 2e-4, "lid": 0.5e-4}, {}, 1e-4, shortfall=0.0) == pytest.approx(0.25)
 
 
 def test_a_pose_interpolated_along_a_motion_ends_where_the_motion_does():

@@ -49,7 +49,8 @@ def test_a_box_pushed_into_a_wall_stops_at_contact_and_the_step_that_would_enter
         assert engine.step().ok
         blocked.append(engine.blocked())
         assert box_overlap_m(engine) <= 0.5e-3
-    assert 0.0 <= box_overlap_m(engine) <= engine.interference_tolerance_m + 1e-9
+    # within the tolerance as Bullet measures depths (to a micrometre), however long the push
+    assert 0.0 <= box_overlap_m(engine) <= engine.interference_tolerance_m + 1e-6
     first = next(k for k, b in enumerate(blocked) if b)
     assert 130 <= first <= 134  # the 40 mm gap closed at 0.3 mm a step
     assert set(blocked[first]) == {"box"} and set(blocked[first]["box"]) == {"wall"}
@@ -129,7 +130,7 @@ def test_a_peg_pushed_down_its_hole_seats_on_the_bottom_instead_of_entering_the_
     push(engine, "peg", [0.0, 0.0, -0.025], 500)
     bottom_m = engine.com2world("peg")[2, 3] - PEG_HALF_LENGTH_M
     assert bottom_m == pytest.approx(HOLE_BOTTOM_M, abs=0.2e-3)
-    assert bottom_m >= HOLE_BOTTOM_M - engine.interference_tolerance_m - 1e-9
+    assert bottom_m >= HOLE_BOTTOM_M - engine.interference_tolerance_m - 1e-6
     engine.close()
 
 

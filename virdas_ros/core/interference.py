@@ -3,7 +3,7 @@
 Pure numpy. The collision queries are the engine's (virdas_ros/physics/engine.py); here are the
 decisions on their answers: the depths a motion may reach (``allowed_depths``), the largest
 fraction of a motion that stays within them (``largest_free_fraction``, a bisection over a
-depth query), the pose at a fraction of a motion (``interpolate_pose``), the rest of a blocked
+depth query, started from the linear estimate ``secant_fraction``), the pose at a fraction of a motion (``interpolate_pose``), the rest of a blocked
 motion slid along the contacts (``slide_translation``), and the contact episodes that an
 interference event is raised for once (``InterferenceEpisodes``).
 """
@@ -40,7 +40,11 @@ def allowed_depths(start_depths_m: Mapping[str, float], tolerance_m: float,
     A part that already overlaps another (placed so by the scene, or by a joint's snap) may move
     out of it or along it, not deeper; one that does not may touch it within the tolerance.
     """
-    return {other: max(tolerance_m, depth + noise_m) for other, depth in start_depths_m.items()}
+    # Every allowance has the noise on top (a face slid along at the tolerance reads a hair deeper),
+    # but a pair within the noise of the tolerance gets no more than that: an allowance grown by the
+    # noise at every step would let a part held against a face ratchet into it.
+    return {other: (depth if depth > tolerance_m + noise_m else tolerance_m) + noise_m
+            for other, depth in start_depths_m.items()}
 
 
 def within(depths_m: Mapping[str, float], allowed_m: Mapping[str, float], tolerance_m: float) -> bool:
@@ -48,15 +52,46 @@ def within(depths_m: Mapping[str, float], allowed_m: Mapping[str, float], tolera
     return all(depth <= allowed_m.get(other, tolerance_m) for other, depth in depths_m.items())
 
 
-def largest_free_fraction(free_at: Callable[[float], bool], bisections: int = DEFAULT_BISECTIONS) -> float:
-    """The largest fraction s in [0, 1] of a motion found free by bisection, given that 0 is free and 1 is not.
+def secant_fraction(start_depths_m: Mapping[str, float], end_depths_m: Mapping[str, float],
+                    allowed_m: Mapping[str, float], tolerance_m: float, shortfall: float = 0.01,
+                    noise_m: float = DEPTH_NOISE_M) -> float:
+    """The fraction of a motion at which the first pair reaches its allowed depth, were depths linear
+    along it (a translation against a flat face): the guess a bisection tries first.
+
+    Pairs not overlapping at the start count from depth 0 (they are apart by an unknown gap: the
+    guess then stops short of the contact, never past it on a face). ``shortfall``: the guess is
+    made this much (a fraction of itself) shorter, so that a face's slight curve does not undo it.
+    A pair that starts deeper than the tolerance aims at its start depth, not at its allowance's noise.
+    """
+    fraction = 1.0
+    for other, end_m in end_depths_m.items():
+        limit_m = allowed_m.get(other, tolerance_m)
+        if end_m <= limit_m:
+            continue
+        aim_m = max(tolerance_m, limit_m - noise_m) if limit_m > tolerance_m else limit_m
+        start_m = min(start_depths_m.get(other, 0.0), aim_m)
+        fraction = min(fraction, (aim_m - start_m) / (end_m - start_m))
+    return max(0.0, (1.0 - shortfall) * fraction)
+
+
+def largest_free_fraction(free_at: Callable[[float], bool], bisections: int = DEFAULT_BISECTIONS,
+                          guess: float | None = None) -> float:
+    """The largest fraction s in [0, 1] of a motion found free, given that 0 is free and 1 is not.
 
     ``free_at(s)``: whether the pose at fraction s is within its allowed depths (one collision
-    query). Conservative: the fraction returned was queried and found free (or is 0).
+    query). ``guess`` (e.g. ``secant_fraction``) is tried first and taken if free (0 is taken
+    without a query); else the bisection halves [0, guess]. Conservative: the fraction returned was
+    queried and found free (or is 0).
     """
     if bisections < 0:
         raise InputError(f"bisections must be >= 0, got {bisections}")
     free, blocked = 0.0, 1.0
+    if guess is not None:
+        if guess <= 0.0:
+            return 0.0
+        if guess < 1.0 and free_at(guess):
+            return guess
+        blocked = min(guess, 1.0)
     for _ in range(bisections):
         middle = 0.5 * (free + blocked)
         if free_at(middle):

@@ -24,7 +24,7 @@ from virdas_ros.core.contacts import ContactTracker, MeshFeatures, classify_cont
 from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.interference import (
     DEFAULT_BISECTIONS, DEFAULT_TOLERANCE_M, allowed_depths, interpolate_pose, largest_free_fraction, motion_between,
-    slide_translation, within,
+    secant_fraction, slide_translation, within,
 )
 from virdas_ros.core.joint_motion import (
     WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, rotation_matrix, shift_rows,
@@ -731,11 +731,12 @@ class BulletEngine:
         end_depths = self._depths_at(i, end_m, end_rotation)
         if all(depth <= tolerance_m for depth, _ in end_depths.values()):
             return
-        allowed = allowed_depths({name: depth for name, (depth, _) in self._depths_at(i, start_m, start_rotation).items()},
-                                 tolerance_m)
-        if within({name: depth for name, (depth, _) in end_depths.items()}, allowed, tolerance_m):
+        start_depths = {name: depth for name, (depth, _) in self._depths_at(i, start_m, start_rotation).items()}
+        allowed = allowed_depths(start_depths, tolerance_m)
+        end_depths_m = {name: depth for name, (depth, _) in end_depths.items()}
+        if within(end_depths_m, allowed, tolerance_m):
             return
-        self._blocked[self.bodies[i].name] = {name: depth for name, (depth, _) in end_depths.items()
+        self._blocked[self.bodies[i].name] = {name: depth for name, depth in end_depths_m.items()
                                               if depth > allowed.get(name, tolerance_m)}
         normals = [normal for name, (depth, normal) in end_depths.items() if depth > allowed.get(name, tolerance_m)]
 
@@ -747,11 +748,16 @@ class BulletEngine:
             return not blocking
 
         translation_m, turn_rad = motion_between(start_m, start_rotation, end_m, end_rotation)
+        # Depths grow about linearly along a step (a face met by a translation): the linear estimate
+        # is tried first, and a part held against a face (the usual blocked step) costs no bisection.
         fraction = largest_free_fraction(lambda s: free_at(*interpolate_pose(start_m, start_rotation, translation_m, turn_rad, s)),
-                                         self.interference_bisections)
+                                         self.interference_bisections,
+                                         secant_fraction(start_depths, end_depths_m, allowed, tolerance_m))
         states.positions[i], states.rotations[i] = interpolate_pose(start_m, start_rotation, translation_m, turn_rad, fraction)
         # The rest of the translation along the contacts, within the joints (a peg's tip on a hole's chamfer).
-        rest_m = self._free_twist(i, records, np.concatenate([np.zeros(3), slide_translation((1.0 - fraction) * translation_m, normals)]))[3:]
+        rest_m = slide_translation((1.0 - fraction) * translation_m, normals)
+        if float(np.linalg.norm(rest_m)) > 1e-9:
+            rest_m = self._free_twist(i, records, np.concatenate([np.zeros(3), rest_m]))[3:]
         if float(np.linalg.norm(rest_m)) > 1e-9:
             stop_m, stop_rotation = states.positions[i].copy(), states.rotations[i].copy()
             if free_at(stop_m + rest_m, stop_rotation):
