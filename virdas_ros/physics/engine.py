@@ -684,9 +684,13 @@ class BulletEngine:
 
     def _settle_joints(self, i: int, records: list[JointRecord], passes: int) -> None:
         """Remove the second-order drift of a finite motion from body i's joints, and clamp their ranges."""
-        for _ in range(passes if records else 0):
+        for done in range(passes if records else 0):
             self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep,
                                                          velocities=False, mobile={i})
+            # A pass after the first that found the joints held (a motion along their free directions)
+            # leaves nothing for the next one: each costs as much as Bullet's queries of a step.
+            if done and self._last_report.before_m < 1e-12 and self._last_report.before_rad < 1e-12:
+                break
 
     # --- interference (geometric mode) -------------------------------------------------------
     def _bounding_radius(self, i: int) -> float:
@@ -758,14 +762,14 @@ class BulletEngine:
         rest_m = slide_translation((1.0 - fraction) * translation_m, normals)
         if float(np.linalg.norm(rest_m)) > 1e-9:
             rest_m = self._free_twist(i, records, np.concatenate([np.zeros(3), rest_m]))[3:]
+        slid = 0.0
         if float(np.linalg.norm(rest_m)) > 1e-9:
             stop_m, stop_rotation = states.positions[i].copy(), states.rotations[i].copy()
-            if free_at(stop_m + rest_m, stop_rotation):
-                states.positions[i] = stop_m + rest_m
-            else:
-                slid = largest_free_fraction(lambda s: free_at(stop_m + s * rest_m, stop_rotation), self.interference_bisections)
-                states.positions[i] = stop_m + slid * rest_m
-        self._settle_joints(i, records, passes=1)
+            slid = 1.0 if free_at(stop_m + rest_m, stop_rotation) else largest_free_fraction(
+                lambda s: free_at(stop_m + s * rest_m, stop_rotation), self.interference_bisections)
+            states.positions[i] = stop_m + slid * rest_m
+        if fraction > 0.0 or slid > 0.0:  # stopped where it started: its joints hold already
+            self._settle_joints(i, records, passes=1)
 
     def blocked(self) -> dict[str, dict[str, float]]:
         """What the last geometric step stopped at contact: moved part -> {part or "world" it would have
