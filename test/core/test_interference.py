@@ -73,6 +73,8 @@ def test_the_secant_guess_meets_a_face_where_a_translation_reaches_the_allowed_d
     assert secant_fraction({"wall": 1e-4}, {"wall": 3e-4}, allowed_depths({"wall": 1e-4}, 1e-4), 1e-4) == 0.0
     # a pair that started 2 mm deep aims at that depth, not into its allowance's noise: it does not ratchet in
     assert secant_fraction({"wall": 2e-3}, {"wall": 3e-3}, allowed_depths({"wall": 2e-3}, 1e-4), 1e-4) == 0.0
+    # within ten times the noise of the aim: stays, rather than creep towards it a step at a time
+    assert secant_fraction({"wall": 1e-4 - 5e-9}, {"wall": 3e-4}, allowed_depths({"wall": 1e-4 - 5e-9}, 1e-4), 1e-4) == 0.0
     # the first pair to reach its limit decides; pairs within theirs do not count
     assert secant_fraction({}, {"wall": 4e-4, "floor": 2e-4, "lid": 0.5e-4}, {}, 1e-4, shortfall=0.0) == pytest.approx(0.25)
 

@@ -61,7 +61,8 @@ def secant_fraction(start_depths_m: Mapping[str, float], end_depths_m: Mapping[s
     Pairs not overlapping at the start count from depth 0 (they are apart by an unknown gap: the
     guess then stops short of the contact, never past it on a face). ``shortfall``: the guess is
     made this much (a fraction of itself) shorter, so that a face's slight curve does not undo it.
-    A pair that starts deeper than the tolerance aims at its start depth, not at its allowance's noise.
+    A pair that starts deeper than the tolerance aims at its start depth, not at its allowance's noise;
+    one that starts within ten times the noise of its aim stays (0), rather than creep towards it.
     """
     fraction = 1.0
     for other, end_m in end_depths_m.items():
@@ -70,6 +71,8 @@ def secant_fraction(start_depths_m: Mapping[str, float], end_depths_m: Mapping[s
             continue
         aim_m = max(tolerance_m, limit_m - noise_m) if limit_m > tolerance_m else limit_m
         start_m = min(start_depths_m.get(other, 0.0), aim_m)
+        if aim_m - start_m <= 10.0 * noise_m:  # at its aim already (held against the face): stays
+            return 0.0
         fraction = min(fraction, (aim_m - start_m) / (end_m - start_m))
     return max(0.0, (1.0 - shortfall) * fraction)
 
