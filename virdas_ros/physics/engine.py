@@ -284,6 +284,9 @@ class BulletEngine:
         self._filtered_pairs: set[frozenset[int]] = set()
         self._bounding_radius_list = [self._bounding_radius(i) for i in range(len(self.bodies))]
         self._blocked: dict[str, dict[str, float]] = {}
+        # The depths at the pose a geometric step left a body in, with every body's pose then: the next
+        # step's start depths when nothing has moved since (a penetrating query costs Bullet's EPA).
+        self._depth_cache: dict[int, tuple[np.ndarray, np.ndarray, dict[str, float]]] = {}
         if scene.spec.joints:
             self.set_joints(scene.spec.joints)
 
@@ -452,6 +455,7 @@ class BulletEngine:
         self._write(self._dynamic)
         self._resync_chains()
         self._last_good = self._states.copy()
+        self._depth_cache = {}
 
     # --- inputs ------------------------------------------------------------------------------
     def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None:
@@ -585,6 +589,7 @@ class BulletEngine:
             pybullet.setCollisionFilterPair(parent_id, child_id, -1, -1, int(enabled), physicsClientId=self.client)
             # Bullet's closest-point queries do not read the filter: the interference check keeps its own.
             (self._filtered_pairs.discard if enabled else self._filtered_pairs.add)(frozenset((parent_id, child_id)))
+            self._depth_cache = {}
 
     def joint_errors(self) -> dict[str, tuple[float, float]]:
         """Current violation of every joint: (translation [m], rotation [rad])."""
@@ -735,7 +740,9 @@ class BulletEngine:
         end_depths = self._depths_at(i, end_m, end_rotation)
         if all(depth <= tolerance_m for depth, _ in end_depths.values()):
             return
-        start_depths = {name: depth for name, (depth, _) in self._depths_at(i, start_m, start_rotation).items()}
+        start_depths = self._cached_depths(i, start_m, start_rotation)
+        if start_depths is None:
+            start_depths = {name: depth for name, (depth, _) in self._depths_at(i, start_m, start_rotation).items()}
         allowed = allowed_depths(start_depths, tolerance_m)
         end_depths_m = {name: depth for name, (depth, _) in end_depths.items()}
         if within(end_depths_m, allowed, tolerance_m):
@@ -751,13 +758,19 @@ class BulletEngine:
                 normals[:] = blocking  # the contacts nearest the stop: those the rest slides along
             return not blocking
 
-        translation_m, turn_rad = motion_between(start_m, start_rotation, end_m, end_rotation)
         # Depths grow about linearly along a step (a face met by a translation): the linear estimate
         # is tried first, and a part held against a face (the usual blocked step) costs no bisection.
-        fraction = largest_free_fraction(lambda s: free_at(*interpolate_pose(start_m, start_rotation, translation_m, turn_rad, s)),
-                                         self.interference_bisections,
-                                         secant_fraction(start_depths, end_depths_m, allowed, tolerance_m))
-        states.positions[i], states.rotations[i] = interpolate_pose(start_m, start_rotation, translation_m, turn_rad, fraction)
+        guess = secant_fraction(start_depths, end_depths_m, allowed, tolerance_m)
+        translation_m = end_m - start_m
+        if guess > 0.0:
+            translation_m, turn_rad = motion_between(start_m, start_rotation, end_m, end_rotation)
+            fraction = largest_free_fraction(
+                lambda s: free_at(*interpolate_pose(start_m, start_rotation, translation_m, turn_rad, s)),
+                self.interference_bisections, guess)
+            states.positions[i], states.rotations[i] = interpolate_pose(start_m, start_rotation, translation_m, turn_rad, fraction)
+        else:
+            fraction = 0.0
+            states.positions[i], states.rotations[i] = start_m, start_rotation
         # The rest of the translation along the contacts, within the joints (a peg's tip on a hole's chamfer).
         rest_m = slide_translation((1.0 - fraction) * translation_m, normals)
         if float(np.linalg.norm(rest_m)) > 1e-9:
@@ -770,6 +783,24 @@ class BulletEngine:
             states.positions[i] = stop_m + slid * rest_m
         if fraction > 0.0 or slid > 0.0:  # stopped where it started: its joints hold already
             self._settle_joints(i, records, passes=1)
+        else:
+            self._cache_depths(i, start_depths)
+
+    def _cache_depths(self, i: int, depths_m: dict[str, float]) -> None:
+        self._depth_cache = {i: (self._states.positions.copy(), self._states.rotations.copy(), dict(depths_m))}
+
+    def _cached_depths(self, i: int, position_m: np.ndarray, rotation: np.ndarray) -> dict[str, float] | None:
+        """Body i's depths cached at this pose, if every body is where it was then; else None."""
+        cached = self._depth_cache.get(i)
+        if cached is None:
+            return None
+        positions, rotations, depths_m = cached
+        # every body as the state has it, body i at the step's start
+        now_positions, now_rotations = self._states.positions.copy(), self._states.rotations.copy()
+        now_positions[i], now_rotations[i] = position_m, rotation
+        if not (np.array_equal(positions, now_positions) and np.array_equal(rotations, now_rotations)):
+            return None
+        return dict(depths_m)
 
     def blocked(self) -> dict[str, dict[str, float]]:
         """What the last geometric step stopped at contact: moved part -> {part or "world" it would have
