@@ -120,6 +120,14 @@ REVOLUTE_FORMED = re.compile(r"^\[\w+\] \[(?P<stamp>[0-9.]+)\] \[constraint_mana
                              r"block -> peg: revolute", re.MULTILINE)
 
 
+LOG_LINE = re.compile(r"^\[\w+\] \[(?P<stamp>[0-9.]+)\] (?P<line>.*)$", re.MULTILINE)
+
+
+def logged_at(log_path: Path, text: str) -> list[float]:
+    """Wall times [s] of the log lines of ``log_path`` that contain ``text``."""
+    return [float(m["stamp"]) for m in LOG_LINE.finditer(log_path.read_text()) if text in m["line"]]
+
+
 def physics_took_revolute(physics_log: str, manager_log: str) -> bool:
     """The physics set up or changed the peg's joint after the manager made it revolute (both logs
     stamp on the same wall clock; the latched spec may reach the physics as its first, or as a change)."""
@@ -130,9 +138,11 @@ def physics_took_revolute(physics_log: str, manager_log: str) -> bool:
 
 @dataclass
 class Heard:
-    """A message and the observer's wall time (time.monotonic) when it arrived."""
+    """A message and when the observer took it: ``at_s`` on time.monotonic, ``wall_s`` on time.time
+    (the clock the nodes' logs and the drivers' stamps are on)."""
 
     at_s: float
+    wall_s: float
     message: object
 
 
@@ -155,9 +165,9 @@ class Observer:
         # Everything waiting is taken at once: at one message per wake-up this observer fell seconds
         # behind six streams on a loaded machine, and "the last part state" was an old one.
         def keep(message) -> None:
-            now_s = time.monotonic()
-            self.heard[topic].append(Heard(now_s, message))
-            self.heard[topic].extend(Heard(now_s, waiting) for waiting in take_waiting(self._subscriptions[topic]))
+            now_s, wall_s = time.monotonic(), time.time()
+            self.heard[topic].append(Heard(now_s, wall_s, message))
+            self.heard[topic].extend(Heard(now_s, wall_s, waiting) for waiting in take_waiting(self._subscriptions[topic]))
         return keep
 
     def since(self, topic: str, at_s: float) -> list:
@@ -166,14 +176,26 @@ class Observer:
         heard = self.heard[topic]
         return [h.message for h in heard[bisect.bisect_right(heard, at_s, key=lambda h: h.at_s):]]
 
+    def taken_after_wall(self, topic: str, wall_s: float) -> list:
+        """Messages taken after ``wall_s`` (time.time), e.g. after a log line of the node that sent them."""
+        heard = self.heard[topic]
+        return [h.message for h in heard[bisect.bisect_right(heard, wall_s, key=lambda h: h.wall_s):]]
+
+    def stamped_after(self, topic: str, wall_s: float) -> list:
+        """Messages stamped at or after ``wall_s`` (for topics stamped on the wall clock: the drivers' samples,
+        the controller's wrenches and events, which carry the hand pose's stamp): a message the observer
+        takes late is still judged by when it was sent."""
+        return [h.message for h in self.heard[topic] if h.message.header.stamp.sec + 1e-9 * h.message.header.stamp.nanosec >= wall_s]
+
     def peg(self, states: PartStateArray):
         return next(p for p in states.parts if p.name == "peg")
 
     def last_peg(self):
         return self.peg(self.heard[PART_STATES][-1].message) if self.heard[PART_STATES] else None
 
-    def events(self, kind: int, since_s: float = -1.0, source: str | None = None) -> list[AssemblyEvent]:
-        return [e for e in self.since(ASSEMBLY_EVENTS, since_s) if e.kind == kind and (source is None or e.source == source)]
+    def events(self, kind: int, stamped_after_wall_s: float = 0.0) -> list[AssemblyEvent]:
+        """Events of ``kind`` stamped at or after a wall time (the controller's events carry hand-pose stamps)."""
+        return [e for e in self.stamped_after(ASSEMBLY_EVENTS, stamped_after_wall_s) if e.kind == kind]
 
     def wait(self, condition, what: str, timeout_s: float = RECOVERY_DEADLINE_S) -> None:
         started_s = time.monotonic()
@@ -230,20 +252,21 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
             return checkpointed_m is not None and np.linalg.norm(checkpointed_m - [peg.com.x, peg.com.y, peg.com.z]) < 0.002
         observer.wait(lifted_and_still, f"the peg was not lifted and still: {observer.last_peg()}")
         before = observer.last_peg()
-        killed_at = time.monotonic()
         assert graph.kill("physics") == -9
         # What the restart resumes from: the last checkpoint (every 0.1 s) of the killed process.
         checkpoint_com_m = checkpointed_peg_m()
         before_com_m = np.array([before.com.x, before.com.y, before.com.z])
         assert np.linalg.norm(checkpoint_com_m - before_com_m) < 0.005, (checkpoint_com_m, before_com_m)
         graph.restart("physics")
-        observer.wait(lambda: observer.since(PART_STATES, killed_at + 0.5), "the restarted physics publishes no states")
-        after = observer.peg(observer.since(PART_STATES, killed_at + 0.5)[0])
+        physics_log = graph.node("physics").log_path
+        observer.wait(lambda: logged_at(physics_log, "resumed from checkpoint"), "the restarted physics did not resume")
+        resumed_wall_s = logged_at(physics_log, "resumed from checkpoint")[0]
+        observer.wait(lambda: observer.taken_after_wall(PART_STATES, resumed_wall_s), "the restarted physics publishes no states")
+        after = observer.peg(observer.taken_after_wall(PART_STATES, resumed_wall_s)[0])
         # From its checkpoint, not from the scene: the peg is still up in the air. (Not compared
         # more closely: the first state this observer hears may come a second after the resume,
         # and the peg hangs on the soft, delay-clamped spring with the velocity it had.)
         assert after.pose.position.z > RESTING_PEG_Z_M + 0.02, (before.pose.position, after.pose.position)
-        assert "resumed from checkpoint" in graph.node("physics").log_path.read_text()
 
         # Then the peg is carried over the hole, inserted and seated, with the revolute joint.
         devices.move_to(OVER_M, 1.5)
@@ -264,39 +287,44 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         joints_before = {(j.name, j.type, j.parent, j.child) for j in observer.heard[JOINT_SPECS][-1].message.joints}
 
         # 2. The constraint manager: the new one re-captures from live part states and publishes the same joints.
-        killed_at = time.monotonic()
         graph.kill("constraint_manager")
         graph.restart("constraint_manager")
-        observer.wait(lambda: observer.since(JOINT_SPECS, killed_at), "the restarted manager published no joint specs")
-        observer.wait(lambda: {(j.name, j.type, j.parent, j.child) for j in observer.since(JOINT_SPECS, killed_at)[-1].joints}
+        manager_log = graph.node("constraint_manager").log_path  # both managers' output, one after the other
+        observer.wait(lambda: len(logged_at(manager_log, "serving")) == 2, "the manager did not restart")
+        restarted_wall_s = logged_at(manager_log, "serving")[1]
+        observer.wait(lambda: observer.taken_after_wall(JOINT_SPECS, restarted_wall_s),
+                      "the restarted manager published no joint specs")
+        observer.wait(lambda: {(j.name, j.type, j.parent, j.child)
+                               for j in observer.taken_after_wall(JOINT_SPECS, restarted_wall_s)[-1].joints}
                       == joints_before, f"joints after the restart differ from {joints_before}")
 
         # 3. The stiffness controller: the new one grasps the peg again (the glove is still closed).
-        killed_at = time.monotonic()
+        killed_wall_s = time.time()
         graph.kill("stiffness_controller")
         graph.restart("stiffness_controller")
-        observer.wait(lambda: observer.events(AssemblyEvent.KIND_GRASPED, killed_at), "no grasp after the restart")
-        assert observer.events(AssemblyEvent.KIND_GRASPED, killed_at)[-1].parts == ["peg"]
-        observer.wait(lambda: any(w.header.frame_id == "peg" for w in observer.since(HAND_WRENCH, killed_at + 0.2)),
+        observer.wait(lambda: observer.events(AssemblyEvent.KIND_GRASPED, killed_wall_s), "no grasp after the restart")
+        assert observer.events(AssemblyEvent.KIND_GRASPED, killed_wall_s)[-1].parts == ["peg"]
+        observer.wait(lambda: any(w.header.frame_id == "peg" for w in observer.stamped_after(HAND_WRENCH, killed_wall_s)),
                       "no wrench on the peg after the restart")
 
         # 4. The tracker driver: the controller lets go while it is silent, and grasps again when poses return.
-        killed_at = time.monotonic()
+        killed_wall_s = time.time()
         graph.kill("tracker_driver")
-        observer.wait(lambda: observer.events(AssemblyEvent.KIND_UNGRASPED, killed_at), "no release while the tracker is dead")
-        assert "silent" in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_at)[0].message
-        restarted_at = time.monotonic()
+        observer.wait(lambda: observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s), "no release while the tracker is dead")
+        assert "silent" in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s)[0].message
+        restarted_wall_s = time.time()
         graph.restart("tracker_driver")
-        observer.wait(lambda: observer.since(HAND_POSE, restarted_at) and observer.events(AssemblyEvent.KIND_GRASPED, restarted_at),
+        observer.wait(lambda: observer.stamped_after(HAND_POSE, restarted_wall_s)
+                      and observer.events(AssemblyEvent.KIND_GRASPED, restarted_wall_s),
                       "no hand poses or no grasp after the tracker's restart")
 
         # 5. The glove driver: the grasp holds through its outage (no glove message is no release).
-        killed_at = time.monotonic()
+        killed_wall_s = time.time()
         graph.kill("glove_driver")
         graph.restart("glove_driver")
-        observer.wait(lambda: observer.since(GLOVE_GRASP, killed_at), "the restarted glove driver publishes no grasp state")
-        assert observer.since(GLOVE_GRASP, killed_at)[0].grasping
-        assert not [e.message for e in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_at) if "glove" in e.message]
+        observer.wait(lambda: observer.stamped_after(GLOVE_GRASP, killed_wall_s), "the restarted glove driver publishes no grasp state")
+        assert observer.stamped_after(GLOVE_GRASP, killed_wall_s)[0].grasping
+        assert not [e.message for e in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s) if "glove" in e.message]
 
         # 6. The recorder: the killed file is readable to its last flush; the new one records the rest.
         recorder_killed_wall_ns = time.time_ns()

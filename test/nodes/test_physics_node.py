@@ -332,3 +332,21 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     assert len(handled) == count  # every spring is checked, in order
     assert [Time.from_msg(stamp).nanoseconds for stamp in handled] == sorted(Time.from_msg(stamp).nanoseconds for stamp in handled)
     assert len(callbacks) < count
+
+
+def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catches_up(ros_graph):
+    """A tick 0.1 s late (a starved machine) steps 100 steps and more, and publishes a state at least
+    every 20 ms of them on the physics clock, not one at the end: the stiffness controller would take
+    a few states a second for silence. (The last one may take up to two periods, so that a tick on
+    time, with a step more or less than a period, still publishes once.)"""
+    node = physics_node(ros_graph, scene="peg_in_hole")
+    helper = ros_graph.create_node("helper")
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    assert ros_graph.spin_until(lambda: len(states) >= 2, 10.0)
+    ros_graph.executor.remove_node(node)  # no timer ticks but the one below
+    published = len(states)
+    node.wall_start_s -= 0.1
+    node.on_tick()
+    assert ros_graph.spin_until(lambda: len(states) >= published + 9, 10.0)
+    stamps_s = np.array([Time.from_msg(m.header.stamp).nanoseconds * 1e-9 for m in states[published:]])
+    assert np.all((np.diff(stamps_s) > 0.01 - 1e-6) & (np.diff(stamps_s) < 0.02 + 1e-6)), np.diff(stamps_s)

@@ -477,6 +477,13 @@ class PhysicsNode(Node):
         if pace is not None:
             self.report_pace(pace)
         if steps > 0:
+            # States every publish period of simulated time, also when a late tick catches up many
+            # steps: one state per tick fell to a few per second on a starved machine, and the
+            # stiffness controller then took the physics for silent.
+            while steps > 2 * self.steps_per_publish:
+                self.advance(self.steps_per_publish)
+                self.publish_outputs()
+                steps -= self.steps_per_publish
             self.advance(steps)
             self.publish_outputs()
             self.maybe_checkpoint()
