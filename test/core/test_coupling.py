@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.core.coupling import HandSpring, explicit_step_stable, spring_target, spring_wrench, step_matrix
+from virdas_ros.core.coupling import (
+    EXTRAPOLATION_HORIZON_S, HandSpring, explicit_step_stable, spring_target, spring_wrench, step_matrix,
+)
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.stiffness import PartHistory, StiffnessConfig, StiffnessController, clamp_coupling
@@ -51,6 +53,13 @@ def test_the_target_is_held_or_moved_on_with_the_hand_velocity():
     moved_m, moved_rotation = spring_target(moving, 0.05, extrapolate=True)
     np.testing.assert_allclose(moved_m, [0.11, 0.0, 0.0])
     np.testing.assert_allclose(moved_rotation.as_rotvec(), [0.0, 0.0, 0.05], atol=1e-12)
+
+
+def test_an_old_spring_is_moved_on_for_the_extrapolation_horizon_only():
+    moving = spring(hand_linear_velocity_m_s=[0.2, 0.0, 0.0], hand_angular_velocity_rad_s=[0.0, 0.0, 1.0])
+    late_m, late_rotation = spring_target(moving, 0.6, extrapolate=True)
+    np.testing.assert_allclose(late_m, [0.1 + 0.2 * EXTRAPOLATION_HORIZON_S, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(late_rotation.as_rotvec(), [0.0, 0.0, EXTRAPOLATION_HORIZON_S], atol=1e-12)
 
 
 @pytest.mark.parametrize("override, words", [

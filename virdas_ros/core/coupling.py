@@ -11,6 +11,11 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.stiffness import as_positive, as_unit_quaternion, as_vector3
 
+EXTRAPOLATION_HORIZON_S = 0.1
+"""Longest stretch [s] the target is moved on with the hand's velocity: a spring older than that
+(a controller starved of CPU) is held where it points, since the hand's velocity of a tenth of a
+second ago no longer predicts where the hand is."""
+
 EXPLICIT_STIFFNESS_LIMIT = 4.0
 """``s = C h^2 / m`` below which an undamped spring evaluated once per semi-implicit Euler step is stable."""
 
@@ -65,11 +70,14 @@ class HandSpring:
                    as_vector3(carried_force_n, f"{what} carried force"), bool(geometric))
 
 
-def spring_target(spring: HandSpring, elapsed_s: float, extrapolate: bool = True) -> tuple[np.ndarray, Rotation]:
-    """The target ``elapsed_s`` after the spring's stamp: held, or moved on with the hand's velocity."""
+def spring_target(spring: HandSpring, elapsed_s: float, extrapolate: bool = True,
+                  horizon_s: float = EXTRAPOLATION_HORIZON_S) -> tuple[np.ndarray, Rotation]:
+    """The target ``elapsed_s`` after the spring's stamp: held, or moved on with the hand's velocity
+    for at most ``horizon_s``."""
     rotation = Rotation.from_quat(spring.target_quat_xyzw)
     if not extrapolate or elapsed_s <= 0.0:
         return spring.target_position_m, rotation
+    elapsed_s = min(elapsed_s, horizon_s)
     return (spring.target_position_m + elapsed_s * spring.hand_linear_velocity_m_s,
             Rotation.from_rotvec(elapsed_s * spring.hand_angular_velocity_rad_s) * rotation)
 

@@ -120,7 +120,9 @@ class PhysicsNode(Node):
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
     checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (20), max_clock_jump_s (1: a
-    lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped).
+    lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped),
+    spring_timeout_s (1: a hand spring older than this gives no force, the controller is taken for
+    gone; the controller itself sends an empty spring when the tracker falls silent), spring_extrapolate (true).
 
     With ``checkpoint_file`` set, the node writes its state there every ``checkpoint_period_s``
     of wall time and, when it starts and finds a checkpoint of the same scene file younger than
@@ -153,7 +155,7 @@ class PhysicsNode(Node):
         self.wrench_timeout_s = float(declare("wrench_timeout_s", 0.2))
         # The hand spring (/hand/spring) is evaluated at every step; older than this it gives no force
         # (the stiffness controller's tracker timeout: a silent controller lets go).
-        self.spring_timeout_s = float(declare("spring_timeout_s", 0.25))
+        self.spring_timeout_s = float(declare("spring_timeout_s", 1.0))
         self.spring_extrapolate = bool(declare("spring_extrapolate", True))
         if not (math.isfinite(self.spring_timeout_s) and self.spring_timeout_s > 0):
             raise InputError(f"parameter spring_timeout_s must be > 0, got {self.spring_timeout_s}")
