@@ -25,7 +25,7 @@ COLLISION_SHAPES = ("hull", "box", "cylinder", "sphere", "compound", "mesh", "no
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off")
 
 TOP_KEYS = ("format", "name", "description", "units", "gravity_m_s2", "timestep_s", "ground", "defaults",
-            "parts", "features", "constraints", "joints")
+            "parts", "features", "constraints", "joints", "sleeping", "contact_pairs")
 DEFAULT_KEYS = ("friction", "restitution", "friction_model", "max_assembly_force_n", "density_kg_m3", "rolling_friction_m")
 PART_KEYS = ("name", "mesh", "units", "fixed", "mass_kg", "density_kg_m3", "com", "inertia_kg_m2",
              "friction", "restitution", "friction_model", "pose", "collision", "max_assembly_force_n", "color_rgba",
@@ -37,6 +37,8 @@ POSE_KEYS = ("position", "orientation")
 GROUND_KEYS = ("enabled", "height_m", "friction", "restitution")
 COLLISION_KEYS = ("shape", "size", "center", "radius", "height", "boxes", "meshes")
 BOX_KEYS = ("size", "position", "orientation")
+SLEEPING_KEYS = ("enabled", "linear_m_s", "angular_rad_s", "after_s")
+CONTACT_PAIR_KEYS = ("a", "b", "friction_model", "friction", "restitution", "collide")
 JOINT_KEYS = ("name", "type", "parent", "child", "axis_point", "axis_direction", "plane_point", "plane_normal",
               "center", "translation_range_m", "rotation_range_rad")
 
@@ -104,6 +106,31 @@ class GroundSpec:
 
 
 @dataclass(frozen=True)
+class SleepSpec:
+    """Idle parts asleep: a part (with the parts jointed to it) sleeps once its speed stays below
+    ``linear_m_s`` [m/s] and its spin below ``angular_rad_s`` [rad/s] for ``after_s`` [s]."""
+
+    enabled: bool = False
+    linear_m_s: float = 5e-3
+    angular_rad_s: float = 5e-2
+    after_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class ContactPairSpec:
+    """Surface values of the contacts between parts ``a`` and ``b`` (either may be "world", the ground),
+    overriding the parts' own: None where the parts' values combine as usual. ``collide`` false: the
+    pair is never collision-checked."""
+
+    a: str
+    b: str
+    friction_model: int | None = None
+    friction: float | None = None
+    restitution: float | None = None
+    collide: bool = True
+
+
+@dataclass(frozen=True)
 class SceneSpec:
     """A validated scene. ``features``/``constraints``: the assembly-schema sections, unchanged."""
 
@@ -117,6 +144,8 @@ class SceneSpec:
     constraints: Mapping = field(default_factory=dict)
     joints: tuple[JointDef, ...] = ()
     max_assembly_force_n: float | None = None
+    sleeping: SleepSpec = SleepSpec()
+    contact_pairs: tuple[ContactPairSpec, ...] = ()
 
     def part(self, name: str) -> PartSpec:
         for part in self.parts:
@@ -257,11 +286,73 @@ def _parse_scene(data: Mapping, source: str, base_dir: Path) -> SceneSpec:
     if len({joint.name for joint in joints}) != len(joints):
         raise SceneError("joints: joint names must be unique")
     default_force = defaults.get("max_assembly_force_n")
+    sleeping = _parse_sleeping(top.get("sleeping"))
+    contact_pairs = _parse_contact_pairs(top.get("contact_pairs"), names)
     return SceneSpec(
         name=str(top.get("name", Path(source).stem)), source=source, gravity_m_s2=gravity, timestep_s=timestep_s,
         ground=ground, parts=tuple(parts), features=features, constraints=constraints, joints=joints,
         max_assembly_force_n=None if default_force is None else _number(default_force, "defaults max_assembly_force_n", positive=True),
+        sleeping=sleeping, contact_pairs=contact_pairs,
     )
+
+
+def _parse_sleeping(value: object) -> SleepSpec:
+    if value is None or value is False:
+        return SleepSpec()
+    if value is True:
+        return SleepSpec(enabled=True)
+    body = _mapping(value, "sleeping")
+    _known(body, SLEEPING_KEYS, "sleeping")
+    enabled = body.get("enabled", True)
+    if not isinstance(enabled, bool):
+        raise SceneError(f"sleeping enabled: expected true or false, got {enabled!r}")
+    default = SleepSpec()
+    return SleepSpec(enabled,
+                     _number(body.get("linear_m_s", default.linear_m_s), "sleeping linear_m_s", positive=True),
+                     _number(body.get("angular_rad_s", default.angular_rad_s), "sleeping angular_rad_s", positive=True),
+                     _number(body.get("after_s", default.after_s), "sleeping after_s", positive=True))
+
+
+def _parse_contact_pairs(value: object, part_names: set[str]) -> tuple[ContactPairSpec, ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise SceneError(f"contact_pairs: expected a list of pairs, got {_type_name(value)}")
+    pairs: list[ContactPairSpec] = []
+    seen: dict[frozenset, int] = {}
+    for index, raw in enumerate(value):
+        what = f"contact_pairs[{index}]"
+        body = _mapping(raw, what)
+        _known(body, CONTACT_PAIR_KEYS, what)
+        for key in ("a", "b"):
+            name = body.get(key)
+            if not isinstance(name, str) or (name != WORLD and name not in part_names):
+                raise SceneError(f"{what}: unknown part {key}: {name!r}; parts are {', '.join(sorted(part_names))} (or {WORLD!r})")
+        a, b = body["a"], body["b"]
+        if a == b:
+            raise SceneError(f"{what}: a and b are both {a!r}; a pair needs two parts")
+        key = frozenset((a, b))
+        if key in seen:
+            raise SceneError(f"{what}: the pair {a!r}, {b!r} is given twice (also contact_pairs[{seen[key]}])")
+        seen[key] = index
+        collide = body.get("collide", True)
+        if not isinstance(collide, bool):
+            raise SceneError(f"{what} collide: expected true or false, got {collide!r}")
+        model = None if body.get("friction_model") is None else _friction_model(body["friction_model"], f"{what} friction_model")
+        friction = None if body.get("friction") is None else _number(body["friction"], f"{what} friction", non_negative=True)
+        restitution = None if body.get("restitution") is None else _number(body["restitution"], f"{what} restitution",
+                                                                            unit_interval=True)
+        if friction is not None and model in (0, 1):
+            raise SceneError(f"{what}: a friction coefficient is for the coulomb model only, "
+                             f"not {'none' if model == 0 else 'infinite'}")
+        if collide and model is None and friction is None and restitution is None:
+            raise SceneError(f"{what}: give friction_model, friction, restitution or collide: false")
+        if friction is not None and model is None:
+            model = FRICTION_MODELS["coulomb"]
+        if model == FRICTION_MODELS["coulomb"] and friction is None:
+            raise SceneError(f"{what}: the coulomb model needs a friction coefficient")
+        pairs.append(ContactPairSpec(a, b, model, friction, restitution, collide))
+    return tuple(pairs)
 
 
 def _parse_ground(value: object) -> GroundSpec:

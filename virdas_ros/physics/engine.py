@@ -22,10 +22,13 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.contacts import ContactTracker, MeshFeatures, classify_contact, combine_friction
 from virdas_ros.core.errors import InputError, PhysicsError
+from virdas_ros.core.pair_surfaces import applied_friction, friction_target, solve_values
+from virdas_ros.core.reach import Reach, can_touch
+from virdas_ros.core.scene import SleepSpec
 from virdas_ros.core.joint_motion import (
     WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, rotation_matrix, shift_rows,
 )
-from virdas_ros.physics.bodies import Body, create_body
+from virdas_ros.physics.bodies import INFINITE_FRICTION, Body, create_body
 from virdas_ros.physics.joints import (
     DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver, joint_anchor_poses,
     joint_errors,
@@ -83,6 +86,11 @@ SNAP_LIMITS = (2.0e-3, np.radians(2.0))
 # After this many rollbacks in a row to the same state, the parts involved are reset to their
 # initial poses at rest (the state they are rolled back to keeps failing).
 RESPAWN_AFTER_ROLLBACKS = 3
+
+# Two parts whose reaches (virdas_ros.core.reach) stay this far apart are never collision-checked [m].
+REACH_MARGIN_M = 1e-3
+# Joints whose moving part's reach is bounded when their parent does not move (world or a fixed part).
+REACH_JOINTS = frozenset({"fixed", "prismatic", "revolute", "cylindrical", "spherical"})
 
 @dataclass(frozen=True)
 class PartState:
@@ -212,11 +220,15 @@ class BulletEngine:
             within their joints' free motion, no dynamics).
         collision_override: replace every part's collision shape (benchmarks), e.g. "hull".
         contact_tolerance_m: contact points farther apart than this are not contacts [m].
+        sleeping: idle parts asleep (SleepSpec); default the scene's ``sleeping:`` section.
+        pair_filtering: parts that can never touch are not collision-checked (their reaches,
+            virdas_ros.core.reach); default on when sleeping is, or when the scene declares pairs.
     """
 
     def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = DEFAULT_JOINT_DESIGN,
                  mode: str = "physical", collision_override: str | None = None, guard: GuardLimits = GuardLimits(),
-                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50, compiled_projection: bool = True):
+                 contact_tolerance_m: float = 5e-4, solver_iterations: int = 50, compiled_projection: bool = True,
+                 sleeping: SleepSpec | None = None, pair_filtering: bool | None = None):
         if joint_design not in JOINT_DESIGNS:
             raise PhysicsError(f"joint_design {joint_design!r}: expected one of {', '.join(JOINT_DESIGNS)}")
         timestep = timestep_s if timestep_s is not None else (scene.spec.timestep_s or DEFAULT_TIMESTEP_S)
@@ -265,8 +277,15 @@ class BulletEngine:
         self._displacements: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._tracker = ContactTracker()
         self._last_report = ProjectionReport()
+        self._init_sleeping(scene.spec.sleeping if sleeping is None else sleeping)
+        self._init_pairs(pair_filtering)
         if scene.spec.joints:
             self.set_joints(scene.spec.joints)
+        elif self._reach_filtering:
+            self._update_reach_filters()
+        if self._pair_targets:
+            pybullet.performCollisionDetection(physicsClientId=client)
+            self._apply_pair_surfaces()
 
     # --- the small interface -------------------------------------------------------------
     @property
@@ -290,6 +309,7 @@ class BulletEngine:
         if value not in MODES:
             raise PhysicsError(f"mode {value!r}: expected one of {', '.join(MODES)}")
         if value == "geometric" and getattr(self, "_states", None) is not None:
+            self.wake()  # geometric mode writes every part each step: nothing sleeps
             self._states.linear[:] = 0.0
             self._states.angular[:] = 0.0
             self._write(self._dynamic)
@@ -430,6 +450,7 @@ class BulletEngine:
             self._states.linear[i] = state.linear_m_s[i]
             self._states.angular[i] = state.angular_rad_s[i]
         self._time = float(state.time_s)
+        self.wake()  # a restored state is a new situation; sleeping is not part of the snapshot
         self._write(self._dynamic)
         self._resync_chains()
         self._last_good = self._states.copy()
@@ -442,6 +463,8 @@ class BulletEngine:
     def _add_wrench(self, i: int, part: str, force_world_n, torque_world_nm) -> None:
         force = _vector(force_world_n, f"apply_wrench {part!r} force")
         torque = _vector(torque_world_nm, f"apply_wrench {part!r} torque")
+        if self._asleep[i]:
+            self._wake_indices([i])
         previous = self._wrenches.get(i)
         self._wrenches[i] = (force.copy(), torque.copy()) if previous is None else (previous[0] + force, previous[1] + torque)
 
@@ -458,6 +481,8 @@ class BulletEngine:
         i = self.index_of(part, "command_displacement")
         translation = _vector(translation_world_m, f"command_displacement {part!r} translation")
         rotation = _vector(rotation_world_rad, f"command_displacement {part!r} rotation")
+        if self._asleep[i]:
+            self._wake_indices([i])
         previous = self._displacements.get(i, (np.zeros(3), np.zeros(3)))
         self._displacements[i] = (previous[0] + translation, previous[1] + rotation)
 
@@ -491,7 +516,9 @@ class BulletEngine:
             if record is not None and _same_geometry(record.joint, joint):
                 if (record.joint.translation_range_m, record.joint.rotation_range_rad) != (
                         joint.translation_range_m, joint.rotation_range_rad):
+                    self._wake_joint(record)
                     record.joint = joint  # ranges changed: keep the anchors
+                    self._awake_records = None
                     if record.chain is not None:
                         self._chains.remove(record.chain)
                         record.chain = self._chains.build(record, self._states, self.bodies)
@@ -503,6 +530,8 @@ class BulletEngine:
             else:
                 added.append(joint.name)
             self.add_joint(joint)
+        if (added or changed or removed) and self._reach_filtering:
+            self._update_reach_filters()
         return JointChanges(tuple(added), tuple(changed), tuple(removed))
 
     def add_joint(self, joint: JointDef) -> None:
@@ -517,12 +546,20 @@ class BulletEngine:
         anchor2world = anchor_frame_world(joint, child_pose[:3, 3])
         record = JointRecord(joint, parent, child, np.linalg.inv(parent_pose) @ anchor2world,
                              np.linalg.inv(child_pose) @ anchor2world)
+        self._wake_joint(record)
         if self.joint_design == "chain":
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
         self._jointed_indices = None
+        self._awake_records = None
         if joint.type in CONTACT_FREE_JOINTS:
             self._set_collision(record, enabled=False)
+        if self._reach_filtering:
+            self._update_reach_filters()
+
+    def _wake_joint(self, record: JointRecord) -> None:
+        """A joint formed, changed or removed wakes its parts (and what they touch)."""
+        self._wake_indices([i for i in (record.parent_index, record.child_index) if i is not None])
 
     def _seated_pose(self, joint: JointDef, parent: int | None, child: int) -> np.ndarray:
         """The child's state pose at which the joint is formed: where the DOF analysis seated it
@@ -546,12 +583,16 @@ class BulletEngine:
         record = self._joints.pop(name, None)
         if record is None:
             raise PhysicsError(f"remove_joint: no joint named {name!r}")
+        self._wake_joint(record)
         self._jointed_indices = None
+        self._awake_records = None
         if record.chain is not None:
             self._chains.remove(record.chain)
         if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index}
                    and r.joint.type in CONTACT_FREE_JOINTS for r in self._joints.values()):
             self._set_collision(record, enabled=True)
+        if self._reach_filtering:
+            self._update_reach_filters()
 
     def _set_collision(self, record: JointRecord, enabled: bool) -> None:
         """No contacts between the faces a joint mates: filter the pair (the world is the ground plane).
@@ -563,7 +604,7 @@ class BulletEngine:
         child_id = self.bodies[record.child_index].body_id
         parent_id = self.ground_id if record.parent_index is None else self.bodies[record.parent_index].body_id
         if parent_id >= 0:
-            pybullet.setCollisionFilterPair(parent_id, child_id, -1, -1, int(enabled), physicsClientId=self.client)
+            self._filter_pair(parent_id, child_id, "joint", not enabled)
 
     def joint_errors(self) -> dict[str, tuple[float, float]]:
         """Current violation of every joint: (translation [m], rotation [rad])."""
@@ -607,6 +648,17 @@ class BulletEngine:
 
     def _step_physical(self) -> None:
         client = self.client
+        sleeping = self._sleep.enabled
+        pushed: set[int] = set()
+        if sleeping:
+            pushed = set(self._wrenches)
+            for i in pushed:  # Bullet's own sleeping (below the threshold for 2 s) ignores forces
+                pybullet.changeDynamics(self.bodies[i].body_id, -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP,
+                                        physicsClientId=client)
+            if self._asleep.any():
+                self._wake_touched()
+        if self._pair_targets:
+            self._apply_pair_surfaces()
         for i, (force, torque) in self._wrenches.items():
             body_id = self.bodies[i].body_id
             pybullet.applyExternalForce(body_id, -1, force.tolist(), self._states.positions[i].tolist(),
@@ -615,6 +667,16 @@ class BulletEngine:
         self._wrenches.clear()
         self._displacements.clear()
         pybullet.stepSimulation(physicsClientId=client)
+        if sleeping:
+            self._read(self._states, self._awake_dynamic)
+            if self.joint_design == "projection" and self._joints:
+                records, jointed = self._records_to_project()
+                self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
+                self._write(jointed)
+            else:
+                self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+            self._update_sleep(pushed)
+            return
         self._read(self._states, self._dynamic_indices)
         if self.joint_design == "projection" and self._joints:
             records = list(self._joints.values())
@@ -700,8 +762,286 @@ class BulletEngine:
         self._states = self._last_good.copy()
         self._wrenches.clear()
         self._displacements.clear()
+        self.wake()
         self._write(self._dynamic)
         self._resync_chains()
+
+    # --- idle parts asleep ---------------------------------------------------------------------
+    def _init_sleeping(self, spec: SleepSpec) -> None:
+        """Bullet's sleeping, driven by the engine: the engine decides when a part sleeps (its own
+        thresholds, with the parts it could touch or is jointed to) and wakes it, so that it need
+        not read, project or write a sleeping part at all."""
+        self._sleep = spec
+        n = len(self.bodies)
+        self._asleep = np.zeros(n, dtype=bool)
+        self._quiet_s = np.zeros(n)
+        self._awake_dynamic = self._dynamic_indices
+        self._awake_records: list[JointRecord] | None = None
+        self._awake_jointed: np.ndarray | None = None
+        self._index_of_id = {body.body_id: i for i, body in enumerate(self.bodies)}
+        if not spec.enabled:
+            return
+        for i in self._dynamic:
+            # Bullet wakes a sleeping body whose v^2 + w^2 (summed) reaches sleepThreshold, and
+            # sleeps one below it for 2 s: the engine's linear threshold squared keeps a body the
+            # engine put to sleep asleep and Bullet from sleeping one the engine has not.
+            pybullet.changeDynamics(self.bodies[i].body_id, -1, activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
+                                    sleepThreshold=spec.linear_m_s ** 2, physicsClientId=self.client)
+
+    @property
+    def sleeping_enabled(self) -> bool:
+        return self._sleep.enabled
+
+    @property
+    def asleep_parts(self) -> tuple[str, ...]:
+        """The parts asleep now (not simulated until something wakes them)."""
+        return tuple(self._names[i] for i in np.flatnonzero(self._asleep))
+
+    def _neighbours(self, i: int) -> list[int]:
+        """The dynamic bodies whose bounding boxes overlap body i's (Bullet's island links) or that share a joint."""
+        lower, upper = pybullet.getAABB(self.bodies[i].body_id, physicsClientId=self.client)
+        found = pybullet.getOverlappingObjects(lower, upper, physicsClientId=self.client) or ()
+        result = [j for j in (self._index_of_id.get(body_id) for body_id, _ in found) if j is not None and j != i
+                  and not self.bodies[j].fixed]
+        for record in self._joints.values():
+            if i in (record.parent_index, record.child_index):
+                result += [k for k in (record.parent_index, record.child_index)
+                           if k is not None and k != i and not self.bodies[k].fixed]
+        return result
+
+    def _island(self, i: int) -> list[int]:
+        """Body i and every dynamic body linked to it through overlaps and joints."""
+        seen, frontier = {i}, [i]
+        while frontier:
+            for j in self._neighbours(frontier.pop()):
+                if j not in seen:
+                    seen.add(j)
+                    frontier.append(j)
+        return sorted(seen)
+
+    def _awake_changed(self) -> None:
+        self._awake_dynamic = self._dynamic_indices[~self._asleep[self._dynamic_indices]]
+        self._awake_records = None
+        self._awake_jointed = None
+
+    def wake(self, parts: Iterable[str] | None = None) -> None:
+        """Wake these parts (every part: None), with the parts they touch or are jointed to."""
+        if not self._sleep.enabled:
+            return
+        indices = range(len(self.bodies)) if parts is None else [self.index_of(p, "wake") for p in parts]
+        self._wake_indices([i for i in indices if self._asleep[i]])
+
+    def _wake_indices(self, indices: Iterable[int]) -> None:
+        frontier = [i for i in indices if self._asleep[i]]
+        changed = False
+        while frontier:
+            i = frontier.pop()
+            if not self._asleep[i]:
+                continue
+            self._asleep[i] = False
+            self._quiet_s[i] = 0.0
+            changed = True
+            pybullet.changeDynamics(self.bodies[i].body_id, -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP,
+                                    physicsClientId=self.client)
+            frontier += [j for j in self._neighbours(i) if self._asleep[j]]
+        if changed:
+            self._awake_changed()
+
+    def _wake_touched(self) -> None:
+        """Wake the sleeping parts an awake part's bounding box reaches (Bullet would merge their islands)."""
+        touched = [j for i in self._awake_dynamic.tolist() for j in self._neighbours(i) if self._asleep[j]]
+        if touched:
+            self._wake_indices(touched)
+
+    def _update_sleep(self, pushed: set[int]) -> None:
+        """Count how long each awake part has been still; put islands still for ``after_s`` to sleep."""
+        spec = self._sleep
+        awake = self._awake_dynamic
+        if awake.size == 0:
+            return
+        states = self._states
+        still = ((np.einsum("ij,ij->i", states.linear[awake], states.linear[awake]) < spec.linear_m_s ** 2)
+                 & (np.einsum("ij,ij->i", states.angular[awake], states.angular[awake]) < spec.angular_rad_s ** 2))
+        if pushed:
+            still &= ~np.isin(awake, np.fromiter(pushed, dtype=np.int64))
+        self._quiet_s[awake] = np.where(still, self._quiet_s[awake] + self._timestep, 0.0)
+        ready = awake[self._quiet_s[awake] >= spec.after_s]
+        if ready.size == 0:
+            return
+        done: set[int] = set()
+        for i in ready.tolist():
+            if i in done:
+                continue
+            island = self._island(i)
+            done.update(island)
+            if all(self._quiet_s[j] >= spec.after_s for j in island):
+                for j in island:
+                    states.linear[j] = 0.0
+                    states.angular[j] = 0.0
+                    body_id = self.bodies[j].body_id
+                    pybullet.resetBaseVelocity(body_id, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.client)
+                    pybullet.changeDynamics(body_id, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP,
+                                            physicsClientId=self.client)
+                    self._asleep[j] = True
+        self._awake_changed()
+
+    def _records_to_project(self) -> tuple[list[JointRecord], np.ndarray]:
+        """The joints with an awake moving part, and those parts (all joints without sleeping)."""
+        if self._awake_records is None:
+            records = [r for r in self._joints.values()
+                       if not self._sleep.enabled or any(i is not None and not self._asleep[i] and not self.bodies[i].fixed
+                                                         for i in (r.parent_index, r.child_index))]
+            jointed = {i for r in records for i in (r.parent_index, r.child_index) if i is not None and not self.bodies[i].fixed}
+            self._awake_records = records
+            self._awake_jointed = np.array(sorted(jointed), dtype=np.int64)
+        return self._awake_records, self._awake_jointed
+
+    # --- pairs: collision filters and surface values ---------------------------------------------
+    def _init_pairs(self, pair_filtering: bool | None) -> None:
+        spec = self.scene.spec
+        self._filter_reasons: dict[tuple[int, int], set[str]] = {}
+        self._reach_filtering = (spec.sleeping.enabled or bool(spec.contact_pairs)) if pair_filtering is None else pair_filtering
+        self._reach_separated: dict[tuple[int, int], tuple[object, object, bool]] = {}
+        self._hulls: dict[int, np.ndarray] = {}
+        n = len(self.bodies)
+        ground = self.scene.spec.ground
+        # per body (and the ground, last) the values set on it, its own first
+        self._own_friction = np.array([{0: 0.0, 1: INFINITE_FRICTION, 2: part.spec.friction}[part.spec.friction_model]
+                                       for part in self.scene.parts] + [ground.friction])
+        self._own_restitution = np.array([part.spec.restitution for part in self.scene.parts] + [ground.restitution])
+        self._applied_friction = self._own_friction.copy()
+        self._applied_restitution = self._own_restitution.copy()
+        self._friction_targets: dict[tuple[int, int], float] = {}
+        self._restitution_targets: dict[tuple[int, int], float] = {}
+        self._pair_models: dict[frozenset, int] = {}
+        self._near: frozenset | None = None
+
+        def node(name: str) -> int:
+            return n if name == WORLD else self._index[name]
+
+        for pair in spec.contact_pairs:
+            key = (min(node(pair.a), node(pair.b)), max(node(pair.a), node(pair.b)))
+            if not pair.collide:
+                ids = [self.ground_id if name == WORLD else self.bodies[self._index[name]].body_id for name in (pair.a, pair.b)]
+                if min(ids) >= 0:
+                    self._filter_pair(ids[0], ids[1], "scene", True)
+                continue
+            if pair.friction_model is not None:
+                self._pair_models[frozenset((pair.a, pair.b))] = pair.friction_model
+                self._friction_targets[key] = friction_target(pair.friction_model, pair.friction or 0.0)
+            if pair.restitution is not None:
+                self._restitution_targets[key] = pair.restitution
+        self._pair_targets = bool(self._friction_targets or self._restitution_targets)
+
+    def _filter_pair(self, id_a: int, id_b: int, reason: str, filtered: bool) -> None:
+        """Switch a pair's collision check off while any reason (a joint, the reaches, the scene) holds."""
+        key = (min(id_a, id_b), max(id_a, id_b))
+        reasons = self._filter_reasons.setdefault(key, set())
+        before = bool(reasons)
+        if filtered:
+            reasons.add(reason)
+        else:
+            reasons.discard(reason)
+        if bool(reasons) != before or reason == "joint":  # a joint's call as it always was: not conditional
+            pybullet.setCollisionFilterPair(id_a, id_b, -1, -1, int(not reasons), physicsClientId=self.client)
+
+    @property
+    def filtered_pairs(self) -> dict[tuple[str, str], tuple[str, ...]]:
+        """The part pairs not collision-checked, with why (joint, reach, scene)."""
+        names = {body.body_id: body.name for body in self.bodies}
+        names[self.ground_id] = WORLD
+        return {(names[a], names[b]): tuple(sorted(r)) for (a, b), r in self._filter_reasons.items() if r}
+
+    def _hull_world(self, i: int) -> np.ndarray:
+        if i not in self._hulls:
+            self._hulls[i] = np.asarray(self.scene.parts[i].mesh.convex_hull.vertices, dtype=float)
+        pose = self.part2world(self._names[i])
+        return self._hulls[i] @ pose[:3, :3].T + pose[:3, 3]
+
+    def _reach(self, i: int) -> tuple[object, Reach] | None:
+        """Where part i can ever be, with a key that changes when that does (None: anywhere)."""
+        if self.bodies[i].fixed:
+            return ("fixed",), Reach(self._hull_world(i))
+        for name, record in self._joints.items():
+            joint = record.joint
+            if (record.child_index != i or joint.type not in REACH_JOINTS
+                    or not (record.parent_index is None or self.bodies[record.parent_index].fixed)):
+                continue
+            hull = self._hull_world(i)
+            parent_anchor, _ = joint_anchor_poses(record, self._states)
+            axis, origin = parent_anchor[:3, 2], parent_anchor[:3, 3]
+            key = (name, joint)
+            if joint.type == "fixed":
+                return key, Reach(hull)
+            if joint.type == "spherical":
+                return key, Reach.ball(origin, float(np.max(np.linalg.norm(hull - origin, axis=1))))
+            low, high = -np.inf, np.inf
+            if joint.translation_range_m is not None:
+                now = self.joint_coordinates(name).get("translation_m", 0.0)
+                low, high = joint.translation_range_m[0] - now, joint.translation_range_m[1] - now
+            com = self._states.positions[i]
+            foot = origin + ((com - origin) @ axis) * axis
+            radius = float(np.max(np.linalg.norm(hull - foot, axis=1)))
+            if joint.type == "prismatic":
+                return key, Reach(hull, axis, low, high)
+            if joint.type == "revolute":
+                return key, Reach.ball(foot, radius)
+            return key, Reach(Reach.ball(foot, radius).points_m, axis, low, high)  # cylindrical
+        return None
+
+    def _update_reach_filters(self) -> None:
+        """Filter the pairs whose reaches never meet; re-enable those that may meet after a joint change."""
+        if not self._reach_filtering:
+            return
+        reaches = {i: r for i in range(len(self.bodies)) if (r := self._reach(i)) is not None}
+        indices = sorted(reaches)
+        for k, i in enumerate(indices):
+            for j in indices[k + 1:]:
+                if self.bodies[i].fixed and self.bodies[j].fixed:
+                    continue  # Bullet never pairs two static bodies (broadphase filter groups)
+                (key_i, reach_i), (key_j, reach_j) = reaches[i], reaches[j]
+                cached = self._reach_separated.get((i, j))
+                if cached is not None and cached[0] == key_i and cached[1] == key_j:
+                    continue
+                separated = not can_touch(reach_i, reach_j, REACH_MARGIN_M)
+                self._reach_separated[i, j] = (key_i, key_j, separated)
+                self._filter_pair(self.bodies[i].body_id, self.bodies[j].body_id, "reach", separated)
+        for (i, j), (_, _, separated) in list(self._reach_separated.items()):
+            if separated and (i not in reaches or j not in reaches):
+                del self._reach_separated[i, j]
+                self._filter_pair(self.bodies[i].body_id, self.bodies[j].body_id, "reach", False)
+
+    def _apply_pair_surfaces(self) -> None:
+        """Set the bodies' friction and restitution so that the near pairs combine to their pair values."""
+        n = len(self.bodies)
+        node = {body.body_id: i for i, body in enumerate(self.bodies)}
+        node[self.ground_id] = n
+        near = frozenset((min(node[p[1]], node[p[2]]), max(node[p[1]], node[p[2]]))
+                         for p in pybullet.getContactPoints(physicsClientId=self.client) if p[1] in node and p[2] in node)
+        if near == self._near:
+            return
+        self._near = near
+        friction = solve_values(self._own_friction, near, self._friction_targets)
+        restitution = solve_values(self._own_restitution, near, self._restitution_targets)
+        for k in np.flatnonzero((friction != self._applied_friction) | (restitution != self._applied_restitution)).tolist():
+            body_id = self.ground_id if k == n else self.bodies[k].body_id
+            pybullet.changeDynamics(body_id, -1, lateralFriction=float(friction[k]), restitution=float(restitution[k]),
+                                    physicsClientId=self.client)
+        self._applied_friction, self._applied_restitution = friction, restitution
+
+    def pair_surface(self, part_a: str, part_b: str) -> tuple[int, float, float]:
+        """The friction model, the friction coefficient and the restitution Bullet applies between two parts now."""
+        model_a, mu_a, restitution_a = self._surface_of(part_a)
+        model_b, mu_b, restitution_b = self._surface_of(part_b)
+        model, mu = combine_friction(model_a, mu_a, model_b, mu_b)
+        if not self._pair_targets:
+            return model, mu, restitution_a * restitution_b
+        model = self._pair_models.get(frozenset((part_a, part_b)), model)
+        n = len(self.bodies)
+        a, b = (n if p == WORLD else self._index[p] for p in (part_a, part_b))
+        applied = applied_friction(self._applied_friction[a], self._applied_friction[b])
+        coefficient = {0: 0.0, 1: float("inf")}.get(model, applied)
+        return model, coefficient, float(self._applied_restitution[a] * self._applied_restitution[b])
 
     # --- contacts ----------------------------------------------------------------------------
     def _mesh_features(self, name: str) -> MeshFeatures:
@@ -765,11 +1105,9 @@ class BulletEngine:
         return self._surface[name]
 
     def _record(self, contact_id, result, master, slave, distance, force) -> ContactRecord:
-        model_m, mu_m, restitution_m = self._surface_of(master)
-        model_s, mu_s, restitution_s = self._surface_of(slave)
-        model, mu = combine_friction(model_m, mu_m, model_s, mu_s)
+        model, mu, restitution = self.pair_surface(master, slave)
         return ContactRecord(contact_id, master, slave, result.type, result.position_m, result.edge_master,
-                             result.edge_slave, result.normal, restitution_m * restitution_s, model, mu,
+                             result.edge_slave, result.normal, restitution, model, mu,
                              float(distance), float(force), result.exact)
 
 
