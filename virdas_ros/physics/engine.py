@@ -87,6 +87,10 @@ SNAP_LIMITS = (2.0e-3, np.radians(2.0))
 # initial poses at rest (the state they are rolled back to keeps failing).
 RESPAWN_AFTER_ROLLBACKS = 3
 
+# Bullet widens every body's broadphase box by its contact breaking threshold (0.02 m) and links
+# the bodies whose widened boxes overlap into one island: the engine's islands are found the same way.
+BROADPHASE_WIDENING_M = 0.02
+
 # Two parts whose reaches (virdas_ros.core.reach) stay this far apart are never collision-checked [m].
 REACH_MARGIN_M = 1e-3
 # Joints whose moving part's reach is bounded when their parent does not move (world or a fixed part).
@@ -800,6 +804,9 @@ class BulletEngine:
     def _neighbours(self, i: int) -> list[int]:
         """The dynamic bodies whose bounding boxes overlap body i's (Bullet's island links) or that share a joint."""
         lower, upper = pybullet.getAABB(self.bodies[i].body_id, physicsClientId=self.client)
+        # the stored boxes are widened already: widening the query too gives Bullet's box-to-box test
+        lower = [v - BROADPHASE_WIDENING_M for v in lower]
+        upper = [v + BROADPHASE_WIDENING_M for v in upper]
         found = pybullet.getOverlappingObjects(lower, upper, physicsClientId=self.client) or ()
         result = [j for j in (self._index_of_id.get(body_id) for body_id, _ in found) if j is not None and j != i
                   and not self.bodies[j].fixed]
