@@ -23,7 +23,7 @@ MAX_COMBINED_FRICTION = 10.0
 # Zero has no logarithm: a frictionless or inelastic value is applied as this (no measurable effect).
 VALUE_FLOOR = 1e-6
 # Weight pulling each body towards its own value: fixes the values an equation set leaves free.
-_PRIOR_WEIGHT = 1e-6
+_PRIOR_WEIGHT = 1e-12
 
 Pair = tuple[int, int]
 

@@ -803,18 +803,22 @@ class BulletEngine:
 
     def _neighbours(self, i: int) -> list[int]:
         """The dynamic bodies whose bounding boxes overlap body i's (Bullet's island links) or that share a joint."""
-        lower, upper = pybullet.getAABB(self.bodies[i].body_id, physicsClientId=self.client)
-        # the stored boxes are widened already: widening the query too gives Bullet's box-to-box test
-        lower = [v - BROADPHASE_WIDENING_M for v in lower]
-        upper = [v + BROADPHASE_WIDENING_M for v in upper]
-        found = pybullet.getOverlappingObjects(lower, upper, physicsClientId=self.client) or ()
-        result = [j for j in (self._index_of_id.get(body_id) for body_id, _ in found) if j is not None and j != i
-                  and not self.bodies[j].fixed]
+        result = [j for j in (self._index_of_id.get(body_id) for body_id in self._broadphase_neighbours(i))
+                  if j is not None and j != i and not self.bodies[j].fixed]
         for record in self._joints.values():
             if i in (record.parent_index, record.child_index):
                 result += [k for k in (record.parent_index, record.child_index)
                            if k is not None and k != i and not self.bodies[k].fixed]
         return result
+
+    def _broadphase_neighbours(self, i: int) -> list[int]:
+        """The body ids whose broadphase boxes overlap body i's (the ground and fixed parts included)."""
+        lower, upper = pybullet.getAABB(self.bodies[i].body_id, physicsClientId=self.client)
+        # the stored boxes are widened already: widening the query too gives Bullet's box-to-box test
+        lower = [v - BROADPHASE_WIDENING_M for v in lower]
+        upper = [v + BROADPHASE_WIDENING_M for v in upper]
+        found = pybullet.getOverlappingObjects(lower, upper, physicsClientId=self.client) or ()
+        return [body_id for body_id, _ in found]
 
     def _island(self, i: int) -> list[int]:
         """Body i and every dynamic body linked to it through overlaps and joints."""
@@ -939,6 +943,7 @@ class BulletEngine:
             if pair.restitution is not None:
                 self._restitution_targets[key] = pair.restitution
         self._pair_targets = bool(self._friction_targets or self._restitution_targets)
+        self._pair_bodies = sorted({i for pair in (*self._friction_targets, *self._restitution_targets) for i in pair})
 
     def _filter_pair(self, id_a: int, id_b: int, reason: str, filtered: bool) -> None:
         """Switch a pair's collision check off while any reason (a joint, the reaches, the scene) holds."""
@@ -1023,8 +1028,15 @@ class BulletEngine:
         n = len(self.bodies)
         node = {body.body_id: i for i, body in enumerate(self.bodies)}
         node[self.ground_id] = n
-        near = frozenset((min(node[p[1]], node[p[2]]), max(node[p[1]], node[p[2]]))
-                         for p in pybullet.getContactPoints(physicsClientId=self.client) if p[1] in node and p[2] in node)
+        pairs = {(node[p[1]], node[p[2]]) for p in pybullet.getContactPoints(physicsClientId=self.client)
+                 if p[1] in node and p[2] in node}
+        # A contact's values are taken when it is made: the overridden parts' broadphase neighbours
+        # count as near already, so that the step of an impact has its pair's restitution.
+        for i in self._pair_bodies:
+            if i == n:
+                continue
+            pairs.update((i, node[body_id]) for body_id in self._broadphase_neighbours(i) if body_id in node)
+        near = frozenset((min(a, b), max(a, b)) for a, b in pairs if a != b)
         if near == self._near:
             return
         self._near = near
