@@ -304,3 +304,26 @@ def test_a_physics_that_cannot_keep_real_time_says_so_once_with_the_factor_it_re
     assert 0.0 < event.value <= 0.15 and event.source == "physics"
     assert f"{event.value:.2f} of real time" in event.message
     assert node.pace.in_slow_spell and node.steps_behind > 0
+
+
+def test_contact_records_carry_the_scene_pair_values_bullet_applies(ros_graph, tmp_path):
+    import yaml
+
+    data = yaml.safe_load((SCENES / "peg_in_hole.yaml").read_text(encoding="utf-8"))
+    for part in data["parts"]:
+        part["mesh"] = str(SCENES / part["mesh"])
+    data["contact_pairs"] = [{"a": "peg", "b": "world", "friction": 0.15, "restitution": 0.2}]
+    scene = tmp_path / "paired.yaml"
+    scene.write_text(yaml.safe_dump(data), encoding="utf-8")
+    node = ros_graph.add_node(PhysicsNode(context=ros_graph.context, parameter_overrides=[
+        Parameter("scene", value=str(scene)), Parameter("rate_hz", value=500.0), Parameter("publish_rate_hz", value=50.0)]))
+    helper = ros_graph.create_node("helper")
+    contacts = listen(ros_graph, helper, ContactConstraintArray, PART_CONTACTS)
+    assert ros_graph.spin_until(lambda: contacts and contacts[-1].contacts, 10.0)
+    records = contacts[-1].contacts
+    assert {(c.master, c.slave) for c in records} <= {("peg", "world"), ("world", "peg")}
+    for record in records:  # the pair's values, not the parts' (peg 0.3 x ground 0.6, restitution 0 x 0)
+        assert record.friction_model == record.FRICTION_COULOMB
+        assert record.friction_coefficient == pytest.approx(0.15, rel=1e-6)
+        assert record.restitution == pytest.approx(0.2, rel=1e-6)
+    assert node.engine.pair_surface("peg", "world") == pytest.approx((2, 0.15, 0.2), rel=1e-6)
