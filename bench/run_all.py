@@ -36,6 +36,7 @@ from scipy.special import ellipk  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import physics_bench  # noqa: E402
+import sleeping_bench  # noqa: E402
 import step_bench  # noqa: E402
 from virdas_ros.core.reference_integrator import ReferenceIntegrator, RigidBody, RigidState  # noqa: E402
 from virdas_ros.core.stiffness import STIFFNESS_SAFETY_FACTOR, stiffness_limit  # noqa: E402
@@ -601,7 +602,7 @@ CASES = {
     "loop_cost": case_loop_cost,
     "pendulum": case_pendulum, "slider_spring": case_slider_spring, "coulomb_block": case_coulomb_block,
     "spinning_body": case_spinning_body, "chain": case_chain, "peg": case_peg, "stiff_spring": case_stiff_spring,
-    "mechanism": case_mechanism, "ablation": case_ablation, "profile": case_profile,
+    "mechanism": case_mechanism, "ablation": case_ablation, "sleeping": sleeping_bench.case_sleeping, "profile": case_profile,
     "step_scene": step_bench.case_step_scene, "web_view": case_web_view,
 }
 

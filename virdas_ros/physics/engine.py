@@ -91,6 +91,9 @@ RESPAWN_AFTER_ROLLBACKS = 3
 # the bodies whose widened boxes overlap into one island: the engine's islands are found the same way.
 BROADPHASE_WIDENING_M = 0.02
 
+# How often the engine looks for still islands to put to sleep [s].
+SLEEP_CHECK_PERIOD_S = 0.02
+
 # Two parts whose reaches (virdas_ros.core.reach) stay this far apart are never collision-checked [m].
 REACH_MARGIN_M = 1e-3
 # Joints whose moving part's reach is bounded when their parent does not move (world or a fixed part).
@@ -556,6 +559,7 @@ class BulletEngine:
         self._joints[joint.name] = record
         self._jointed_indices = None
         self._awake_records = None
+        self._joint_partners = None
         if joint.type in CONTACT_FREE_JOINTS:
             self._set_collision(record, enabled=False)
         if self._reach_filtering:
@@ -590,6 +594,7 @@ class BulletEngine:
         self._wake_joint(record)
         self._jointed_indices = None
         self._awake_records = None
+        self._joint_partners = None
         if record.chain is not None:
             self._chains.remove(record.chain)
         if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index}
@@ -783,6 +788,8 @@ class BulletEngine:
         self._awake_records: list[JointRecord] | None = None
         self._awake_jointed: np.ndarray | None = None
         self._index_of_id = {body.body_id: i for i, body in enumerate(self.bodies)}
+        self._joint_partners: dict[int, list[int]] | None = None
+        self._steps_to_sleep_check = 0
         if not spec.enabled:
             return
         for i in self._dynamic:
@@ -805,11 +812,14 @@ class BulletEngine:
         """The dynamic bodies whose bounding boxes overlap body i's (Bullet's island links) or that share a joint."""
         result = [j for j in (self._index_of_id.get(body_id) for body_id in self._broadphase_neighbours(i))
                   if j is not None and j != i and not self.bodies[j].fixed]
-        for record in self._joints.values():
-            if i in (record.parent_index, record.child_index):
-                result += [k for k in (record.parent_index, record.child_index)
-                           if k is not None and k != i and not self.bodies[k].fixed]
-        return result
+        if self._joint_partners is None:
+            partners: dict[int, list[int]] = {}
+            for record in self._joints.values():
+                ends = [k for k in (record.parent_index, record.child_index) if k is not None and not self.bodies[k].fixed]
+                for k in ends:
+                    partners.setdefault(k, []).extend(e for e in ends if e != k)
+            self._joint_partners = partners
+        return result + self._joint_partners.get(i, [])
 
     def _broadphase_neighbours(self, i: int) -> list[int]:
         """The body ids whose broadphase boxes overlap body i's (the ground and fixed parts included)."""
@@ -879,6 +889,12 @@ class BulletEngine:
         ready = awake[self._quiet_s[awake] >= spec.after_s]
         if ready.size == 0:
             return
+        # Finding islands costs a broadphase query per member: look every SLEEP_CHECK_PERIOD_S only
+        # (a still island falls asleep up to that much later).
+        if self._steps_to_sleep_check > 0:
+            self._steps_to_sleep_check -= 1
+            return
+        self._steps_to_sleep_check = max(0, int(round(SLEEP_CHECK_PERIOD_S / self._timestep)) - 1)
         done: set[int] = set()
         for i in ready.tolist():
             if i in done:
