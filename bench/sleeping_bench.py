@@ -8,7 +8,7 @@ grid, resting on the ground, every second one on a prismatic joint to the world 
 checked against each other although they can never touch, and Bullet links all parts into one
 island) and on a 10 cm grid (sparse: every part is an island of its own). Each scene runs idle,
 and with one free box pushed back and forth by a hand-like force. Every variant runs in the same
-process, interleaved, three times; the median is reported. Cost = CPU time of this process per
+process, interleaved, twice; the median (mean of the two) is reported. Cost = CPU time of this process per
 simulated second (on the shared machine the wall time mostly measures the other loads; it is
 reported beside it).
 """
@@ -78,11 +78,11 @@ def grid_scene(folder: Path, count: int, spacing_m: float):
 
 
 LAYOUTS = (("6 cm grid", 0.06), ("10 cm grid", 0.10))
-REPEATS = 3
+REPEATS = 2
 
 
 def measure(quick: bool, folder: Path) -> dict:
-    settle_s, seconds = (0.6, 0.3) if quick else (1.0, 1.0)
+    settle_s, seconds = (0.6, 0.3) if quick else (0.8, 0.6)
     repeats = 1 if quick else REPEATS
     rows = []
     for count in SIZES:
@@ -95,6 +95,8 @@ def measure(quick: bool, folder: Path) -> dict:
                 for _ in range(repeats):  # interleaved: a load change on the shared machine hits every variant
                     for label, sleeping, filtering in VARIANTS:
                         runs[label].append(measure_one(scene, sleeping, filtering, load != "idle", settle_s, seconds))
+                        print(f"sleeping bench: {count} parts, {layout}, {load}, {label}: "
+                              f"{runs[label][-1]['cost_s_per_s']:.3f} s/s", file=sys.stderr, flush=True)
                 baseline = float(np.median([r["cost_s_per_s"] for r in runs["neither"]]))
                 for label, _, _ in VARIANTS:
                     cost = float(np.median([r["cost_s_per_s"] for r in runs[label]]))
