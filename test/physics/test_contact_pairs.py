@@ -51,8 +51,14 @@ def test_a_bounded_stroke_keeps_two_sliders_on_one_rail_apart(scene_builder):
     parts = [box("a", [0.0, 0.0, 0.02]), box("b", [0.2, 0.0, 0.02])]
     near = [dict(slider("a", 0.0), translation_range_m=[-0.05, 0.05]), dict(slider("b", 0.0), translation_range_m=[-0.05, 0.05])]
     far = [dict(slider("a", 0.0), translation_range_m=[-0.05, 0.1]), dict(slider("b", 0.0), translation_range_m=[-0.1, 0.05])]
-    assert ("a", "b") in BulletEngine(scene_builder(parts, ground=True, joints=near, sleeping=True)).filtered_pairs
+    engine = BulletEngine(scene_builder(parts, ground=True, joints=near, sleeping=True))
+    assert ("a", "b") in engine.filtered_pairs
     assert ("a", "b") not in BulletEngine(scene_builder(parts, ground=True, joints=far, sleeping=True)).filtered_pairs
+    # the strokes widened at runtime (new joint specs, same anchors): the pair is checked again
+    widened = [JointDef.make(j.name, j.type, j.parent, j.child, axis_point_m=j.axis_point_m, axis_direction=j.axis_direction,
+                             translation_range_m=(-0.1, 0.1)) for j in engine.joints.values()]
+    assert engine.set_joints(widened).changed == ("j_a", "j_b")
+    assert ("a", "b") not in engine.filtered_pairs
 
 
 def test_the_scene_can_switch_a_pair_off(scene_builder):

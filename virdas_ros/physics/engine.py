@@ -998,7 +998,8 @@ class BulletEngine:
             hull = self._hull_world(i)
             parent_anchor, _ = joint_anchor_poses(record, self._states)
             axis, origin = parent_anchor[:3, 2], parent_anchor[:3, 3]
-            key = (name, joint)
+            # the reach depends on the joint's type, stroke and anchors, not on where along it the part is
+            key = (name, joint.type, joint.translation_range_m, parent_anchor.tobytes(), record.anchor2child.tobytes())
             if joint.type == "fixed":
                 return key, Reach(hull)
             if joint.type == "spherical":
