@@ -8,9 +8,9 @@ grid, resting on the ground, every second one on a prismatic joint to the world 
 checked against each other although they can never touch, and Bullet links all parts into one
 island) and on a 10 cm grid (sparse: every part is an island of its own). Each scene runs idle,
 and with one free box pushed back and forth by a hand-like force. Every variant runs in the same
-process, interleaved, twice; the median (mean of the two) is reported. Cost = CPU time of this process per
-simulated second (on the shared machine the wall time mostly measures the other loads; it is
-reported beside it).
+process, one after the other (REPEATS runs each, interleaved, when raised; the median is
+reported). Cost = CPU time of this process per simulated second (on the shared machine the wall
+time mostly measures the other loads; it is reported beside it).
 """
 
 from __future__ import annotations
@@ -78,11 +78,11 @@ def grid_scene(folder: Path, count: int, spacing_m: float):
 
 
 LAYOUTS = (("6 cm grid", 0.06), ("10 cm grid", 0.10))
-REPEATS = 2
+REPEATS = 1
 
 
 def measure(quick: bool, folder: Path) -> dict:
-    settle_s, seconds = (0.6, 0.3) if quick else (0.8, 0.6)
+    settle_s, seconds = (0.6, 0.3) if quick else (0.7, 0.5)
     repeats = 1 if quick else REPEATS
     rows = []
     for count in SIZES:
@@ -104,7 +104,7 @@ def measure(quick: bool, folder: Path) -> dict:
                     rows.append({"variant": f"{count} parts, {layout}, {load}: {label}", **row,
                                  "saving": 1.0 - cost / baseline})
     return {"title": "Idle parts asleep and pair filtering (generated 30- and 100-part scenes)", "rows": rows,
-            "note": (f"Each row: the median of {repeats} runs of {seconds:g} s simulated at 1 kHz after {settle_s:g} s of "
+            "note": (f"Each row: the median of {repeats} run(s) of {seconds:g} s simulated at 1 kHz after {settle_s:g} s of "
                      "settling, projection joints; cost: CPU seconds of the bench process per simulated second; saving "
                      "against the row 'neither' of the same scene and load, measured in the same run. Sleeping: "
                      "scene `sleeping:` (0.5 s still below 5 mm/s and 0.05 rad/s; virdas_ros/physics/engine.py); "
