@@ -10,7 +10,8 @@ import pytest
 from virdas_ros.core.capture import CaptureManager, CaptureSettings
 from virdas_ros.core.dof import Constraint
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.features import Feature, pose_to_matrix
+from virdas_ros.core.features import Feature
+from virdas_ros.core.geometry import pose_to_matrix
 
 F = Feature.make
 IDENTITY_Q = [0.0, 0.0, 0.0, 1.0]
@@ -149,7 +150,7 @@ def test_bad_input_is_rejected_naming_it():
     manager = CaptureManager(FEATURES, [AA])
     with pytest.raises(InputError, match=r"unknown part 'r9'; known parts: r1, r2"):
         manager.update({"r9": np.eye(4)})
-    with pytest.raises(InputError, match=r"force on part 'r2' \(N\): expected finite numbers"):
+    with pytest.raises(InputError, match=r"force on part 'r2' \(N\) must be finite"):
         manager.update({}, forces_n={"r2": [0, float("nan"), 0]})
     with pytest.raises(InputError, match=r"pose of part 'r2' orientation: expected a non-zero quaternion"):
         manager.update({"r2": ([0, 0, 0], [0, 0, 0, 0])})

@@ -9,11 +9,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.dof import (
-    Constraint, JointResult, Limits, analyze_constraints, classify, null_space,
+    Constraint, JointResult, Limits, analyze_constraints, classify, free_twists,
     validate_constraint,
 )
 from virdas_ros.core.errors import ConstraintError, InputError
-from virdas_ros.core.features import Feature, as_transform, pose_to_matrix
+from virdas_ros.core.features import Feature
+from virdas_ros.core.geometry import as_transform, pose_to_matrix
 
 F = Feature.make
 
@@ -213,7 +214,7 @@ def test_weak_constraint_that_cannot_hold_is_reported_not_a_conflict():
 def test_helical_subspace_is_other():
     # one screw with pitch 0.1 about z through the centre: omega = z, v_hat = 0.1 z
     screw = np.array([[0, 0, 1, 0, 0, 0.1]]) / np.linalg.norm([1, 0.1])
-    rows = null_space(null_space(screw, 1e-6), 1e-6)
+    rows = free_twists(free_twists(screw, 1e-6), 1e-6)
     assert rows.shape == (1, 6)
     assert classify(rows, 1e-6).joint == "other"
 
@@ -364,8 +365,8 @@ def test_duplicate_constraint_names_are_rejected():
 @pytest.mark.parametrize("args, message", [
     (("f", "r1", "plane", [0, 0, 0], [0, 0, 0]), r"feature 'f' normal: expected a non-zero direction"),
     (("f", "r1", "axis", [0, 0, 0], [0, 0, 0]), r"feature 'f' direction: expected a non-zero direction"),
-    (("f", "r1", "point", [0, float("nan"), 0]), r"feature 'f' point: expected finite numbers"),
-    (("f", "r1", "point", [0, 0]), r"feature 'f' point: expected shape \(3,\), got shape \(2,\)"),
+    (("f", "r1", "point", [0, float("nan"), 0]), r"feature 'f' point must be finite"),
+    (("f", "r1", "point", [0, 0]), r"feature 'f' point must have shape \(3,\), got \(2,\)"),
     (("f", "r1", "cone", [0, 0, 0]), r"feature 'f': unknown kind 'cone'"),
     (("f", "r1", "plane", [0, 0, 0]), r"feature 'f': a plane needs a normal"),
 ])

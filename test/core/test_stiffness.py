@@ -8,17 +8,16 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceTable
+from virdas_ros.core.geometry import Pose, as_unit_quaternion
 from virdas_ros.core.point_mass import RigidBodySim
 from virdas_ros.core.stiffness import (
     ExperienceUpdated,
     FreeMotion,
     HardToAssemble,
     PartHistory,
-    Pose,
     StiffnessConfig,
     StiffnessController,
     WrongDirection,
-    as_unit_quaternion,
     clamp_coupling,
     evaluate_band,
     rotation_displacement_rotvec,
@@ -170,7 +169,7 @@ def test_damping_acts_on_the_velocity_of_the_target_relative_to_the_part() -> No
     controller = StiffnessController(ExperienceTable(), quiet_config(damping_ratio=0.5))
     controller.set_history("r", PartHistory(h1_n_per_m=400.0, hs1_nm_per_rad=1.0))
     controller.grasp("r", 2.0, 0.01, ORIGIN, ORIGIN, False, 0.0)
-    part_twist = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.3])
+    part_twist = np.array([0.0, 0.0, 0.3, 0.1, 0.0, 0.0])  # (omega, v)
     command = controller.update(0.01, at([0.002, 0.0, 0.0], [0.0, 0.0, 0.01]), ORIGIN, part_twist, False)
     damping = 2 * 0.5 * math.sqrt(400.0 * 2.0)
     assert command.state.force_damping_n_s_per_m == pytest.approx(damping)

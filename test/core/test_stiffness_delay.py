@@ -37,7 +37,7 @@ def delayed_loop(loop_delay_s: float, clamp_delay_s: float, mass_kg: float = 0.0
                 seen.popleft()
             _, stale_position, stale_velocity = seen[0]
             command = controller.update(t, (hand, IDENTITY), (stale_position, IDENTITY),
-                                        np.concatenate([stale_velocity, np.zeros(3)]), False)
+                                        np.concatenate([np.zeros(3), stale_velocity]), False)
             force = command.force_world_n
         velocity = velocity + 0.001 * force / mass_kg
         position = position + 0.001 * velocity

@@ -82,7 +82,7 @@ def lift_carry(delay_s: float, duration_s: float = 2 * CYCLE_S, history_n_per_m:
                     estimates.popleft()
                 controller.config = dataclasses.replace(controller.config, loop_delay_s=max(e for _, e in estimates))
             command = controller.update(t_s, (hand_at(t_s), IDENTITY), (seen_position, IDENTITY),
-                                        np.concatenate([seen_velocity, np.zeros(3)]), False)
+                                        np.concatenate([np.zeros(3), seen_velocity]), False)
             force = command.force_world_n - MASS_KG * GRAVITY  # the node adds the weight the hand carries
             state = command.state
             records.append((t_s, state.force_stiffness_n_per_m, state.force_stiffness_used_n_per_m, state.force_band,

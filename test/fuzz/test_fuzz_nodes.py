@@ -24,6 +24,7 @@ from sensor_msgs.msg import JointState
 
 from _hostile import COUNTS, fuzz_settings
 from virdas_msgs.msg import GraspState, JointSpec, JointSpecArray, PartState, PartStateArray
+from virdas_ros.core.geometry import QUATERNION_NORM_TOLERANCE
 from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
 from virdas_ros.nodes.glove_driver import GloveDriver
 from virdas_ros.nodes.physics import PhysicsNode
@@ -183,7 +184,7 @@ def check_relay(bench: Bench, message, pose: Pose, rejected_key: str) -> None:
     graph, driver, handled, publisher, received = bench.graph, bench.driver, bench.handled, bench.publisher, bench.received
     published, rejected = driver.published_count, driver.rejected_count
     deliver(graph, handled, publisher, message)
-    valid = pose_is_valid(pose, 0.01)
+    valid = pose_is_valid(pose, QUATERNION_NORM_TOLERANCE)
     if valid is False:
         COUNTS[rejected_key] += 1
         assert (driver.published_count, driver.rejected_count) == (published, rejected + 1)
@@ -337,7 +338,7 @@ def test_constraint_manager_rejects_bad_states_and_wrenches_and_keeps_capturing(
         states.header.stamp, states.header.frame_id = stamp, frame_id
         deliver(graph, handled, states_pub, states)
         known = [s for s in states.parts if wire(s.name) in node._known_parts]
-        if not known or any(pose_is_valid(s.pose, 1e-3) is False for s in known):
+        if not known or any(pose_is_valid(s.pose, QUATERNION_NORM_TOLERANCE) is False for s in known):
             COUNTS["node: constraint manager, of which must be rejected"] += 1
             assert manager_state(node)[:2] == before[:2]  # joints and poses untouched
     else:
@@ -458,7 +459,7 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
         message = PoseStamped(pose=pose)
         message.header.stamp, message.header.frame_id = stamp, frame_id
         out = rig.send_hand(message)  # exactly one wrench per hand pose, also for a bad one
-        if wire(frame_id) not in ("", "world") or pose_is_valid(pose, 1e-3) is False:
+        if wire(frame_id) not in ("", "world") or pose_is_valid(pose, QUATERNION_NORM_TOLERANCE) is False:
             COUNTS["node: stiffness controller, of which must be rejected"] += 1
             assert [out.wrench.force.x, out.wrench.force.y, out.wrench.force.z, out.wrench.torque.x, out.wrench.torque.y,
                     out.wrench.torque.z] == pytest.approx([0.0] * 6, abs=1e-12)  # no force from it
@@ -467,7 +468,7 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
         states.header.stamp = stamp
         deliver(rig.graph, rig.handled, rig.parts_pub, states)
         for state in states.parts:
-            bad = wire(state.name) not in rig.node.parts or pose_is_valid(state.pose, 1e-3) is False or not finite(
+            bad = wire(state.name) not in rig.node.parts or pose_is_valid(state.pose, QUATERNION_NORM_TOLERANCE) is False or not finite(
                 state.com, state.twist.linear, state.twist.angular)
             name = wire(state.name)
             if bad and name in samples and all(wire(s.name) != name or s is state for s in states.parts):
@@ -557,4 +558,4 @@ def test_physics_rejects_bad_input_and_keeps_stepping(physics, kind, wrench, par
     assert [p.name for p in answer()[0].parts] == ["block", "peg"]
     for state in answer()[0].parts:
         assert finite(state.pose.position, state.com, state.twist.linear, state.twist.angular), state
-        assert pose_is_valid(state.pose, 1e-3) is not False, state
+        assert pose_is_valid(state.pose, QUATERNION_NORM_TOLERANCE) is not False, state

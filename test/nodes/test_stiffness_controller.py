@@ -254,7 +254,7 @@ def test_tracker_timeout_runs_on_the_simulated_clock(ros_graph, tmp_path) -> Non
 
 @pytest.mark.parametrize("position, quat, frame_id, reason", [
     ((math.nan, 0.0, 0.045), IDENTITY, "world", "non-finite"),
-    ((0.01, 0.0, 0.045), (0.0, 0.0, 0.0, 2.0), "world", "not a unit quaternion"),
+    ((0.01, 0.0, 0.045), (0.0, 0.0, 0.0, 2.0), "world", "quaternion must have norm 1"),
     ((0.01, 0.0, 0.045), IDENTITY, "tracker", "expected 'world'"),
 ])
 def test_bad_hand_pose_gives_no_force_and_the_node_keeps_working(rig, position, quat, frame_id, reason) -> None:

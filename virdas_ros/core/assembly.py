@@ -15,7 +15,8 @@ import yaml
 
 from virdas_ros.core.dof import Constraint, JointResult, Limits, Tolerances, analyze_constraints, validate_constraint
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
-from virdas_ros.core.features import Feature, pose_to_matrix
+from virdas_ros.core.features import Feature
+from virdas_ros.core.geometry import pose_to_matrix
 
 TOP_KEYS = ("parts", "features", "constraints")
 PART_KEYS = ("position", "orientation")

@@ -27,7 +27,8 @@ from virdas_ros.core.dof import (
     Constraint, JointResult, Residual, Tolerances, analyze_pair, group_pairs, residuals, validate_constraint,
 )
 from virdas_ros.core.errors import ConstraintError, InputError
-from virdas_ros.core.features import Feature, SceneFeature, as_transform, as_vector3, feature_reach_m
+from virdas_ros.core.features import Feature, SceneFeature, feature_reach_m
+from virdas_ros.core.geometry import as_transform, as_vector3
 
 EVENT_KINDS = ("captured", "released", "joint_formed", "joint_changed", "joint_removed", "redundant", "conflict")
 

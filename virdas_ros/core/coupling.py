@@ -9,7 +9,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.stiffness import as_positive, as_unit_quaternion, as_vector3
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
+from virdas_ros.core.stiffness import as_positive
 
 EXPLICIT_STIFFNESS_LIMIT = 4.0
 """``s = C h^2 / m`` below which an undamped spring evaluated once per semi-implicit Euler step is stable."""
@@ -59,7 +60,7 @@ class HandSpring:
         if not math.isfinite(stamp):
             raise InputError(f"{what}: stamp must be finite, got {stamp_s!r}")
         return cls(part_name, stamp, as_vector3(target_position_m, f"{what} target position"),
-                   as_unit_quaternion(target_quat_xyzw, f"{what} target orientation", 1e-3), *gains,
+                   as_unit_quaternion(target_quat_xyzw, f"{what} target orientation"), *gains,
                    as_vector3(hand_linear_velocity_m_s, f"{what} hand linear velocity"),
                    as_vector3(hand_angular_velocity_rad_s, f"{what} hand angular velocity"),
                    as_vector3(carried_force_n, f"{what} carried force"), bool(geometric))

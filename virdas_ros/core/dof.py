@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import ConstraintError
 from virdas_ros.core.features import Feature, SceneFeature
+from virdas_ros.core.geometry import null_space, row_span, unit_rows
 
 # Allowed (kind of a, kind of b) for each constraint type.
 CONSTRAINT_TYPES: dict[str, tuple[tuple[str, str], ...]] = {
@@ -413,37 +414,22 @@ def _reject(vector: np.ndarray, unit: np.ndarray) -> np.ndarray:
 # Subspaces
 
 
-def _normalised(rows: np.ndarray) -> np.ndarray:
-    norms = np.linalg.norm(rows, axis=1)
-    keep = norms > 1e-15
-    return rows[keep] / norms[keep, None]
-
-
 def rank_of(rows: np.ndarray, rank_tol: float) -> int:
     """Numerical rank of ``rows`` (m, 6) after row normalisation."""
-    rows = _normalised(np.reshape(rows, (-1, 6)))
+    rows = unit_rows(np.reshape(rows, (-1, 6)))
     if len(rows) == 0:
         return 0
     s = np.linalg.svd(rows, compute_uv=False)
     return int(np.sum(s > rank_tol * s[0]))
 
 
-def null_space(rows: np.ndarray, rank_tol: float) -> np.ndarray:
-    """Orthonormal basis (k, 6) of the twists satisfying ``rows @ twist = 0``."""
-    rows = _normalised(np.reshape(rows, (-1, 6)))
-    if len(rows) == 0:
-        return np.eye(6)
-    _, s, vt = np.linalg.svd(rows, full_matrices=True)
-    rank = int(np.sum(s > rank_tol * s[0]))
-    return vt[rank:]
+def free_twists(rows: np.ndarray, rank_tol: float) -> np.ndarray:
+    """Orthonormal basis (k, 6) of the twists satisfying ``rows @ twist = 0``.
 
-
-def _orthonormal(vectors: np.ndarray, tol: float) -> np.ndarray:
-    """Orthonormal basis (r, n) of the row space of ``vectors``."""
-    if vectors.size == 0:
-        return np.zeros((0, vectors.shape[-1]))
-    _, s, vt = np.linalg.svd(vectors, full_matrices=False)
-    return vt[: int(np.sum(s > tol))]
+    The rows are normalised first so that ``rank_tol`` compares constraints of different units
+    (rotation and translation rows) on one scale.
+    """
+    return null_space(unit_rows(np.reshape(rows, (-1, 6))), rank_tol)
 
 
 @dataclass(frozen=True)
@@ -471,7 +457,7 @@ def _split(basis: np.ndarray, tol: float) -> _Split:
     u, s, vt = np.linalg.svd(basis[:, :3], full_matrices=True)
     r = int(np.sum(s > tol))
     pure = u[:, r:].T @ basis
-    return _Split(basis, vt[:r], _orthonormal(pure[:, 3:], tol))
+    return _Split(basis, vt[:r], row_span(pure[:, 3:], tol))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -551,7 +537,7 @@ def _plane_joint(split: _Split, k: int, tol: float) -> _Shape | None:
         return _Shape("planar", "R1", "T1", plane_normal=n)
     if k == 4:
         axis = split.rotations - np.outer(split.rotations @ n, n)
-        u = _orthonormal(axis, tol)[0]
+        u = row_span(axis, tol)[0]
         return _Shape("cylinder_plane", "R1+R2", "T1", axis_direction=u, plane_normal=n)
     w = np.array([n @ split.twist_v(e) for e in np.eye(3)])  # n . v = w . omega, w = n x c
     if abs(w @ n) > tol:
@@ -666,7 +652,7 @@ def constraint_motion(constraint: Constraint, scene: Mapping[str, SceneFeature],
 
 def _motion(rows: np.ndarray, frame: _Frame, rank_tol: float, features) -> tuple[Motion, _Shape]:
     """Free motion of ``rows`` with its shape; one translation along an axis feature is T2."""
-    basis = null_space(rows, rank_tol)
+    basis = free_twists(rows, rank_tol)
     shape = classify(basis, rank_tol)
     if shape.translation_direction is not None and _along_constraint_axis(shape.translation_direction, features):
         shape = replace(shape, translation="T2")
@@ -997,6 +983,6 @@ __all__ = [
     "CONSTRAINT_TYPES", "JOINT_TYPES", "OFFSET_TYPES", "TABLE_CLASSES",
     "Constraint", "Finding", "JointResult", "Limits", "Motion", "Residual", "Tolerances",
     "analyze_constraints", "analyze_pair", "classify", "constraint_motion", "constraint_residual",
-    "constraint_rows", "group_pairs", "null_space", "rank_of", "residuals", "solve_child_pose",
+    "constraint_rows", "group_pairs", "free_twists", "rank_of", "residuals", "solve_child_pose",
     "validate_constraint",
 ]

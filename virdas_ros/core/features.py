@@ -1,4 +1,4 @@
-"""Geometric features (point, axis, plane) of parts, poses, and boundary checks for them."""
+"""Geometric features (point, axis, plane) of parts and where they lie in the scene."""
 
 from __future__ import annotations
 
@@ -7,82 +7,12 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.geometry import as_unit3, as_vector3
 
 FeatureKind = Literal["point", "axis", "plane"]
 FEATURE_KINDS: tuple[str, ...] = ("point", "axis", "plane")
-
-# A direction shorter than this (before normalisation) is treated as zero length.
-MIN_DIRECTION_NORM = 1e-12
-
-
-def as_vector3(value: ArrayLike, what: str) -> np.ndarray:
-    """Return ``value`` as a finite float array of shape (3,), or raise InputError naming ``what``."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise InputError(f"{what}: expected 3 numbers, got {value!r}") from error
-    if array.shape != (3,):
-        raise InputError(f"{what}: expected shape (3,), got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise InputError(f"{what}: expected finite numbers, got {array.tolist()}")
-    return array
-
-
-def as_unit3(value: ArrayLike, what: str) -> np.ndarray:
-    """Return ``value`` normalised to unit length, shape (3,); zero length raises InputError."""
-    array = as_vector3(value, what)
-    norm = float(np.linalg.norm(array))
-    if norm < MIN_DIRECTION_NORM:
-        raise InputError(f"{what}: expected a non-zero direction, got zero length {array.tolist()}")
-    return array / norm
-
-
-def pose_to_matrix(position_m: ArrayLike, quaternion_xyzw: ArrayLike, what: str = "pose") -> np.ndarray:
-    """Return the 4x4 homogeneous transform of a position (3,), metres, and a quaternion (4,), xyzw.
-
-    The quaternion is normalised; a zero-length or non-finite quaternion raises InputError.
-    """
-    position = as_vector3(position_m, f"{what} position")
-    try:
-        quaternion = np.asarray(quaternion_xyzw, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise InputError(f"{what} orientation: expected 4 numbers [qx, qy, qz, qw], got {quaternion_xyzw!r}") from error
-    if quaternion.shape != (4,):
-        raise InputError(f"{what} orientation: expected shape (4,) [qx, qy, qz, qw], got shape {quaternion.shape}")
-    if not np.all(np.isfinite(quaternion)):
-        raise InputError(f"{what} orientation: expected finite numbers, got {quaternion.tolist()}")
-    if np.linalg.norm(quaternion) < MIN_DIRECTION_NORM:
-        raise InputError(f"{what} orientation: expected a non-zero quaternion, got {quaternion.tolist()}")
-    part2scene = np.eye(4)
-    part2scene[:3, :3] = Rotation.from_quat(quaternion).as_matrix()
-    part2scene[:3, 3] = position
-    return part2scene
-
-
-def as_transform(value: ArrayLike, what: str = "pose") -> np.ndarray:
-    """Return ``value`` as a checked 4x4 rigid transform (rotation orthonormal, last row 0 0 0 1).
-
-    Accepts a (4, 4) array or a pair ``(position_m (3,), quaternion_xyzw (4,))``.
-    """
-    if isinstance(value, (tuple, list)) and len(value) == 2:
-        return pose_to_matrix(value[0], value[1], what)
-    try:
-        matrix = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise InputError(f"{what}: expected a 4x4 transform or (position, quaternion_xyzw), got {value!r}") from error
-    if matrix.shape != (4, 4):
-        raise InputError(f"{what}: expected shape (4, 4), got shape {matrix.shape}")
-    if not np.all(np.isfinite(matrix)):
-        raise InputError(f"{what}: expected finite numbers in the 4x4 transform")
-    rotation = matrix[:3, :3]
-    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or np.linalg.det(rotation) < 0:
-        raise InputError(f"{what}: the 3x3 block is not a rotation matrix")
-    if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0]):
-        raise InputError(f"{what}: expected last row [0, 0, 0, 1], got {matrix[3].tolist()}")
-    return matrix
 
 
 @dataclass(frozen=True)

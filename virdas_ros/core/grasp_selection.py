@@ -10,8 +10,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.joint_motion import WORLD, JointDef, anchor_frame_world, free_twist_basis, null_space
-from virdas_ros.core.stiffness import FreeMotion, as_unit_quaternion, as_vector3
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3, null_space, row_span
+from virdas_ros.core.joint_motion import WORLD, JointDef, anchor_frame_world, free_twist_basis
+from virdas_ros.core.stiffness import FreeMotion
 
 FREE_JOINT_TYPE = "free"
 """A JointSpec of this type leaves the part free: it neither constrains nor restricts it."""
@@ -150,15 +151,6 @@ def joint_in_world(joint: JointGeometry, parent2world: tuple[object, object] | N
     )
 
 
-def _span_rows(vectors: np.ndarray) -> np.ndarray:
-    """Orthonormal rows (r, n) spanning the columns of ``vectors`` (n, k)."""
-    if vectors.size == 0:
-        return np.zeros((0, vectors.shape[0]))
-    left, singular, _ = np.linalg.svd(vectors, full_matrices=False)
-    rank = int(np.sum(singular > BASIS_TOLERANCE * max(1.0, float(singular[0]))))
-    return left[:, :rank].T
-
-
 @dataclass(frozen=True)
 class PartMotion:
     """How the grasped part may move: ``constrained`` (constrained space), ``free_motion`` (None = unrestricted or unknown).
@@ -221,11 +213,11 @@ def part_motion(
         at_com = twists.copy()
         if twists.size:
             at_com[3:] = twists[3:] + np.cross(twists[:3].T, lever).T
-        rows = _span_rows(at_com)
+        rows = row_span(at_com.T, BASIS_TOLERANCE)
         complements.append(np.eye(6) - rows.T @ rows)
     if unknown or not complements:
         return PartMotion(constrained, None, tuple(warnings))
-    free_twists = null_space(np.vstack(complements), BASIS_TOLERANCE)  # (6, k) at the COM
-    return PartMotion(constrained, FreeMotion(translation_basis_world=_span_rows(free_twists[3:]).reshape(-1, 3),
-                                              rotation_basis_world=_span_rows(free_twists[:3]).reshape(-1, 3)),
+    free_twists = null_space(np.vstack(complements), BASIS_TOLERANCE)  # (k, 6) at the COM
+    return PartMotion(constrained, FreeMotion(translation_basis_world=row_span(free_twists[:, 3:], BASIS_TOLERANCE),
+                                              rotation_basis_world=row_span(free_twists[:, :3], BASIS_TOLERANCE)),
                       tuple(warnings))

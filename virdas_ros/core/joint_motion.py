@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.geometry import null_space
 
 WORLD = "world"
 REALIZABLE_JOINT_TYPES: tuple[str, ...] = (
@@ -388,17 +389,7 @@ def limit_rows(joint: JointDef, parent_anchor2world: np.ndarray, child_anchor2wo
 def free_twist_basis(joint_type: str, anchor2world: np.ndarray) -> np.ndarray:
     """Orthonormal basis (6, k) of the joint's free relative twists at the anchor origin (scene frame)."""
     rows = equality_rows(joint_type, anchor2world, anchor2world)[1]
-    return null_space(rows)
-
-
-def null_space(rows: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
-    """Orthonormal basis (n, k) of the null space of ``rows`` (m, n)."""
-    n = rows.shape[1] if rows.ndim == 2 and rows.size else 6
-    if rows.size == 0:
-        return np.eye(n)
-    _, singular, vt = np.linalg.svd(rows)
-    rank = int(np.sum(singular > tolerance * max(1.0, singular[0])))
-    return vt[rank:].T
+    return null_space(rows).T
 
 
 def shift_rows(rows: np.ndarray, from_point_m: np.ndarray, to_point_m: np.ndarray) -> np.ndarray:
@@ -425,6 +416,6 @@ def project_twist(twist: np.ndarray, constraint_rows: np.ndarray, length_scale_m
         return twist.copy()
     weight = np.array([length_scale_m] * 3 + [1.0] * 3)
     scaled_rows = constraint_rows / weight  # rows acting on the weighted twist
-    basis = null_space(scaled_rows)
+    basis = null_space(scaled_rows).T
     weighted = weight * twist
     return (basis @ (basis.T @ weighted)) / weight

@@ -9,7 +9,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError, PhysicsError
-from virdas_ros.core.stiffness import Pose, as_positive, as_vector3
+from virdas_ros.core.geometry import Pose, as_vector3
+from virdas_ros.core.stiffness import as_positive
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,8 @@ class RigidBodySim:
 
     @property
     def twist(self) -> np.ndarray:
-        """(6,) linear (m/s) and angular (rad/s) velocity, world frame."""
-        return np.concatenate([self.velocity_m_per_s, self.angular_velocity_rad_per_s])
+        """(6,) angular (rad/s) then linear (m/s) velocity, world frame (geometry.TWIST_ORDER)."""
+        return np.concatenate([self.angular_velocity_rad_per_s, self.velocity_m_per_s])
 
     def kinetic_energy_j(self) -> float:
         """Kinetic energy (J)."""

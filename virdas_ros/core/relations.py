@@ -18,7 +18,8 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.core.assembly import parse_assembly, read_yaml_file
 from virdas_ros.core.dof import Constraint, JointResult
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
-from virdas_ros.core.features import Feature, pose_to_matrix
+from virdas_ros.core.features import Feature
+from virdas_ros.core.geometry import pose_to_matrix
 
 
 @dataclass

@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
-from virdas_ros.core.features import pose_to_matrix
+from virdas_ros.core.geometry import pose_to_matrix
 from virdas_ros.core.joint_motion import WORLD, JointDef
 
 # Metres per unit of length.

@@ -12,13 +12,11 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceRow, ExperienceTable
+from virdas_ros.core.geometry import Pose, as_pose, as_twist
 
 BandStatus = Literal["below", "in", "above", "wrong_direction", "not_evaluated"]
 SelectionSource = Literal["history", "other_history", "table"]
 SpringKind = Literal["force", "torque"]
-
-QUAT_NORM_TOLERANCE = 0.01
-"""A quaternion whose norm is within this of 1 is normalised; any other is rejected."""
 
 STIFFNESS_SAFETY_FACTOR = 1.0
 """c in ``C <= c * m / h^2``. Derivation (semi-implicit Euler, spring C and damper D acting on
@@ -46,48 +44,6 @@ clamped to ``D <= 0.7 m / tau``, gives ``C tau = 0.25 m / tau < D = 0.7 m / tau`
 
 
 # -- boundary validation --------------------------------------------------------------------
-
-
-def as_vector3(value: object, what: str) -> np.ndarray:
-    """``value`` as a finite float array of shape (3,); InputError naming ``what`` otherwise."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what} must be 3 numbers, got {value!r}") from exc
-    if array.shape != (3,):
-        raise InputError(f"{what} must have shape (3,), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise InputError(f"{what} must be finite, got {array.tolist()}")
-    return array
-
-
-def as_unit_quaternion(value: object, what: str, tolerance: float = QUAT_NORM_TOLERANCE) -> np.ndarray:
-    """``value`` as a unit quaternion (4,), scipy's xyzw order; normalised if ``| |q| - 1 | <= tolerance``."""
-    try:
-        quat = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what} quaternion must be 4 numbers (x, y, z, w), got {value!r}") from exc
-    if quat.shape != (4,):
-        raise InputError(f"{what} quaternion must have shape (4,) in xyzw order, got {quat.shape}")
-    if not np.all(np.isfinite(quat)):
-        raise InputError(f"{what} quaternion must be finite, got {quat.tolist()}")
-    norm = float(np.linalg.norm(quat))
-    if abs(norm - 1.0) > tolerance:
-        raise InputError(f"{what} quaternion must have norm 1 (within {tolerance}), got norm {norm:.6g}")
-    return quat / norm
-
-
-def as_twist(value: object, what: str = "part_twist") -> np.ndarray:
-    """``value`` as a finite (6,) twist: linear velocity (m/s) then angular velocity (rad/s), world frame."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what} must be 6 numbers, got {value!r}") from exc
-    if array.shape != (6,):
-        raise InputError(f"{what} must have shape (6,) (linear m/s, angular rad/s), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise InputError(f"{what} must be finite, got {array.tolist()}")
-    return array
 
 
 def as_positive(value: object, what: str) -> float:
@@ -127,31 +83,6 @@ def smallest_principal_inertia_kgm2(inertia_kgm2: object) -> float:
     if smallest <= 0.0:
         raise InputError(f"inertia_kgm2 must be positive definite, got principal moments {moments.tolist()}")
     return smallest
-
-
-@dataclass(frozen=True)
-class Pose:
-    """A frame in the world: ``position_m`` (3,) metres, ``quat_xyzw`` (4,) unit quaternion, scipy order."""
-
-    position_m: np.ndarray
-    quat_xyzw: np.ndarray
-
-    @classmethod
-    def from_arrays(cls, position_m: object, quat_xyzw: object, what: str = "pose") -> Pose:
-        """Validated pose; raises InputError naming ``what`` for NaN, wrong shape or a non-unit quaternion."""
-        return cls(as_vector3(position_m, f"{what} position_m"), as_unit_quaternion(quat_xyzw, what))
-
-    def rotation(self) -> Rotation:
-        """The orientation as a scipy Rotation (frame to world)."""
-        return Rotation.from_quat(self.quat_xyzw)
-
-
-def _as_pose(value: object, what: str) -> Pose:
-    if isinstance(value, Pose):
-        return Pose.from_arrays(value.position_m, value.quat_xyzw, what)
-    if isinstance(value, tuple) and len(value) == 2:
-        return Pose.from_arrays(value[0], value[1], what)
-    raise InputError(f"{what} must be a Pose or a (position_m, quat_xyzw) pair, got {type(value).__name__}")
 
 
 # -- the spring law -------------------------------------------------------------------------
@@ -434,7 +365,6 @@ class StiffnessConfig:
     braking faster than the coupling can follow), and its ratio says nothing about the stiffness:
     "not_evaluated". See :class:`_Follower`."""
     default_max_force_n: float = math.inf
-    quat_norm_tolerance: float = QUAT_NORM_TOLERANCE
     loop_delay_s: float = 0.0
     """Transport delay of the loop (age of the part state the wrench is computed from, plus
     message latency), seconds; 0 for a loop that runs in step with the physics. When set, the
@@ -771,8 +701,8 @@ class StiffnessController:
             raise InputError(f"part_name must be a non-empty string, got {part_name!r}")
         mass = as_positive(mass_kg, "mass_kg")
         inertia_min = smallest_principal_inertia_kgm2(inertia_kgm2)
-        part_pose = _as_pose(part2world, "part2world")
-        hand_pose = _as_pose(hand2world, "hand2world")
+        part_pose = as_pose(part2world, "part2world")
+        hand_pose = as_pose(hand2world, "hand2world")
         time_s = float(t_s)
         if not math.isfinite(time_s):
             raise InputError(f"t_s must be finite, got {t_s!r}")
@@ -849,7 +779,7 @@ class StiffnessController:
     ) -> WrenchCommand:
         """One control step at time ``t_s`` (s, strictly increasing).
 
-        ``part_twist`` (6,): the part's linear (m/s) and angular (rad/s) velocity, world frame.
+        ``part_twist`` (6,): the part's angular (rad/s) then linear (m/s) velocity, world frame (geometry.TWIST_ORDER).
         ``constrained``: the part is held by joints or contacts. ``free_motion``: optional
         free-motion bases from the joint (to tell "wrong direction" from "too soft").
         ``part_name``: if given, must be the grasped part. Raises StiffnessError without a
@@ -863,9 +793,9 @@ class StiffnessController:
         time_s = float(t_s)
         if not math.isfinite(time_s) or time_s <= grasp.t_last_s:
             raise InputError(f"t_s must be finite and > the previous time {grasp.t_last_s!r}, got {t_s!r}")
-        hand = _as_pose(hand2world, "hand2world")
-        part = _as_pose(part2world, "part2world")
-        twist = as_twist(part_twist)
+        hand = as_pose(hand2world, "hand2world")
+        part = as_pose(part2world, "part2world")
+        twist = as_twist(part_twist, "part_twist")
         translation_basis = rotation_basis = None
         if free_motion is not None:
             if free_motion.translation_basis_world is not None:
@@ -897,9 +827,9 @@ class StiffnessController:
         torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kgm2, timestep_s)
         with np.errstate(over="ignore", invalid="ignore"):
             spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
-            force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[:3])
+            force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[3:])
             torque_world_nm = (torsion_torque_nm(torque_gains.stiffness, twist_error_world_rad)
-                               + torque_gains.damping * (hand_angular_velocity - twist[3:]))
+                               + torque_gains.damping * (hand_angular_velocity - twist[:3]))
         if not (np.all(np.isfinite(force_world_n)) and np.all(np.isfinite(torque_world_nm))):
             raise StiffnessError(f"non-finite wrench for part {grasp.part_name!r} (elongation "
                                  f"{elongation_world_m.tolist()} m, stiffness {force_gains.stiffness:g} N/m): "

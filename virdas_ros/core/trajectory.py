@@ -12,9 +12,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.geometry import QUATERNION_NORM_TOLERANCE
 
-# A file quaternion whose norm is further than this from 1 is an error; closer ones are normalised.
-FILE_QUATERNION_NORM_TOLERANCE = 1e-2
 
 TIME_COLUMNS_S = ("t", "time", "time_s", "timestamp", "timestamp_s", "stamp", "t_s")
 TIME_COLUMNS_NS = ("time_ns", "timestamp_ns", "stamp_ns", "t_ns")
@@ -125,7 +124,7 @@ class Trajectory:
             index = int(np.argmin(np.diff(times_s) > 0.0)) + 1
             raise InputError(f"trajectory: times_s must be strictly increasing (sample {index})")
         norms = np.linalg.norm(quaternions_xyzw, axis=1)
-        if np.any(np.abs(norms - 1.0) > FILE_QUATERNION_NORM_TOLERANCE):
+        if np.any(np.abs(norms - 1.0) > QUATERNION_NORM_TOLERANCE):
             index = int(np.argmax(np.abs(norms - 1.0)))
             raise InputError(f"trajectory: quaternion {index} is not unit (norm {norms[index]:.6g})")
         if self.times_ns is not None:
@@ -217,7 +216,7 @@ def _checked_trajectory(rows: list[list[float]], line_numbers: list[int], path: 
                              f"sample's {float(data[i - 1, 0])!r}; times must strictly increase")
     for i, quaternion in enumerate(data[:, 4:8]):
         norm = float(np.linalg.norm(quaternion))
-        if abs(norm - 1.0) > FILE_QUATERNION_NORM_TOLERANCE:
+        if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise InputError(f"{path}:{line_numbers[i]}: quaternion (qx qy qz qw) has norm {norm:.6g}; "
                              "expected a unit quaternion")
     return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8], times_ns)
@@ -390,7 +389,7 @@ class FrameConversion:
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
             raise InputError(f"non-finite pose: position {position.tolist()}, orientation {quaternion.tolist()}")
         norm = np.linalg.norm(quaternion, axis=-1, keepdims=True)
-        if np.any(np.abs(norm - 1.0) > FILE_QUATERNION_NORM_TOLERANCE):
+        if np.any(np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE):
             raise InputError(f"orientation is not a unit quaternion (norm {np.ravel(norm).tolist()})")
         position_m = (self.position_scale_m_per_unit * position) @ self.source2output.T
         q_rotation = self._q_rotation  # type: ignore[attr-defined]
@@ -446,7 +445,7 @@ class ApproachInsertMotion:
             raise InputError("approach_insert: need move_duration_s > 0, move_start_s >= 0 and "
                              "total_duration_s >= move_start_s + move_duration_s")
         q = np.asarray(self.quaternion_xyzw, dtype=float)
-        if q.shape != (4,) or abs(np.linalg.norm(q) - 1.0) > FILE_QUATERNION_NORM_TOLERANCE:
+        if q.shape != (4,) or abs(np.linalg.norm(q) - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise InputError(f"approach_insert: quaternion_xyzw must be a unit quaternion, got {self.quaternion_xyzw!r}")
 
     @property

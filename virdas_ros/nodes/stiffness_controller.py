@@ -79,7 +79,7 @@ class PartInfo:
 
 @dataclass(frozen=True)
 class PartSample:
-    """The latest valid state of a part: part frame (position, quat xyzw), COM [m], twist (6,), flags."""
+    """The latest valid state of a part: part frame (position, quat xyzw), COM [m], twist (6,) (omega, v), flags."""
 
     position_m: np.ndarray
     quat_xyzw: np.ndarray
@@ -340,8 +340,8 @@ class StiffnessControllerNode(Node):
             try:
                 position_m, quat_xyzw = pose_to_arrays(state.pose, f"part {state.name!r} pose")
                 com_m = point_to_array(state.com)
-                twist = np.array([state.twist.linear.x, state.twist.linear.y, state.twist.linear.z,
-                                  state.twist.angular.x, state.twist.angular.y, state.twist.angular.z])
+                twist = np.array([state.twist.angular.x, state.twist.angular.y, state.twist.angular.z,
+                                  state.twist.linear.x, state.twist.linear.y, state.twist.linear.z])  # (omega, v)
                 if not (np.all(np.isfinite(com_m)) and np.all(np.isfinite(twist))):
                     raise InputError(f"part {state.name!r}: non-finite com {com_m.tolist()} or twist {twist.tolist()}")
             except InputError as error:

@@ -7,9 +7,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, Wrench
 
 from virdas_ros.core.errors import InputError
-
-# A quaternion whose norm is further than this from 1 is rejected rather than normalised.
-QUATERNION_NORM_TOLERANCE = 1e-3
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
 
 
 def point_to_array(point: Point | Vector3) -> np.ndarray:
@@ -36,21 +34,14 @@ def array_to_quaternion(values_xyzw) -> Quaternion:
 
 
 def pose_to_arrays(pose: Pose, what: str = "pose") -> tuple[np.ndarray, np.ndarray]:
-    """Position (3,) [m] and unit quaternion (4,) xyzw of a Pose, validated.
+    """Position (3,) [m] and unit quaternion (4,) xyzw of a Pose, validated by geometry's rules.
 
     Raises:
         InputError: a non-finite value, or a quaternion whose norm is not within
-            QUATERNION_NORM_TOLERANCE of 1 (a small deviation is normalised).
+            geometry.QUATERNION_NORM_TOLERANCE of 1 (a small deviation is normalised).
     """
-    position_m = point_to_array(pose.position)
-    quaternion_xyzw = quaternion_to_array(pose.orientation)
-    if not (np.all(np.isfinite(position_m)) and np.all(np.isfinite(quaternion_xyzw))):
-        raise InputError(f"{what}: non-finite value in position {position_m.tolist()} "
-                         f"or orientation {quaternion_xyzw.tolist()}")
-    norm = float(np.linalg.norm(quaternion_xyzw))
-    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise InputError(f"{what}: orientation is not a unit quaternion (norm {norm:.6g})")
-    return position_m, quaternion_xyzw / norm
+    return (as_vector3(point_to_array(pose.position), f"{what} position"),
+            as_unit_quaternion(quaternion_to_array(pose.orientation), f"{what} orientation"))
 
 
 def arrays_to_pose(position_m, quaternion_xyzw) -> Pose:

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.geometry import authored_quaternion
 from virdas_ros.ros_free_topics import EVENT_KIND_NAMES
 
 # virdas_msgs/StiffnessState BAND_* values, by number.
@@ -271,11 +272,7 @@ class VirtualHand:
 
     @staticmethod
     def _checked_quaternion(quaternion_xyzw) -> np.ndarray:
-        q = np.asarray(quaternion_xyzw, dtype=float).reshape(-1)
-        norm = np.linalg.norm(q) if q.shape == (4,) else float("nan")
-        if not (math.isfinite(norm) and norm > 1e-9):
-            raise InputError(f"virtual hand orientation must be a non-zero quaternion (x, y, z, w), got {quaternion_xyzw!r}")
-        return q / norm
+        return authored_quaternion(np.asarray(quaternion_xyzw, dtype=float).reshape(-1), "virtual hand orientation")
 
     def set_pose(self, position_m, quaternion_xyzw) -> None:
         position, quaternion = self._checked_position(position_m), self._checked_quaternion(quaternion_xyzw)
