@@ -51,6 +51,13 @@ class GraspChoice:
     def success(self) -> bool:
         return self.part_name is not None
 
+    def refusal(self, hand_position_m: np.ndarray, radius_m: float) -> str:
+        """Why a grasp at ``hand_position_m`` took nothing: no part within ``radius_m``, and the nearest."""
+        nearest = (f"nearest movable part {self.nearest_name!r} is {self.nearest_distance_m:.3f} m away"
+                   if self.nearest_name else "no movable part state received yet")
+        return (f"grasp at hand position {np.round(hand_position_m, 4).tolist()} m ignored: no part within "
+                f"{radius_m:g} m ({nearest})")
+
 
 def select_grasp_part(hand_position_m: object, candidates: Iterable[GraspCandidate], radius_m: float) -> GraspChoice:
     """The movable part whose COM is nearest the hand position (3,) [m], if within ``radius_m`` [m].
@@ -221,3 +228,37 @@ def part_motion(
     return PartMotion(constrained, FreeMotion(translation_basis_world=row_span(free_twists[:, 3:], BASIS_TOLERANCE),
                                               rotation_basis_world=row_span(free_twists[:, :3], BASIS_TOLERANCE)),
                       tuple(warnings))
+
+
+@dataclass(frozen=True)
+class PartSample:
+    """The latest valid state of a part: part frame (position (3,) m, quat xyzw), COM (3,) m, twist (6,) (omega, v), flags.
+
+    ``in_contact``: PartState.constrained (held by contacts); ``stamp``: of the message it came in (opaque here).
+    """
+
+    position_m: np.ndarray
+    quat_xyzw: np.ndarray
+    com_m: np.ndarray
+    twist: np.ndarray
+    fixed: bool
+    in_contact: bool
+    stamp: object = None
+
+
+def nearest_part(hand_position_m: object, samples: Mapping[str, PartSample], fixed_parts: Iterable[str],
+                 radius_m: float) -> GraspChoice:
+    """:func:`select_grasp_part` among the parts sampled, those fixed by the scene (``fixed_parts``) or their state never chosen."""
+    fixed = set(fixed_parts)
+    candidates = [GraspCandidate(name, s.com_m, s.fixed or name in fixed) for name, s in samples.items()]
+    return select_grasp_part(hand_position_m, candidates, radius_m)
+
+
+def sampled_part_motion(part_name: str, samples: Mapping[str, PartSample], joints: Iterable[JointGeometry],
+                        fixed_parts: Iterable[str]) -> PartMotion:
+    """:func:`part_motion` of a sampled part, the joints' parents posed and grounded by their samples and the scene."""
+    sample = samples[part_name]
+    grounded = set(fixed_parts) | {name for name, s in samples.items() if s.fixed}
+    poses = {name: (s.position_m, s.quat_xyzw) for name, s in samples.items()}
+    return part_motion(part_name, sample.com_m, joints, poses, grounded, sample.in_contact)
+

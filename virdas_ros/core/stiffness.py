@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -374,6 +374,14 @@ class StiffnessConfig:
     """The physics evaluates the spring at every step of ``timestep_s`` against its own newest
     state (virdas_ros/core/coupling.py): the clamp then covers that step only (no update interval,
     no loop delay) and the follower steps the same way."""
+    geometric: bool = False
+    """Geometric mode: the spring is measured from the part's pose at the grasp, with the part at
+    rest, so ``F = Cf P0`` exactly and the physics moves the part by ``F / Cf = P0``. Made by
+    :meth:`geometric_mode`, which also turns damping, tuning and the clamp off (no dynamics)."""
+
+    def geometric_mode(self) -> StiffnessConfig:
+        """This configuration for geometric mode: no damping, no tuning, no clamp, the spring from the grasp pose."""
+        return replace(self, geometric=True, damping_ratio=0.0, tuning_enabled=False, clamp_enabled=False)
 
     def __post_init__(self) -> None:
         for name in ("timestep_s", "window_s", "min_commanded_translation_m", "min_commanded_rotation_rad",
@@ -402,6 +410,15 @@ class HardToAssemble:
     max_force_n: float
     part2world: Pose
 
+    @property
+    def value(self) -> float:
+        """The event's number: the spring force [N]."""
+        return float(self.force_norm_n)
+
+    def text(self) -> str:
+        return (f"{self.part_name!r} is hard to assemble: spring force {self.force_norm_n:.3g} N exceeds "
+                f"the maximum assembly force {self.max_force_n:.3g} N")
+
 
 @dataclass(frozen=True)
 class WrongDirection:
@@ -414,6 +431,16 @@ class WrongDirection:
     free_fraction: float
     ratio: float
 
+    @property
+    def value(self) -> float:
+        """The event's number: the displacement ratio beta / alpha."""
+        return float(self.ratio)
+
+    def text(self) -> str:
+        return (f"{self.part_name!r} is blocked along the commanded {self.spring} direction "
+                f"{np.round(self.commanded_direction_world, 3).tolist()} (free fraction {self.free_fraction:.2f}): "
+                "change how the force is applied")
+
 
 @dataclass(frozen=True)
 class ExperienceUpdated:
@@ -425,6 +452,15 @@ class ExperienceUpdated:
     constrained: bool
     stiffness: float
     row: ExperienceRow
+
+    @property
+    def value(self) -> float:
+        """The event's number: the stiffness committed."""
+        return float(self.stiffness)
+
+    def text(self) -> str:
+        return (f"experience updated: {self.part_name!r} {self.spring} stiffness "
+                f"{self.stiffness:.4g} ({'constrained' if self.constrained else 'free'} space)")
 
 
 StiffnessEvent = HardToAssemble | WrongDirection | ExperienceUpdated
@@ -464,6 +500,12 @@ class StiffnessState:
     """Ratio a free part following under the same coupling would have over the window (see
     :func:`settled_evaluation`); NaN before the first update."""
     torque_expected_ratio: float = math.nan
+    hard_to_assemble: bool = False
+    """The spring force is above the part's maximum assembly force (the HardToAssemble event's state)."""
+    commanded_displacement_m: float = 0.0
+    """How far the hand has moved since the grasp, ``|P0|`` [m]."""
+    mass_class: int = 0
+    """The part's mass class in the experience table."""
 
 
 @dataclass(frozen=True)
@@ -678,6 +720,11 @@ class StiffnessController:
         """Name of the grasped part, or None."""
         return self._grasp.part_name if self._grasp is not None else None
 
+    @property
+    def part_at_grasp(self) -> Pose | None:
+        """The grasped part's centre-of-mass pose at the grasp (the spring's anchor), or None."""
+        return self._grasp.part_at_grasp if self._grasp is not None else None
+
     # -- grasp / release ---------------------------------------------------------------
 
     def grasp(
@@ -731,7 +778,7 @@ class StiffnessController:
         return self._state(grasp, time_s, self.config.timestep_s,
                            self._coupling(grasp.force.current[grasp.constrained], mass, self.config.timestep_s),
                            self._coupling(grasp.torque.current[grasp.constrained], inertia_min, self.config.timestep_s),
-                           None, None, zero, zero)
+                           None, None, zero, zero, hand_pose)
 
     def release(self) -> PartHistory | None:
         """End the grasp; returns the released part's history stiffnesses (None if nothing was held)."""
@@ -776,14 +823,21 @@ class StiffnessController:
         constrained: bool,
         free_motion: FreeMotion | None = None,
         part_name: str | None = None,
+        loop_delay_s: float | None = None,
+        tuning_paused: bool = False,
     ) -> WrenchCommand:
         """One control step at time ``t_s`` (s, strictly increasing).
 
         ``part_twist`` (6,): the part's angular (rad/s) then linear (m/s) velocity, world frame (geometry.TWIST_ORDER).
         ``constrained``: the part is held by joints or contacts. ``free_motion``: optional
         free-motion bases from the joint (to tell "wrong direction" from "too soft").
-        ``part_name``: if given, must be the grasped part. Raises StiffnessError without a
-        grasp and InputError for bad data; no force is ever computed from bad data.
+        ``part_name``: if given, must be the grasped part. ``loop_delay_s``: the loop delay
+        measured now, kept in ``config.loop_delay_s`` for the clamp from this update on (None:
+        unchanged). ``tuning_paused``: no tuning at this update (the part is not being simulated,
+        so a frozen part would read as one too stiff or too soft). In geometric mode the spring is
+        measured from the part's pose at the grasp with the part at rest, whatever ``part2world``
+        and ``part_twist`` say. Raises StiffnessError without a grasp and InputError for bad data;
+        no force is ever computed from bad data.
         """
         grasp = self._grasp
         if grasp is None:
@@ -803,7 +857,11 @@ class StiffnessController:
             if free_motion.rotation_basis_world is not None:
                 rotation_basis = _check_basis(free_motion.rotation_basis_world, "free_motion.rotation_basis_world")
 
+        if loop_delay_s is not None and loop_delay_s != self.config.loop_delay_s:
+            self.config = replace(self.config, loop_delay_s=float(loop_delay_s))
         config = self.config
+        if config.geometric:
+            part, twist = grasp.part_at_grasp, np.zeros(6)
         history = self._histories[grasp.part_name]
         if bool(constrained) != grasp.constrained:
             self._enter_space(grasp, history, bool(constrained))
@@ -874,7 +932,7 @@ class StiffnessController:
             evaluate_band(hand_turn, part_turn, config.min_commanded_rotation_rad, rotation_basis, band,
                           config.free_fraction_min, config.orthogonal_cos_max),
             follower_turn, config.transient_tolerance)
-        if config.tuning_enabled:
+        if config.tuning_enabled and not tuning_paused:
             events.extend(self._tune(grasp, history, "force", force_eval, time_s, dt_s,
                                      self._stiffness_limit(grasp.mass_kg, timestep_s)))
             events.extend(self._tune(grasp, history, "torque", torque_eval, time_s, dt_s,
@@ -883,7 +941,7 @@ class StiffnessController:
         grasp.t_last_s = time_s
         grasp.hand_last = hand
         state = self._state(grasp, time_s, timestep_s, force_gains, torque_gains, force_eval, torque_eval,
-                            elongation_world_m, twist_error_world_rad)
+                            elongation_world_m, twist_error_world_rad, hand)
         return WrenchCommand(force_world_n, torque_world_nm, state, tuple(events), target_position_m,
                              target_rotation.as_quat(), hand_velocity, hand_angular_velocity)
 
@@ -996,7 +1054,7 @@ class StiffnessController:
 
     def _state(self, grasp: _Grasp, time_s: float, timestep_s: float, force_gains: CouplingGains,
                torque_gains: CouplingGains, force_eval: BandEvaluation | None, torque_eval: BandEvaluation | None,
-               elongation_world_m: np.ndarray, twist_error_world_rad: np.ndarray) -> StiffnessState:
+               elongation_world_m: np.ndarray, twist_error_world_rad: np.ndarray, hand: Pose) -> StiffnessState:
         space = grasp.constrained
         return StiffnessState(
             part_name=grasp.part_name,
@@ -1027,4 +1085,7 @@ class StiffnessController:
             twist_error_world_rad=twist_error_world_rad,
             force_expected_ratio=force_eval.expected_ratio if force_eval else math.nan,
             torque_expected_ratio=torque_eval.expected_ratio if torque_eval else math.nan,
+            hard_to_assemble=grasp.over_max_force,
+            commanded_displacement_m=float(np.linalg.norm(hand.position_m - grasp.hand_at_grasp.position_m)),
+            mass_class=int(self.table.scheme.class_index(grasp.mass_kg)),
         )

@@ -68,6 +68,11 @@ def wrench_to_arrays(wrench: Wrench, what: str = "wrench") -> tuple[np.ndarray, 
     return force_n, torque_nm
 
 
+def time_to_seconds(stamp: Time) -> float:
+    """Seconds of a builtin_interfaces/Time."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def seconds_to_time(time_s: float) -> Time:
     """A builtin_interfaces/Time from seconds, rounded to the nanosecond."""
     total_ns = int(round(time_s * 1e9))

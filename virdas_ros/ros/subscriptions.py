@@ -1,4 +1,4 @@
-"""Taking the messages already waiting on a subscription, for callbacks that keep only the newest state.
+"""Taking (or looking for) the messages already waiting on a subscription, for callbacks that keep only the newest state.
 
 An rclpy executor takes one message per subscription each time it wakes up. A node whose wake-ups
 are slower than its input (a physics tick of 10 ms against wrenches at 1 kHz) then works through
@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+from rclpy.context import Context
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 
 # Taken in one callback at most: a bound on the callback's time, not a limit met in practice.
@@ -25,3 +27,17 @@ def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator
         if taken is None:
             return
         yield taken[0]
+
+
+def message_waiting(subscription: Subscription, context: Context) -> bool:
+    """Whether a message has arrived on ``subscription`` that no callback has taken yet (nothing is taken).
+
+    rclpy has no public call for this; a one-entity wait set with a zero timeout answers it
+    without taking the message from the executor that serves the subscription.
+    """
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+    with subscription.handle:
+        wait_set.clear_entities()
+        wait_set.add_subscription(subscription.handle)
+        wait_set.wait(0)
+        return subscription.handle.pointer in wait_set.get_ready_entities("subscription")

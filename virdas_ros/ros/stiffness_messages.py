@@ -1,0 +1,191 @@
+"""The stiffness controller node's messages to and from the core's data, and its publishers: spring, wrench, state, events."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.node import Node
+from virdas_msgs.msg import AssemblyEvent, HandSpring, JointSpecArray
+from virdas_msgs.msg import PartState as PartStateMsg
+from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
+
+from virdas_ros.core.errors import InputError
+from virdas_ros.core.grasp_selection import JointGeometry, PartSample
+from virdas_ros.core.stiffness import StiffnessState, WrenchCommand
+from virdas_ros.ros.conversions import (
+    array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, point_to_array,
+    pose_to_arrays, twist_to_arrays,
+)
+from virdas_ros.ros.log_gate import log_due
+from virdas_ros.ros.topics import ASSEMBLY_EVENTS, EVENT_QOS, HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE, STREAM_QOS
+
+BAND_CODES = {
+    "not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
+    "in": StiffnessStateMsg.BAND_IN, "above": StiffnessStateMsg.BAND_ABOVE,
+    "wrong_direction": StiffnessStateMsg.BAND_WRONG_DIRECTION,
+}
+
+
+def hand_pose_arrays(message: PoseStamped, frame_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) [m] and unit quaternion (4,) xyzw of a hand pose in ``frame_id`` (or unnamed); InputError otherwise."""
+    if message.header.frame_id not in ("", frame_id):
+        raise InputError(f"hand pose is in frame {message.header.frame_id!r}, expected {frame_id!r}")
+    return pose_to_arrays(message.pose, "hand pose")
+
+
+def part_sample(state: PartStateMsg, stamp: Time) -> PartSample:
+    """A validated sample of one PartState; InputError for a non-finite pose, COM or twist, or a non-unit quaternion."""
+    position_m, quat_xyzw = pose_to_arrays(state.pose, f"part {state.name!r} pose")
+    linear_m_s, angular_rad_s = twist_to_arrays(state.twist)
+    com_m, twist = point_to_array(state.com), np.concatenate([angular_rad_s, linear_m_s])
+    if not (np.all(np.isfinite(com_m)) and np.all(np.isfinite(twist))):
+        raise InputError(f"part {state.name!r}: non-finite com {com_m.tolist()} or twist {twist.tolist()}")
+    return PartSample(position_m, quat_xyzw, com_m, twist, bool(state.fixed), bool(state.constrained), stamp)
+
+
+def joint_geometries(message: JointSpecArray, known_parts) -> tuple[list[JointGeometry], list[str]]:
+    """The joints of a JointSpecArray whose parts are known, and a line for each joint that names an unknown one."""
+    joints, rejected = [], []
+    for spec in message.joints:
+        unknown = [name for name in (spec.parent, spec.child) if name != "world" and name not in known_parts]
+        if unknown:
+            rejected.append(f"joint {spec.name!r} names unknown part(s) {unknown}; ignored")
+            continue
+        joints.append(JointGeometry(spec.name, spec.type, spec.parent, spec.child,
+                                    point_to_array(spec.axis_point), point_to_array(spec.axis_direction),
+                                    point_to_array(spec.plane_point), point_to_array(spec.plane_normal),
+                                    point_to_array(spec.center)))
+    return joints, rejected
+
+
+def spring_message(stamp: Time, frame_id: str, part: str, command: WrenchCommand, carried_n: np.ndarray,
+                   geometric: bool, sample: PartSample) -> HandSpring:
+    """The spring of one update, for the physics to evaluate at every step."""
+    state = command.state
+    spring = HandSpring()
+    spring.header.stamp, spring.header.frame_id = stamp, frame_id
+    spring.part = part
+    spring.target_position = array_to_point(command.target_position_m)
+    spring.target_orientation = array_to_quaternion(command.target_quat_xyzw)
+    spring.force_stiffness_n_per_m = float(state.force_stiffness_used_n_per_m)
+    spring.torque_stiffness_nm_per_rad = float(state.torque_stiffness_used_nm_per_rad)
+    spring.force_damping_n_s_per_m = float(state.force_damping_n_s_per_m)
+    spring.torque_damping_nm_s_per_rad = float(state.torque_damping_nm_s_per_rad)
+    spring.hand_linear_velocity = array_to_vector3(command.hand_velocity_m_s)
+    spring.hand_angular_velocity = array_to_vector3(command.hand_angular_velocity_rad_s)
+    spring.carried_force = array_to_vector3(carried_n)
+    spring.geometric = geometric
+    if sample.stamp is not None:
+        spring.part_state_stamp = sample.stamp
+    spring.part_com = array_to_point(sample.com_m)
+    spring.part_orientation = array_to_quaternion(sample.quat_xyzw)
+    return spring
+
+
+def wrench_message(stamp: Time, part: str, force_n: np.ndarray, torque_nm: np.ndarray) -> WrenchStamped:
+    """The wrench on ``part`` ("" for none) in the part's own axes, at its centre of mass."""
+    wrench = WrenchStamped(wrench=arrays_to_wrench(force_n, torque_nm))
+    wrench.header.stamp, wrench.header.frame_id = stamp, part
+    return wrench
+
+
+def empty_spring_message(stamp: Time, frame_id: str) -> HandSpring:
+    """Nothing held: the physics puts no hand force on any part."""
+    spring = HandSpring()
+    spring.header.stamp, spring.header.frame_id = stamp, frame_id
+    spring.target_orientation.w = 1.0
+    return spring
+
+
+def state_message(stamp: Time, frame_id: str, state: StiffnessState | None, force_world_n: np.ndarray,
+                  torque_world_nm: np.ndarray) -> StiffnessStateMsg:
+    """The stiffness state of one update (``state`` None: nothing held)."""
+    message = StiffnessStateMsg()
+    message.header.stamp, message.header.frame_id = stamp, frame_id
+    message.displacement_ratio = message.rotation_ratio = math.nan
+    message.band = message.rotation_band = StiffnessStateMsg.BAND_NOT_EVALUATED
+    if state is not None:
+        message.part, message.grasped, message.constrained = state.part_name, True, state.constrained
+        message.mass_class = state.mass_class
+        message.force_stiffness_n_per_m = state.force_stiffness_used_n_per_m
+        message.torque_stiffness_nm_per_rad = state.torque_stiffness_used_nm_per_rad
+        message.force_damping_n_s_per_m = state.force_damping_n_s_per_m
+        message.torque_damping_nm_s_per_rad = state.torque_damping_nm_s_per_rad
+        message.clamp_active = state.force_clamp_active or state.torque_clamp_active
+        message.displacement_ratio, message.rotation_ratio = state.force_ratio, state.torque_ratio
+        message.band, message.rotation_band = BAND_CODES[state.force_band], BAND_CODES[state.torque_band]
+        message.commanded_displacement_m = state.commanded_displacement_m
+        message.force_n = float(np.linalg.norm(force_world_n))
+        message.torque_nm = float(np.linalg.norm(torque_world_nm))
+        message.hard_to_assemble = state.hard_to_assemble
+    return message
+
+
+def event_message(stamp: Time, frame_id: str, kind: int, source: str, text: str, part: str | None = None,
+                  value: float = math.nan, pose: PartSample | None = None) -> AssemblyEvent:
+    """An AssemblyEvent about ``part`` (if any), with the part's pose (if known)."""
+    event = AssemblyEvent()
+    event.header.stamp, event.header.frame_id = stamp, frame_id
+    event.kind, event.source, event.message, event.value = kind, source, text, float(value)
+    event.parts = [part] if part else []
+    if pose is not None:
+        event.pose = arrays_to_pose(pose.position_m, pose.quat_xyzw)
+    return event
+
+
+class StiffnessOutputs:
+    """The stiffness controller's publishers and what it publishes on them; rejected inputs are logged and raised as events."""
+
+    def __init__(self, node: Node, frame_id: str, spring_in_physics: bool, geometric: bool) -> None:
+        self._node, self.frame_id, self.spring_in_physics, self.geometric = node, frame_id, spring_in_physics, geometric
+        self.wrench_publisher = node.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+        self.spring_publisher = node.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+        self.state_publisher = node.create_publisher(StiffnessStateMsg, STIFFNESS_STATE, STREAM_QOS)
+        # Events as every events publisher should offer them (transient local, deep): a recorder that met
+        # the constraint manager's first subscribes transient local, and a volatile publisher is then unheard.
+        self.event_publisher = node.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
+        self.rejected_count = 0
+        self._reported: set[str] = set()
+
+    def spring(self, stamp: Time, part: str, command: WrenchCommand, carried_n: np.ndarray, sample: PartSample) -> None:
+        """The spring of this update, for the physics to evaluate at every step (published before the wrench)."""
+        if self.spring_in_physics:
+            self.spring_publisher.publish(spring_message(stamp, self.frame_id, part, command, carried_n, self.geometric,
+                                                         sample))
+
+    def wrench(self, stamp: Time, part: str, force_part_n: np.ndarray, torque_part_nm: np.ndarray) -> None:
+        self.wrench_publisher.publish(wrench_message(stamp, part, force_part_n, torque_part_nm))
+
+    def zero_wrench(self, stamp: Time, held: str | None) -> None:
+        """No force: on the held part, or (nothing held) on none, the physics' spring emptied too."""
+        if held is None and self.spring_in_physics:
+            self.spring_publisher.publish(empty_spring_message(stamp, self.frame_id))
+        self.wrench(stamp, held or "", np.zeros(3), np.zeros(3))
+
+    def state(self, stamp: Time, state: StiffnessState | None, force_world_n: np.ndarray = np.zeros(3),
+              torque_world_nm: np.ndarray = np.zeros(3)) -> None:
+        """The stiffness state (``state`` None: nothing held) with the wrench's magnitudes."""
+        self.state_publisher.publish(state_message(stamp, self.frame_id, state, force_world_n, torque_world_nm))
+
+    def event(self, kind: int, stamp: Time, text: str, part: str | None = None, value: float = math.nan,
+              pose: PartSample | None = None) -> None:
+        self.event_publisher.publish(event_message(stamp, self.frame_id, kind, self._node.get_name(), text, part, value, pose))
+
+    def stamp_or_now(self, stamp: Time) -> Time:
+        """``stamp``, or the node's clock now for an unset (zero) one."""
+        return stamp if (stamp.sec or stamp.nanosec) else self._node.get_clock().now().to_msg()
+
+    def reject(self, text: str, stamp: Time, throttle_s: float | None = None, once: str | None = None) -> None:
+        """Log a rejected input and raise a REJECTED_INPUT event; ``throttle_s`` for streams that may repeat at rate;
+        ``once`` for a recurring fault (one per part-state stream at 1 kHz): one event and a log a second."""
+        self.rejected_count += 1
+        if once not in self._reported:
+            if once is not None:
+                self._reported.add(once)
+            self.event(AssemblyEvent.KIND_REJECTED_INPUT, self.stamp_or_now(stamp), text)
+        throttle_s, key = (1.0, f"reject_once:{once}") if once is not None else (throttle_s, "reject")
+        if throttle_s is None or log_due(self._node, key, throttle_s):
+            self._node.get_logger().warning(text)
