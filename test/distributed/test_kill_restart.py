@@ -94,8 +94,8 @@ class Observer:
             self._subscriptions[topic] = self.node.create_subscription(message_type, topic, self._keeper(topic), qos)
 
     def _keeper(self, topic: str):
-        # Everything waiting is taken at once: at one message per wake-up this observer fell seconds
-        # behind six streams on a loaded machine, and "the last part state" was an old one.
+        # Everything waiting is taken at once: at one message per wake-up an observer falls seconds
+        # behind six streams on a loaded machine, and its "last part state" is then an old one.
         def keep(message) -> None:
             now_s = time.monotonic()
             self.heard[topic].append(Heard(now_s, message))

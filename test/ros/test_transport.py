@@ -86,8 +86,8 @@ def test_with_rmws_localhost_transports_it_maps_segments_and_a_kill_leaves_them_
         left = own_segments & fastdds_shm_files()
     finally:
         graph.stop()
-    # A dead segment was still open in some other process when the clean-up first looked, once in a
-    # full-suite run on the shared machine (which process was not caught): the clean-up is repeated, 10 s.
+    # A dead segment can still be open in some other process when the clean-up first looks (on a
+    # machine shared with other jobs): the clean-up is repeated for up to 10 s.
     removed: set[str] = set()
     deadline_s = time.monotonic() + 10.0
     while not left <= removed and time.monotonic() < deadline_s:

@@ -77,8 +77,9 @@ def _unit3(value, what: str) -> np.ndarray:
 def _range(value, what: str) -> tuple[float, float] | None:
     """``None`` (unlimited) or a (lower, upper) pair; -inf/+inf bound nothing on that side.
 
-    Both bounds infinite, or lower >= upper (the older "lower > upper" convention, and the
-    message default 0, 0), mean unlimited. NaN is an error.
+    Both bounds infinite, or lower >= upper, mean unlimited: that is how a range says "no limit"
+    in URDF-style specs (lower > upper) and in a JointSpec message left at its default (0, 0).
+    NaN is an error.
     """
     if value is None:
         return None
