@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -399,8 +399,18 @@ class StiffnessConfig:
             raise InputError(f"need raise_factor > 1 > lower_factor, got {self.raise_factor}, {self.lower_factor}")
 
 
+class _Event:
+    """A core event: its text for a log line and an event message, and its number (the field VALUE names)."""
+
+    VALUE: ClassVar[str]
+
+    @property
+    def value(self) -> float:
+        return float(getattr(self, self.VALUE))
+
+
 @dataclass(frozen=True)
-class HardToAssemble:
+class HardToAssemble(_Event):
     """The spring force exceeded the part's maximum assembly force (raised once per exceedance)."""
 
     part_name: str
@@ -410,10 +420,7 @@ class HardToAssemble:
     max_force_n: float
     part2world: Pose
 
-    @property
-    def value(self) -> float:
-        """The event's number: the spring force [N]."""
-        return float(self.force_norm_n)
+    VALUE: ClassVar[str] = "force_norm_n"  # the event's number: the spring force [N]
 
     def text(self) -> str:
         return (f"{self.part_name!r} is hard to assemble: spring force {self.force_norm_n:.3g} N exceeds "
@@ -421,7 +428,7 @@ class HardToAssemble:
 
 
 @dataclass(frozen=True)
-class WrongDirection:
+class WrongDirection(_Event):
     """The part is blocked along the commanded direction: the user should change how the force is applied."""
 
     part_name: str
@@ -431,10 +438,7 @@ class WrongDirection:
     free_fraction: float
     ratio: float
 
-    @property
-    def value(self) -> float:
-        """The event's number: the displacement ratio beta / alpha."""
-        return float(self.ratio)
+    VALUE: ClassVar[str] = "ratio"  # the event's number: the displacement ratio beta / alpha
 
     def text(self) -> str:
         return (f"{self.part_name!r} is blocked along the commanded {self.spring} direction "
@@ -443,7 +447,7 @@ class WrongDirection:
 
 
 @dataclass(frozen=True)
-class ExperienceUpdated:
+class ExperienceUpdated(_Event):
     """A stiffness stayed in the band long enough and went into the history and the experience table."""
 
     part_name: str
@@ -453,10 +457,7 @@ class ExperienceUpdated:
     stiffness: float
     row: ExperienceRow
 
-    @property
-    def value(self) -> float:
-        """The event's number: the stiffness committed."""
-        return float(self.stiffness)
+    VALUE: ClassVar[str] = "stiffness"  # the event's number: the stiffness committed
 
     def text(self) -> str:
         return (f"experience updated: {self.part_name!r} {self.spring} stiffness "
