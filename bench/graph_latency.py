@@ -444,7 +444,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
         # 180 s: at a load average of 14 on 2 cores the separate graph did not answer within 60 s.
         if not probe.spin_until(lambda: len(probe.wrenches) > 100 and len(probe.states) > 10, 180.0):
             raise RuntimeError(f"{case}: the graph did not answer within 180 s (logs in {record_dir})")
-        for attempt in range(10):
+        for _ in range(10):
             probe.grasp(False)
             probe.spin_for(0.2)
             probe.grasp(True)

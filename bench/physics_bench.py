@@ -100,7 +100,7 @@ def drag_drift(scene, design: str, joint_type: str, rate_hz: float, seconds: flo
             worst_m = worst_rad = float("inf")
             break
         if k % 5 == 0:
-            error_m, error_rad = engine.joint_errors()[f"base__child"]
+            error_m, error_rad = engine.joint_errors()["base__child"]
             worst_m, worst_rad = max(worst_m, error_m), max(worst_rad, error_rad)
     engine.close()
     return worst_m, worst_rad, wall_s / seconds

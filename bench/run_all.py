@@ -246,7 +246,7 @@ def case_spinning_body(folder: Path, quick: bool) -> dict:
     spin0 = np.array([0.02, 10.0, 0.02])  # about the intermediate axis (part y)
     duration = 0.5 if quick else 3.0
     points = []
-    for label, h, iterations in tqdm([(l, h, i) for l, h, i in sweeps(["bullet chain", "reference RK4"], False)],
+    for label, h, iterations in tqdm([(name, h, i) for name, h, i in sweeps(["bullet chain", "reference RK4"], False)],
                                      desc="spinning body", leave=False):
         engine = new_engine(scene, label, h, iterations or 50)
         state = engine.get_state()
@@ -387,7 +387,7 @@ def case_stiff_spring(folder: Path, quick: bool) -> dict:
     def stable_stages(h: float, stiffness: float) -> bool:
         integrator = ReferenceIntegrator([body], gravity_m_s2=[0, 0, 0])
         state = RigidState.make([[0.01, 0.0, 0.0]])
-        for k in range(steps):
+        for _ in range(steps):
             state = integrator.step(state, h, force_law=lambda _t, s: (-stiffness * s.positions_m, np.zeros((1, 3))))
             if not np.all(np.isfinite(state.positions_m)) or np.linalg.norm(state.positions_m) > 0.015:
                 return False
@@ -709,7 +709,6 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
              "shared, so compare within a table rather than across runs. Every figure is in `results.json`. "
              "PyBullet settings: the project's (50 solver iterations, no substeps) unless a row says otherwise; "
              "1/240 s is PyBullet's own default step. " + load_sentence(results), ""]
-    targets = []
     for name, case in results["cases"].items():
         lines += [f"## {case['title']}", ""]
         if "analytic" in case:
@@ -766,7 +765,7 @@ def targets(results: dict) -> list[str]:
             p1k = next((p for p in mech["points"] if p["engine"] == label and p["rate_hz"] == 1000), None)
             if p1k:
                 lines.append(f"- {label} at 1 kHz: drift {p1k['drift_m']:.3g} m / {math.degrees(p1k['drift_rad']):.3g} deg "
-                             f"(target 1e-4 m / 0.1 deg: {'reached' if p1k['drift_m'] <= DRIFT_TARGET_M and p1k['drift_rad'] <= DRIFT_TARGET_RAD else 'missed by %.1fx' % max(p1k['drift_m'] / DRIFT_TARGET_M, p1k['drift_rad'] / DRIFT_TARGET_RAD)}), "
+                             f"(target 1e-4 m / 0.1 deg: {'reached' if p1k['drift_m'] <= DRIFT_TARGET_M and p1k['drift_rad'] <= DRIFT_TARGET_RAD else 'missed by {:.1f}x'.format(max(p1k['drift_m'] / DRIFT_TARGET_M, p1k['drift_rad'] / DRIFT_TARGET_RAD))}), "
                              f"{p1k['real_time_factor']:.2f}x real time ({'reached' if p1k['real_time_factor'] >= 1 else 'missed'}).")
         lines.append("- **Joint drift <= 0.1 mm and 0.1 deg over the dragging at a rate run at least in real time: "
                      + ("reached** by " + ", ".join(f"{p['engine']} {p['rate_hz']:.0f} Hz ({p['real_time_factor']:.2f}x)" for p in ok)

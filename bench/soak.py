@@ -520,7 +520,7 @@ def analyse(recording: Path, counts: dict[str, dict], subscribed_ns: dict[str, i
             entry["published"] += row["published"]
         for name in ("before_subscription", "recorded", "lost", "gaps"):
             entry[name] += int(row[name] or 0)
-    for topic, entry in topics.items():
+    for entry in topics.values():
         if not entry["counted"]:
             entry["published"] = None
 

@@ -17,9 +17,9 @@ def box_features(extents) -> MeshFeatures:
     return MeshFeatures.from_mesh(mesh.vertices, mesh.faces)
 
 
-def pose(position, rotation=np.eye(3)) -> np.ndarray:
+def pose(position, rotation=None) -> np.ndarray:
     matrix = np.eye(4)
-    matrix[:3, :3] = rotation
+    matrix[:3, :3] = np.eye(3) if rotation is None else rotation
     matrix[:3, 3] = position
     return matrix
 

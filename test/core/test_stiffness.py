@@ -105,7 +105,8 @@ def test_a_new_part_gets_the_table_value_and_keeps_it_as_history_on_regrasp() ->
     table = ExperienceTable()
     table.record_force(0.5, 33.0, 0.0)
     controller = StiffnessController(table, quiet_config())
-    assert controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 0.0).force_stiffness_n_per_m == pytest.approx(33.0, rel=1e-12)
+    state = controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 0.0)
+    assert state.force_stiffness_n_per_m == pytest.approx(33.0, rel=1e-12)
     assert controller.release() == controller.history("new")
     assert controller.grasped_part is None
     table.record_force(0.5, 99.0, 0.0)  # the table moves on; the part's history does not

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from scipy.spatial.transform import Rotation
 
 from virdas_ros.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session

@@ -2,7 +2,6 @@
 
 from pathlib import Path
 
-import pytest
 
 from virdas_ros.cli.replay import compare_part_states, part_state_series, resimulate
 from virdas_ros.graph import ComposedGraph, GraphOptions

@@ -468,7 +468,8 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
         states.header.stamp = stamp
         deliver(rig.graph, rig.handled, rig.parts_pub, states)
         for state in states.parts:
-            bad = wire(state.name) not in rig.node.parts or pose_is_valid(state.pose, QUATERNION_NORM_TOLERANCE) is False or not finite(
+            bad = (wire(state.name) not in rig.node.parts
+                   or pose_is_valid(state.pose, QUATERNION_NORM_TOLERANCE) is False) or not finite(
                 state.com, state.twist.linear, state.twist.angular)
             name = wire(state.name)
             if bad and name in samples and all(wire(s.name) != name or s is state for s in states.parts):

@@ -182,7 +182,7 @@ def test_lockstep_sends_a_message_again_to_a_node_that_announces_itself_while_it
     clocks: list[int] = []
     graph_node.create_subscription(Clock, "/clock", lambda m: clocks.append(_ns(m.clock)), 10)
     acks.publish(LockstepAck(node="stand_in", topic="/clock"))
-    player = make_player(ros_graph, session_bag, lockstep=True, lockstep_nodes=["stand_in"])
+    make_player(ros_graph, session_bag, lockstep=True, lockstep_nodes=["stand_in"])
     assert ros_graph.spin_until(lambda: clocks, 20.0)
     first = Clock().clock
     first.sec, first.nanosec = divmod(clocks[0], 1_000_000_000)

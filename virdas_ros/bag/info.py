@@ -11,7 +11,7 @@ from virdas_ros.bag.reader import BagReader, ScanResult
 def _time_text(time_ns: int | None) -> str:
     if time_ns is None:
         return "-"
-    moment = dt.datetime.fromtimestamp(time_ns / 1e9, tz=dt.timezone.utc)
+    moment = dt.datetime.fromtimestamp(time_ns / 1e9, tz=dt.UTC)
     return f"{moment:%b %d %Y %H:%M:%S.%f} UTC ({time_ns / 1e9:.9f})"
 
 

@@ -6,7 +6,7 @@ import json
 import os
 import re
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from virdas_ros.core.errors import BagError
@@ -62,7 +62,7 @@ def msg_dependencies(text: str, package: str) -> set[str]:
     return dependencies
 
 
-@lru_cache(maxsize=None)
+@cache
 def message_definition(type_name: str) -> str:
     """The complete ``ros2msg`` definition of ``type_name``: its .msg text, then every dependency once,
     depth first in sorted order, each after an 80-``=`` line and ``MSG: pkg/Name``.
@@ -90,7 +90,7 @@ def message_definition(type_name: str) -> str:
     return append(type_name, 50)
 
 
-@lru_cache(maxsize=None)
+@cache
 def type_hash(type_name: str) -> str:
     """The RIHS01 type description hash of an installed type, from its .json, or '' if unknown."""
     try:

@@ -135,7 +135,7 @@ class BagWriter:
         self._writer.finish()
         self._stream.close()
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc_info) -> None:

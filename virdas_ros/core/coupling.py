@@ -1,4 +1,4 @@
-"""The hand spring evaluated at every physics step: wrench of a given spring on the part's current state, and its stability bound."""
+"""The hand spring evaluated at every physics step: its wrench on the part's current state, and its stability bound."""
 
 from __future__ import annotations
 

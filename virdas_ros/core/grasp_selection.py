@@ -88,7 +88,7 @@ def select_grasp_part(hand_position_m: object, candidates: Iterable[GraspCandida
 
 
 def world_to_part(vector_world: object, part_quat_xyzw: object) -> np.ndarray:
-    """A free vector (3,) (force N, torque N m, ...) from world axes into the axes of a part (unit quaternion xyzw, part to world)."""
+    """A free vector (3,) (force N, torque N m, ...) from world axes into a part's axes (unit quaternion xyzw, part to world)."""
     return _world_to_part_rotation(part_quat_xyzw).apply(as_vector3(vector_world, "vector_world"))
 
 
@@ -136,7 +136,10 @@ def is_constrained_by_joints(part_name: str, joints: Iterable[JointGeometry]) ->
 
 
 def joint_in_world(joint: JointGeometry, parent2world: tuple[object, object] | None) -> JointDef:
-    """The joint as a checked :class:`JointDef` in the scene frame; ``parent2world`` = (position (3,) m, quat xyzw), None for "world"."""
+    """The joint as a checked :class:`JointDef` in the scene frame.
+
+    ``parent2world``: (position (3,) m, quat xyzw) of the parent, None for "world".
+    """
     if parent2world is None:
         rotation, origin = Rotation.identity(), np.zeros(3)
     else:
@@ -248,7 +251,7 @@ class PartSample:
 
 def nearest_part(hand_position_m: object, samples: Mapping[str, PartSample], fixed_parts: Iterable[str],
                  radius_m: float) -> GraspChoice:
-    """:func:`select_grasp_part` among the parts sampled, those fixed by the scene (``fixed_parts``) or their state never chosen."""
+    """:func:`select_grasp_part` among the sampled parts; those fixed by the scene (``fixed_parts``) or their state never are."""
     fixed = set(fixed_parts)
     candidates = [GraspCandidate(name, s.com_m, s.fixed or name in fixed) for name, s in samples.items()]
     return select_grasp_part(hand_position_m, candidates, radius_m)

@@ -121,7 +121,7 @@ class LoopDelayEstimate:
     def estimate_s(self, now_s: float) -> float:
         """The delay to clamp for now [s]."""
         age_s = self.age_s(now_s)
-        if age_s > self.part_state_timeout_s:
+        if age_s > self.part_state_timeout_s and self.received_s is not None:  # (an age needs a state)
             self._estimates = deque([(self.received_s, self._at_last_state_s)])
             return self._at_last_state_s
         estimate_s = max(self.floor_s, age_s + self.interval_s)
@@ -145,7 +145,8 @@ class LoopDelayEstimate:
                 f"state is {1e3 * self.age_s(now_s):.0f} ms old): the stability clamp holds {part_name!r} at "
                 f"{stiffness:.3g} N/m, too soft to place it; give the physics a core of its own or a lower rate_hz"))
         if was_slow and not slow:
-            return LoopReport(False, f"the hand-part loop is back to {1e3 * delay_s:.0f} ms: {part_name!r} at {stiffness:.3g} N/m")
+            return LoopReport(False, f"the hand-part loop is back to {1e3 * delay_s:.0f} ms: {part_name!r} at "
+                                     f"{stiffness:.3g} N/m")
         return None
 
 

@@ -26,7 +26,7 @@ stops). Integration: classical 4th-order Runge-Kutta; quaternions renormalized a
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -799,7 +799,8 @@ class StiffnessController:
             else:
                 history.h1_n_per_m = selection.history_same
         if grasp.torque.current[constrained] == 0.0:
-            same, other = (history.hs2_nm_per_rad, history.hs1_nm_per_rad) if constrained else (history.hs1_nm_per_rad, history.hs2_nm_per_rad)
+            same, other = ((history.hs2_nm_per_rad, history.hs1_nm_per_rad) if constrained
+                           else (history.hs1_nm_per_rad, history.hs2_nm_per_rad))
             selection = select_stiffness(same, other, self.table.torque_stiffness_nm_per_rad(grasp.mass_kg, constrained))
             grasp.torque.current[constrained] = selection.stiffness
             grasp.torque.source[constrained] = selection.source

@@ -362,7 +362,7 @@ class FrameConversion:
 
     @classmethod
     def from_names(cls, position_unit: str = "m", axis_convention: str = "z_up",
-                   axis_matrix: list[float] | None = None, position_scale: float = 1.0) -> "FrameConversion":
+                   axis_matrix: list[float] | None = None, position_scale: float = 1.0) -> FrameConversion:
         """Build from parameter values: unit ``m|cm|mm`` times an extra scale, and a named axis
         convention (``z_up``, ``y_up``) unless a row-major 9-element ``axis_matrix`` is given."""
         if position_unit not in POSITION_SCALE_M_PER_UNIT:

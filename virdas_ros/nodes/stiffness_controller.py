@@ -1,4 +1,4 @@
-"""Stiffness controller node: hand pose and grasp to a wrench on the held part (variable-stiffness spring); see docs/stiffness-node.md."""
+"""Stiffness controller node: hand pose and grasp to a wrench on the held part (variable-stiffness spring; docs/stiffness-node.md)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,8 @@ class StiffnessControllerNode(Node):
         self.hand: tuple[np.ndarray, np.ndarray] | None = None
         self._destroyed = False
         self.out = out = StiffnessOutputs(self, self.frame_id, self.spring_in_physics, self.mode == "geometric")
-        self.spring_publisher, self.state_publisher, self.event_publisher = out.spring_publisher, out.state_publisher, out.event_publisher
+        self.spring_publisher, self.state_publisher = out.spring_publisher, out.state_publisher
+        self.event_publisher = out.event_publisher
         self._hand_subscription = self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
         self._grasp_subscription = self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
         # Taken before each hand pose and glove sample on simulated time (docs/simulated-time.md).
@@ -134,7 +135,7 @@ class StiffnessControllerNode(Node):
             self._try_grasp(stamp)
             self.out.zero_wrench(stamp, self.held)  # the spring is unstretched at the grasp
         elif self.held is not None:
-            self._update(stamp)
+            self._update(stamp, hand)
         else:
             self.out.zero_wrench(stamp, self.held)
 
@@ -186,7 +187,7 @@ class StiffnessControllerNode(Node):
     # -- grasp, update, release ----------------------------------------------------------
 
     def _try_grasp(self, stamp) -> None:
-        if not self.part_states:
+        if not self.part_states or self.hand is None:
             # Nothing known yet (a controller restarted while the glove is closed hears the glove before the
             # physics): the grasp waits for the part states instead of being refused.
             if log_due(self, "grasp_waits", 1.0):
@@ -194,10 +195,11 @@ class StiffnessControllerNode(Node):
             return
         self.intent.pending = False
         choice = nearest_part(self.hand[0], self.part_states, self.fixed_parts, self.params.grasp_radius_m)
-        if not choice.success:
+        if choice.part_name is None:
             self.out.reject(choice.refusal(self.hand[0], self.params.grasp_radius_m), stamp)
             return
-        name, part, sample = choice.part_name, self.parts[choice.part_name], self.part_states[choice.part_name]
+        name = choice.part_name
+        part, sample = self.parts[name], self.part_states[name]
         motion = self._motion(name)
         try:
             state = self.controller.grasp(name, part.mass_kg, part.inertia_kg_m2, (sample.com_m, sample.quat_xyzw),
@@ -221,7 +223,7 @@ class StiffnessControllerNode(Node):
                 self.get_logger().warning(f"free motion of {name!r} unknown: {warning}")
         return motion
 
-    def _update(self, stamp) -> None:
+    def _update(self, stamp, hand: tuple[np.ndarray, np.ndarray]) -> None:
         name, sample = self.held, self.part_states[self.held]
         motion = self._motion(name)
         now_s = self._now_ns() * 1e-9
@@ -231,7 +233,7 @@ class StiffnessControllerNode(Node):
         # The clamp must hold for the delay this graph really has (separate processes, a busy machine).
         delay_s = self.delay.estimate_s(now_s) if self.params.measure_loop_delay else None
         try:
-            command = self.controller.update(self.stamps.stamp_s, self.hand, (sample.com_m, sample.quat_xyzw), sample.twist,
+            command = self.controller.update(self.stamps.stamp_s, hand, (sample.com_m, sample.quat_xyzw), sample.twist,
                                              motion.constrained, motion.free_motion, name, delay_s, self.delay.silent)
         except InputError as error:
             self.out.reject(f"rejected update of {name!r}: {error}; no force from it", stamp, throttle_s=0.5)

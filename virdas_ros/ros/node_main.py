@@ -49,7 +49,7 @@ class PublicationCounter:
             entry = self._by_publisher[publisher] = [publisher.topic_name, 0, None, None, None]
         return entry
 
-    def __enter__(self) -> "PublicationCounter":
+    def __enter__(self) -> PublicationCounter:
         publish, create_publisher = self._originals = (Publisher.publish, Node.create_publisher)
         entry_of = self._entry
 

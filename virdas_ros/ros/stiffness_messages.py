@@ -165,10 +165,12 @@ class StiffnessOutputs:
             self.spring_publisher.publish(empty_spring_message(stamp, self.frame_id))
         self.wrench(stamp, held or "", np.zeros(3), np.zeros(3))
 
-    def state(self, stamp: Time, state: StiffnessState | None, force_world_n: np.ndarray = np.zeros(3),
-              torque_world_nm: np.ndarray = np.zeros(3)) -> None:
-        """The stiffness state (``state`` None: nothing held) with the wrench's magnitudes."""
-        self.state_publisher.publish(state_message(stamp, self.frame_id, state, force_world_n, torque_world_nm))
+    def state(self, stamp: Time, state: StiffnessState | None, force_world_n: np.ndarray | None = None,
+              torque_world_nm: np.ndarray | None = None) -> None:
+        """The stiffness state (``state`` None: nothing held) with the wrench's magnitudes (None: no wrench)."""
+        zero = np.zeros(3)
+        self.state_publisher.publish(state_message(stamp, self.frame_id, state, zero if force_world_n is None else force_world_n,
+                                                   zero if torque_world_nm is None else torque_world_nm))
 
     def event(self, kind: int, stamp: Time, text: str, part: str | None = None, value: float = math.nan,
               pose: PartSample | None = None) -> None:

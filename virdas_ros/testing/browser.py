@@ -57,7 +57,7 @@ class HeadlessChromium:
         self._answers: dict[int, queue.Queue] = {}
         self._lock = threading.Lock()
 
-    def __enter__(self) -> "HeadlessChromium":
+    def __enter__(self) -> HeadlessChromium:
         from websockets.sync.client import connect
 
         self._profile = tempfile.mkdtemp(prefix="virdas-chromium-")

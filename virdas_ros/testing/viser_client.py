@@ -29,7 +29,7 @@ class ViserClient:
         self.messages: list[dict] = []
         self._lock = threading.Lock()
 
-    def __enter__(self) -> "ViserClient":
+    def __enter__(self) -> ViserClient:
         from websockets.sync.client import connect
 
         self._socket = connect(self.url, subprotocols=[self.subprotocol], max_size=64 * 1024 * 1024,
