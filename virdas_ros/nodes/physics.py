@@ -120,7 +120,9 @@ class PhysicsNode(Node):
     wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100), geometric_stiffness_nm_per_rad (1),
     geometric_time_constant_s (0.05), max_steps_per_tick (100), checkpoint_file (""),
     checkpoint_period_s (0.1), checkpoint_max_age_s (60), resume_wait_s (20), max_clock_jump_s (1: a
-    lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped).
+    lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped),
+    spring_timeout_s (1: a hand spring older than this gives no force, the controller is taken for
+    gone; the controller itself sends an empty spring when the tracker falls silent), spring_extrapolate (true).
 
     With ``checkpoint_file`` set, the node writes its state there every ``checkpoint_period_s``
     of wall time and, when it starts and finds a checkpoint of the same scene file younger than
@@ -153,7 +155,7 @@ class PhysicsNode(Node):
         self.wrench_timeout_s = float(declare("wrench_timeout_s", 0.2))
         # The hand spring (/hand/spring) is evaluated at every step; older than this it gives no force
         # (the stiffness controller's tracker timeout: a silent controller lets go).
-        self.spring_timeout_s = float(declare("spring_timeout_s", 0.25))
+        self.spring_timeout_s = float(declare("spring_timeout_s", 1.0))
         self.spring_extrapolate = bool(declare("spring_extrapolate", True))
         if not (math.isfinite(self.spring_timeout_s) and self.spring_timeout_s > 0):
             raise InputError(f"parameter spring_timeout_s must be > 0, got {self.spring_timeout_s}")
@@ -212,13 +214,15 @@ class PhysicsNode(Node):
         if not replay_inputs:
             self._input_subscriptions += [
                 (self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS), self.on_joint_specs),
-                (self.create_subscription(HandSpring, HAND_SPRING, self.handle_spring, STREAM_QOS), self.handle_spring),
+                (self.create_subscription(HandSpring, HAND_SPRING, self.on_spring, STREAM_QOS), self.handle_spring),
                 (self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS), self.handle_wrench)]
-            self._wrench_subscription = self._input_subscriptions[-1][0]
+            self._spring_subscription, self._wrench_subscription = (self._input_subscriptions[1][0],
+                                                                    self._input_subscriptions[2][0])
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
-        self._input_subscriptions.append((self.create_subscription(
-            StiffnessState, STIFFNESS_STATE, self.on_stiffness_state, STREAM_QOS), self.on_stiffness_state))
+        self._stiffness_subscription = self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_states,
+                                                                STREAM_QOS)
+        self._input_subscriptions.append((self._stiffness_subscription, self.on_stiffness_state))
         self.last_markers_s = -math.inf
         self.steps_behind = 0
         self.pace = PaceMonitor()
@@ -345,6 +349,14 @@ class PhysicsNode(Node):
                 * Rotation.from_matrix(at_grasp[:3, :3])
             self.geometric_goals[part] = (goal_m, goal_rotation)
 
+    def on_spring(self, message: HandSpring) -> None:
+        """A hand spring, and every one already waiting behind it, in order: the newest is the one
+        evaluated. One per executor wake-up let the queue (depth 1000) fill while the ticks took the
+        CPU, and the part then followed a hand of seconds ago."""
+        self.handle_spring(message)
+        for waiting in take_waiting(self._spring_subscription):
+            self.handle_spring(waiting)
+
     def handle_spring(self, message: HandSpring) -> None:
         """The stiffness controller's spring for the held part ("" = nothing held), evaluated from the next step on."""
         self.end_resume_hold("the hand spring is back")
@@ -367,6 +379,12 @@ class PhysicsNode(Node):
             self.reject(str(error), [part])
             return
         self.springs = {part: (spring, self.engine.time)}  # one part is held at a time
+
+    def on_stiffness_states(self, message: StiffnessState) -> None:
+        """A stiffness state and every one waiting behind it (the newest holds)."""
+        self.on_stiffness_state(message)
+        for waiting in take_waiting(self._stiffness_subscription):
+            self.on_stiffness_state(waiting)
 
     def on_stiffness_state(self, message: StiffnessState) -> None:
         if (message.grasped and math.isfinite(message.force_stiffness_n_per_m) and message.force_stiffness_n_per_m > 0
@@ -461,6 +479,13 @@ class PhysicsNode(Node):
         if pace is not None:
             self.report_pace(pace)
         if steps > 0:
+            # States every publish period of simulated time, also when a late tick catches up many
+            # steps: one state per tick fell to a few per second on a starved machine, and the
+            # stiffness controller then took the physics for silent.
+            while steps > 2 * self.steps_per_publish:
+                self.advance(self.steps_per_publish)
+                self.publish_outputs()
+                steps -= self.steps_per_publish
             self.advance(steps)
             self.publish_outputs()
             self.maybe_checkpoint()
