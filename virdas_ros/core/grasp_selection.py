@@ -10,8 +10,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.joint_motion import WORLD, JointDef, anchor_frame_world, free_twist_basis, null_space
-from virdas_ros.core.stiffness import FreeMotion, as_unit_quaternion, as_vector3
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3, null_space, row_span
+from virdas_ros.core.joint_motion import WORLD, JointDef, anchor_frame_world, free_twist_basis
+from virdas_ros.core.stiffness import FreeMotion
 
 FREE_JOINT_TYPE = "free"
 """A JointSpec of this type leaves the part free: it neither constrains nor restricts it."""
@@ -50,6 +51,13 @@ class GraspChoice:
     def success(self) -> bool:
         return self.part_name is not None
 
+    def refusal(self, hand_position_m: np.ndarray, radius_m: float) -> str:
+        """Why a grasp at ``hand_position_m`` took nothing: no part within ``radius_m``, and the nearest."""
+        nearest = (f"nearest movable part {self.nearest_name!r} is {self.nearest_distance_m:.3f} m away"
+                   if self.nearest_name else "no movable part state received yet")
+        return (f"grasp at hand position {np.round(hand_position_m, 4).tolist()} m ignored: no part within "
+                f"{radius_m:g} m ({nearest})")
+
 
 def select_grasp_part(hand_position_m: object, candidates: Iterable[GraspCandidate], radius_m: float) -> GraspChoice:
     """The movable part whose COM is nearest the hand position (3,) [m], if within ``radius_m`` [m].
@@ -80,7 +88,7 @@ def select_grasp_part(hand_position_m: object, candidates: Iterable[GraspCandida
 
 
 def world_to_part(vector_world: object, part_quat_xyzw: object) -> np.ndarray:
-    """A free vector (3,) (force N, torque N m, ...) from world axes into the axes of a part (unit quaternion xyzw, part to world)."""
+    """A free vector (3,) (force N, torque N m, ...) from world axes into a part's axes (unit quaternion xyzw, part to world)."""
     return _world_to_part_rotation(part_quat_xyzw).apply(as_vector3(vector_world, "vector_world"))
 
 
@@ -128,7 +136,10 @@ def is_constrained_by_joints(part_name: str, joints: Iterable[JointGeometry]) ->
 
 
 def joint_in_world(joint: JointGeometry, parent2world: tuple[object, object] | None) -> JointDef:
-    """The joint as a checked :class:`JointDef` in the scene frame; ``parent2world`` = (position (3,) m, quat xyzw), None for "world"."""
+    """The joint as a checked :class:`JointDef` in the scene frame.
+
+    ``parent2world``: (position (3,) m, quat xyzw) of the parent, None for "world".
+    """
     if parent2world is None:
         rotation, origin = Rotation.identity(), np.zeros(3)
     else:
@@ -148,15 +159,6 @@ def joint_in_world(joint: JointGeometry, parent2world: tuple[object, object] | N
         plane_point_m=point(joint.plane_point_parent_m), plane_normal=direction(joint.plane_normal_parent),
         center_m=point(joint.center_parent_m),
     )
-
-
-def _span_rows(vectors: np.ndarray) -> np.ndarray:
-    """Orthonormal rows (r, n) spanning the columns of ``vectors`` (n, k)."""
-    if vectors.size == 0:
-        return np.zeros((0, vectors.shape[0]))
-    left, singular, _ = np.linalg.svd(vectors, full_matrices=False)
-    rank = int(np.sum(singular > BASIS_TOLERANCE * max(1.0, float(singular[0]))))
-    return left[:, :rank].T
 
 
 @dataclass(frozen=True)
@@ -221,11 +223,45 @@ def part_motion(
         at_com = twists.copy()
         if twists.size:
             at_com[3:] = twists[3:] + np.cross(twists[:3].T, lever).T
-        rows = _span_rows(at_com)
+        rows = row_span(at_com.T, BASIS_TOLERANCE)
         complements.append(np.eye(6) - rows.T @ rows)
     if unknown or not complements:
         return PartMotion(constrained, None, tuple(warnings))
-    free_twists = null_space(np.vstack(complements), BASIS_TOLERANCE)  # (6, k) at the COM
-    return PartMotion(constrained, FreeMotion(translation_basis_world=_span_rows(free_twists[3:]).reshape(-1, 3),
-                                              rotation_basis_world=_span_rows(free_twists[:3]).reshape(-1, 3)),
+    free_twists = null_space(np.vstack(complements), BASIS_TOLERANCE)  # (k, 6) at the COM
+    return PartMotion(constrained, FreeMotion(translation_basis_world=row_span(free_twists[:, 3:], BASIS_TOLERANCE),
+                                              rotation_basis_world=row_span(free_twists[:, :3], BASIS_TOLERANCE)),
                       tuple(warnings))
+
+
+@dataclass(frozen=True)
+class PartSample:
+    """The latest valid state of a part: part frame (position (3,) m, quat xyzw), COM (3,) m, twist (6,) (omega, v), flags.
+
+    ``in_contact``: PartState.constrained (held by contacts); ``stamp``: of the message it came in (opaque here).
+    """
+
+    position_m: np.ndarray
+    quat_xyzw: np.ndarray
+    com_m: np.ndarray
+    twist: np.ndarray
+    fixed: bool
+    in_contact: bool
+    stamp: object = None
+
+
+def nearest_part(hand_position_m: object, samples: Mapping[str, PartSample], fixed_parts: Iterable[str],
+                 radius_m: float) -> GraspChoice:
+    """:func:`select_grasp_part` among the sampled parts; those fixed by the scene (``fixed_parts``) or their state never are."""
+    fixed = set(fixed_parts)
+    candidates = [GraspCandidate(name, s.com_m, s.fixed or name in fixed) for name, s in samples.items()]
+    return select_grasp_part(hand_position_m, candidates, radius_m)
+
+
+def sampled_part_motion(part_name: str, samples: Mapping[str, PartSample], joints: Iterable[JointGeometry],
+                        fixed_parts: Iterable[str]) -> PartMotion:
+    """:func:`part_motion` of a sampled part, the joints' parents posed and grounded by their samples and the scene."""
+    sample = samples[part_name]
+    grounded = set(fixed_parts) | {name for name, s in samples.items() if s.fixed}
+    poses = {name: (s.position_m, s.quat_xyzw) for name, s in samples.items()}
+    return part_motion(part_name, sample.com_m, joints, poses, grounded, sample.in_contact)
+

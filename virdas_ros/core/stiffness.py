@@ -4,21 +4,19 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass, field, replace
+from typing import ClassVar, Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceRow, ExperienceTable
+from virdas_ros.core.geometry import Pose, as_pose, as_twist
 
 BandStatus = Literal["below", "in", "above", "wrong_direction", "not_evaluated"]
 SelectionSource = Literal["history", "other_history", "table"]
 SpringKind = Literal["force", "torque"]
-
-QUAT_NORM_TOLERANCE = 0.01
-"""A quaternion whose norm is within this of 1 is normalised; any other is rejected."""
 
 STIFFNESS_SAFETY_FACTOR = 1.0
 """c in ``C <= c * m / h^2``. Derivation (semi-implicit Euler, spring C and damper D acting on
@@ -46,48 +44,6 @@ clamped to ``D <= 0.7 m / tau``, gives ``C tau = 0.25 m / tau < D = 0.7 m / tau`
 
 
 # -- boundary validation --------------------------------------------------------------------
-
-
-def as_vector3(value: object, what: str) -> np.ndarray:
-    """``value`` as a finite float array of shape (3,); InputError naming ``what`` otherwise."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what} must be 3 numbers, got {value!r}") from exc
-    if array.shape != (3,):
-        raise InputError(f"{what} must have shape (3,), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise InputError(f"{what} must be finite, got {array.tolist()}")
-    return array
-
-
-def as_unit_quaternion(value: object, what: str, tolerance: float = QUAT_NORM_TOLERANCE) -> np.ndarray:
-    """``value`` as a unit quaternion (4,), scipy's xyzw order; normalised if ``| |q| - 1 | <= tolerance``."""
-    try:
-        quat = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what} quaternion must be 4 numbers (x, y, z, w), got {value!r}") from exc
-    if quat.shape != (4,):
-        raise InputError(f"{what} quaternion must have shape (4,) in xyzw order, got {quat.shape}")
-    if not np.all(np.isfinite(quat)):
-        raise InputError(f"{what} quaternion must be finite, got {quat.tolist()}")
-    norm = float(np.linalg.norm(quat))
-    if abs(norm - 1.0) > tolerance:
-        raise InputError(f"{what} quaternion must have norm 1 (within {tolerance}), got norm {norm:.6g}")
-    return quat / norm
-
-
-def as_twist(value: object, what: str = "part_twist") -> np.ndarray:
-    """``value`` as a finite (6,) twist: linear velocity (m/s) then angular velocity (rad/s), world frame."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{what} must be 6 numbers, got {value!r}") from exc
-    if array.shape != (6,):
-        raise InputError(f"{what} must have shape (6,) (linear m/s, angular rad/s), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise InputError(f"{what} must be finite, got {array.tolist()}")
-    return array
 
 
 def as_positive(value: object, what: str) -> float:
@@ -127,31 +83,6 @@ def smallest_principal_inertia_kgm2(inertia_kgm2: object) -> float:
     if smallest <= 0.0:
         raise InputError(f"inertia_kgm2 must be positive definite, got principal moments {moments.tolist()}")
     return smallest
-
-
-@dataclass(frozen=True)
-class Pose:
-    """A frame in the world: ``position_m`` (3,) metres, ``quat_xyzw`` (4,) unit quaternion, scipy order."""
-
-    position_m: np.ndarray
-    quat_xyzw: np.ndarray
-
-    @classmethod
-    def from_arrays(cls, position_m: object, quat_xyzw: object, what: str = "pose") -> Pose:
-        """Validated pose; raises InputError naming ``what`` for NaN, wrong shape or a non-unit quaternion."""
-        return cls(as_vector3(position_m, f"{what} position_m"), as_unit_quaternion(quat_xyzw, what))
-
-    def rotation(self) -> Rotation:
-        """The orientation as a scipy Rotation (frame to world)."""
-        return Rotation.from_quat(self.quat_xyzw)
-
-
-def _as_pose(value: object, what: str) -> Pose:
-    if isinstance(value, Pose):
-        return Pose.from_arrays(value.position_m, value.quat_xyzw, what)
-    if isinstance(value, tuple) and len(value) == 2:
-        return Pose.from_arrays(value[0], value[1], what)
-    raise InputError(f"{what} must be a Pose or a (position_m, quat_xyzw) pair, got {type(value).__name__}")
 
 
 # -- the spring law -------------------------------------------------------------------------
@@ -434,7 +365,6 @@ class StiffnessConfig:
     braking faster than the coupling can follow), and its ratio says nothing about the stiffness:
     "not_evaluated". See :class:`_Follower`."""
     default_max_force_n: float = math.inf
-    quat_norm_tolerance: float = QUAT_NORM_TOLERANCE
     loop_delay_s: float = 0.0
     """Transport delay of the loop (age of the part state the wrench is computed from, plus
     message latency), seconds; 0 for a loop that runs in step with the physics. When set, the
@@ -444,6 +374,14 @@ class StiffnessConfig:
     """The physics evaluates the spring at every step of ``timestep_s`` against its own newest
     state (virdas_ros/core/coupling.py): the clamp then covers that step only (no update interval,
     no loop delay) and the follower steps the same way."""
+    geometric: bool = False
+    """Geometric mode: the spring is measured from the part's pose at the grasp, with the part at
+    rest, so ``F = Cf P0`` exactly and the physics moves the part by ``F / Cf = P0``. Made by
+    :meth:`geometric_mode`, which also turns damping, tuning and the clamp off (no dynamics)."""
+
+    def geometric_mode(self) -> StiffnessConfig:
+        """This configuration for geometric mode: no damping, no tuning, no clamp, the spring from the grasp pose."""
+        return replace(self, geometric=True, damping_ratio=0.0, tuning_enabled=False, clamp_enabled=False)
 
     def __post_init__(self) -> None:
         for name in ("timestep_s", "window_s", "min_commanded_translation_m", "min_commanded_rotation_rad",
@@ -461,8 +399,18 @@ class StiffnessConfig:
             raise InputError(f"need raise_factor > 1 > lower_factor, got {self.raise_factor}, {self.lower_factor}")
 
 
+class _Event:
+    """A core event: its text for a log line and an event message, and its number (the field VALUE names)."""
+
+    VALUE: ClassVar[str]
+
+    @property
+    def value(self) -> float:
+        return float(getattr(self, self.VALUE))
+
+
 @dataclass(frozen=True)
-class HardToAssemble:
+class HardToAssemble(_Event):
     """The spring force exceeded the part's maximum assembly force (raised once per exceedance)."""
 
     part_name: str
@@ -472,9 +420,15 @@ class HardToAssemble:
     max_force_n: float
     part2world: Pose
 
+    VALUE: ClassVar[str] = "force_norm_n"  # the event's number: the spring force [N]
+
+    def text(self) -> str:
+        return (f"{self.part_name!r} is hard to assemble: spring force {self.force_norm_n:.3g} N exceeds "
+                f"the maximum assembly force {self.max_force_n:.3g} N")
+
 
 @dataclass(frozen=True)
-class WrongDirection:
+class WrongDirection(_Event):
     """The part is blocked along the commanded direction: the user should change how the force is applied."""
 
     part_name: str
@@ -484,9 +438,16 @@ class WrongDirection:
     free_fraction: float
     ratio: float
 
+    VALUE: ClassVar[str] = "ratio"  # the event's number: the displacement ratio beta / alpha
+
+    def text(self) -> str:
+        return (f"{self.part_name!r} is blocked along the commanded {self.spring} direction "
+                f"{np.round(self.commanded_direction_world, 3).tolist()} (free fraction {self.free_fraction:.2f}): "
+                "change how the force is applied")
+
 
 @dataclass(frozen=True)
-class ExperienceUpdated:
+class ExperienceUpdated(_Event):
     """A stiffness stayed in the band long enough and went into the history and the experience table."""
 
     part_name: str
@@ -495,6 +456,12 @@ class ExperienceUpdated:
     constrained: bool
     stiffness: float
     row: ExperienceRow
+
+    VALUE: ClassVar[str] = "stiffness"  # the event's number: the stiffness committed
+
+    def text(self) -> str:
+        return (f"experience updated: {self.part_name!r} {self.spring} stiffness "
+                f"{self.stiffness:.4g} ({'constrained' if self.constrained else 'free'} space)")
 
 
 StiffnessEvent = HardToAssemble | WrongDirection | ExperienceUpdated
@@ -534,6 +501,12 @@ class StiffnessState:
     """Ratio a free part following under the same coupling would have over the window (see
     :func:`settled_evaluation`); NaN before the first update."""
     torque_expected_ratio: float = math.nan
+    hard_to_assemble: bool = False
+    """The spring force is above the part's maximum assembly force (the HardToAssemble event's state)."""
+    commanded_displacement_m: float = 0.0
+    """How far the hand has moved since the grasp, ``|P0|`` [m]."""
+    mass_class: int = 0
+    """The part's mass class in the experience table."""
 
 
 @dataclass(frozen=True)
@@ -748,6 +721,11 @@ class StiffnessController:
         """Name of the grasped part, or None."""
         return self._grasp.part_name if self._grasp is not None else None
 
+    @property
+    def part_at_grasp(self) -> Pose | None:
+        """The grasped part's centre-of-mass pose at the grasp (the spring's anchor), or None."""
+        return self._grasp.part_at_grasp if self._grasp is not None else None
+
     # -- grasp / release ---------------------------------------------------------------
 
     def grasp(
@@ -771,8 +749,8 @@ class StiffnessController:
             raise InputError(f"part_name must be a non-empty string, got {part_name!r}")
         mass = as_positive(mass_kg, "mass_kg")
         inertia_min = smallest_principal_inertia_kgm2(inertia_kgm2)
-        part_pose = _as_pose(part2world, "part2world")
-        hand_pose = _as_pose(hand2world, "hand2world")
+        part_pose = as_pose(part2world, "part2world")
+        hand_pose = as_pose(hand2world, "hand2world")
         time_s = float(t_s)
         if not math.isfinite(time_s):
             raise InputError(f"t_s must be finite, got {t_s!r}")
@@ -801,7 +779,7 @@ class StiffnessController:
         return self._state(grasp, time_s, self.config.timestep_s,
                            self._coupling(grasp.force.current[grasp.constrained], mass, self.config.timestep_s),
                            self._coupling(grasp.torque.current[grasp.constrained], inertia_min, self.config.timestep_s),
-                           None, None, zero, zero)
+                           None, None, zero, zero, hand_pose)
 
     def release(self) -> PartHistory | None:
         """End the grasp; returns the released part's history stiffnesses (None if nothing was held)."""
@@ -821,7 +799,8 @@ class StiffnessController:
             else:
                 history.h1_n_per_m = selection.history_same
         if grasp.torque.current[constrained] == 0.0:
-            same, other = (history.hs2_nm_per_rad, history.hs1_nm_per_rad) if constrained else (history.hs1_nm_per_rad, history.hs2_nm_per_rad)
+            same, other = ((history.hs2_nm_per_rad, history.hs1_nm_per_rad) if constrained
+                           else (history.hs1_nm_per_rad, history.hs2_nm_per_rad))
             selection = select_stiffness(same, other, self.table.torque_stiffness_nm_per_rad(grasp.mass_kg, constrained))
             grasp.torque.current[constrained] = selection.stiffness
             grasp.torque.source[constrained] = selection.source
@@ -846,14 +825,21 @@ class StiffnessController:
         constrained: bool,
         free_motion: FreeMotion | None = None,
         part_name: str | None = None,
+        loop_delay_s: float | None = None,
+        tuning_paused: bool = False,
     ) -> WrenchCommand:
         """One control step at time ``t_s`` (s, strictly increasing).
 
-        ``part_twist`` (6,): the part's linear (m/s) and angular (rad/s) velocity, world frame.
+        ``part_twist`` (6,): the part's angular (rad/s) then linear (m/s) velocity, world frame (geometry.TWIST_ORDER).
         ``constrained``: the part is held by joints or contacts. ``free_motion``: optional
         free-motion bases from the joint (to tell "wrong direction" from "too soft").
-        ``part_name``: if given, must be the grasped part. Raises StiffnessError without a
-        grasp and InputError for bad data; no force is ever computed from bad data.
+        ``part_name``: if given, must be the grasped part. ``loop_delay_s``: the loop delay
+        measured now, kept in ``config.loop_delay_s`` for the clamp from this update on (None:
+        unchanged). ``tuning_paused``: no tuning at this update (the part is not being simulated,
+        so a frozen part would read as one too stiff or too soft). In geometric mode the spring is
+        measured from the part's pose at the grasp with the part at rest, whatever ``part2world``
+        and ``part_twist`` say. Raises StiffnessError without a grasp and InputError for bad data;
+        no force is ever computed from bad data.
         """
         grasp = self._grasp
         if grasp is None:
@@ -863,9 +849,9 @@ class StiffnessController:
         time_s = float(t_s)
         if not math.isfinite(time_s) or time_s <= grasp.t_last_s:
             raise InputError(f"t_s must be finite and > the previous time {grasp.t_last_s!r}, got {t_s!r}")
-        hand = _as_pose(hand2world, "hand2world")
-        part = _as_pose(part2world, "part2world")
-        twist = as_twist(part_twist)
+        hand = as_pose(hand2world, "hand2world")
+        part = as_pose(part2world, "part2world")
+        twist = as_twist(part_twist, "part_twist")
         translation_basis = rotation_basis = None
         if free_motion is not None:
             if free_motion.translation_basis_world is not None:
@@ -873,7 +859,11 @@ class StiffnessController:
             if free_motion.rotation_basis_world is not None:
                 rotation_basis = _check_basis(free_motion.rotation_basis_world, "free_motion.rotation_basis_world")
 
+        if loop_delay_s is not None and loop_delay_s != self.config.loop_delay_s:
+            self.config = replace(self.config, loop_delay_s=float(loop_delay_s))
         config = self.config
+        if config.geometric:
+            part, twist = grasp.part_at_grasp, np.zeros(6)
         history = self._histories[grasp.part_name]
         if bool(constrained) != grasp.constrained:
             self._enter_space(grasp, history, bool(constrained))
@@ -897,9 +887,9 @@ class StiffnessController:
         torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kgm2, timestep_s)
         with np.errstate(over="ignore", invalid="ignore"):
             spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
-            force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[:3])
+            force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[3:])
             torque_world_nm = (torsion_torque_nm(torque_gains.stiffness, twist_error_world_rad)
-                               + torque_gains.damping * (hand_angular_velocity - twist[3:]))
+                               + torque_gains.damping * (hand_angular_velocity - twist[:3]))
         if not (np.all(np.isfinite(force_world_n)) and np.all(np.isfinite(torque_world_nm))):
             raise StiffnessError(f"non-finite wrench for part {grasp.part_name!r} (elongation "
                                  f"{elongation_world_m.tolist()} m, stiffness {force_gains.stiffness:g} N/m): "
@@ -944,7 +934,7 @@ class StiffnessController:
             evaluate_band(hand_turn, part_turn, config.min_commanded_rotation_rad, rotation_basis, band,
                           config.free_fraction_min, config.orthogonal_cos_max),
             follower_turn, config.transient_tolerance)
-        if config.tuning_enabled:
+        if config.tuning_enabled and not tuning_paused:
             events.extend(self._tune(grasp, history, "force", force_eval, time_s, dt_s,
                                      self._stiffness_limit(grasp.mass_kg, timestep_s)))
             events.extend(self._tune(grasp, history, "torque", torque_eval, time_s, dt_s,
@@ -953,7 +943,7 @@ class StiffnessController:
         grasp.t_last_s = time_s
         grasp.hand_last = hand
         state = self._state(grasp, time_s, timestep_s, force_gains, torque_gains, force_eval, torque_eval,
-                            elongation_world_m, twist_error_world_rad)
+                            elongation_world_m, twist_error_world_rad, hand)
         return WrenchCommand(force_world_n, torque_world_nm, state, tuple(events), target_position_m,
                              target_rotation.as_quat(), hand_velocity, hand_angular_velocity)
 
@@ -1066,7 +1056,7 @@ class StiffnessController:
 
     def _state(self, grasp: _Grasp, time_s: float, timestep_s: float, force_gains: CouplingGains,
                torque_gains: CouplingGains, force_eval: BandEvaluation | None, torque_eval: BandEvaluation | None,
-               elongation_world_m: np.ndarray, twist_error_world_rad: np.ndarray) -> StiffnessState:
+               elongation_world_m: np.ndarray, twist_error_world_rad: np.ndarray, hand: Pose) -> StiffnessState:
         space = grasp.constrained
         return StiffnessState(
             part_name=grasp.part_name,
@@ -1097,4 +1087,7 @@ class StiffnessController:
             twist_error_world_rad=twist_error_world_rad,
             force_expected_ratio=force_eval.expected_ratio if force_eval else math.nan,
             torque_expected_ratio=torque_eval.expected_ratio if torque_eval else math.nan,
+            hard_to_assemble=grasp.over_max_force,
+            commanded_displacement_m=float(np.linalg.norm(hand.position_m - grasp.hand_at_grasp.position_m)),
+            mass_class=int(self.table.scheme.class_index(grasp.mass_kg)),
         )
