@@ -24,6 +24,9 @@ RATE_HZ = 200.0
 # Scheduling of the flush timer and delivery on a loaded 2-core machine: measured 0.43 s and 0.30 s of messages
 # lost at the 0.5 s flush period (kills after 1.3 s and 2.15 s; docs/reliability.md, printed with -s); 0.25 s.
 MARGIN_S = 0.25
+# How late the recorder received what it wrote (its log time against the publisher's stamp, one host clock) is
+# added to the margin: a recorder that the machine's load keeps from running receives late, and messages still on
+# their way to it at the kill are not its to lose. Measured idle: below 5 ms; at load average 12: up to 0.4 s.
 
 
 def stamp_ns(message: PoseStamped) -> int:
@@ -70,7 +73,8 @@ def test_sigkill_mid_session_loses_at_most_the_last_flush_period(ros_graph, tmp_
         assert main(["bag", "recover", str(output), "-o", str(recovered)]) == 0
     after = BagReader(recovered)
     assert after.scan().complete
-    readable = [deserialize_message(m.data, PoseStamped) for m in after.messages(["/hand/pose"])]
+    records = list(after.messages(["/hand/pose"]))
+    readable = [deserialize_message(m.data, PoseStamped) for m in records]
 
     sent_before_kill = [m for m in published if stamp_ns(m) <= killed_at_ns]
     assert len(sent_before_kill) >= RATE_HZ * kill_after_s * 0.5
@@ -80,7 +84,11 @@ def test_sigkill_mid_session_loses_at_most_the_last_flush_period(ros_graph, tmp_
     assert readable == published[:len(readable)]
     loss_window_s = (stamp_ns(sent_before_kill[-1]) - stamp_ns(readable[-1])) * 1e-9
     lost = len(sent_before_kill) - len(readable)
+    receive_lag_s = max(0.0, max((record.log_time_ns - stamp_ns(message)) * 1e-9
+                                 for record, message in zip(records, readable)))
+    allowed_s = FLUSH_PERIOD_S + MARGIN_S + receive_lag_s
     print(f"kill after {kill_after_s} s: {len(sent_before_kill)} published, {len(readable)} readable, "
-          f"{lost} lost = {loss_window_s:.3f} s of messages (flush period {FLUSH_PERIOD_S} s)")
-    assert 0.0 <= loss_window_s <= FLUSH_PERIOD_S + MARGIN_S
-    assert lost <= RATE_HZ * (FLUSH_PERIOD_S + MARGIN_S) + 1
+          f"{lost} lost = {loss_window_s:.3f} s of messages (flush period {FLUSH_PERIOD_S} s, "
+          f"recorder received up to {receive_lag_s:.3f} s late)")
+    assert 0.0 <= loss_window_s <= allowed_s
+    assert lost <= RATE_HZ * allowed_s + 1
