@@ -271,6 +271,13 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         # Then the peg is carried over the hole, inserted and seated, with the revolute joint.
         devices.move_to(OVER_M, 1.5)
         observer.wait(devices.arrived, "the hand did not arrive over the hole")
+        # The peg follows before the hand goes down: a physics that the machine's load keeps behind real time
+        # lets it trail the hand, and a hand that went on would push it down beside the hole.
+        def over_the_hole() -> bool:
+            peg = observer.last_peg()
+            return peg is not None and peg.grasped and np.linalg.norm([peg.com.x - OVER_M[0], peg.com.y - OVER_M[1],
+                                                                      peg.com.z - OVER_M[2]]) < 0.005
+        observer.wait(over_the_hole, f"the peg did not follow the hand over the hole: {observer.last_peg()}")
         devices.move_to(SEATED_HAND_M, 2.0)
         # Seated in the graph, not only in the manager: the physics has realized the revolute joint
         # (its log says it took the insert's joint after the manager made it revolute). Killed before that, the manager can take the
