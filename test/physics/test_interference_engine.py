@@ -1,4 +1,5 @@
-"""Geometric mode with interference in the engine: a part moved by the hand stops at contact, slides along it, keeps to its joint."""
+"""Geometric mode with interference in the engine: a part moved by the hand stops at contact, slides along it,
+keeps to its joint."""
 
 from __future__ import annotations
 

@@ -65,7 +65,7 @@ def test_dragged_part_moves_only_within_the_joint(scene_builder, rng, design, pa
     child2parent_start = np.linalg.inv(parent2world) @ engine.part2world("child")
     engine.add_joint(joint)
     worst_m = worst_rad = 0.0
-    for block in range(10):
+    for _block in range(10):
         force = rng.normal(size=3) * 0.6
         torque = rng.normal(size=3) * 0.01
         for _ in range(40):

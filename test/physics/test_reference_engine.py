@@ -227,7 +227,8 @@ def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, mon
     for trial in range(12):
         states = engine._states.copy()
         states.positions[dynamic] += rng.normal(size=(len(dynamic), 3)) * 0.03
-        states.rotations[dynamic] = Rotation.from_rotvec(rng.normal(size=(len(dynamic), 3)) * 1.0).as_matrix() @ states.rotations[dynamic]
+        turn = Rotation.from_rotvec(rng.normal(size=(len(dynamic), 3)) * 1.0).as_matrix()
+        states.rotations[dynamic] = turn @ states.rotations[dynamic]
         states.linear[dynamic] = rng.normal(size=(len(dynamic), 3))
         states.angular[dynamic] = rng.normal(size=(len(dynamic), 3)) * 5
         limited_rows += int(np.sum(loop._rows(records, states, engine.bodies, None).is_limit))

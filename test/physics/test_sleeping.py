@@ -55,7 +55,7 @@ def test_an_awake_part_pushed_into_a_sleeping_one_wakes_it_and_moves_it(scene_bu
     assert engine.asleep_parts == ("box0", "box1")
     start = engine.part2world("box1")[:3, 3].copy()
     woke_at = None
-    for k in range(1500):
+    for _k in range(1500):
         engine.apply_wrench("box0", [0.4, 0.0, 0.0], np.zeros(3))
         assert engine.step().ok
         if woke_at is None and "box1" not in engine.asleep_parts:

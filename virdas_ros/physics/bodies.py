@@ -59,7 +59,9 @@ def _collision_shape(client: int, part: LoadedPart, part2principal: np.ndarray) 
     rotation = part2principal[:3, :3]
     translation = part2principal[:3, 3]
 
-    def frame(center_part: np.ndarray, orientation_part: np.ndarray = np.eye(3)) -> dict:
+    def frame(center_part: np.ndarray, orientation_part: np.ndarray | None = None) -> dict:
+        if orientation_part is None:
+            orientation_part = np.eye(3)
         return {"collisionFramePosition": (rotation @ center_part + translation).tolist(),
                 "collisionFrameOrientation": _quaternion(rotation @ orientation_part)}
 

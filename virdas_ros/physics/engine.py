@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -35,8 +35,8 @@ from virdas_ros.core.joint_motion import (
 )
 from virdas_ros.physics.bodies import INFINITE_FRICTION, Body, create_body
 from virdas_ros.physics.joints import (
-    DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver, joint_anchor_poses,
-    joint_errors,
+    DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver,
+    joint_anchor_poses, joint_errors,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
 from virdas_ros.physics import state_kernel
@@ -479,7 +479,8 @@ class BulletEngine:
     def set_state(self, state: EngineState) -> None:
         """Restore a snapshot from ``get_state`` (same parts); joints keep their anchors."""
         if tuple(state.names) != self.part_names:
-            raise PhysicsError(f"set_state: the snapshot's parts {list(state.names)} differ from the scene's {list(self.part_names)}")
+            raise PhysicsError(f"set_state: the snapshot's parts {list(state.names)} "
+                               f"differ from the scene's {list(self.part_names)}")
         arrays = (state.positions_m, state.quaternions_xyzw, state.linear_m_s, state.angular_rad_s)
         if not all(np.all(np.isfinite(a)) for a in arrays):
             raise PhysicsError("set_state: the snapshot holds non-finite values")
@@ -535,7 +536,8 @@ class BulletEngine:
         for role, part in (("parent", joint.parent), ("child", joint.child)):
             if part != WORLD and part not in self._index:
                 raise PhysicsError(f"joint {joint.name!r}: unknown {role} part {part!r}; parts are {', '.join(self._index)}")
-        if self.bodies[self._index[joint.child]].fixed and (joint.parent == WORLD or self.bodies[self._index[joint.parent]].fixed):
+        if (self.bodies[self._index[joint.child]].fixed
+                and (joint.parent == WORLD or self.bodies[self._index[joint.parent]].fixed)):
             raise PhysicsError(f"joint {joint.name!r}: both {joint.parent!r} and {joint.child!r} are fixed; nothing can move")
 
     def set_joints(self, joints: Iterable[JointDef]) -> JointChanges:
@@ -753,7 +755,8 @@ class BulletEngine:
             records = list(self._joints.values())
             self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
             if self._jointed_indices is None:
-                jointed = {i for r in records for i in (r.parent_index, r.child_index) if i is not None and not self.bodies[i].fixed}
+                jointed = {i for r in records for i in (r.parent_index, r.child_index)
+                           if i is not None and not self.bodies[i].fixed}
                 self._jointed_indices = np.array(sorted(jointed), dtype=np.int64)
             self._write(self._jointed_indices)
         else:
@@ -816,7 +819,8 @@ class BulletEngine:
         it overlaps, with the unit normal from that one towards it at the deepest point. Leaves body i there."""
         client = self.client
         body_id = self.bodies[i].body_id
-        pybullet.resetBasePositionAndOrientation(body_id, position_m.tolist(), matrices_to_quaternions(rotation[None])[0].tolist(),
+        pybullet.resetBasePositionAndOrientation(body_id, position_m.tolist(),
+                                                 matrices_to_quaternions(rotation[None])[0].tolist(),
                                                  physicsClientId=client)
         # Python floats: a numpy reduction per body would cost more than Bullet's query it avoids
         x, y, z = position_m.tolist()
@@ -874,7 +878,8 @@ class BulletEngine:
             fraction = largest_free_fraction(
                 lambda s: free_at(*interpolate_pose(start_m, start_rotation, translation_m, turn_rad, s)),
                 self.interference_bisections, guess)
-            states.positions[i], states.rotations[i] = interpolate_pose(start_m, start_rotation, translation_m, turn_rad, fraction)
+            states.positions[i], states.rotations[i] = interpolate_pose(
+                start_m, start_rotation, translation_m, turn_rad, fraction)
         else:
             fraction = 0.0
             states.positions[i], states.rotations[i] = start_m, start_rotation
@@ -945,7 +950,8 @@ class BulletEngine:
         speed = np.linalg.norm(states.linear[dynamic], axis=1)
         spin = np.linalg.norm(states.angular[dynamic], axis=1)
         distance = np.linalg.norm(states.positions[dynamic], axis=1)
-        exploding = (speed > self.guard.max_speed_m_s) | (spin > self.guard.max_spin_rad_s) | (distance > self.guard.max_distance_m)
+        exploding = ((speed > self.guard.max_speed_m_s) | (spin > self.guard.max_spin_rad_s)
+                     | (distance > self.guard.max_distance_m))
         if exploding.any():
             k = int(np.flatnonzero(exploding)[0])
             names = tuple(self.bodies[dynamic[j]].name for j in np.flatnonzero(exploding))
@@ -1392,6 +1398,7 @@ def make_engine(scene: LoadedScene, engine: str = "bullet", **options) -> Physic
 
 
 __all__: Sequence[str] = (
-    "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartOutputs", "PartState", "outputs_from_part_states",
+    "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartOutputs", "PartState",
+    "outputs_from_part_states",
     "PhysicsEngine", "StepResult", "make_engine", "ENGINES", "joint_def_from_fields", "MODES",
 )

@@ -125,7 +125,7 @@ class LoopProjectionSolver:
             for index in (record.parent_index, record.child_index):
                 if index is not None and not bodies[index].fixed and (mobile is None or index in mobile):
                     columns.setdefault(index, len(columns))
-        all_errors, all_rows, limits, rotation_flags, owners = [], [], [], [], []
+        all_errors, limits, rotation_flags, owners = [], [], [], []
         for record in records:
             parent_anchor, child_anchor = joint_anchor_poses(record, states)
             errors, rows = equality_rows(record.joint.type, parent_anchor, child_anchor)
@@ -408,8 +408,11 @@ class ProjectionSolver:
         for index, column in columns.items():
             column_of[index] = column
         offsets = np.arange(6)
-        scatter_columns = np.hstack([6 * column_of[child[all_joints]][:, None] + offsets,
-                                     6 * column_of[parent[all_joints]][:, None] + offsets]) if len(all_joints) else np.zeros((0, 12), int)
+        if len(all_joints):
+            scatter_columns = np.hstack([6 * column_of[child[all_joints]][:, None] + offsets,
+                                         6 * column_of[parent[all_joints]][:, None] + offsets])
+        else:
+            scatter_columns = np.zeros((0, 12), int)
         scatter_rows = np.repeat(np.arange(len(all_joints)), 12).reshape(-1, 12)
         plan = _Plan(
             list(records), [r.joint for r in records], frozen, columns, order, parent, child,
@@ -424,7 +427,6 @@ class ProjectionSolver:
 
     def _rows(self, plan: _Plan, states: BodyStates) -> _Rows:
         """Errors and Jacobian of the equality rows and of the limit rows within the margin."""
-        n = len(states.positions)
         rotations = np.concatenate([states.rotations, np.eye(3)[None]])
         positions = np.concatenate([states.positions, np.zeros((1, 3))])
         if self._uses_kernel(plan):
@@ -472,7 +474,8 @@ class ProjectionSolver:
             limit_errors = plan.limit_sign * (q - plan.limit_bound)
             radial = in_plane / np.where(radius > 1e-12, radius, 1.0)[:, None]
             axis = np.where(cylinder[:, None], xc, zl)
-            limit_directions = plan.limit_sign[:, None] * np.where(is_axial[:, None], zl, np.where(is_plane[:, None], radial, axis))
+            limit_directions = plan.limit_sign[:, None] * np.where(
+                is_axial[:, None], zl, np.where(is_plane[:, None], radial, axis))
             active = (limit_errors <= self.limit_margin_m) & (~is_plane | (radius > 1e-12))
             keep[e:] = active
             directions = np.concatenate([directions, limit_directions])
@@ -716,7 +719,8 @@ class ChainBuilder:
             else:
                 pybullet.setJointMotorControl2(chain_id, link, pybullet.VELOCITY_CONTROL, force=0, physicsClientId=client)
         translation_link, rotation_link = CHAIN_RANGE_LINKS.get(joint_type, (None, None))
-        for link, bounds in ((translation_link, record.joint.translation_range_m), (rotation_link, record.joint.rotation_range_rad)):
+        for link, bounds in ((translation_link, record.joint.translation_range_m),
+                             (rotation_link, record.joint.rotation_range_rad)):
             if link is not None and bounds is not None:
                 lower, upper = (float(np.clip(b, -1e6, 1e6)) for b in bounds)  # PyBullet needs finite limits
                 pybullet.changeDynamics(chain_id, link, jointLowerLimit=lower, jointUpperLimit=upper,

@@ -283,7 +283,8 @@ class ReferenceEngine:
             old = self._joints.get(joint.name)
             if old is not None and _same_geometry(old[0], joint):
                 constraint = old[1]
-                if (old[0].translation_range_m, old[0].rotation_range_rad) != (joint.translation_range_m, joint.rotation_range_rad):
+                old_ranges = (old[0].translation_range_m, old[0].rotation_range_rad)
+                if old_ranges != (joint.translation_range_m, joint.rotation_range_rad):
                     constraint = JointConstraint(constraint.type, constraint.parent, constraint.child, constraint.anchor2parent,
                                                  constraint.anchor2child, joint.translation_range_m, joint.rotation_range_rad,
                                                  joint.name)
@@ -397,7 +398,8 @@ class ReferenceEngine:
         speed = np.linalg.norm(s.linear_m_s, axis=1)
         spin = np.linalg.norm(s.angular_rad_s, axis=1)
         distance = np.linalg.norm(s.positions_m, axis=1)
-        exploding = (speed > self.guard.max_speed_m_s) | (spin > self.guard.max_spin_rad_s) | (distance > self.guard.max_distance_m)
+        exploding = ((speed > self.guard.max_speed_m_s) | (spin > self.guard.max_spin_rad_s)
+                     | (distance > self.guard.max_distance_m))
         if exploding.any():
             k = int(np.flatnonzero(exploding)[0])
             bad = tuple(names[j] for j in np.flatnonzero(exploding))
