@@ -205,7 +205,8 @@ class ComposedGraph:
         published = set()
         for name, node in self.nodes.items():
             if name != "session_recorder":
-                published |= {topic for topic, _ in node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())}
+                publishers = node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())
+                published |= {topic for topic, _ in publishers}
         wanted = {topic for topic in published if recorder.wants(topic)}
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not wanted <= set(recorder.recorded_topics):

@@ -120,7 +120,8 @@ def test_missing_file_gives_defaults_and_a_warning(tmp_path) -> None:
         ("[]", "must be a JSON object"),
         ('{"format": "other", "version": 1}', "format must be"),
         ('{"format": "virdas-experience-table", "version": 99}', "version must be 1"),
-        ('{"format": "virdas-experience-table", "version": 1, "scheme": {"classes_per_decade": 0}, "rows": []}', "scheme' is invalid"),
+        ('{"format": "virdas-experience-table", "version": 1, "scheme": {"classes_per_decade": 0}, "rows": []}',
+         "scheme' is invalid"),
         ('{"format": "virdas-experience-table", "version": 1, "scheme": {}, "rows": {}}', "'rows' must be a list"),
     ],
 )

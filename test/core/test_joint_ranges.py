@@ -69,7 +69,8 @@ def test_merging_narrows_never_widens_and_refuses_what_does_not_overlap():
     declared = JointRanges((-1.0, 1.0), (-0.05, 0.05))
     assert merged(declared, JointRanges(), "j") == declared
     assert merged(declared, JointRanges((-0.5, 2.0), (0.0, 0.1)), "j") == JointRanges((-0.5, 1.0), (0.0, 0.05))
-    with pytest.raises(RangeConflict, match=r"joint 'j': translation range \[60, 70\] mm does not overlap the scene's \[-50, 50\] mm"):
+    with pytest.raises(RangeConflict,
+                       match=r"joint 'j': translation range \[60, 70\] mm does not overlap the scene's \[-50, 50\] mm"):
         merged(declared, JointRanges(UNLIMITED, (0.06, 0.07)), "j")
     assert intersect((-1.0, 1.0), (1.0, 2.0), "rotation") == (1.0, 1.0)  # touching ranges leave one value
     assert widens((-1.0, 1.0), UNLIMITED) and not widens((-1.0, 1.0), (-1.0, 0.5))
@@ -95,5 +96,6 @@ def test_declared_joints_are_parsed_one_at_a_time():
     good, rejected = parse_declared_joints(raw, {"post", "door"}, "s.yaml")
     assert [j.name for j in good] == ["post__door"]
     assert len(rejected) == 1 and "unknown parent part 'nowhere'" in rejected[0] and rejected[0].startswith("s.yaml: ")
-    assert parse_declared_joints({"not": "a list"}, set(), "s.yaml")[1] == ["s.yaml: 'joints' must be a list; no declared joint ranges apply"]
+    assert parse_declared_joints({"not": "a list"}, set(), "s.yaml")[1] == [
+        "s.yaml: 'joints' must be a list; no declared joint ranges apply"]
     assert math.isinf(UNLIMITED[1])

@@ -45,10 +45,13 @@ def test_contact_pairs_parse_with_names_or_numbers_for_the_model():
 
 
 @pytest.mark.parametrize("pair, message", [
-    ({"a": "a", "b": "c", "friction": 0.1}, r"s\.yaml: contact_pairs\[0\]: unknown part b: 'c'; parts are a, b \(or 'world'\)"),
-    ({"a": "a", "b": "b", "friction_model": 3}, r"contact_pairs\[0\] friction_model: expected one of none, infinite, coulomb \(or 0, 1, 2\), got 3"),
+    ({"a": "a", "b": "c", "friction": 0.1},
+     r"s\.yaml: contact_pairs\[0\]: unknown part b: 'c'; parts are a, b \(or 'world'\)"),
+    ({"a": "a", "b": "b", "friction_model": 3},
+     r"contact_pairs\[0\] friction_model: expected one of none, infinite, coulomb \(or 0, 1, 2\), got 3"),
     ({"a": "a", "b": "b", "friction_model": "sticky"}, r"friction_model: expected one of .* got 'sticky'"),
-    ({"a": "a", "b": "b", "friction_model": "none", "friction": 0.3}, r"a friction coefficient is for the coulomb model only, not none"),
+    ({"a": "a", "b": "b", "friction_model": "none", "friction": 0.3},
+     r"a friction coefficient is for the coulomb model only, not none"),
     ({"a": "a", "b": "b", "friction_model": "coulomb"}, r"the coulomb model needs a friction coefficient"),
     ({"a": "a", "b": "b", "restitution": 1.5}, r"contact_pairs\[0\] restitution: expected a number in \[0, 1\], got 1.5"),
     ({"a": "a", "b": "b", "friction": -1}, r"friction: expected a number >= 0"),

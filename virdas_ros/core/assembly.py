@@ -208,7 +208,8 @@ def _parse_constraint(name: str, value: object) -> Constraint:
         raise ConstraintError(f"{what}: 'name' {body['name']!r} differs from the key {name!r}")
     for key in ("type", "a", "b"):
         if not isinstance(body.get(key), str):
-            raise ConstraintError(f"{what}: expected '{key}: <{'type' if key == 'type' else 'feature name'}>', got {body.get(key)!r}")
+            placeholder = "type" if key == "type" else "feature name"
+            raise ConstraintError(f"{what}: expected '{key}: <{placeholder}>', got {body.get(key)!r}")
     weak = body.get("weak", False)
     if not isinstance(weak, bool):
         raise ConstraintError(f"{what}: 'weak' must be true or false, got {weak!r}")

@@ -271,7 +271,9 @@ class CaptureManager:
         before = self._joints.get(pair)
         if not names:
             self._joints.pop(pair, None)
-            return [CaptureEvent("joint_removed", *pair, (), None, f"{pair[0]} -> {pair[1]}: no active constraint, no joint")] if before else []
+            if not before:
+                return []
+            return [CaptureEvent("joint_removed", *pair, (), None, f"{pair[0]} -> {pair[1]}: no active constraint, no joint")]
         result = self._analyze(pair, names)
         self._joints[pair] = result
         events = [CaptureEvent(f.kind, *pair, f.constraints, result.joint, f.message)

@@ -191,7 +191,8 @@ def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, 
     zero = np.zeros(3)
     if distance_a <= tolerance_m or distance_b <= tolerance_m:
         a_is_master = distance_a <= distance_b
-        master_features, master2world, corner = (features_a, a2world, corner_a) if a_is_master else (features_b, b2world, corner_b)
+        master_features, master2world, corner = (
+            (features_a, a2world, corner_a) if a_is_master else (features_b, b2world, corner_b))
         slave_features, slave2world = (features_b, b2world) if a_is_master else (features_a, a2world)
         vertex_world = _transform(master_features.corners[corner][None], master2world)[0]
         vertex_in_slave = _transform(vertex_world[None], np.linalg.inv(slave2world))[0]

@@ -276,12 +276,14 @@ class ExperienceTable:
         except FileNotFoundError:
             return TableLoad(cls(scheme=scheme), (f"experience table {target} not found; starting from the default stiffnesses",))
         except (OSError, UnicodeDecodeError) as exc:
-            return TableLoad(cls(scheme=scheme), (f"experience table {target} unreadable ({exc}); using the default stiffnesses",))
+            return TableLoad(cls(scheme=scheme),
+                             (f"experience table {target} unreadable ({exc}); using the default stiffnesses",))
         try:
             document = json.loads(text)
             table = cls.from_dict(document)
         except (json.JSONDecodeError, StiffnessError) as exc:
-            return TableLoad(cls(scheme=scheme), (f"experience table {target} is corrupt ({exc}); using the default stiffnesses",))
+            return TableLoad(cls(scheme=scheme),
+                             (f"experience table {target} is corrupt ({exc}); using the default stiffnesses",))
         return TableLoad(table, ())
 
 

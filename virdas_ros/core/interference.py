@@ -3,9 +3,10 @@
 Pure numpy. The collision queries are the engine's (virdas_ros/physics/engine.py); here are the
 decisions on their answers: the depths a motion may reach (``allowed_depths``), the largest
 fraction of a motion that stays within them (``largest_free_fraction``, a bisection over a
-depth query, started from the linear estimate ``secant_fraction``), the pose at a fraction of a motion (``interpolate_pose``), the rest of a blocked
-motion slid along the contacts (``slide_translation``), and the contact episodes that an
-interference event is raised for once (``InterferenceEpisodes``).
+depth query, started from the linear estimate ``secant_fraction``), the pose at a fraction of
+a motion (``interpolate_pose``), the rest of a blocked motion slid along the contacts
+(``slide_translation``), and the contact episodes that an interference event is raised for
+once (``InterferenceEpisodes``).
 """
 
 from __future__ import annotations

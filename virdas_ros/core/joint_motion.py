@@ -298,7 +298,8 @@ _ROW_COUNT: dict[str, int] = {
 _EYE3 = np.eye(3)
 
 
-def equality_rows(joint_type: str, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def equality_rows(joint_type: str, parent_anchor2world: np.ndarray,
+                  child_anchor2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Errors (m,) [m or rad] and rows (m, 6) of the joint's bilateral constraints (module docstring).
 
     Rotation rows come first (``ROTATION_ROW_COUNT``), translation rows after.

@@ -26,7 +26,7 @@ class Reach:
     high_m: float = 0.0
 
     @staticmethod
-    def ball(center_m, radius_m: float) -> "Reach":
+    def ball(center_m, radius_m: float) -> Reach:
         """A cube holding the ball (a linear program needs polytopes; the cube is the conservative one)."""
         corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
         return Reach(np.asarray(center_m, float) + radius_m * corners)

@@ -291,7 +291,8 @@ def _parse_scene(data: Mapping, source: str, base_dir: Path) -> SceneSpec:
     return SceneSpec(
         name=str(top.get("name", Path(source).stem)), source=source, gravity_m_s2=gravity, timestep_s=timestep_s,
         ground=ground, parts=tuple(parts), features=features, constraints=constraints, joints=joints,
-        max_assembly_force_n=None if default_force is None else _number(default_force, "defaults max_assembly_force_n", positive=True),
+        max_assembly_force_n=(None if default_force is None
+                              else _number(default_force, "defaults max_assembly_force_n", positive=True)),
         sleeping=sleeping, contact_pairs=contact_pairs,
     )
 
@@ -327,7 +328,8 @@ def _parse_contact_pairs(value: object, part_names: set[str]) -> tuple[ContactPa
         for key in ("a", "b"):
             name = body.get(key)
             if not isinstance(name, str) or (name != WORLD and name not in part_names):
-                raise SceneError(f"{what}: unknown part {key}: {name!r}; parts are {', '.join(sorted(part_names))} (or {WORLD!r})")
+                raise SceneError(f"{what}: unknown part {key}: {name!r}; "
+                                 f"parts are {', '.join(sorted(part_names))} (or {WORLD!r})")
         a, b = body["a"], body["b"]
         if a == b:
             raise SceneError(f"{what}: a and b are both {a!r}; a pair needs two parts")
@@ -402,7 +404,8 @@ def _parse_part(raw: object, index: int, scene_scale: float, defaults: Mapping, 
     inertia = None if body.get("inertia_kg_m2") is None else _inertia(body["inertia_kg_m2"], what)
     friction = _number(body.get("friction", defaults.get("friction", 0.5)), f"{what} friction", non_negative=True)
     restitution = _number(body.get("restitution", defaults.get("restitution", 0.0)), f"{what} restitution", unit_interval=True)
-    friction_model = _friction_model(body.get("friction_model", defaults.get("friction_model", "coulomb")), f"{what} friction_model")
+    friction_model = _friction_model(body.get("friction_model", defaults.get("friction_model", "coulomb")),
+                                     f"{what} friction_model")
     force = body.get("max_assembly_force_n", defaults.get("max_assembly_force_n"))
     max_force = None if force is None else _number(force, f"{what} max_assembly_force_n", positive=True)
     color = body.get("color_rgba", [0.7, 0.7, 0.75, 1.0])

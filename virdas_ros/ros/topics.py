@@ -16,7 +16,8 @@ PART_STATES = "/parts/states"             # virdas_msgs/PartStateArray, physics
 PART_CONTACTS = "/parts/contacts"         # virdas_msgs/ContactConstraintArray, physics
 MARKERS = "/visualization/markers"        # visualization_msgs/MarkerArray, physics
 CLOCK = "/clock"                          # rosgraph_msgs/Clock
-CONSTRAINT_REQUESTS = "/assembly/constraint_requests"  # virdas_msgs/ConstraintRequest, constraint manager: each edit and its outcome
+# virdas_msgs/ConstraintRequest, constraint manager: each edit and its outcome
+CONSTRAINT_REQUESTS = "/assembly/constraint_requests"
 EDIT_CONSTRAINT = "/assembly/edit_constraint"          # virdas_msgs/srv/EditConstraint, constraint manager's service
 
 # Streams: reliable so that the recorder loses nothing, a deep queue for 1 kHz bursts.
