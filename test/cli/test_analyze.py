@@ -116,7 +116,9 @@ def test_conflict_is_a_result_with_exit_1_and_valid_json(capsys, tmp_path):
 
 
 def test_redundant_constraint_is_reported_in_text(capsys, tmp_path):
-    path = write(tmp_path, GOOD_FEATURES + "constraints:\n  m1: {type: mate, a: f1, b: f2}\n  p: {type: parallel, a: f1, b: f3}\n")
+    path = write(tmp_path, GOOD_FEATURES + "constraints:\n"
+                                           "  m1: {type: mate, a: f1, b: f2}\n"
+                                           "  p: {type: parallel, a: f1, b: f3}\n")
     assert main(["analyze", str(path)]) == 0
     out = capsys.readouterr().out
     assert "redundant: constraint 'p' is redundant" in out

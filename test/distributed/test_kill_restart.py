@@ -185,7 +185,8 @@ class Observer:
         """Messages stamped at or after ``wall_s`` (for topics stamped on the wall clock: the drivers' samples,
         the controller's wrenches and events, which carry the hand pose's stamp): a message the observer
         takes late is still judged by when it was sent."""
-        return [h.message for h in self.heard[topic] if h.message.header.stamp.sec + 1e-9 * h.message.header.stamp.nanosec >= wall_s]
+        return [h.message for h in self.heard[topic]
+                if h.message.header.stamp.sec + 1e-9 * h.message.header.stamp.nanosec >= wall_s]
 
     def peg(self, states: PartStateArray):
         return next(p for p in states.parts if p.name == "peg")
@@ -273,9 +274,9 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         observer.wait(devices.arrived, "the hand did not arrive over the hole")
         devices.move_to(SEATED_HAND_M, 2.0)
         # Seated in the graph, not only in the manager: the physics has realized the revolute joint
-        # (its log says it took the insert's joint after the manager made it revolute). Killed before that, the manager can take the
-        # joint spec with it (on a loaded machine the physics once never got it, and the peg,
-        # still on a sliding joint, floated up off its seat).
+        # (its log says it took the insert's joint after the manager made it revolute). Killed before
+        # that, the manager can take the joint spec with it (on a loaded machine the physics once
+        # never got it, and the peg, still on a sliding joint, floated up off its seat).
         def seated() -> bool:
             peg = observer.last_peg()
             specs = observer.heard[JOINT_SPECS]
@@ -310,7 +311,8 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         # 4. The tracker driver: the controller lets go while it is silent, and grasps again when poses return.
         killed_wall_s = time.time()
         graph.kill("tracker_driver")
-        observer.wait(lambda: observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s), "no release while the tracker is dead")
+        observer.wait(lambda: observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s),
+                      "no release while the tracker is dead")
         assert "silent" in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s)[0].message
         restarted_wall_s = time.time()
         graph.restart("tracker_driver")
@@ -322,7 +324,8 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         killed_wall_s = time.time()
         graph.kill("glove_driver")
         graph.restart("glove_driver")
-        observer.wait(lambda: observer.stamped_after(GLOVE_GRASP, killed_wall_s), "the restarted glove driver publishes no grasp state")
+        observer.wait(lambda: observer.stamped_after(GLOVE_GRASP, killed_wall_s),
+                      "the restarted glove driver publishes no grasp state")
         assert observer.stamped_after(GLOVE_GRASP, killed_wall_s)[0].grasping
         assert not [e.message for e in observer.events(AssemblyEvent.KIND_UNGRASPED, killed_wall_s) if "glove" in e.message]
 

@@ -273,5 +273,5 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     print(f"after the restore: first fresh hand pose in B {(fresh_pose_b - restore_ns) * 1e-6:.0f} ms, first fresh "
           f"part state in A {(fresh_state_a - restore_ns) * 1e-6:.0f} ms, re-grasp {(regrasp_ns - restore_ns) * 1e-6:.0f} ms; "
           f"{len(cut_poses)} hand poses published during the cut reached B afterwards; peg at rest "
-          f"{max(abs(d) for d in rest) * 1e3:.2f} mm from where it stood; {len([1 for log, _, _ in released_b if log > restore_ns])} "
-          f"load-induced releases after the restore")
+          f"{max(abs(d) for d in rest) * 1e3:.2f} mm from where it stood; "
+          f"{len([1 for log, _, _ in released_b if log > restore_ns])} load-induced releases after the restore")

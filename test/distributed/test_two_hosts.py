@@ -108,7 +108,8 @@ def test_the_one_host_profile_keeps_the_graph_off_the_network(hosts) -> None:
     """A talker with the graph's one-host profile (the default) in A: a listener beside it hears it, a
     SUBNET listener on B never does, while B's SUBNET discovery reaches A over the veth (the test above)."""
     pair, processes = hosts
-    one_host = {k: v for k, v in processes.environment.items() if k not in PROFILE_VARIABLES and k != "FASTDDS_BUILTIN_TRANSPORTS"}
+    one_host = {k: v for k, v in processes.environment.items()
+                if k not in PROFILE_VARIABLES and k != "FASTDDS_BUILTIN_TRANSPORTS"}
     one_host.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     assert use_graph_dds_profile(one_host) == LOOPBACK_DDS_PROFILE
     private = Processes(one_host)

@@ -115,7 +115,8 @@ def test_the_door_stops_at_its_90_degree_stop_and_the_specs_carry_the_scenes_ran
     hand_deg = np.degrees(np.arctan2(hand_xy[:, 1] - POST_AXIS_XY_M[1], hand_xy[:, 0] - POST_AXIS_XY_M[0]))
     assert hand_deg.max() > 125.0  # the hand went 35 degrees past the stop
     # The door stops at the stop: never more than 1 degree past it, and there (within 1 degree) while the hand pulls on.
-    print(f"FIGURE door {joint_design}: max {swung_deg.max():.3f} deg, end {swung_deg[-1]:.3f} deg, hand max {hand_deg.max():.1f} deg")
+    print(f"FIGURE door {joint_design}: max {swung_deg.max():.3f} deg, end {swung_deg[-1]:.3f} deg, "
+          f"hand max {hand_deg.max():.1f} deg")
     assert swung_deg.max() < DOOR_LIMIT_DEG + 1.0, swung_deg.max()
     assert abs(swung_deg[-1] - DOOR_LIMIT_DEG) < 1.0, swung_deg[-1]
     assert yaw_deg.max() - yaw_deg[0] < DOOR_LIMIT_DEG + 1.0

@@ -1,4 +1,5 @@
-"""Idle parts asleep in a live session: a lid resting on the block sleeps, wakes as the carried peg comes near, and the peg pushes it off."""
+"""Idle parts asleep in a live session: a lid resting on the block sleeps, wakes as the carried peg comes near,
+and the peg pushes it off."""
 
 from pathlib import Path
 

@@ -89,7 +89,8 @@ def test_list_weak_strong_remove_add_through_the_service(client, ros_graph):
     assert listing.accepted
     assert sorted(c.name for c in listing.constraints) == ["door_on_pin", "door_on_shoulder", "slider_guided", "slider_on_rail"]
     pin = next(c for c in listing.constraints if c.name == "door_on_pin")
-    assert (pin.part_a, pin.feature_a, pin.feature_a_kind, pin.part_b, pin.feature_b) == ("post", "post_axis", "axis", "door", "door_pin")
+    assert ((pin.part_a, pin.feature_a, pin.feature_a_kind, pin.part_b, pin.feature_b)
+            == ("post", "post_axis", "axis", "door", "door_pin"))
     assert sorted(listing.active) == sorted(c.name for c in listing.constraints)
 
     published = len(client.specs)
@@ -97,7 +98,8 @@ def test_list_weak_strong_remove_add_through_the_service(client, ros_graph):
     assert weak.accepted and weak.reason == "relation 'door_on_shoulder' marked weak"
     assert ros_graph.spin_until(lambda: len(client.specs) > published, 10)
     door = client.joints()["post__door"]
-    assert (door.type, list(door.constraints), list(door.weak_constraints)) == ("cylindrical", ["door_on_pin"], ["door_on_shoulder"])
+    assert ((door.type, list(door.constraints), list(door.weak_constraints))
+            == ("cylindrical", ["door_on_pin"], ["door_on_shoulder"]))
     assert door.rotation_upper_rad == pytest.approx(1.5708, abs=1e-4)  # the hinge's range stays
     assert ros_graph.spin_until(lambda: any(e.kind == AssemblyEvent.KIND_JOINT_CHANGED for e in client.events), 10)
 
@@ -249,7 +251,8 @@ def test_virdas_constraint_help_explains_the_verbs():
     result = subprocess.run([sys.executable, "-m", "virdas_ros.cli.main", "constraint", "--help"],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0
-    for text in ("list", "add", "remove", "weak", "strong", "/assembly/constraint_requests", "virdas constraint weak door_on_shoulder"):
+    for text in ("list", "add", "remove", "weak", "strong", "/assembly/constraint_requests",
+                 "virdas constraint weak door_on_shoulder"):
         assert text in result.stdout
     add_help = subprocess.run([sys.executable, "-m", "virdas_ros.cli.main", "constraint", "add", "--help"],
                               capture_output=True, text=True, timeout=60)

@@ -73,7 +73,7 @@ class Probe:
 
 
 def test_joints_form_as_parts_come_together_and_late_subscribers_get_them(ros_graph, slot_scene):
-    manager = start_manager(ros_graph, slot_scene)
+    start_manager(ros_graph, slot_scene)
     probe = Probe(ros_graph)
     assert ros_graph.spin_until(lambda: probe.specs and probe.specs[-1].joints == [], 10)
     assert ros_graph.spin_until(lambda: probe.states.get_subscription_count() > 0, 10)

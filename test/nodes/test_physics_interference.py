@@ -1,4 +1,5 @@
-"""The physics node in geometric mode: a hand spring that pushes the peg into the block stops it at contact, with one interference event."""
+"""The physics node in geometric mode: a hand spring that pushes the peg into the block stops it at contact,
+with one interference event."""
 
 from __future__ import annotations
 

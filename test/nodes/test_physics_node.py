@@ -17,7 +17,9 @@ from virdas_ros.core.errors import InputError
 from virdas_ros.nodes.physics import PhysicsNode
 from virdas_ros.physics.checkpoint import scene_digest
 from virdas_ros.ros.conversions import seconds_to_time as _stamp
-from virdas_ros.ros.topics import ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_CONTACTS, PART_STATES, STREAM_QOS
+from virdas_ros.ros.topics import (
+    ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_CONTACTS, PART_STATES, STREAM_QOS,
+)
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
@@ -68,7 +70,8 @@ def test_bad_wrenches_are_rejected_with_events_and_nothing_else_changes(ros_grap
     helper = ros_graph.create_node("helper")
     events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
     wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
-    assert ros_graph.spin_until(lambda: wrenches.get_subscription_count() > 0 and node.event_publisher.get_subscription_count() > 0)
+    assert ros_graph.spin_until(
+        lambda: wrenches.get_subscription_count() > 0 and node.event_publisher.get_subscription_count() > 0)
     wrenches.publish(wrench("slider", fx=math.nan))
     wrenches.publish(wrench("ghost", fx=1.0))
     assert ros_graph.spin_until(lambda: len(events) >= 2)
@@ -375,7 +378,8 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     newest_s = 0.01 * (count - 1)
     assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(newest_s), 10.0)
     assert len(handled) == count  # every spring is checked, in order
-    assert [Time.from_msg(stamp).nanoseconds for stamp in handled] == sorted(Time.from_msg(stamp).nanoseconds for stamp in handled)
+    handled_ns = [Time.from_msg(stamp).nanoseconds for stamp in handled]
+    assert handled_ns == sorted(handled_ns)
     assert len(callbacks) < count
 
 

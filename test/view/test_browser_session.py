@@ -96,7 +96,8 @@ def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_
             moved = graph.spin_until(lambda: bool(page.read()) and len(page.peg_positions_mm) >= 5
                                      and "joint formed" in page.text, timeout_s=300)
             assert moved, (page.peg_positions_mm, page.text)
-            assert graph.spin_until(lambda: "joint changed" in page.read() and "(revolute)" in page.text, timeout_s=120), page.text
+            assert graph.spin_until(lambda: "joint changed" in page.read() and "(revolute)" in page.text,
+                                    timeout_s=120), page.text
             dismiss_notifications(browser)
             graph.spin_for(0.5)  # the page draws the newest state before the screenshot
             png = browser.screenshot_png()  # the peg held in its seat: the hand, the spring, the joint's axis

@@ -1,4 +1,7 @@
-"""Watch (and drive) a running session in the browser: the web view node on its own, with a virtual hand or a Foxglove live server on request."""
+"""Watch (and drive) a running session in the browser.
+
+The web view node on its own, with a virtual hand or a Foxglove live server on request.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Bag player node: publishes the topics of an MCAP recording on their recorded timing (rate, loop, offset, filter, remap, /clock, pause), or in lockstep on simulated time."""
+"""Bag player node: publishes the topics of an MCAP recording on their recorded timing (rate, loop, offset, filter,
+remap, /clock, pause), or in lockstep on simulated time."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Glove driver node: publishes finger JointState [rad] and GraspState (flexion with hysteresis) from a relay, a file or a script."""
+"""Glove driver node: publishes finger JointState [rad] and GraspState (flexion with hysteresis) from a relay,
+a file or a script."""
 
 from __future__ import annotations
 

@@ -41,8 +41,8 @@ from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (
-    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES, SCENE_FRAME,
-    STIFFNESS_STATE, STREAM_QOS,
+    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES,
+    SCENE_FRAME, STIFFNESS_STATE, STREAM_QOS,
 )
 from virdas_ros.ros.log_gate import log_due
 
@@ -722,7 +722,8 @@ class PhysicsNode(Node):
         for part, (force_n, _, _) in self.wrenches.items():
             com2world = self.engine.com2world(part)
             start = com2world[:3, 3]
-            spring.points += [array_to_point(start), array_to_point(start + com2world[:3, :3] @ force_n / self.geometric_stiffness[0])]
+            end = start + com2world[:3, :3] @ force_n / self.geometric_stiffness[0]
+            spring.points += [array_to_point(start), array_to_point(end)]
         for part, (held, _) in self.springs.items():  # from the COM to the spring's target
             spring.points += [array_to_point(self.engine.com2world(part)[:3, 3]), array_to_point(held.target_position_m)]
         spring.action = Marker.ADD if spring.points else Marker.DELETE

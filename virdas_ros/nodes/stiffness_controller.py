@@ -1,4 +1,5 @@
-"""Stiffness controller node: hand pose and grasp to a wrench on the held part (variable-stiffness spring; docs/stiffness-node.md)."""
+"""Stiffness controller node: hand pose and grasp to a wrench on the held part
+(variable-stiffness spring; docs/stiffness-node.md)."""
 
 from __future__ import annotations
 

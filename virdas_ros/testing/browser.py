@@ -1,4 +1,5 @@
-"""A headless Chromium driven over the Chrome DevTools protocol (a small CDP client on websockets), for tests that open the web view."""
+"""A headless Chromium driven over the Chrome DevTools protocol (a small CDP client on websockets),
+for tests that open the web view."""
 
 from __future__ import annotations
 

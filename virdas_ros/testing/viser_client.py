@@ -1,4 +1,5 @@
-"""A websocket client of viser's protocol, as the page speaks it: decodes what the server sends, sends gizmo drags, button clicks and commands."""
+"""A websocket client of viser's protocol, as the page speaks it: decodes what the server sends,
+sends gizmo drags, button clicks and commands."""
 
 from __future__ import annotations
 

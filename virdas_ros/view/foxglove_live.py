@@ -1,4 +1,5 @@
-"""The session served live to the Foxglove app with foxglove-sdk: the graph's topics as ROS 2 CDR, part meshes as scene entities (no rclpy)."""
+"""The session served live to the Foxglove app with foxglove-sdk: the graph's topics as ROS 2 CDR,
+part meshes as scene entities (no rclpy)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Plain-data state of the live view: newest-message slots, the event list, panel text, glyph geometry, the virtual hand (no rclpy, no viser)."""
+"""Plain-data state of the live view: newest-message slots, the event list, panel text, glyph geometry,
+the virtual hand (no rclpy, no viser)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The browser view of a session, drawn with viser: part meshes, joints, contacts, the hand and its spring, panels, the virtual hand's controls (no rclpy)."""
+"""The browser view of a session, drawn with viser: part meshes, joints, contacts, the hand and its spring, panels,
+the virtual hand's controls (no rclpy)."""
 
 from __future__ import annotations
 
