@@ -722,7 +722,8 @@ def discussion(results: list[dict]) -> list[str]:
         verdict = ("reached" if b["p99_ms"] <= target
                    else f"missed by {b['p99_ms'] - target:.0f} ms ({b['p99_ms'] / target:.0f}x)")
         dropped = r["loss"]["poses_to_wrenches_published"]["lost_percent"]
-        out.append(f"- {r.get('transport', 'loopback')}, {r['layout']}, states at {r['publish_rate_hz']:g} Hz: end-to-end p99 {b['p99_ms']:.1f} ms "
+        out.append(f"- {r.get('transport', 'loopback')}, {r['layout']}, states at {r['publish_rate_hz']:g} Hz: "
+                   f"end-to-end p99 {b['p99_ms']:.1f} ms "
                    f"against {target:g} ms: **{verdict}**; {dropped:.1f} % of the poses gave no wrench of their "
                    "own (separate: superseded by a newer pose already waiting, `newest_pose_only`; composed: "
                    "dropped from the queue).")

@@ -189,7 +189,8 @@ def cell(value) -> str:
 
 
 def markdown(case: dict, command: str) -> str:
-    lines = [f"# {case['title']}", "", f"Produced by `{command}` ({case['samples']} blocks of 10 engine steps and {case['ticks']} "
+    lines = [f"# {case['title']}", "",
+             f"Produced by `{command}` ({case['samples']} blocks of 10 engine steps and {case['ticks']} "
              f"ticks of 10 steps per scene; load average {case['load_average_1min']:.2f} on {os.cpu_count()} CPUs at "
              "the end). Targets: the engine step at most 3x Bullet's own step on the peg scene, 1.5x on the mechanism. "
              "`tick real time load`: node tick per step over the 1 ms it simulates (above 1, the node cannot keep real "

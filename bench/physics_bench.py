@@ -182,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
         for design in DESIGNS:
             for rate in RATES_HZ:
                 results = [drag_drift(pair, design, t, rate, seconds, seed=2) for t in JOINT_DOF]
-                pareto[design, rate] = (max(r[0] for r in results), max(r[1] for r in results), float(np.mean([r[2] for r in results])))
+                pareto[design, rate] = (max(r[0] for r in results), max(r[1] for r in results),
+                                        float(np.mean([r[2] for r in results])))
         # 3. shipped scenes and many parts
         scene_rows = {}
         for name in ("peg_in_hole", "hinge_slider", "mechanism"):

@@ -110,7 +110,8 @@ def energy(engine, scene) -> float:
         part = scene.part(state.name)
         rotation = engine.com2world(state.name)[:3, :3]
         inertia = rotation @ part.inertia_kg_m2 @ rotation.T
-        total += 0.5 * part.mass_kg * state.linear_m_s @ state.linear_m_s + 0.5 * state.angular_rad_s @ inertia @ state.angular_rad_s
+        total += (0.5 * part.mass_kg * state.linear_m_s @ state.linear_m_s
+                  + 0.5 * state.angular_rad_s @ inertia @ state.angular_rad_s)
         total -= part.mass_kg * gravity @ state.position_m
     return total
 
@@ -135,8 +136,10 @@ def case_pendulum(folder: Path, quick: bool) -> dict:
     pivot = np.array([0.0, 0.0, 1.0])
     start = pivot + length * np.array([np.sin(theta0), 0.0, -np.cos(theta0)])
     scene = physics_bench.box_scene(folder, [
-        {"name": "frame", "extents": [0.05, 0.05, 0.05], "fixed": True, "collision": "none", "pose": {"position": pivot.tolist()}},
-        {"name": "bob", "extents": [0.04, 0.03, 0.02], "mass_kg": 0.5, "collision": "none", "pose": {"position": start.tolist()}},
+        {"name": "frame", "extents": [0.05, 0.05, 0.05], "fixed": True, "collision": "none",
+         "pose": {"position": pivot.tolist()}},
+        {"name": "bob", "extents": [0.04, 0.03, 0.02], "mass_kg": 0.5, "collision": "none",
+         "pose": {"position": start.tolist()}},
     ], joints=[{"name": "hinge", "type": "revolute", "parent": "frame", "child": "bob", "axis_point": pivot.tolist(),
                 "axis_direction": [0.0, 1.0, 0.0]}])
     bob = scene.part("bob")
@@ -280,7 +283,8 @@ def case_spinning_body(folder: Path, quick: bool) -> dict:
 
 
 def chain_scene(folder: Path, ratio: float, links: int = 10):
-    parts = [{"name": "anchor", "extents": [0.02, 0.02, 0.02], "fixed": True, "collision": "none", "pose": {"position": [0, 0, 1.0]}}]
+    parts = [{"name": "anchor", "extents": [0.02, 0.02, 0.02], "fixed": True, "collision": "none",
+              "pose": {"position": [0, 0, 1.0]}}]
     joints = []
     for i in range(links):
         mass = 0.01 * (ratio if i % 2 else 1.0)
@@ -365,7 +369,8 @@ def case_peg(folder: Path, quick: bool) -> dict:
 def case_stiff_spring(folder: Path, quick: bool) -> dict:
     mass = 0.01
     scene = physics_bench.box_scene(folder, [
-        {"name": "part", "extents": [0.01, 0.01, 0.01], "mass_kg": mass, "collision": "none", "pose": {"position": [0.01, 0, 0]}}],
+        {"name": "part", "extents": [0.01, 0.01, 0.01], "mass_kg": mass, "collision": "none",
+         "pose": {"position": [0.01, 0, 0]}}],
         gravity_m_s2=[0.0, 0.0, 0.0])
     steps = 150 if quick else 400
     body = RigidBody("part", mass, scene.part("part").inertia_kg_m2)
@@ -508,7 +513,8 @@ def case_ablation(folder: Path, quick: bool) -> dict:
         for record in engine._joints.values():
             engine._set_collision(record, enabled=True)
 
-    steps = ["baseline: joints replace mated contacts, scene shapes", "contacts kept on jointed pairs", "convex hulls for every part"]
+    steps = ["baseline: joints replace mated contacts, scene shapes", "contacts kept on jointed pairs",
+             "convex hulls for every part"]
     for variant in tqdm(steps, desc="ablation", leave=False):
         if variant == steps[0]:
             run_mechanism(variant)
@@ -521,10 +527,12 @@ def case_ablation(folder: Path, quick: bool) -> dict:
         peg = peg_scene(4e-4)
         if variant.startswith("exact"):
             shapes = {"block": "mesh", "peg": "hull"}
-            peg = LoadedScene(peg.spec, tuple(LoadedPart(replace(p.spec, collision=replace(p.spec.collision, shape=shapes[p.name])),
-                                                         p.mesh, p.mass_kg, p.com_part_m, p.inertia_kg_m2) for p in peg.parts))
+            exact_parts = tuple(LoadedPart(replace(p.spec, collision=replace(p.spec.collision, shape=shapes[p.name])),
+                                           p.mesh, p.mass_kg, p.com_part_m, p.inertia_kg_m2) for p in peg.parts)
+            peg = LoadedScene(peg.spec, exact_parts)
         engine = BulletEngine(peg)
-        wall, rollbacks = timed_run(engine, int(seconds * 1000), lambda _k: engine.apply_wrench("peg", [0.0, 0.0, -1.0], np.zeros(3)))
+        wall, rollbacks = timed_run(engine, int(seconds * 1000),
+                                    lambda _k: engine.apply_wrench("peg", [0.0, 0.0, -1.0], np.zeros(3)))
         depth_error = engine.com2world("peg")[2, 3] - (0.010 + 0.015)
         rows.append({"variant": f"peg: {variant}", "cost_s_per_s": wall / seconds, "real_time_factor": seconds / wall,
                      "depth_error_m": float(depth_error), "seated": bool(abs(depth_error) < 5e-4), "rollbacks": rollbacks})
@@ -673,7 +681,8 @@ def choose(mechanism: dict) -> dict:
     (stiffer springs allowed, finer contacts), ties to the smaller drift; else the fastest within the target at >= 1x;
     else the fastest within the target at any speed; else the most accurate one at >= 1x."""
     candidates = [p for p in mechanism["points"] if p["engine"] in ("bullet chain", "bullet projection")]
-    within = [p for p in candidates if p["drift_m"] <= DRIFT_TARGET_M and p["drift_rad"] <= DRIFT_TARGET_RAD and p["rollbacks"] == 0]
+    within = [p for p in candidates
+              if p["drift_m"] <= DRIFT_TARGET_M and p["drift_rad"] <= DRIFT_TARGET_RAD and p["rollbacks"] == 0]
     fast = [p for p in within if p["real_time_factor"] >= 1.5]
     real_time = [p for p in within if p["real_time_factor"] >= 1.0]
     if fast:
@@ -717,8 +726,8 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
         if case.get("plot"):
             lines += [f"![{name}]({case['plot']})", ""]
         if "points" in case:
-            keys = ["engine", "rate_hz", "iterations", "cost_s_per_s"] + [k for k in case["points"][0]
-                                                                           if k not in ("engine", "timestep_s", "rate_hz", "iterations", "cost_s_per_s")]
+            keys = ["engine", "rate_hz", "iterations", "cost_s_per_s"] + [
+                k for k in case["points"][0] if k not in ("engine", "timestep_s", "rate_hz", "iterations", "cost_s_per_s")]
             if case.get("series_key"):
                 keys.insert(1, keys.pop(keys.index(case["series_key"])))
             lines += table(case["points"], keys) + [""]
@@ -731,7 +740,8 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
                 front = pareto(group, case["error_key"])
                 lines += ["Pareto front (" + case["error_label"] + (f", {series.replace('_', ' ')} {value:g}" if series else "")
                           + "): " + ", ".join(
-                              f"{p['engine']} {p['rate_hz']:.0f} Hz" + (f" {p['iterations']} it" if p["iterations"] not in (None, 50) else "")
+                              f"{p['engine']} {p['rate_hz']:.0f} Hz"
+                              + (f" {p['iterations']} it" if p["iterations"] not in (None, 50) else "")
                               for p in sorted(front, key=lambda p: p["cost_s_per_s"])) + ".", ""]
         else:
             keys = sorted({k for row in case["rows"] for k in row}, key=lambda k: (k not in ("variant", "part"), k))
@@ -743,7 +753,8 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
               f"**Chosen: {choice['design']} at {choice['rate_hz']:.0f} Hz** ({choice['why']}): drift "
               f"{choice['point']['drift_m']:.3g} m / {math.degrees(choice['point']['drift_rad']):.3g} deg, "
               f"{choice['point']['real_time_factor']:.2f}x real time. The code's defaults: DEFAULT_JOINT_DESIGN = "
-              f"{DEFAULT_JOINT_DESIGN!r}" + ("" if choice["design"] == DEFAULT_JOINT_DESIGN else " (disagrees with this run: revisit)")
+              f"{DEFAULT_JOINT_DESIGN!r}"
+              + ("" if choice["design"] == DEFAULT_JOINT_DESIGN else " (disagrees with this run: revisit)")
               + ".", ""]
     lines += ["## Targets", ""] + results["targets"] + [""]
     return "\n".join(lines)
@@ -760,16 +771,23 @@ def targets(results: dict) -> list[str]:
                          f"{row['tick_over_bare']:.1f}x ({row['tick_real_time_load']:.2f} of each simulated ms).")
     mech = results["cases"].get("mechanism")
     if mech:
-        at_rate = [p for p in mech["points"] if p["engine"] in ("bullet chain", "bullet projection") and p["real_time_factor"] >= 1.0]
+        at_rate = [p for p in mech["points"]
+                   if p["engine"] in ("bullet chain", "bullet projection") and p["real_time_factor"] >= 1.0]
         ok = [p for p in at_rate if p["drift_m"] <= DRIFT_TARGET_M and p["drift_rad"] <= DRIFT_TARGET_RAD]
         for label in ("bullet chain", "bullet projection", "bullet projection (numpy)"):
             p1k = next((p for p in mech["points"] if p["engine"] == label and p["rate_hz"] == 1000), None)
             if p1k:
+                if p1k["drift_m"] <= DRIFT_TARGET_M and p1k["drift_rad"] <= DRIFT_TARGET_RAD:
+                    drift_verdict = "reached"
+                else:
+                    drift_verdict = f"missed by {max(p1k['drift_m'] / DRIFT_TARGET_M, p1k['drift_rad'] / DRIFT_TARGET_RAD):.1f}x"
+                speed_verdict = "reached" if p1k["real_time_factor"] >= 1 else "missed"
                 lines.append(f"- {label} at 1 kHz: drift {p1k['drift_m']:.3g} m / {math.degrees(p1k['drift_rad']):.3g} deg "
-                             f"(target 1e-4 m / 0.1 deg: {'reached' if p1k['drift_m'] <= DRIFT_TARGET_M and p1k['drift_rad'] <= DRIFT_TARGET_RAD else 'missed by {:.1f}x'.format(max(p1k['drift_m'] / DRIFT_TARGET_M, p1k['drift_rad'] / DRIFT_TARGET_RAD))}), "
-                             f"{p1k['real_time_factor']:.2f}x real time ({'reached' if p1k['real_time_factor'] >= 1 else 'missed'}).")
+                             f"(target 1e-4 m / 0.1 deg: {drift_verdict}), "
+                             f"{p1k['real_time_factor']:.2f}x real time ({speed_verdict}).")
         lines.append("- **Joint drift <= 0.1 mm and 0.1 deg over the dragging at a rate run at least in real time: "
-                     + ("reached** by " + ", ".join(f"{p['engine']} {p['rate_hz']:.0f} Hz ({p['real_time_factor']:.2f}x)" for p in ok)
+                     + ("reached** by " + ", ".join(f"{p['engine']} {p['rate_hz']:.0f} Hz ({p['real_time_factor']:.2f}x)"
+                                                    for p in ok)
                         if ok else "missed**") + ".")
     pend = results["cases"].get("pendulum")
     if pend:

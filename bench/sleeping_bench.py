@@ -45,7 +45,7 @@ def measure_one(scene, sleeping: bool, filtering: bool, pushed: bool, settle_s: 
         if pushed:  # 0.3 N along x, reversed every 0.5 s: the box slides back and forth in its row
             engine.apply_wrench(PUSHED, [0.3 if (k // 500) % 2 == 0 else -0.3, 0.0, 0.0], np.zeros(3))
 
-    for k in range(int(round(settle_s / engine.timestep))):
+    for _k in range(int(round(settle_s / engine.timestep))):
         engine.step()
     start = engine.part2world(PUSHED)[:3, 3].copy()
     travel, wall, cpu = 0.0, 0.0, 0.0

@@ -92,9 +92,10 @@ MULTI_PUBLISHER_TOPICS = {
     "/parameter_events": ("node", "rcl_interfaces/msg/ParameterEvent"),
     "/rosout": ("name", "rcl_interfaces/msg/Log"),
 }
+# AssemblyEvent.KIND_*
 EVENT_KINDS = {0: "captured", 1: "joint_formed", 2: "joint_changed", 3: "joint_removed", 4: "released",
                5: "redundant", 6: "conflict", 7: "hard_to_assemble", 8: "grasped", 9: "ungrasped", 10: "rollback",
-               11: "rejected_input", 12: "wrong_direction", 13: "experience_updated", 14: "behind_real_time", 15: "interference"}  # AssemblyEvent.KIND_*
+               11: "rejected_input", 12: "wrong_direction", 13: "experience_updated", 14: "behind_real_time", 15: "interference"}
 UNCOUNTED_TOPICS = ("/rosout",)  # published by rcl in C: no publication counter
 READER_DEPTH = 10000  # virdas_ros.bag.qos.recording_qos: the recorder's history per topic
 WRITER_DEPTH = 1000   # virdas_ros.ros.topics.STREAM_QOS: the streams' publisher history
@@ -608,7 +609,8 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
         "The graph: " + ", ".join(f"`{name}`" for name in run["nodes"]) + " (each its own process, started in this "
         "order on a private domain with LOCALHOST discovery); tracker `source:=synthetic rate_hz:=1000`, "
         "from the peg's centre of mass a 20 mm lift over 3 s, a hold, again every 6 s (looped); the synthetic "
-        "glove closed from 1 s on, so the hand holds the peg and lifts it again and again; recorder `all:=true`. The measurement starts once the recorder "
+        "glove closed from 1 s on, so the hand holds the peg and lifts it again and again; recorder `all:=true`. "
+        "The measurement starts once the recorder "
         "has subscribed to every topic and the tracker publishes. Stop: SIGINT to each node, the recorder last "
         f"once idle (it drained for {run['recorder_drain_s']:.1f} s; the whole stop took {run['stop_s']:.1f} s).",
         "",
