@@ -199,13 +199,15 @@ class PhysicsEngine(Protocol):
     def contacts(self) -> ContactSet: ...
 
 
-def _vector(value, what: str) -> np.ndarray:
+def _vector(value, caller: str, part: str, name: str) -> np.ndarray:
+    """``value`` as a finite (3,) float array; the error names ``caller``, the part and the argument
+    (the message is built only on an error: this runs every step)."""
     array = np.asarray(value, dtype=float)
     if array.shape != (3,):
-        raise PhysicsError(f"{what}: expected shape (3,), got {array.shape}")
+        raise PhysicsError(f"{caller} {part!r} {name}: expected shape (3,), got {array.shape}")
     x, y, z = array.tolist()  # three scalar tests: a numpy reduction costs more than the rest of the check
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise PhysicsError(f"{what}: non-finite value {array.tolist()}")
+        raise PhysicsError(f"{caller} {part!r} {name}: non-finite value {array.tolist()}")
     return array
 
 
@@ -505,8 +507,8 @@ class BulletEngine:
         self._add_wrench(self.index_of(part, "apply_wrench"), part, force_world_n, torque_world_nm)
 
     def _add_wrench(self, i: int, part: str, force_world_n, torque_world_nm) -> None:
-        force = _vector(force_world_n, f"apply_wrench {part!r} force")
-        torque = _vector(torque_world_nm, f"apply_wrench {part!r} torque")
+        force = _vector(force_world_n, "apply_wrench", part, "force")
+        torque = _vector(torque_world_nm, "apply_wrench", part, "torque")
         if self._asleep[i]:
             self._wake_indices([i])
         previous = self._wrenches.get(i)
@@ -516,15 +518,15 @@ class BulletEngine:
         """``apply_wrench`` with force and torque given in the part's COM frame (the hand-wrench convention)."""
         i = self.index_of(part, "apply_wrench")
         rotation = self._states.rotations[i] @ self.bodies[i].principal2part[:3, :3].T  # the COM frame's axes
-        self._add_wrench(i, part, rotation @ _vector(force_com_n, f"apply_wrench {part!r} force"),
-                         rotation @ _vector(torque_com_nm, f"apply_wrench {part!r} torque"))
+        self._add_wrench(i, part, rotation @ _vector(force_com_n, "apply_wrench", part, "force"),
+                         rotation @ _vector(torque_com_nm, "apply_wrench", part, "torque"))
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, rotation about its COM) at the next
         step, within its joints' free motion."""
         i = self.index_of(part, "command_displacement")
-        translation = _vector(translation_world_m, f"command_displacement {part!r} translation")
-        rotation = _vector(rotation_world_rad, f"command_displacement {part!r} rotation")
+        translation = _vector(translation_world_m, "command_displacement", part, "translation")
+        rotation = _vector(rotation_world_rad, "command_displacement", part, "rotation")
         if self._asleep[i]:
             self._wake_indices([i])
         previous = self._displacements.get(i, (np.zeros(3), np.zeros(3)))
@@ -923,7 +925,7 @@ class BulletEngine:
         """The depth [m] by which ``part`` with its COM frame at this pose (scene frame) would enter each
         part (or "world") it would overlap; the part stays where it is."""
         i = self.index_of(part, "penetration")
-        position_m = _vector(com_position_m, f"penetration {part!r} position")
+        position_m = _vector(com_position_m, "penetration", part, "position")
         quaternion = np.asarray(com_quat_xyzw, dtype=float)
         if quaternion.shape != (4,) or not np.all(np.isfinite(quaternion)) or np.linalg.norm(quaternion) < 1e-9:
             raise PhysicsError(f"penetration {part!r}: expected a finite quaternion xyzw, got {quaternion.tolist()}")

@@ -220,8 +220,8 @@ class ReferenceEngine:
     def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None:
         """Add a force [N] and torque [N m] (scene frame) at the part's COM for the next step."""
         self.index_of(part, "apply_wrench")
-        force = _vector(force_world_n, f"apply_wrench {part!r} force")
-        torque = _vector(torque_world_nm, f"apply_wrench {part!r} torque")
+        force = _vector(force_world_n, "apply_wrench", part, "force")
+        torque = _vector(torque_world_nm, "apply_wrench", part, "torque")
         body = self._body_of.get(part)
         if body is None:
             return  # a fixed part does not move
@@ -231,15 +231,15 @@ class ReferenceEngine:
     def apply_wrench_com(self, part: str, force_com_n, torque_com_nm) -> None:
         """``apply_wrench`` with force and torque in the part's COM frame."""
         rotation = self.com2world(part)[:3, :3] if part in self._index else np.eye(3)
-        self.apply_wrench(part, rotation @ _vector(force_com_n, f"apply_wrench {part!r} force"),
-                          rotation @ _vector(torque_com_nm, f"apply_wrench {part!r} torque"))
+        self.apply_wrench(part, rotation @ _vector(force_com_n, "apply_wrench", part, "force"),
+                          rotation @ _vector(torque_com_nm, "apply_wrench", part, "torque"))
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, about its COM) at the next step,
         within its joints' free motion."""
         self.index_of(part, "command_displacement")
-        translation = _vector(translation_world_m, f"command_displacement {part!r} translation")
-        rotation = _vector(rotation_world_rad, f"command_displacement {part!r} rotation")
+        translation = _vector(translation_world_m, "command_displacement", part, "translation")
+        rotation = _vector(rotation_world_rad, "command_displacement", part, "rotation")
         body = self._body_of.get(part)
         if body is None:
             return
