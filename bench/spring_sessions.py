@@ -1,10 +1,13 @@
 """The hand spring evaluated in the physics, judged from recordings: follow error, lag, sag, band share, clamp share, tuned Cf.
 
-Each session is one composed replay on simulated time in a fresh process (bench/lockstep_replay.py's
-run_session); the recording is read with rosbags. Writes bench/spring_report.md and
-bench/spring_results.json.
+Each session is replayed on simulated time (lockstep) in two layouts, each run in a fresh process on a
+ROS domain of its own (virdas_ros.testing.ros_harness.free_domain_id): ``composed``, every node in
+one process (virdas_ros.graph.ComposedGraph), and ``separate``, one process per node
+(virdas_ros.launch.ProcessGraph, as test/e2e/test_separate_processes.py starts it). The recording
+is read with rosbags. Writes bench/spring_report.md and bench/spring_results.json.
 
 Run:  .venv/bin/python bench/spring_sessions.py [--only peg_in_hole hinge_door hand_held] [--hold peg_in_hole]
+                                                [--layouts composed separate]
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import math
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,29 +36,74 @@ BAGS = {"hand_held": REPO / "test" / "fixtures" / "hand_held_peg.mcap"}
 BAND_NOT_EVALUATED, BAND_IN = 0, 2
 KIND_GRASPED, KIND_UNGRASPED, KIND_ROLLBACK = 8, 9, 10
 HINGE_POST_XY_M = (-0.08, 0.02)
+LAYOUTS = {"composed": "composed", "separate": "one process per node"}
+# One process per node: the player waits this long for the recorder to discover every topic, and
+# the clock runs on this long after the last message (test/e2e/test_separate_processes.py).
+SEPARATE_DELAY_S, SEPARATE_TAIL_S = 4.0, 1.0
+SEPARATE_DEADLINE_S = 900.0  # a guard against a graph that stopped, not a pace
+
+
+def bag_path(bag: str) -> Path:
+    return BAGS.get(bag, REPO / "bags" / f"{bag}.mcap")
 
 
 def run_child(bag: str, record: Path, table: Path, hold: bool = False) -> None:
+    """One composed replay on simulated time, in this process, on a domain no other process holds."""
     import rclpy
     from rclpy.context import Context
 
     from virdas_ros.graph import ComposedGraph, GraphOptions
     from virdas_ros.ros.dds_profile import use_graph_dds_profile
+    from virdas_ros.testing.ros_harness import free_domain_id
 
     scene, _ = SESSIONS[bag]
     use_graph_dds_profile()
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        graph = ComposedGraph(GraphOptions(scene=REPO / "scenes" / scene, bag=BAGS.get(bag, REPO / "bags" / f"{bag}.mcap"),
-                                           record=record, experience_table=table,
-                                           extra_parameters={"physics": {"spring_extrapolate": not hold}}), context)
+    with free_domain_id() as domain_id:
+        context = Context()
+        rclpy.init(context=context, domain_id=domain_id)
         try:
-            graph.run()
+            graph = ComposedGraph(GraphOptions(scene=REPO / "scenes" / scene, bag=bag_path(bag),
+                                               record=record, experience_table=table,
+                                               extra_parameters={"physics": {"spring_extrapolate": not hold}}), context)
+            try:
+                graph.run()
+            finally:
+                graph.close()
         finally:
-            graph.close()
-    finally:
-        rclpy.try_shutdown(context=context)
+            rclpy.try_shutdown(context=context)
+
+
+def run_separate_child(bag: str, record: Path, table: Path, hold: bool = False) -> None:
+    """One replay on simulated time with one process per node, started and stopped as
+    test/e2e/test_separate_processes.py does, on a domain no other process holds."""
+    from virdas_ros.launch import ProcessGraph
+    from virdas_ros.testing.ros_harness import ros_graph
+
+    scene = str(REPO / "scenes" / SESSIONS[bag][0])
+    logs = record.with_suffix(".logs")
+    with ros_graph() as harness:
+        graph = ProcessGraph({
+            "session_recorder": {"output": str(record), "all": True},
+            "constraint_manager": {"scene": scene},
+            "stiffness_controller": {"scene": scene, "experience_table": str(table)},
+            "physics": {"scene": scene, "spring_extrapolate": not hold},
+            "bag_player": {"bag": str(bag_path(bag)), "delay_s": SEPARATE_DELAY_S,
+                           "lockstep_tail_s": SEPARATE_TAIL_S},
+        }, logs, env=harness.env(), simulated_time=True)
+        graph.start()
+        try:
+            # The player exits when the recording and the tail have played.
+            player = graph.node("bag_player").process
+            if not harness.spin_until(lambda: player.poll() is not None, SEPARATE_DEADLINE_S):
+                raise RuntimeError(f"the player did not finish within {SEPARATE_DEADLINE_S:.0f} s")
+            if player.poll() != 0:
+                raise RuntimeError((logs / "bag_player.log").read_text()[-2000:])
+            harness.spin_for(0.5)  # the last states reach the recorder
+        finally:
+            codes = graph.stop()
+    failed = {name: (code, (logs / f"{name}.log").read_text()[-2000:]) for name, code in codes.items() if code}
+    if failed:
+        raise RuntimeError(f"nodes failed: {failed}")
 
 
 def read_stiffness(path: Path) -> dict[str, np.ndarray]:
@@ -126,41 +175,73 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hold", nargs="*", choices=sorted(SESSIONS), default=[],
                         help="also run these sessions with the target held between springs (physics "
                         "spring_extrapolate:=false)")
-    parser.add_argument("--child", nargs=4, metavar=("BAG", "RECORD", "TABLE", "HOLD"), help=argparse.SUPPRESS)
+    parser.add_argument("--layouts", nargs="+", choices=list(LAYOUTS), default=list(LAYOUTS),
+                        help="composed (one process), separate (one process per node); default both")
+    parser.add_argument("--child", nargs=5, metavar=("LAYOUT", "BAG", "RECORD", "TABLE", "HOLD"),
+                        help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    if args.child:
-        run_child(args.child[0], Path(args.child[1]), Path(args.child[2]), args.child[3] == "hold")
+    if args.child:  # one session in a fresh process, so that each run starts from nothing
+        layout, bag, record, table, hold = args.child
+        child = run_child if layout == "composed" else run_separate_child
+        child(bag, Path(record), Path(table), hold == "hold")
         return 0
-    results = {}
+    results: dict[str, dict[str, dict[str, object]]] = {layout: {} for layout in args.layouts}
     with tempfile.TemporaryDirectory() as scratch:
-        runs = [(bag, hold) for bag in args.only or ["peg_in_hole", "hinge_door", "hand_held"]
+        runs = [(layout, bag, hold) for layout in args.layouts
+                for bag in args.only or ["peg_in_hole", "hinge_door", "hand_held"]
                 for hold in ((False, True) if bag in args.hold else (False,))]
-        for bag, hold in runs:
+        for layout, bag, hold in runs:
             label = f"{bag}, target held" if hold else bag
-            record, table = Path(scratch) / f"{bag}-{hold}.mcap", Path(scratch) / f"{bag}-{hold}.json"
-            subprocess.run([sys.executable, __file__, "--child", bag, str(record), str(table),
-                            "hold" if hold else "extrapolate"], check=True, capture_output=True, text=True)
-            results[label] = session_metrics(bag, record)
-            print(label, json.dumps(results[label]), file=sys.stderr)
+            stem = Path(scratch) / f"{layout}-{bag}-{hold}"
+            record, table = stem.with_suffix(".mcap"), stem.with_suffix(".json")
+            started = time.monotonic()
+            completed = subprocess.run([sys.executable, __file__, "--child", layout, bag, str(record), str(table),
+                                        "hold" if hold else "extrapolate"], capture_output=True, text=True)
+            if completed.returncode:
+                print(completed.stdout[-4000:], completed.stderr[-4000:], file=sys.stderr)
+                completed.check_returncode()
+            wall_s = time.monotonic() - started
+            results[layout][label] = {**session_metrics(bag, record), "wall_s": wall_s}
+            print(f"{layout} {label} ({wall_s:.0f} s)", json.dumps(results[layout][label]), file=sys.stderr)
     (REPO / "bench" / "spring_results.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+    write_report(results, args)
+    return 0
+
+
+def write_report(results: dict[str, dict[str, dict[str, object]]], args: argparse.Namespace) -> None:
+    command = " ".join(["`.venv/bin/python bench/spring_sessions.py",
+                        *([f"--only {' '.join(args.only)}"] if args.only else []),
+                        *([f"--hold {' '.join(args.hold)}"] if args.hold else []),
+                        *([f"--layouts {' '.join(args.layouts)}"] if args.layouts != list(LAYOUTS) else [])]) + "`"
+    described = {"composed": "composed (every node in one process, `virdas_ros.graph.ComposedGraph`)",
+                 "separate": "one process per node (`virdas_ros.launch.ProcessGraph`, started as "
+                             "`test/e2e/test_separate_processes.py` does: the player starts "
+                             f"{SEPARATE_DELAY_S:g} s after the recorder, the clock runs {SEPARATE_TAIL_S:g} s on "
+                             "after the last message)"}
+    layouts = [described[layout] for layout in results]
     lines = ["# The hand spring evaluated in the physics", "",
-             "Composed replays on simulated time, one fresh process each. Made by "
-             "`.venv/bin/python bench/spring_sessions.py`; figures in `bench/spring_results.json`.", "",
-             "| session | part | held free [s] | follow RMS [mm] | max [mm] | lag [ms] | sag at rest [mm] | "
+             "Replays on simulated time (lockstep), each in a fresh process on a ROS domain of its own; layout"
+             f"{'s' if len(layouts) > 1 else ''}: {' and '.join(layouts)}. The recording is read with rosbags "
+             f"(`session_metrics`). Made by {command}; figures (and each run's wall seconds) in "
+             "`bench/spring_results.json`.", "",
+             "| layout | session | part | held free [s] | follow RMS [mm] | max [mm] | lag [ms] | sag at rest [mm] | "
              "band (evaluated) | clamp | Cf free / constrained [N/m] | rollbacks | door swing [deg] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for bag, row in results.items():
-        follow = row.get("follow") or {}
-        lines.append(
-            f"| {bag} | {row['part']} | {row.get('held_free_s', math.nan):.2f} | "
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for layout, rows in results.items():
+        for bag, row in rows.items():
+            lines.append(f"| {LAYOUTS[layout]} | " + table_row(bag, row))
+    (REPO / "bench" / "spring_report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def table_row(bag: str, row: dict[str, object]) -> str:
+    follow = row.get("follow") or {}
+    return (f"{bag} | {row['part']} | {row.get('held_free_s', math.nan):.2f} | "
             f"{1e3 * follow.get('rms_m', math.nan):.2f} | {1e3 * follow.get('max_m', math.nan):.2f} | "
             f"{1e3 * follow.get('lag_s', math.nan):.0f} | {1e3 * row.get('sag_at_rest_m', math.nan):.2f} | "
             f"{100 * row.get('band_share', math.nan):.0f} % of {row.get('evaluated', 0)} | "
             f"{100 * row.get('clamp_share', math.nan):.0f} % | {row.get('cf_free_n_per_m', math.nan):.4g} / "
             f"{row.get('cf_constrained_n_per_m', math.nan):.4g} | {row['rollbacks']} | "
             f"{row.get('door_swing_deg', math.nan):.1f} |")
-    (REPO / "bench" / "spring_report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return 0
 
 
 if __name__ == "__main__":
