@@ -71,7 +71,8 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 if str(REPOSITORY) not in sys.path:
     sys.path.insert(0, str(REPOSITORY))  # run as a script from anywhere
 
-from virdas_ros.report import tables  # noqa: E402 - after the path is set
+from virdas_ros.launch import stop_hung  # noqa: E402 - after the path is set
+from virdas_ros.report import tables  # noqa: E402
 from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV as COUNTS_ENV  # noqa: E402
 
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
@@ -269,8 +270,7 @@ def _stop(node: NodeRun, timeout_s: float) -> None:
         node.process.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         node.killed = True
-        node.process.kill()
-        node.process.wait()
+        stop_hung(node.process)  # SIGABRT: the log gets where it hung
     node.exit_code = node.process.returncode
 
 
@@ -315,7 +315,7 @@ def run_soak(duration_s: float, work: Path, *, tracker_rate_hz: float = TRACKER_
     nodes: list[NodeRun] = []
     with free_domain_id() as domain_id:
         env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-               COUNTS_ENV: str(counts_dir), "PYTHONUNBUFFERED": "1",
+               COUNTS_ENV: str(counts_dir), "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1",
                "RCUTILS_CONSOLE_OUTPUT_FORMAT": "[{severity}] [{time}] [{name}]: {message}"}
         use_graph_dds_profile(env)  # one host: the loopback profile, as every node would choose
         table = node_table(work, tracker_rate_hz)

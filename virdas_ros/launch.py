@@ -69,6 +69,9 @@ class ProcessGraph:
         self.parameters = parameters
         self.log_dir = Path(log_dir)
         self.env = dict(os.environ if env is None else env)
+        # A node that does not stop when asked is sent SIGABRT, and Python's fault handler writes
+        # every thread's traceback to its log before it dies: where it hung, not only that it did.
+        self.env.setdefault("PYTHONFAULTHANDLER", "1")
         self.processes: list[NodeProcess] = []
 
     def start(self) -> None:
@@ -114,7 +117,8 @@ class ProcessGraph:
         return {p.name: p.process.poll() for p in self.processes}
 
     def stop(self, timeout_s: float = 15.0) -> dict[str, int | None]:
-        """SIGINT every node (the recorder last), wait, then kill what is left; exit codes by node."""
+        """SIGINT every node (the recorder last), wait, then abort what is left (its log gets the
+        tracebacks of its threads, exit code -6); exit codes by node."""
         for node in reversed(self.processes):
             if node.name != "session_recorder" and node.process.poll() is None:
                 node.process.send_signal(signal.SIGINT)
@@ -132,5 +136,15 @@ class ProcessGraph:
         try:
             node.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            node.process.kill()
-            node.process.wait()
+            stop_hung(node.process)
+
+
+def stop_hung(process: subprocess.Popen, dump_timeout_s: float = 5.0) -> int:
+    """End a process that did not stop when asked: SIGABRT first (with PYTHONFAULTHANDLER set, Python
+    writes every thread's traceback to stderr), SIGKILL if that does not end it; its exit code."""
+    process.send_signal(signal.SIGABRT)
+    try:
+        return process.wait(timeout=dump_timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.wait()

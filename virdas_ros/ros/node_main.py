@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,6 +25,10 @@ from virdas_ros.ros.executors import make_executor, needs_message_info
 # counts there at shutdown (also after SIGINT or SIGTERM), one file per process,
 # ``<node name>-<pid>.json``. bench/soak.py compares them with what the recorder recorded.
 PUBLICATION_COUNTS_ENV = "VIRDAS_PUBLICATION_COUNTS_DIR"
+# How long rclpy's and Fast DDS's teardown of a stopped node may take before the process ends without
+# it. Seen: one stop in seven of a six-node graph on a loaded 2-core machine hung for good in rclpy's
+# Node.destroy_node (destroy_when_not_in_use), after the node's own clean-up had run.
+TEARDOWN_TIMEOUT_S = 8.0
 
 
 class PublicationCounter:
@@ -128,15 +133,17 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
 
     With ``VIRDAS_PUBLICATION_COUNTS_DIR`` set, every publication is counted (from before the
     node is built until it is destroyed) and the counts are written there at shutdown, after a
-    signal too (see :class:`PublicationCounter`). SIGINT then stops the node as SIGTERM does:
-    rclpy shuts the context down and spinning ends after the callback in progress, instead of a
-    KeyboardInterrupt raised wherever the callback is, which could fall between a message's
-    publication and its count.
+    signal too (see :class:`PublicationCounter`).
+
+    SIGINT (Ctrl-C) stops the node as SIGTERM does: rclpy shuts the context down and spinning ends
+    after the callback in progress. Python's KeyboardInterrupt would be raised wherever the main
+    thread is, e.g. inside rclpy's conversion of a message being taken, which then fails as a
+    RuntimeError and the node exits 1 on a plain Ctrl-C (seen one stop in four with six nodes
+    exchanging messages), or between a message's publication and its count.
     """
     counts_directory = os.environ.get(PUBLICATION_COUNTS_ENV)
     counter = PublicationCounter() if counts_directory else None
-    if counter is not None:
-        _quiet_sigint()  # before rclpy.init: rclpy's own handler chains to this one
+    _quiet_sigint()  # before rclpy.init: rclpy's own handler chains to this one
     use_graph_dds_profile()  # before rclpy.init: Fast DDS reads its profile once, at the first participant
     rclpy.init(args=sys.argv if args is None else args)
     node = None
@@ -162,14 +169,77 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         print(f"error: {error}", file=sys.stderr)
         return 2
     finally:
-        try:
-            if node is not None:
-                node_name = node.get_fully_qualified_name()
-                node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
+        node_name = node.get_fully_qualified_name() if node is not None else ""
+
+        def write_counts() -> None:
             if counter is not None:
                 counter.__exit__(None, None, None)
                 if node is not None:  # after destroy_node: whatever it published on the way out counts
                     counter.write(counts_directory, node_name)
+
+        watchdog = _TeardownWatchdog(TEARDOWN_TIMEOUT_S, node_name or "node", write_counts)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            if watchdog.cancel():
+                write_counts()
     return 0
+
+
+def _in_rclpy_teardown(frame) -> bool:
+    """Whether a thread's stack is inside rclpy's own Node.destroy_node or shutdown (not a node's clean-up)."""
+    while frame is not None:
+        code = frame.f_code
+        if "rclpy" in Path(code.co_filename).parts and code.co_name in ("destroy_node", "try_shutdown", "shutdown"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+class _TeardownWatchdog:
+    """Ends the process (exit code 0, with a warning) if rclpy's teardown of the node hangs for
+    ``timeout_s``. The node's own clean-up (a recorder's file, the physics' engine, the experience
+    table) runs first in its ``destroy_node`` and is never cut short: the watchdog fires only while the
+    main thread is inside rclpy's Node.destroy_node or shutdown, else it waits on. A node that has
+    stopped must not keep a launcher or a test waiting for its DDS participant. ``on_timeout`` runs
+    first (the publication counts)."""
+
+    def __init__(self, timeout_s: float, name: str, on_timeout: Callable[[], None]):
+        self._lock = threading.Lock()
+        self._done = False
+        self._name = name
+        self._on_timeout = on_timeout
+        self._main_ident = threading.get_ident()
+        self._timeout_s = timeout_s
+        self._arm()
+
+    def _arm(self) -> None:
+        self._timer = threading.Timer(self._timeout_s, self._expire, args=(self._timeout_s,))
+        self._timer.daemon = True
+        self._timer.start()
+
+    def cancel(self) -> bool:
+        """Stop the watchdog; False when it has already fired (its process is ending)."""
+        with self._lock:
+            if self._done:
+                return False
+            self._done = True
+        self._timer.cancel()
+        return True
+
+    def _expire(self, timeout_s: float) -> None:
+        with self._lock:
+            if self._done:
+                return
+            if not _in_rclpy_teardown(sys._current_frames().get(self._main_ident)):
+                self._arm()  # still in the node's own clean-up: that is never cut short
+                return
+            self._done = True
+        print(f"[WARN] [{time.time():.9f}] [{self._name.lstrip('/')}]: the node's rclpy/DDS teardown did not finish "
+              f"within {timeout_s:g} s after its own clean-up; exiting without it", file=sys.stderr, flush=True)
+        try:
+            self._on_timeout()
+        finally:
+            os._exit(0)
