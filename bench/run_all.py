@@ -723,6 +723,11 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
         lines += [f"## {case['title']}", ""]
         if "analytic" in case:
             lines += [f"Reference: {case['analytic']}.", ""]
+        if case.get("run_alone"):
+            alone = case["run_alone"]
+            lines += [f"This case was run on its own (`{alone['command']}`, {case['wall_s']:.0f} s) at a load average (1 min) "
+                      f"of {alone['load_average_1min']['start']:.2f} at its start and {alone['load_average_1min']['end']:.2f} "
+                      f"at its end, on {os.cpu_count()} CPUs.", ""]
         if case.get("plot"):
             lines += [f"![{name}]({case['plot']})", ""]
         if "points" in case:
@@ -801,7 +806,9 @@ def targets(results: dict) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (a smoke check; the report says so)")
-    parser.add_argument("--only", nargs="*", choices=sorted(CASES), help="run these cases only (merged into results.json)")
+    parser.add_argument("--only", nargs="*", choices=sorted(CASES),
+                        help="run these cases only; the others keep their figures from results.json and the report's "
+                             "header stays the full run's")
     parser.add_argument("--report-only", action="store_true", help="rewrite report.md and the plots from results.json")
     args = parser.parse_args(argv)
     results_path = BENCH / "results.json"
@@ -818,28 +825,33 @@ def main(argv: list[str] | None = None) -> int:
     load_at_start = os.getloadavg()[0]
     previous = {}
     if args.only and results_path.exists():
-        previous = json.loads(results_path.read_text(encoding="utf-8")).get("cases", {})
-    cases = dict(previous)
+        previous = json.loads(results_path.read_text(encoding="utf-8"))
+    cases = dict(previous.get("cases", {}))  # the cases not run keep their figures
     names = args.only or list(CASES)
     with tempfile.TemporaryDirectory() as tmp:
         for name in tqdm(names, desc="bench"):
             folder = Path(tmp) / name
             folder.mkdir()
-            case_started = time.perf_counter()
+            case_started, case_load = time.perf_counter(), os.getloadavg()[0]
             cases[name] = CASES[name](folder, args.quick)
             cases[name]["wall_s"] = time.perf_counter() - case_started
+            if args.only:  # run apart from the full run the report's header describes: say when and under what load
+                cases[name]["run_alone"] = {"command": "bench/run_all.py" + (" --quick" if args.quick else "")
+                                            + " --only " + " ".join(names),
+                                            "load_average_1min": {"start": case_load, "end": os.getloadavg()[0]}}
             cases[name]["plot"] = plot_case(name, cases[name])
     ordered = {name: cases[name] for name in CASES if name in cases}
+    total_s = time.perf_counter() - started
     results = {"quick": args.quick, "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
-               "cases": ordered, "load_average_1min": {"start": load_at_start, "end": os.getloadavg()[0]}}
+               "cases": ordered, "load_average_1min": {"start": load_at_start, "end": os.getloadavg()[0]}, "wall_s": total_s}
+    if previous:  # the header stays the full run's: its duration, load and mode
+        results.update({key: previous[key] for key in ("quick", "machine", "load_average_1min", "wall_s") if key in previous})
     if "mechanism" in ordered:
         results["choice"] = choose(ordered["mechanism"])
     results["targets"] = targets(results)
-    total_s = time.perf_counter() - started
-    results["wall_s"] = total_s
     results_path.write_text(json.dumps(results, indent=1, default=float), encoding="utf-8")
     if "choice" in results:
-        (BENCH / "report.md").write_text(write_report(results, total_s, args.quick), encoding="utf-8")
+        (BENCH / "report.md").write_text(write_report(results, results["wall_s"], results["quick"]), encoding="utf-8")
     print(f"bench: {total_s:.0f} s; report in {BENCH / 'report.md'}")
     return 0
 
