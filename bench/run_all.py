@@ -749,7 +749,8 @@ def write_report(results: dict, total_s: float, quick: bool) -> str:
                               + (f" {p['iterations']} it" if p["iterations"] not in (None, 50) else "")
                               for p in sorted(front, key=lambda p: p["cost_s_per_s"])) + ".", ""]
         else:
-            keys = sorted({k for row in case["rows"] for k in row}, key=lambda k: (k not in ("variant", "part"), k))
+            keys = case.get("columns") or sorted({k for row in case["rows"] for k in row},
+                                                 key=lambda k: (k not in ("variant", "part"), k))
             lines += table(case["rows"], keys) + [""]
             if case.get("note"):
                 lines += [case["note"], ""]

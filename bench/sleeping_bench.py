@@ -8,9 +8,10 @@ grid, resting on the ground, every second one on a prismatic joint to the world 
 checked against each other although they can never touch, and Bullet links all parts into one
 island) and on a 10 cm grid (sparse: every part is an island of its own). Each scene runs idle,
 and with one free box pushed back and forth by a hand-like force. Every variant runs in the same
-process, one after the other (REPEATS runs each, interleaved, when raised; the median is
-reported). Cost = CPU time of this process per simulated second (on the shared machine the wall
-time mostly measures the other loads; it is reported beside it).
+process, one after the other, REPEATS times interleaved (a change of load on the shared machine
+falls on every variant alike); the median is reported. Cost = CPU time of this process per
+simulated second (on the shared machine the wall time mostly measures the other loads; it is
+reported beside it).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def grid_scene(folder: Path, count: int, spacing_m: float):
 
 
 LAYOUTS = (("6 cm grid", 0.06), ("10 cm grid", 0.10))
-REPEATS = 1
+REPEATS = 3  # one run each is at the mercy of the machine's other loads
 
 
 def measure(quick: bool, folder: Path) -> dict:
@@ -100,13 +101,17 @@ def measure(quick: bool, folder: Path) -> dict:
                 baseline = float(np.median([r["cost_s_per_s"] for r in runs["neither"]]))
                 for label, _, _ in VARIANTS:
                     cost = float(np.median([r["cost_s_per_s"] for r in runs[label]]))
-                    row = {**runs[label][-1], "cost_s_per_s": cost}
+                    wall = float(np.median([r["wall_s_per_s"] for r in runs[label]]))
+                    row = {**runs[label][-1], "cost_s_per_s": cost, "wall_s_per_s": wall}
                     rows.append({"variant": f"{count} parts, {layout}, {load}: {label}", **row,
-                                 "saving": 1.0 - cost / baseline})
+                                 "saving_percent": 100.0 * (1.0 - cost / baseline)})
     return {"title": "Idle parts asleep and pair filtering (generated 30- and 100-part scenes)", "rows": rows,
+            "columns": ["variant", "cost_s_per_s", "saving_percent", "wall_s_per_s", "asleep_at_end", "filtered_pairs",
+                        "pushed_travel_m"],
             "note": (f"Each row: the median of {repeats} run(s) of {seconds:g} s simulated at 1 kHz after {settle_s:g} s of "
-                     "settling, projection joints; cost: CPU seconds of the bench process per simulated second; saving "
-                     "against the row 'neither' of the same scene and load, measured in the same run. Sleeping: "
+                     "settling, projection joints; cost: CPU seconds of the bench process per simulated second; saving: "
+                     "against the row 'neither' of the same scene and load, measured in the same run (negative: dearer); "
+                     "wall: wall seconds per simulated second, the same runs' median. Sleeping: "
                      "scene `sleeping:` (0.5 s still below 5 mm/s and 0.05 rad/s; virdas_ros/physics/engine.py); "
                      "pair filtering: pairs whose reaches never meet are not collision-checked "
                      "(virdas_ros/core/reach.py). 'pushed travel m': how far the pushed box went (the same with and "
@@ -125,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         case = measure(args.quick, Path(tmp))
     for row in case["rows"]:
-        print(f"{row['variant']:66s} {row['cost_s_per_s']:7.3f} s/s  saving {100 * row['saving']:5.1f} %  "
+        print(f"{row['variant']:66s} {row['cost_s_per_s']:7.3f} s/s  saving {row['saving_percent']:5.1f} %  "
               f"asleep {row['asleep_at_end']:3d}  filtered {row['filtered_pairs']:4d}  travel {row['pushed_travel_m']:.4f} m")
     return 0
 
