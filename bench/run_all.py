@@ -40,7 +40,8 @@ import sleeping_bench  # noqa: E402
 import step_bench  # noqa: E402
 from virdas_ros.core.reference_integrator import ReferenceIntegrator, RigidBody, RigidState  # noqa: E402
 from virdas_ros.core.stiffness import STIFFNESS_SAFETY_FACTOR, stiffness_limit  # noqa: E402
-from virdas_ros.physics.engine import BulletEngine, make_engine  # noqa: E402
+from virdas_ros.physics.engine import BulletEngine  # noqa: E402
+from virdas_ros.physics.factory import make_engine  # noqa: E402
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN  # noqa: E402
 from virdas_ros.physics.scene_loader import LoadedPart, LoadedScene, load_scene  # noqa: E402
 

@@ -12,7 +12,8 @@ from scipy.special import ellipk
 
 from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.joint_motion import JointDef
-from virdas_ros.physics.engine import BulletEngine, make_engine
+from virdas_ros.physics.engine import BulletEngine
+from virdas_ros.physics.factory import make_engine
 from virdas_ros.physics.reference_engine import ReferenceEngine, contact_needs
 from virdas_ros.physics.scene_loader import load_scene
 

@@ -7,7 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.physics import state_kernel
-from virdas_ros.physics.engine import BulletEngine, GuardLimits
+from virdas_ros.physics.engine import BulletEngine
+from virdas_ros.physics.interface import GuardLimits
 from virdas_ros.physics.scene_loader import load_scene
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"

@@ -8,6 +8,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -30,7 +31,8 @@ from virdas_ros.core.joint_motion import WORLD, JointDef
 from virdas_ros.core.joint_ranges import UNLIMITED, JointRanges, RangeConflict, declared_joints, guard_ranges
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
-from virdas_ros.physics.engine import ENGINES, MODES, BulletEngine, PartOutputs, make_engine
+from virdas_ros.physics.factory import ENGINES, make_engine
+from virdas_ros.physics.interface import MODES, InterferenceReporting, PartOutputs, PhysicsEngine
 from virdas_ros.physics.joints import DEFAULT_JOINT_DESIGN, JOINT_DESIGNS
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import (
@@ -114,7 +116,8 @@ def joint_def_from_msg(spec, parent2world: np.ndarray | None = None) -> JointDef
 
 
 class PhysicsNode(Node):
-    """Runs a BulletEngine on ``scene`` at ``rate_hz``; see docs/scene-format.md and the module docstring.
+    """Runs a physics engine (``make_engine``: BulletEngine or ReferenceEngine) on ``scene`` at ``rate_hz``;
+    see docs/scene-format.md and the module docstring.
 
     Parameters: scene, rate_hz (1000), mode (physical|geometric), joint_design (chain|projection),
     engine (bullet|reference: the RK4 reference integrator, scenes without contacts only),
@@ -138,7 +141,7 @@ class PhysicsNode(Node):
     """
 
     def __init__(self, *, context=None, node_name: str = "physics",
-                 engine_factory: Callable[..., BulletEngine] = make_engine, **kwargs) -> None:
+                 engine_factory: Callable[..., PhysicsEngine] = make_engine, **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         declare = lambda name, default: self.declare_parameter(name, default).value  # noqa: E731
         scene_path = declare("scene", "")
@@ -561,14 +564,15 @@ class PhysicsNode(Node):
         """An interference event for each pair whose contact episode the last step began: the hand asked
         for a pose inside another part. Value: the depth [m] of the pose the hand asks for (at least that
         of the step the engine stopped)."""
-        blocked = getattr(self.engine, "blocked", None)
+        blocked = getattr(self.engine, "blocked", None)  # not isinstance(InterferenceReporting): 30 us a step
         if blocked is None:
             return
+        reporter = cast(InterferenceReporting, self.engine)
         for start in self.interference_episodes.update(self.engine.time, blocked()):
             depth_m = start.depth_m
             target = self.geometric_targets.get(start.part)
             if target is not None:
-                depth_m = max(depth_m, self.engine.penetration(start.part, target[0], target[1].as_quat()).get(start.other, 0.0))
+                depth_m = max(depth_m, reporter.penetration(start.part, target[0], target[1].as_quat()).get(start.other, 0.0))
             self.event(AssemblyEvent.KIND_INTERFERENCE,
                        f"interference: the hand asks {start.part!r} {1e3 * depth_m:.2f} mm into {start.other!r}; "
                        "it stops at contact", [start.part, start.other], value=depth_m)

@@ -23,7 +23,7 @@ import numpy as np
 
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.core.joint_motion import JointDef
-from virdas_ros.physics.engine import EngineState
+from virdas_ros.physics.interface import EngineState
 
 FORMAT = "virdas-physics-checkpoint/1"
 

@@ -1,12 +1,7 @@
-"""The physics engine interface and its PyBullet implementation (joints, contacts, guard, modes).
+"""The PyBullet implementation of the physics engine interface (joints, contacts, guard, modes).
 
-Interface (dm_control style): ``step(n)``, ``time``, ``timestep``, ``get_state()`` /
-``set_state()``, plus the inputs of the assembly loop (``apply_wrench``, ``set_joints``,
-``command_displacement``) and its outputs (``part_states``, ``contacts``). A diverging step
-is not an exception: it is rolled back and reported in the ``StepResult``.
-
-Frames: the scene frame is the world; a part's *COM frame* has the part (mesh) frame's axes
-and its origin at the centre of mass; poses are (position [m], quaternion xyzw).
+The interface, its data types and its frames are in ``virdas_ros.physics.interface``; this module
+realizes them with PyBullet (DIRECT) and the joint designs of ``virdas_ros.physics.joints``.
 """
 
 from __future__ import annotations
@@ -14,15 +9,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 import dataclasses
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import pybullet
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.contacts import ContactTracker, MeshFeatures, classify_contact, combine_friction
-from virdas_ros.core.errors import InputError, PhysicsError
+from virdas_ros.core.errors import PhysicsError
 from virdas_ros.core.interference import (
     DEFAULT_BISECTIONS, DEFAULT_TOLERANCE_M, allowed_depths, interpolate_pose, largest_free_fraction, motion_between,
     secant_fraction, slide_translation, within,
@@ -38,46 +31,13 @@ from virdas_ros.physics.joints import (
     DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver,
     joint_anchor_poses, joint_errors,
 )
+from virdas_ros.physics.interface import (
+    DEFAULT_TIMESTEP_S, MODES, ContactRecord, ContactSet, EngineState, GuardLimits, JointChanges, PartOutputs, PartState,
+    StepResult, checked_vector, same_joint_geometry,
+)
 from virdas_ros.physics.scene_loader import LoadedScene
 from virdas_ros.physics import state_kernel
 from virdas_ros.physics.state_kernel import copy_states, frames, guard_ok, matrices_to_quaternions, pack_rows, unpack_rows
-
-MODES = ("physical", "geometric")
-DEFAULT_TIMESTEP_S = 1e-3
-
-
-@dataclass(frozen=True)
-class GuardLimits:
-    """A state beyond these is "exploding" and is rolled back: speed [m/s], spin [rad/s], distance from the origin [m]."""
-
-    max_speed_m_s: float = 50.0
-    max_spin_rad_s: float = 2000.0
-    max_distance_m: float = 100.0
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """Outcome of ``step``. ``rolled_back``: the state diverged and was restored (``message`` says why,
-    ``parts`` which). ``joint_error_m``/``joint_error_rad``: largest joint violation after the step."""
-
-    ok: bool
-    time_s: float
-    steps: int
-    rolled_back: bool = False
-    message: str = ""
-    parts: tuple[str, ...] = ()
-    joint_error_m: float = 0.0
-    joint_error_rad: float = 0.0
-
-
-@dataclass(frozen=True)
-class JointChanges:
-    """Names of the joints added, changed (ranges only, anchors kept) and removed by ``set_joints``."""
-
-    added: tuple[str, ...] = ()
-    changed: tuple[str, ...] = ()
-    removed: tuple[str, ...] = ()
-
 
 # Joints whose mated faces are the only ones the pair can bring together: the pair's contacts
 # are switched off. Joints that slide along an axis (prismatic, cylindrical: T2) keep them,
@@ -104,122 +64,6 @@ REACH_MARGIN_M = 1e-3
 # Joints whose moving part's reach is bounded when their parent does not move (world or a fixed part).
 REACH_JOINTS = frozenset({"fixed", "prismatic", "revolute", "cylindrical", "spherical"})
 
-@dataclass(frozen=True)
-class PartState:
-    """One part: COM frame pose in the scene frame, twist in the scene frame."""
-
-    name: str
-    position_m: np.ndarray
-    quaternion_xyzw: np.ndarray
-    linear_m_s: np.ndarray
-    angular_rad_s: np.ndarray
-    fixed: bool
-    constrained: bool
-
-
-@dataclass(frozen=True)
-class PartOutputs:
-    """Every part at once, in ``part_names`` order, for publishing: part (mesh) frame positions (n, 3) [m]
-    and quaternions (n, 4) xyzw (the COM frame has the same axes), COM positions (n, 3) [m], linear (n, 3)
-    [m/s] and angular (n, 3) [rad/s] velocities (scene frame), fixed and constrained flags (n,)."""
-
-    names: tuple[str, ...]
-    part_positions_m: np.ndarray
-    quaternions_xyzw: np.ndarray
-    com_positions_m: np.ndarray
-    linear_m_s: np.ndarray
-    angular_rad_s: np.ndarray
-    fixed: tuple[bool, ...]
-    constrained: tuple[bool, ...]
-
-
-@dataclass(frozen=True)
-class EngineState:
-    """A snapshot for ``set_state``: time [s] and, per part in ``names`` order, COM-frame
-    positions (n, 3) [m], quaternions (n, 4) xyzw, linear (n, 3) [m/s] and angular (n, 3) [rad/s] velocities."""
-
-    time_s: float
-    names: tuple[str, ...]
-    positions_m: np.ndarray
-    quaternions_xyzw: np.ndarray
-    linear_m_s: np.ndarray
-    angular_rad_s: np.ndarray
-
-
-@dataclass(frozen=True)
-class ContactRecord:
-    """A contact record (paper 1.2); vectors in the scene frame. See virdas_msgs/ContactConstraint."""
-
-    id: int
-    master: str
-    slave: str
-    type: int
-    position_m: np.ndarray
-    edge_master: np.ndarray
-    edge_slave: np.ndarray
-    normal: np.ndarray
-    restitution: float
-    friction_model: int
-    friction_coefficient: float
-    penetration_m: float
-    normal_force_n: float
-    exact: bool
-
-
-@dataclass(frozen=True)
-class ContactSet:
-    """The current contact records and the ids that appeared and disappeared since the last call."""
-
-    records: tuple[ContactRecord, ...]
-    added: frozenset[int]
-    removed: frozenset[int]
-
-    @property
-    def changed(self) -> bool:
-        return bool(self.added or self.removed)
-
-
-class PhysicsEngine(Protocol):
-    """What the node needs from a physics engine."""
-
-    @property
-    def time(self) -> float: ...
-    @property
-    def timestep(self) -> float: ...
-    @property
-    def part_names(self) -> tuple[str, ...]: ...
-    def step(self, steps: int = 1) -> StepResult: ...
-    def get_state(self) -> EngineState: ...
-    def set_state(self, state: EngineState) -> None: ...
-    def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None: ...
-    def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None: ...
-    def set_joints(self, joints: Iterable[JointDef]) -> JointChanges: ...
-    def part_states(self) -> list[PartState]: ...
-    def com_state(self, part: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
-    def contacts(self) -> ContactSet: ...
-
-
-def _vector(value, caller: str, part: str, name: str) -> np.ndarray:
-    """``value`` as a finite (3,) float array; the error names ``caller``, the part and the argument
-    (the message is built only on an error: this runs every step)."""
-    array = np.asarray(value, dtype=float)
-    if array.shape != (3,):
-        raise PhysicsError(f"{caller} {part!r} {name}: expected shape (3,), got {array.shape}")
-    x, y, z = array.tolist()  # three scalar tests: a numpy reduction costs more than the rest of the check
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise PhysicsError(f"{caller} {part!r} {name}: non-finite value {array.tolist()}")
-    return array
-
-
-def _same_geometry(a: JointDef, b: JointDef, tolerance: float = 1e-9) -> bool:
-    if (a.type, a.parent, a.child) != (b.type, b.parent, b.child):
-        return False
-    for name in ("axis_point_m", "axis_direction", "plane_point_m", "plane_normal", "center_m"):
-        x, y = getattr(a, name), getattr(b, name)
-        if (x is None) != (y is None) or (x is not None and not np.allclose(x, y, atol=tolerance)):
-            return False
-    return True
-
 
 def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
     """Same ranges measured from the same configuration."""
@@ -231,7 +75,8 @@ def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
 
 
 class BulletEngine:
-    """PyBullet (DIRECT) engine for one scene.
+    """PyBullet (DIRECT) engine for one scene: ``PhysicsEngine`` and ``InterferenceReporting``
+    (virdas_ros.physics.interface).
 
     Args:
         scene: the loaded scene.
@@ -507,8 +352,8 @@ class BulletEngine:
         self._add_wrench(self.index_of(part, "apply_wrench"), part, force_world_n, torque_world_nm)
 
     def _add_wrench(self, i: int, part: str, force_world_n, torque_world_nm) -> None:
-        force = _vector(force_world_n, "apply_wrench", part, "force")
-        torque = _vector(torque_world_nm, "apply_wrench", part, "torque")
+        force = checked_vector(force_world_n, "apply_wrench", part, "force")
+        torque = checked_vector(torque_world_nm, "apply_wrench", part, "torque")
         if self._asleep[i]:
             self._wake_indices([i])
         previous = self._wrenches.get(i)
@@ -518,15 +363,15 @@ class BulletEngine:
         """``apply_wrench`` with force and torque given in the part's COM frame (the hand-wrench convention)."""
         i = self.index_of(part, "apply_wrench")
         rotation = self._states.rotations[i] @ self.bodies[i].principal2part[:3, :3].T  # the COM frame's axes
-        self._add_wrench(i, part, rotation @ _vector(force_com_n, "apply_wrench", part, "force"),
-                         rotation @ _vector(torque_com_nm, "apply_wrench", part, "torque"))
+        self._add_wrench(i, part, rotation @ checked_vector(force_com_n, "apply_wrench", part, "force"),
+                         rotation @ checked_vector(torque_com_nm, "apply_wrench", part, "torque"))
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, rotation about its COM) at the next
         step, within its joints' free motion."""
         i = self.index_of(part, "command_displacement")
-        translation = _vector(translation_world_m, "command_displacement", part, "translation")
-        rotation = _vector(rotation_world_rad, "command_displacement", part, "rotation")
+        translation = checked_vector(translation_world_m, "command_displacement", part, "translation")
+        rotation = checked_vector(rotation_world_rad, "command_displacement", part, "rotation")
         if self._asleep[i]:
             self._wake_indices([i])
         previous = self._displacements.get(i, (np.zeros(3), np.zeros(3)))
@@ -560,7 +405,7 @@ class BulletEngine:
         added, changed = [], []
         for joint in joints:
             record = self._joints.get(joint.name)
-            if record is not None and _same_geometry(record.joint, joint):
+            if record is not None and same_joint_geometry(record.joint, joint):
                 if not _same_ranges(self._requested_joints.get(joint.name, record.joint), joint):
                     self._wake_joint(record)
                     record.joint = self._ranges_from_anchors(record, joint)  # ranges changed: keep the anchors
@@ -925,7 +770,7 @@ class BulletEngine:
         """The depth [m] by which ``part`` with its COM frame at this pose (scene frame) would enter each
         part (or "world") it would overlap; the part stays where it is."""
         i = self.index_of(part, "penetration")
-        position_m = _vector(com_position_m, "penetration", part, "position")
+        position_m = checked_vector(com_position_m, "penetration", part, "position")
         quaternion = np.asarray(com_quat_xyzw, dtype=float)
         if quaternion.shape != (4,) or not np.all(np.isfinite(quaternion)) or np.linalg.norm(quaternion) < 1e-9:
             raise PhysicsError(f"penetration {part!r}: expected a finite quaternion xyzw, got {quaternion.tolist()}")
@@ -1361,46 +1206,4 @@ class BulletEngine:
                              float(distance), float(force), result.exact)
 
 
-def outputs_from_part_states(engine) -> PartOutputs:
-    """``PartOutputs`` from an engine's ``part_states`` and ``part2world`` (an engine without a batched path)."""
-    states = engine.part_states()
-    names = tuple(state.name for state in states)
-    part_positions = np.array([engine.part2world(name)[:3, 3] for name in names]).reshape(-1, 3)
-    return PartOutputs(names, part_positions, np.array([s.quaternion_xyzw for s in states]).reshape(-1, 4),
-                       np.array([s.position_m for s in states]).reshape(-1, 3),
-                       np.array([s.linear_m_s for s in states]).reshape(-1, 3),
-                       np.array([s.angular_rad_s for s in states]).reshape(-1, 3),
-                       tuple(s.fixed for s in states), tuple(s.constrained for s in states))
-
-
-def joint_def_from_fields(name: str, joint_type: str, parent: str, child: str, **fields) -> JointDef:
-    """A JointDef built from message-like fields, with InputError turned into PhysicsError."""
-    try:
-        return JointDef.make(name, joint_type, parent, child, **fields)
-    except InputError as error:
-        raise PhysicsError(str(error)) from None
-
-
-ENGINES = ("bullet", "reference")
-
-
-def make_engine(scene: LoadedScene, engine: str = "bullet", **options) -> PhysicsEngine:
-    """The engine factory the node uses (kept apart so tests can substitute a fake).
-
-    ``engine``: "bullet" (BulletEngine) or "reference" (the RK4 reference integrator,
-    virdas_ros.physics.reference_engine; scenes without contacts only).
-    """
-    if engine == "bullet":
-        return BulletEngine(scene, **options)
-    if engine == "reference":
-        from virdas_ros.physics.reference_engine import ReferenceEngine
-
-        return ReferenceEngine(scene, **options)
-    raise PhysicsError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
-
-
-__all__: Sequence[str] = (
-    "BulletEngine", "ContactRecord", "ContactSet", "EngineState", "GuardLimits", "JointChanges", "PartOutputs", "PartState",
-    "outputs_from_part_states",
-    "PhysicsEngine", "StepResult", "make_engine", "ENGINES", "joint_def_from_fields", "MODES",
-)
+__all__: Sequence[str] = ("BulletEngine",)

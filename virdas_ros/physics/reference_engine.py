@@ -22,9 +22,9 @@ from virdas_ros.core.joint_motion import (
 from virdas_ros.core.reference_integrator import (
     STABILIZATIONS, JointConstraint, ReferenceIntegrator, RigidBody, RigidState, rotate_quaternions,
 )
-from virdas_ros.physics.engine import (
+from virdas_ros.physics.interface import (
     DEFAULT_TIMESTEP_S, MODES, ContactSet, EngineState, GuardLimits, JointChanges, PartOutputs, PartState, StepResult,
-    _same_geometry, _vector, outputs_from_part_states,
+    checked_vector, outputs_from_part_states, same_joint_geometry,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
 
@@ -49,7 +49,7 @@ def contact_needs(scene: LoadedScene) -> list[str]:
 
 
 class ReferenceEngine:
-    """The reference integrator behind the engine interface (see virdas_ros.physics.engine.PhysicsEngine).
+    """The reference integrator behind the engine interface (virdas_ros.physics.interface.PhysicsEngine).
 
     Args:
         scene: the loaded scene.
@@ -220,8 +220,8 @@ class ReferenceEngine:
     def apply_wrench(self, part: str, force_world_n, torque_world_nm) -> None:
         """Add a force [N] and torque [N m] (scene frame) at the part's COM for the next step."""
         self.index_of(part, "apply_wrench")
-        force = _vector(force_world_n, "apply_wrench", part, "force")
-        torque = _vector(torque_world_nm, "apply_wrench", part, "torque")
+        force = checked_vector(force_world_n, "apply_wrench", part, "force")
+        torque = checked_vector(torque_world_nm, "apply_wrench", part, "torque")
         body = self._body_of.get(part)
         if body is None:
             return  # a fixed part does not move
@@ -231,15 +231,15 @@ class ReferenceEngine:
     def apply_wrench_com(self, part: str, force_com_n, torque_com_nm) -> None:
         """``apply_wrench`` with force and torque in the part's COM frame."""
         rotation = self.com2world(part)[:3, :3] if part in self._index else np.eye(3)
-        self.apply_wrench(part, rotation @ _vector(force_com_n, "apply_wrench", part, "force"),
-                          rotation @ _vector(torque_com_nm, "apply_wrench", part, "torque"))
+        self.apply_wrench(part, rotation @ checked_vector(force_com_n, "apply_wrench", part, "force"),
+                          rotation @ checked_vector(torque_com_nm, "apply_wrench", part, "torque"))
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, about its COM) at the next step,
         within its joints' free motion."""
         self.index_of(part, "command_displacement")
-        translation = _vector(translation_world_m, "command_displacement", part, "translation")
-        rotation = _vector(rotation_world_rad, "command_displacement", part, "rotation")
+        translation = checked_vector(translation_world_m, "command_displacement", part, "translation")
+        rotation = checked_vector(rotation_world_rad, "command_displacement", part, "rotation")
         body = self._body_of.get(part)
         if body is None:
             return
@@ -281,7 +281,7 @@ class ReferenceEngine:
         new: dict[str, tuple[JointDef, JointConstraint]] = {}
         for joint in joints:
             old = self._joints.get(joint.name)
-            if old is not None and _same_geometry(old[0], joint):
+            if old is not None and same_joint_geometry(old[0], joint):
                 constraint = old[1]
                 old_ranges = (old[0].translation_range_m, old[0].rotation_range_rad)
                 if old_ranges != (joint.translation_range_m, joint.rotation_range_rad):
