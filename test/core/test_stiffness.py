@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.geometry import Pose, as_unit_quaternion
-from virdas_ros.core.point_mass import RigidBodySim
+from virdas_ros.testing.point_mass import RigidBodySim
 from virdas_ros.core.stiffness import (
     ExperienceUpdated,
     FreeMotion,

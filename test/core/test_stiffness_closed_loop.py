@@ -7,7 +7,7 @@ import pytest
 
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.geometry import Pose
-from virdas_ros.core.point_mass import PrismaticSlide, RigidBodySim
+from virdas_ros.testing.point_mass import PrismaticSlide, RigidBodySim
 from virdas_ros.core.stiffness import (
     ExperienceUpdated,
     FreeMotion,

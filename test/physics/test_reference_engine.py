@@ -215,7 +215,8 @@ def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, mon
     from scipy.spatial.transform import Rotation
 
     from virdas_ros.physics import joints
-    from virdas_ros.physics.joints import LoopProjectionSolver, ProjectionSolver
+    from virdas_ros.physics.joints import ProjectionSolver
+    from virdas_ros.testing.projection_oracle import LoopProjectionSolver
 
     if path == "sparse":
         monkeypatch.setattr(joints, "SPARSE_ROWS", 0)
