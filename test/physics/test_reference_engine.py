@@ -12,7 +12,8 @@ from scipy.special import ellipk
 
 from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.joint_motion import JointDef
-from virdas_ros.physics.engine import BulletEngine, make_engine
+from virdas_ros.physics.engine import BulletEngine
+from virdas_ros.physics.factory import make_engine
 from virdas_ros.physics.reference_engine import ReferenceEngine, contact_needs
 from virdas_ros.physics.scene_loader import load_scene
 
@@ -214,7 +215,8 @@ def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, mon
     from scipy.spatial.transform import Rotation
 
     from virdas_ros.physics import joints
-    from virdas_ros.physics.joints import LoopProjectionSolver, ProjectionSolver
+    from virdas_ros.physics.joints import ProjectionSolver
+    from virdas_ros.testing.projection_oracle import LoopProjectionSolver
 
     if path == "sparse":
         monkeypatch.setattr(joints, "SPARSE_ROWS", 0)
