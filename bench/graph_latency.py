@@ -23,7 +23,7 @@ stiffness controller and physics on one executor in one process, as ``virdas run
 - this process grasps the peg (``/glove/grasp`` grasping=true) and, once the wrenches name the peg,
   measures for ``--duration`` seconds;
 - (a) pose -> ``/hand/wrench`` with the same stamp, received here (exact match by stamp);
-- (b) pose -> the first ``/parts/states`` the physics published after it received that wrench,
+- (b) pose -> the first ``/parts/states`` the physics published after it received that pose's spring (or wrench),
   received here. The physics and the stiffness controller run as their own classes with a thin
   recording layer (receive times of wrenches, publish times of states, counts), written at exit;
   their behaviour is unchanged.
@@ -179,6 +179,7 @@ def _instrumented_classes():
 
         def __init__(self, *args, **kwargs) -> None:
             self.wrench_rows: list[tuple[int, int]] = []
+            self.spring_rows: list[tuple[int, int]] = []
             self.state_rows: list[tuple[int, int]] = []
             self.tick_rows: list[tuple[int, int]] = []  # (duration [ns], steps) of each wall-time tick
             super().__init__(*args, **kwargs)
@@ -189,6 +190,11 @@ def _instrumented_classes():
             self.wrench_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
             super().handle_wrench(message)
 
+        def handle_spring(self, message) -> None:  # the hand's input when the spring is evaluated here
+            stamp = message.header.stamp
+            self.spring_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+            super().handle_spring(message)
+
         def on_tick(self) -> None:
             started_ns, steps_before = time.perf_counter_ns(), self.steps_done
             super().on_tick()
@@ -198,6 +204,7 @@ def _instrumented_classes():
             path = _record_path("physics")
             if path is not None:
                 np.savez(path, wrench=np.array(self.wrench_rows, dtype=np.int64).reshape(-1, 2),
+                         spring=np.array(self.spring_rows, dtype=np.int64).reshape(-1, 2),
                          state=np.array(self.state_rows, dtype=np.int64).reshape(-1, 2),
                          tick=np.array(self.tick_rows, dtype=np.int64).reshape(-1, 2),
                          steps_behind=self.steps_behind)
@@ -510,7 +517,9 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
     sent = sent_all[in_window(sent_all, start_ns, end_ns)]
     controller_poses = stiffness["pose"][in_window(stiffness["pose"][:, 0], start_ns, end_ns)]
     published = stiffness["wrench"][in_window(stiffness["wrench"][:, 0], start_ns, end_ns)]
-    at_physics = physics["wrench"][in_window(physics["wrench"][:, 0], start_ns, end_ns)]
+    # What reflects a pose at the physics: the hand spring it evaluates (the default), else the wrench.
+    hand_input = physics["spring"] if "spring" in physics.files and physics["spring"].size else physics["wrench"]
+    at_physics = hand_input[in_window(hand_input[:, 0], start_ns, end_ns)]
     at_probe = probe_wrenches[in_window(probe_wrenches[:, 0], start_ns, end_ns)]
 
     wrench_at_probe = match_by_stamp(sent, at_probe)
@@ -518,7 +527,7 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
     pose_at_controller = match_by_stamp(sent, controller_poses)
     wrench_published = match_by_stamp(sent, published)
 
-    # (b) the first state array the physics published after it received the wrench of a pose.
+    # (b) the first state array the physics published after it received the spring (or wrench) of a pose.
     state_publish = physics["state"]  # (stamp [ns], publish time [ns]) in publish order
     order = np.argsort(wrench_at_physics.sent_stamps_ns)
     physics_receive_ns = wrench_at_physics.sent_stamps_ns[order] + wrench_at_physics.latencies_ns[order]
@@ -624,13 +633,13 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              f"{meta['reference_rate']:g} Hz measure {min(meta['duration_s'], 20.0):g} s. Load average before "
              f"the run: {meta['load_before']} (other jobs shared the machine).", "",
              "Layouts: `composed` is `virdas_ros.graph.ComposedGraph` (constraint manager, stiffness controller "
-             "and physics on one single-threaded executor in one process) without its synthetic drivers; "
+             "and physics on one executor in one process, rclpy's EventsExecutor) without its synthetic drivers; "
              "`separate` is one process per node, as `virdas_ros.launch` starts them. In both, a driver process "
              "publishes `/hand/pose` and this benchmark's probe process grasps the peg and listens.", "",
              "Latencies are wall-clock (`CLOCK_REALTIME`, shared by every process): a pose's stamp is the time "
              "the driver published it; (a) ends when the probe receives the `/hand/wrench` with the "
              "same stamp; (b) ends when the probe receives the first `/parts/states` that the physics published "
-             "after it had received that wrench (the first state that can reflect the pose). "
+             "after it had received that pose's hand spring (or wrench) (the first state that can reflect the pose). "
              "The physics and the stiffness controller run as their own classes with a recording layer "
              "(receive and publish times appended to a list), so the hops inside the graph are measured too. "
              "Losses: the driver stops first and the graph drains before it is stopped, so what is missing was "
@@ -771,7 +780,7 @@ def discussion(results: list[dict]) -> list[str]:
             f"- **Two cores for five busy processes** (three nodes, the driver, the probe) plus the other jobs "
             f"on the machine: the two cores averaged {min(machine, default=math.nan):.0f} to "
             f"{max(machine, default=math.nan):.0f} % busy in the 1 kHz cases, so every process also waits for "
-            "a core. The composed layout serializes everything on one single-threaded executor instead."]
+            "a core. The composed layout serializes everything on one executor instead."]
     by_key = {(r.get("transport", "loopback"), r["layout"], r["publish_rate_hz"]): r for r in at_1khz}
     for transport, layout in sorted({key[:2] for key in by_key}):
         slow, fast = by_key.get((transport, layout, 100.0)), by_key.get((transport, layout, 1000.0))
@@ -892,6 +901,8 @@ def main(argv: list[str] | None = None) -> int:
             probe.node.destroy_node()
             rclpy.try_shutdown(context=context)
     command = ".venv/bin/python bench/graph_latency.py" + ("" if options.duration == 60 else f" --duration {options.duration:g}")
+    command += "" if options.rates == "100,1000" else f" --rates {options.rates}"
+    command += "" if options.reference_rate == 100 else f" --reference-rate {options.reference_rate:g}"
     command += "" if transport == "loopback" else f" --transports {transport}"
     meta = {"command": command, "duration_s": options.duration, "date": time.strftime("%Y-%m-%d %H:%M"),
             "machine": f"{psutil.cpu_count()} cores ({platform.processor() or platform.machine()}), "
