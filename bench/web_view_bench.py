@@ -21,10 +21,11 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 SCENE = REPO / "scenes" / "peg_in_hole.yaml"
 BAG = REPO / "bags" / "peg_in_hole.mcap"
-NOTE = ("Real-time factor: simulated seconds over wall seconds of the session; the replay runs on simulated time, "
-        "as fast as the graph keeps up (docs/simulated-time.md), so it is the graph's throughput, not capped at 1. "
-        "Physics CPU: the wall time inside the physics' steps and publications per simulated second (it includes "
-        "time the physics thread was preempted by other processes). The browser is headless Chromium drawing WebGL "
+NOTE = ("Real-time factor: simulated seconds over wall seconds of the session. On simulated time the replay runs "
+        "as fast as the graph keeps up (docs/simulated-time.md), so it is the graph's throughput, not capped at 1; "
+        "on the wall clock (`--real-time`, as a live session) it says whether the physics keeps real time. "
+        "Physics CPU: the CPU time of the physics' steps and publications per simulated second (its thread's own "
+        "time: preemption by other processes does not count). The browser is headless Chromium drawing WebGL "
         "in software on the same 2 CPUs as the graph.")
 CONDITIONS = ("no view", "view, no browser", "view, browser connected")
 
@@ -36,22 +37,25 @@ def _free_port() -> int:
 
 
 def _timed(function, totals: list[float]):
+    """``function`` adding the CPU time its thread spends in it to ``totals[0]`` (time preempted by other
+    processes, such as the browser, does not count)."""
     def wrapper(*args, **kwargs):
-        start = time.perf_counter()
+        start = time.thread_time()
         try:
             return function(*args, **kwargs)
         finally:
-            totals[0] += time.perf_counter() - start
+            totals[0] += time.thread_time() - start
     return wrapper
 
 
-def one_session(context, condition: str, folder: Path, browser=None) -> dict:
-    """One replay of the peg recording under ``condition``; the physics' figures over the session."""
+def one_session(context, condition: str, folder: Path, browser=None, real_time: bool = False) -> dict:
+    """One replay of the peg recording under ``condition`` (on simulated time, or on the wall clock as a
+    live session with ``real_time``); the physics' figures over the session."""
     from virdas_ros.graph import ComposedGraph, GraphOptions
 
     view = None if condition == "no view" else {"port": _free_port()}
     graph = ComposedGraph(GraphOptions(scene=SCENE, bag=BAG, experience_table=folder / f"experience-{time.time_ns()}.json",
-                                       view=view), context)
+                                       view=view, real_time=real_time), context)
     try:
         physics = graph.nodes["physics"]
         busy = [0.0]
@@ -77,13 +81,15 @@ def one_session(context, condition: str, folder: Path, browser=None) -> dict:
         joints = sorted(f"{name} ({joint.type})" for name, joint in physics.engine.joints.items())
     finally:
         graph.close()
-    return {"condition": condition, "real_time_factor": simulated_s / wall_s,
+    return {"condition": condition, "clock": "wall (--real-time)" if real_time else "simulated",
+            "real_time_factor": simulated_s / wall_s,
             "physics_cpu_s_per_sim_s": busy[0] / simulated_s, "view_frames": frames,
             "view_frames_per_s": frames / wall_s, "browser_clients": clients, "joints": ", ".join(joints) or "none"}
 
 
-def measure(rounds: int = 2, folder: Path | None = None) -> dict:
-    """Every condition once per round, in turn (a drifting machine load falls on all of them alike)."""
+def measure(rounds: int = 2, folder: Path | None = None, clocks: tuple[bool, ...] = (False, True)) -> dict:
+    """Every condition once per round and clock (simulated, wall), in turn (a drifting machine load falls
+    on all of them alike)."""
     from virdas_ros.testing.browser import HeadlessChromium, find_chromium
     from virdas_ros.testing.ros_harness import ros_graph
 
@@ -96,28 +102,34 @@ def measure(rounds: int = 2, folder: Path | None = None) -> dict:
         browser = HeadlessChromium("about:blank", executable=chromium).__enter__() if chromium else None
         try:
             for round_index in range(rounds):
-                for condition in conditions:
-                    session = one_session(graph.context, condition, folder,
-                                          browser if condition == "view, browser connected" else None)
-                    session["round"] = round_index + 1
-                    sessions.append(session)
+                for real_time in clocks:
+                    for condition in conditions:
+                        session = one_session(graph.context, condition, folder,
+                                              browser if condition == "view, browser connected" else None, real_time)
+                        session["round"] = round_index + 1
+                        sessions.append(session)
         finally:
             if browser is not None:
                 browser.__exit__(None, None, None)
     rows = []
-    for condition in conditions:
-        runs = [s for s in sessions if s["condition"] == condition]
-        rows.append({
-            "variant": condition,
-            "real_time_factor": statistics.median(s["real_time_factor"] for s in runs),
-            "physics_cpu_s_per_sim_s": statistics.median(s["physics_cpu_s_per_sim_s"] for s in runs),
-            "view_frames_per_s": statistics.median(s["view_frames_per_s"] for s in runs),
-            "runs": len(runs),
-            "joints_at_end": "; ".join(sorted({s["joints"] for s in runs})),
-        })
+    clocks_run = list(dict.fromkeys(s["clock"] for s in sessions))
+    for clock in clocks_run:
+        for condition in conditions:
+            runs = [s for s in sessions if s["condition"] == condition and s["clock"] == clock]
+            rows.append({
+                "variant": condition,
+                "clock": clock,
+                "real_time_factor": statistics.median(s["real_time_factor"] for s in runs),
+                "physics_cpu_s_per_sim_s": statistics.median(s["physics_cpu_s_per_sim_s"] for s in runs),
+                "view_frames_per_s": statistics.median(s["view_frames_per_s"] for s in runs),
+                "runs": len(runs),
+                "joints_at_end": "; ".join(sorted({s["joints"] for s in runs})),
+            })
     note = ("" if chromium else " No Chromium on this machine: the browser condition was not run.")
     return {"title": "Live view: the physics with and without the view and a connected browser (peg recording, composed graph)",
-            "rows": rows, "sessions": sessions, "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]},
+            "rows": rows, "sessions": sessions,
+            "columns": ["variant", "clock", "real_time_factor", "physics_cpu_s_per_sim_s", "view_frames_per_s", "runs",
+                        "joints_at_end"], "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]},
             "note": ("Medians over the rounds, conditions interleaved in one run. " + NOTE + note)}
 
 

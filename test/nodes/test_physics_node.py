@@ -393,9 +393,15 @@ def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catc
     states = listen(ros_graph, helper, PartStateArray, PART_STATES)
     assert ros_graph.spin_until(lambda: len(states) >= 2, 10.0)
     ros_graph.executor.remove_node(node)  # no timer ticks but the one below
-    published = len(states)
+    # Judged by stamp from the physics time before the late tick: a state of an earlier tick may still
+    # be on its way to the helper.
+    before_s = node.time_origin_s + node.engine.time
+
+    def stamps_after() -> np.ndarray:
+        stamps_s = np.array([Time.from_msg(m.header.stamp).nanoseconds * 1e-9 for m in states])
+        return stamps_s[stamps_s > before_s + 1e-9]
     node.wall_start_s -= 0.1
     node.on_tick()
-    assert ros_graph.spin_until(lambda: len(states) >= published + 9, 10.0)
-    stamps_s = np.array([Time.from_msg(m.header.stamp).nanoseconds * 1e-9 for m in states[published:]])
-    assert np.all((np.diff(stamps_s) > 0.01 - 1e-6) & (np.diff(stamps_s) < 0.02 + 1e-6)), np.diff(stamps_s)
+    assert ros_graph.spin_until(lambda: len(stamps_after()) >= 9, 10.0)
+    gaps_s = np.diff(np.concatenate([[before_s], np.sort(stamps_after())]))
+    assert np.all((gaps_s > 0.01 - 1e-6) & (gaps_s < 0.02 + 1e-6)), gaps_s
