@@ -18,7 +18,8 @@ REPOSITORY = Path(__file__).resolve().parents[2]
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
 BAG = REPOSITORY / "bags" / "peg_in_hole.mcap"
 PEG_ROW = re.compile(r"peg\s+(-?\d+\.\d), (-?\d+\.\d), (-?\d+\.\d)")
-# The README's screenshot is this test's, written there when this is set (tools/view_screenshot.sh).
+# The README's screenshot is this test's, written where this variable points:
+#   VIRDAS_VIEW_SCREENSHOT=docs/web-view.png .venv/bin/python -m pytest test/view/test_browser_session.py
 SCREENSHOT_ENV = "VIRDAS_VIEW_SCREENSHOT"
 
 
