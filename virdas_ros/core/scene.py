@@ -297,16 +297,23 @@ def _parse_scene(data: Mapping, source: str, base_dir: Path) -> SceneSpec:
     )
 
 
-def _parse_sleeping(value: object) -> SleepSpec:
-    if value is None or value is False:
-        return SleepSpec()
-    if value is True:
-        return SleepSpec(enabled=True)
-    body = _mapping(value, "sleeping")
-    _known(body, SLEEPING_KEYS, "sleeping")
+def _switch_section(value: object, what: str, allowed: tuple[str, ...]) -> tuple[bool, Mapping]:
+    """A section written as ``true``/``false`` or as a mapping of ``allowed`` keys with an optional
+    ``enabled`` (default true): whether it is on, and its mapping (empty for a plain true/false)."""
+    if isinstance(value, bool):
+        return value, {}
+    body = _mapping(value, what)
+    _known(body, allowed, what)
     enabled = body.get("enabled", True)
     if not isinstance(enabled, bool):
-        raise SceneError(f"sleeping enabled: expected true or false, got {enabled!r}")
+        raise SceneError(f"{what} enabled: expected true or false, got {enabled!r}")
+    return enabled, body
+
+
+def _parse_sleeping(value: object) -> SleepSpec:
+    if value is None:
+        return SleepSpec()  # off unless asked for
+    enabled, body = _switch_section(value, "sleeping", SLEEPING_KEYS)
     default = SleepSpec()
     return SleepSpec(enabled,
                      _number(body.get("linear_m_s", default.linear_m_s), "sleeping linear_m_s", positive=True),
@@ -358,15 +365,9 @@ def _parse_contact_pairs(value: object, part_names: set[str]) -> tuple[ContactPa
 
 
 def _parse_ground(value: object) -> GroundSpec:
-    if value is None or value is True:
-        return GroundSpec()
-    if value is False:
-        return GroundSpec(enabled=False)
-    ground = _mapping(value, "ground")
-    _known(ground, GROUND_KEYS, "ground")
-    enabled = ground.get("enabled", True)
-    if not isinstance(enabled, bool):
-        raise SceneError(f"ground enabled: expected true or false, got {enabled!r}")
+    if value is None:
+        return GroundSpec()  # on unless switched off
+    enabled, ground = _switch_section(value, "ground", GROUND_KEYS)
     return GroundSpec(
         enabled=enabled,
         height_m=_number(ground.get("height_m", 0.0), "ground height_m"),
