@@ -57,6 +57,23 @@ class NodeProcess:
     process: subprocess.Popen
     log_path: Path
 
+    def log_excerpt(self, characters: int = 2000) -> str:
+        """The end of the node's log; for a node aborted by ``stop_hung``, its threads' tracebacks
+        instead (the fault handler writes them before a long list of extension modules)."""
+        return log_excerpt(self.log_path.read_text(errors="replace"), characters)
+
+
+def log_excerpt(log: str, characters: int = 2000) -> str:
+    """The end of a node's log, or from Python's fault-handler dump on when the log has one."""
+    dump_at = log.rfind("Fatal Python error")
+    if dump_at < 0:
+        return log[-characters:]
+    dump = log[dump_at:]
+    modules_at = dump.find("\nExtension modules:")
+    if modules_at >= 0:
+        dump = dump[:modules_at]
+    return dump[:max(characters, 6000)]
+
 
 class ProcessGraph:
     """The graph of a session, one process per node, started in dependency order."""

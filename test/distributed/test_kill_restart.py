@@ -210,7 +210,13 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
     graph = ProcessGraph({
         "session_recorder": {"output": str(first_recording), "all": True},
         "constraint_manager": {"scene": SCENE},
-        "stiffness_controller": {"scene": SCENE, "experience_table": str(tmp_path / "experience.json")},
+        # A tracker silent for 1 s is a dead one. The default quarter second is too short here: the devices
+        # are a thread of this test, which shares its CPU with the observer of six streams and with each
+        # restarted node's start-up, and a pause of 0.26 s of that thread made the controller let go and
+        # grasp again mid-move, the peg then held 13 mm off the hand (tracker dropouts at the default are
+        # tested in test/e2e/test_session_faults.py).
+        "stiffness_controller": {"scene": SCENE, "experience_table": str(tmp_path / "experience.json"),
+                                 "tracker_timeout_s": 1.0},
         "physics": {"scene": SCENE},
         "tracker_driver": {"source": "relay", "input_topic": DEVICE_POSE_TOPIC},
         "glove_driver": {"source": "relay", "input_topic": DEVICE_GLOVE_TOPIC},
@@ -219,7 +225,7 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
     devices = Devices(observer.node, BESIDE_M)
 
     def logs() -> str:
-        return "\n".join(f"--- {p.name}\n{p.log_path.read_text()[-1500:]}" for p in graph.processes)
+        return "\n".join(f"--- {p.name}\n{p.log_excerpt(1500)}" for p in graph.processes)
 
     graph.start()
     try:

@@ -37,7 +37,7 @@ def test_the_peg_session_as_one_process_per_node_ends_assembled_like_the_compose
     finally:
         codes = graph.stop()
     assert all(code == 0 for code in codes.values()), {
-        name: (code, (tmp_path / "logs" / f"{name}.log").read_text()[-2000:]) for name, code in codes.items() if code}
+        name: (code, graph.node(name).log_excerpt()) for name, code in codes.items() if code}
 
     session = read_session(record)
     final_peg_m = session.part_positions_m["peg"][-1]
