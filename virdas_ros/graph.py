@@ -13,12 +13,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
+
+if TYPE_CHECKING:
+    from virdas_ros.view.process import ViewProcess
 
 MODES = ("physical", "geometric")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
@@ -35,7 +39,10 @@ class GraphOptions:
     time (lockstep: the player's /clock, advanced as the graph keeps up; docs/simulated-time.md)
     unless ``real_time``, which plays it on the wall clock as live input would come. ``view``: the
     web view node's parameters (docs/web-view.md), None for no view; with ``virtual_hand`` true
-    it is the hand and glove driver in place of the synthetic ones.
+    it is the hand and glove driver in place of the synthetic ones. The view runs as a process of its
+    own (``ViewProcess``), so that its server threads never take the physics' GIL;
+    ``view_in_process`` puts it on the graph's executor instead, the layout the view benchmark
+    compares with (bench/web_view_bench.py).
     """
 
     scene: Path
@@ -50,7 +57,7 @@ class GraphOptions:
     experience_table: Path | None = None
     extra_parameters: dict[str, dict[str, object]] = field(default_factory=dict)
     view: dict[str, object] | None = None
-
+    view_in_process: bool = False
 
     @property
     def lockstep(self) -> bool:
@@ -108,6 +115,15 @@ class ComposedGraph:
     """
 
     def __init__(self, options: GraphOptions, context: Context) -> None:
+        self.view_process: ViewProcess | None = None  # the web view, unless options.view_in_process
+        try:
+            self._build(options, context)
+        except BaseException:
+            if self.view_process is not None:  # a process outlives a failed graph: stop it
+                self.view_process.stop()
+            raise
+
+    def _build(self, options: GraphOptions, context: Context) -> None:
         from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
         from virdas_ros.nodes.physics import PhysicsNode
         from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
@@ -130,6 +146,12 @@ class ComposedGraph:
         scene = str(options.scene)
         extra = options.extra_parameters
         sim_time = {"use_sim_time": True} if options.lockstep else {}
+        if options.view is not None and not options.view_in_process:
+            from virdas_ros.view.process import ViewProcess
+
+            # First, so that its start-up overlaps with the building of the nodes here.
+            self.view_process = ViewProcess({"scene": scene, **options.view, **extra.get("web_view", {})},
+                                            context.get_domain_id())
 
         # The recorder first, so that it hears everything from the first message on.
         if options.record is not None:
@@ -169,7 +191,9 @@ class ComposedGraph:
             physics["max_steps_per_tick"] = max(1, int(round(physics_rate_hz / INPUT_RATE_HZ)))
         self._add("physics", PhysicsNode, {**physics, **extra.get("physics", {})})
         virtual_hand = bool((options.view or {}).get("virtual_hand", False))
-        if options.view is not None:
+        if self.view_process is not None:
+            self.view_process.wait_until_serving(lambda: self.executor.spin_once(timeout_sec=0.02))
+        elif options.view is not None:
             from virdas_ros.nodes.web_view import WebViewNode
 
             self._add("web_view", WebViewNode, {"scene": scene, **options.view, **extra.get("web_view", {})})
@@ -207,6 +231,8 @@ class ComposedGraph:
             if name != "session_recorder":
                 publishers = node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())
                 published |= {topic for topic, _ in publishers}
+        if self.view_process is not None:
+            published |= set(self.view_process.published_topics)
         wanted = {topic for topic in published if recorder.wants(topic)}
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not wanted <= set(recorder.recorded_topics):
@@ -223,7 +249,8 @@ class ComposedGraph:
         stiffness = self.nodes["stiffness_controller"]
 
         def subscribers(topic: str) -> int:
-            return sum(1 for node in self.nodes.values() for s in node.subscriptions if s.topic_name == topic)
+            view = int(self.view_process is not None and topic in self.view_process.subscribed_topics)
+            return view + sum(1 for node in self.nodes.values() for s in node.subscriptions if s.topic_name == topic)
 
         def ready() -> bool:
             heard = all(publisher.get_subscription_count() >= subscribers(publisher.topic_name)
@@ -381,7 +408,10 @@ class ComposedGraph:
         return self._add(name, type(old), parameters)
 
     def close(self) -> None:
-        """Destroy the nodes in reverse order (the recorder last, so it finalizes its file)."""
+        """Stop the view's process and destroy the nodes in reverse order (the recorder last, so it finalizes
+        its file)."""
+        if self.view_process is not None:
+            self.view_process.interrupt()  # it stops while the nodes here are destroyed
         for name in reversed(list(self.nodes)):
             node = self.nodes[name]
             self._remove(name, node)
@@ -389,3 +419,5 @@ class ComposedGraph:
         for node in reversed(list(self.nodes.values())):
             node.destroy_node()
         self.executor.shutdown()
+        if self.view_process is not None:
+            self.view_process.stop()

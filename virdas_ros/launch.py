@@ -15,8 +15,12 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 # In start order: the recorder first (it hears everything), the inputs last.
 NODE_MODULES = {
@@ -24,6 +28,7 @@ NODE_MODULES = {
     "constraint_manager": "virdas_ros.nodes.constraint_manager",
     "stiffness_controller": "virdas_ros.nodes.stiffness_controller",
     "physics": "virdas_ros.nodes.physics",
+    "web_view": "virdas_ros.nodes.web_view",
     "tracker_driver": "virdas_ros.nodes.tracker_driver",
     "glove_driver": "virdas_ros.nodes.glove_driver",
     "bag_player": "virdas_ros.nodes.bag_player",
@@ -49,6 +54,22 @@ def ros_args(parameters: dict[str, object]) -> list[str]:
     for name, value in parameters.items():
         arguments += ["-p", f"{name}:={_value(value)}"]
     return arguments
+
+
+def node_command(name: str, parameters: dict[str, object]) -> list[str]:
+    """The command that runs node ``name`` (a key of ``NODE_MODULES``) with ``parameters``."""
+    return [sys.executable, "-m", NODE_MODULES[name], *ros_args(parameters)]
+
+
+def node_environment(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of a node process: ``env`` (default this process's) with Python's fault handler on.
+
+    A node that does not stop when asked is sent SIGABRT (``stop_hung``), and the fault handler writes
+    every thread's traceback to its output before it dies: where it hung, not only that it did.
+    """
+    environment = dict(os.environ if env is None else env)
+    environment.setdefault("PYTHONFAULTHANDLER", "1")
+    return environment
 
 
 @dataclass
@@ -85,10 +106,7 @@ class ProcessGraph:
                           for name, values in parameters.items()}
         self.parameters = parameters
         self.log_dir = Path(log_dir)
-        self.env = dict(os.environ if env is None else env)
-        # A node that does not stop when asked is sent SIGABRT, and Python's fault handler writes
-        # every thread's traceback to its log before it dies: where it hung, not only that it did.
-        self.env.setdefault("PYTHONFAULTHANDLER", "1")
+        self.env = node_environment(env)
         self.processes: list[NodeProcess] = []
 
     def start(self) -> None:
@@ -103,8 +121,7 @@ class ProcessGraph:
     def _launch(self, name: str) -> NodeProcess:
         log_path = self.log_dir / f"{name}.log"
         log = open(log_path, "a", encoding="utf-8")  # noqa: SIM115 - closed with the process
-        command = [sys.executable, "-m", NODE_MODULES[name], *ros_args(self.parameters[name])]
-        process = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(node_command(name, self.parameters[name]), env=self.env, stdout=log, stderr=subprocess.STDOUT)
         log.close()  # the child has its own copy of the descriptor
         return NodeProcess(name, process, log_path)
 
@@ -150,10 +167,21 @@ class ProcessGraph:
 
     @staticmethod
     def _wait(node: NodeProcess, timeout_s: float) -> None:
-        try:
-            node.process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            stop_hung(node.process)
+        wait_or_abort(node.process, timeout_s)
+
+
+def interrupt(process: subprocess.Popen) -> None:
+    """SIGINT, as Ctrl-C would, unless the process has ended."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+
+
+def wait_or_abort(process: subprocess.Popen, timeout_s: float) -> int:
+    """Wait up to ``timeout_s`` for a process asked to stop, then end it with ``stop_hung``; its exit code."""
+    try:
+        return process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return stop_hung(process)
 
 
 def stop_hung(process: subprocess.Popen, dump_timeout_s: float = 5.0) -> int:
@@ -165,3 +193,49 @@ def stop_hung(process: subprocess.Popen, dump_timeout_s: float = 5.0) -> int:
     except subprocess.TimeoutExpired:
         process.kill()
         return process.wait()
+
+
+class EchoedOutput:
+    """Copies a child's output (a text pipe), line by line, to a stream (default: this process's
+    ``sys.stderr`` at the time of each line, the terminal of a session) from a thread of its own, and
+    keeps the last ``keep`` lines. ``on_line`` is called with each line (from that thread)."""
+
+    def __init__(self, pipe: TextIO, stream: TextIO | None = None, keep: int = 2000,
+                 on_line: Callable[[str], None] | None = None) -> None:
+        self.pipe, self.stream, self.on_line = pipe, stream, on_line
+        self.lines: deque[str] = deque(maxlen=keep)
+        self._thread = threading.Thread(target=self._copy, name="echoed_output", daemon=True)
+        self._thread.start()
+
+    def _copy(self) -> None:
+        with self.pipe:
+            for line in self.pipe:
+                self.lines.append(line.rstrip("\n"))
+                stream = self.stream or sys.stderr
+                try:
+                    stream.write(line)
+                    stream.flush()
+                except (OSError, ValueError):  # the stream was closed: keep the lines only
+                    pass
+                if self.on_line is not None:
+                    self.on_line(line)
+
+    def join(self, timeout_s: float = 5.0) -> None:
+        """Wait until the child's end of the pipe is closed (it exited) and every line is copied."""
+        self._thread.join(timeout=timeout_s)
+
+
+def start_echoed(name: str, parameters: dict[str, object], env: dict[str, str] | None = None,
+                 stream: TextIO | None = None,
+                 on_line: Callable[[str], None] | None = None) -> tuple[subprocess.Popen, EchoedOutput]:
+    """Start node ``name`` as ``ProcessGraph`` does, its output (stdout and stderr, unbuffered) copied to
+    ``stream`` (default the terminal, see :class:`EchoedOutput`) instead of a log file; rcl still writes
+    the node's log to the ROS log directory as any node's."""
+    environment = node_environment(env)
+    environment.setdefault("PYTHONUNBUFFERED", "1")  # each line as it is written, not when a buffer fills
+    if (stream or sys.stderr).isatty():
+        environment.setdefault("RCUTILS_COLORIZED_OUTPUT", "1")  # as if it wrote to the terminal itself
+    process = subprocess.Popen(node_command(name, parameters), env=environment, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, errors="replace",
+                               bufsize=1)
+    return process, EchoedOutput(process.stdout, stream, on_line=on_line)

@@ -1,5 +1,6 @@
 """A real browser on the live view: headless Chromium opens the page while the peg recording is replayed
-through the composed graph, and the page shows the peg moving, the events arriving and a scene that is drawn."""
+through the composed graph, and the page shows the peg moving, the events arriving and a scene that is drawn.
+The view is a process of its own, as `virdas run --view` starts it."""
 
 from __future__ import annotations
 
@@ -81,14 +82,15 @@ def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_
                                            view={"port": port}), ros_graph.context)
         try:
             player = graph.nodes["bag_player"]
-            view = graph.nodes["web_view"]
+            view = graph.view_process
+            assert view is not None and "web_view" not in graph.nodes
             # Hold the recording (and so the simulated time) until the page is up: the test is about
             # what the page shows while the peg moves, and Chromium's first page load takes seconds.
             player.playback_clock.pause()
-            browser.call("Page.navigate", url=view.view.url)
+            browser.call("Page.navigate", url=view.url)
             page = PagePoll(browser)
-            assert graph.spin_until(lambda: view.view.client_count > 0 and "Stiffness" in page.read(),
-                                    timeout_s=180), page.text
+            # The panels come over the page's websocket: drawn, the page is connected to the view.
+            assert graph.spin_until(lambda: "Stiffness" in page.read(), timeout_s=180), page.text
             player.playback_clock.resume()
             assert graph.spin_until(lambda: bool(page.read()) and page.peg_positions_mm, timeout_s=60), page.text
             start_mm = page.peg_positions_mm[0]
@@ -109,7 +111,10 @@ def test_the_page_shows_the_replayed_peg_session(ros_graph, chromium, port, tmp_
         finally:
             graph.close()
 
-    assert view.frames_pushed > 0 and view.push_errors == 0
+    assert view.frames_pushed is not None, list(view.output.lines)[-20:]  # the view's stop line
+    frames_pushed, push_errors = view.frames_pushed
+    assert frames_pushed > 0 and push_errors == 0, list(view.output.lines)[-20:]
+    assert view.process.returncode == 0
     for kind in ("grasped", "captured", "joint formed", "joint changed", "ungrasped"):
         assert kind in text, (kind, text)
     # The peg went up (carried), over (x 50 mm to 0) and down into the hole (centre at z = 25 mm).

@@ -38,3 +38,28 @@ def test_a_missing_scene_is_one_line(capsys, tmp_path):
     code = main(["view", str(tmp_path / "none.yaml")])
     error = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(error) == 1 and error[0].startswith("virdas view: error:") and "none.yaml" in error[0], error
+
+
+def _alive_children() -> list:
+    import psutil
+
+    return [child for child in psutil.Process().children(recursive=True) if child.is_running()
+            and child.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_a_view_that_cannot_start_is_one_line_and_leaves_no_process(capfd):
+    # The view is a process of its own: its parameters are checked there, and its refusal ends the session.
+    code = main(["run", str(REPOSITORY / "scenes" / "peg_in_hole.yaml"), "--view", "--port", "70000", "--quiet"])
+    error = capfd.readouterr().err.strip().splitlines()
+    assert code == 2, error
+    assert error[-1] == ("virdas run: error: the web view did not start: "
+                         "parameter port must be a TCP port (0 to 65535), got 70000"), error
+    assert _alive_children() == []
+
+
+def test_a_session_that_fails_after_its_view_started_stops_the_view(capfd, port, tmp_path):
+    code = main(["run", str(REPOSITORY / "scenes" / "peg_in_hole.yaml"), "--bag", str(tmp_path / "none.mcap"),
+                 "--view", "--port", str(port), "--quiet"])
+    error = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and error[-1].startswith("virdas run: error:") and "none.mcap" in error[-1], error
+    assert _alive_children() == []

@@ -1,9 +1,12 @@
 """The virtual hand driven through the page's websocket, as the page does: grasp the peg with the G key,
 drag the gizmo to carry it over the hole and push it in to its seat, release with the button; the joints
-form as with the recorded session, and the recorder records the hand and glove topics like any driver's."""
+form as with the recorded session, and the recorder records the hand and glove topics like any driver's.
+The view is a process of its own, as `virdas run --virtual-hand` starts it: the test talks to it over its
+websocket and its topics only."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +14,7 @@ import numpy as np
 from virdas_ros.core.grasp import smoothstep
 from virdas_ros.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
+from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV
 from virdas_ros.testing.viser_client import ViserClient
 
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -29,14 +33,17 @@ def hand_path_m(elapsed_s: float) -> np.ndarray:
     return WAYPOINTS_M[-1]
 
 
-def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
+def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path, monkeypatch):
     record = tmp_path / "session.mcap"
+    counts = tmp_path / "publication-counts"
+    monkeypatch.setenv(PUBLICATION_COUNTS_ENV, str(counts))  # the view's process writes what it published
     graph = ComposedGraph(GraphOptions(scene=SCENE, record=record, experience_table=tmp_path / "experience.json",
                                        view={"port": port, "virtual_hand": True}), ros_graph.context)
     try:
-        assert "tracker_driver" not in graph.nodes and "glove_driver" not in graph.nodes
-        view, stiffness, physics = graph.nodes["web_view"], graph.nodes["stiffness_controller"], graph.nodes["physics"]
-        with ViserClient(view.view.url) as page:
+        assert "tracker_driver" not in graph.nodes and "glove_driver" not in graph.nodes and "web_view" not in graph.nodes
+        view, stiffness, physics = graph.view_process, graph.nodes["stiffness_controller"], graph.nodes["physics"]
+        assert view is not None and view.process.poll() is None
+        with ViserClient(view.url) as page:
             page.wait_for("TransformControlsMessage", name="/virtual_hand")
             assert graph.spin_until(lambda: set(stiffness.parts) <= set(stiffness.part_states), timeout_s=30)
 
@@ -63,9 +70,11 @@ def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
             graph.spin_for(1.0)
             peg2world = physics.engine.part2world("peg")
             joints = {name: joint.type for name, joint in physics.engine.joints.items()}
-        hand_published = view.hand_published
     finally:
         graph.close()
+    assert view.process.returncode == 0, list(view.output.lines)[-20:]  # stopped by SIGINT, cleanly
+    [view_counts] = [json.loads(path.read_text()) for path in counts.glob("web_view-*.json")]
+    hand_published = view_counts["topics"]["/hand/pose"]
 
     assert joints == {"block__peg": "revolute"}, joints  # as with the recorded session
     # Seated: on the hole's axis, its lower end (15 mm below its centre) on the hole's bottom (z = 10 mm),
@@ -81,4 +90,7 @@ def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
     topics = BagReader(record).scan().topics
     for topic in ("/hand/pose", "/glove/grasp", "/glove/joint_states"):
         assert topics[topic].message_count > 100, (topic, topics.get(topic))
-    assert topics["/hand/pose"].message_count <= hand_published
+    # Recorded from (about) the first pose: the graph starts once the recorder records the view's topics,
+    # and the view starts with the graph; at most its first 2 s (100 poses a second) can come before that.
+    recorded = topics["/hand/pose"].message_count
+    assert hand_published - 200 <= recorded <= hand_published, (recorded, hand_published)

@@ -16,7 +16,8 @@ def add_parser(subparsers) -> None:
         "run", help="run the graph composed in one process on a scene",
         description="Start every node of the graph in one process: the bag player (or synthetic tracker "
         "and glove drivers), the constraint manager, the stiffness controller, the physics and, with "
-        "--record, the session recorder. Honours ROS_DOMAIN_ID.")
+        "--record, the session recorder; with --view the web view runs beside it as a process of its own, on the "
+        "same ROS domain, and stops with the session. Honours ROS_DOMAIN_ID.")
     parser.add_argument("scene", type=Path, help="scene YAML file (docs/scene-format.md)")
     parser.add_argument("--bag", type=Path, help="hand pose and glove recording to replay (default: synthetic input)")
     parser.add_argument("--mode", choices=("physical", "geometric"), default="physical",

@@ -16,7 +16,8 @@ def add_view_arguments(parser: argparse.ArgumentParser, with_view_flag: bool = F
     group = parser.add_argument_group("live view (docs/web-view.md)")
     if with_view_flag:
         group.add_argument("--view", action="store_true",
-                           help="serve the session in a browser (viser) while it runs; prints the URL")
+                           help="serve the session in a browser (viser) while it runs, from a process of its own; "
+                           "prints the URL")
     group.add_argument("--host", default="127.0.0.1",
                        help="address the view listens on (default 127.0.0.1: this machine only; 0.0.0.0 for every interface)")
     group.add_argument("--port", type=int, default=8080, help="HTTP and websocket port of the page (default 8080)")
@@ -45,8 +46,8 @@ def add_parser(subparsers) -> None:
         "view", help="watch a running session in the browser (and drive it with a virtual hand)",
         description="Start the web view node on a scene: it shows the parts, joints, contacts, the hand and its "
         "spring, the stiffness and the events of a graph running on this ROS domain (virdas run, or the nodes "
-        "one per process), at http://HOST:PORT/. Ctrl-C stops it. To run a session with its view in one "
-        "process: virdas run SCENE --view.")
+        "one per process), at http://HOST:PORT/. Ctrl-C stops it. To run a session with its view: "
+        "virdas run SCENE --view.")
     parser.add_argument("scene", type=Path, help="scene YAML file of the session (docs/scene-format.md)")
     add_view_arguments(parser)
     parser.set_defaults(func=run)

@@ -268,6 +268,11 @@ class WebViewNode(Node):
         self.view.stop()
         if self.foxglove is not None:
             self.foxglove.stop()
+        message = f"web view stopped: {self.frames_pushed} frames pushed, {self.push_errors} failed"
+        if self.context.ok():
+            self.get_logger().info(message)
+        else:  # stopped by a signal: the context is shut down, and a log line could not go to /rosout
+            print(f"[INFO] [{time.time():.9f}] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
         super().destroy_node()
 
 
