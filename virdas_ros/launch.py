@@ -7,6 +7,8 @@ With ``simulated_time`` the session runs on the player's simulated clock in lock
 the player ``lockstep``. ``kill(name)`` and ``restart(name)`` are the fault drills: SIGKILL one node, start it again with
 the same (or changed) parameters. The physics node gets a checkpoint file in the log directory
 unless one is given, so that a restarted physics goes on where the killed one was.
+``start_echoed`` starts one node the same way with its output copied to the terminal instead of a log
+file: the web view beside a composed graph (``virdas_ros/view/process.py``).
 """
 
 from __future__ import annotations
