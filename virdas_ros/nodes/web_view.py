@@ -46,7 +46,8 @@ from virdas_ros.view.model import (
 )
 
 # The view wants the newest state only: best effort, depth 1. A best-effort reader of a reliable
-# writer asks for no acknowledgements and no repairs, so the publishers never wait for the view.
+# writer asks for no acknowledgements and no repairs, so the publishers never wait for the view; and
+# a depth-1 reader that nobody takes from keeps the newest sample, dropping the older ones unread.
 NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 STREAMS = {  # topic: (type, slot name)
     PART_STATES: (PartStateArray, "parts"),
@@ -89,12 +90,18 @@ class WebViewNode(Node):
             if not 0 <= value <= 65535:
                 raise InputError(f"parameter {name} must be a TCP port (0 to 65535), got {value}")
 
-        self.slots = {name: NewestSlot() for _, name in STREAMS.values()}
-        self.slots["joints"] = NewestSlot()
+        # The streams (part states and contacts, hand pose, wrench and stiffness: 100 to 1000 messages a
+        # second each) are taken by the view's thread, the newest once per frame, never by an executor:
+        # however fast they come, the view converts at most max_rate_hz messages a second of each. They
+        # belong to a node of their own that no executor spins (an executor takes every message of the
+        # nodes it spins, and rclpy's SingleThreadedExecutor wakes up, at a cost, for each).
+        self._streams_node = Node(f"{self.get_name()}_streams", context=self.context, namespace=self.get_namespace(),
+                                  start_parameter_services=False, enable_rosout=False)
+        self.streams = {name: self._streams_node.create_subscription(message_type, topic, _untaken, NEWEST_QOS)
+                        for topic, (message_type, name) in STREAMS.items()}
+        self.slots = {"joints": NewestSlot()}
         self.event_queue = EventQueue()
         self.events_received = 0
-        for topic, (message_type, name) in STREAMS.items():
-            self.create_subscription(message_type, topic, self.slots[name].put, NEWEST_QOS)
         self.create_subscription(JointSpecArray, JOINT_SPECS, self.slots["joints"].put, LATCHED_QOS)
         self.create_subscription(AssemblyEvent, ASSEMBLY_EVENTS, self._on_event, EVENT_QOS)
 
@@ -196,8 +203,24 @@ class WebViewNode(Node):
             self._stop.wait(max(0.0, next_s - time.monotonic()))
 
     def _take(self, name: str):
-        self._seen[name], value = self.slots[name].take(self._seen[name])
-        return value
+        """The newest message of a stream or of a slot since the last frame, or None."""
+        subscription = self.streams.get(name)
+        if subscription is None:
+            self._seen[name], value = self.slots[name].take(self._seen[name])
+            return value
+        newest = None
+        for _ in range(8):  # depth 1: one at most, unless one arrives meanwhile
+            try:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, False)
+            except Exception:
+                if self.context.ok():
+                    raise
+                return None  # stopping: the context is shut down (SIGINT) before the node is destroyed
+            if taken is None:
+                break
+            newest = taken[0]
+        return newest
 
     def push_once(self) -> None:
         """Turn the newest messages into one view frame and draw it (the view's thread)."""
@@ -268,12 +291,17 @@ class WebViewNode(Node):
         self.view.stop()
         if self.foxglove is not None:
             self.foxglove.stop()
+        self._streams_node.destroy_node()
         message = f"web view stopped: {self.frames_pushed} frames pushed, {self.push_errors} failed"
         if self.context.ok():
             self.get_logger().info(message)
         else:  # stopped by a signal: the context is shut down, and a log line could not go to /rosout
             print(f"[INFO] [{time.time():.9f}] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
         super().destroy_node()
+
+
+def _untaken(message) -> None:
+    """The callback of a stream subscription: never called, no executor spins their node."""
 
 
 def _type_name(message) -> str:
