@@ -19,6 +19,17 @@ from typing import TextIO
 
 from virdas_ros.core.errors import InputError, VirdasError
 from virdas_ros.launch import interrupt, start_echoed, wait_or_abort
+from virdas_ros.ros.topics import (
+    ASSEMBLY_EVENTS,
+    GLOVE_GRASP,
+    GLOVE_JOINT_STATES,
+    HAND_POSE,
+    HAND_WRENCH,
+    JOINT_SPECS,
+    PART_CONTACTS,
+    PART_STATES,
+    STIFFNESS_STATE,
+)
 
 # The view node's start line: "web view of <scene> at http://host:port/ ..." (then the virtual hand's or
 # Foxglove's note); ANSI colours where the terminal has them.
@@ -26,9 +37,8 @@ URL_LINE = re.compile(r"web view of .+? at (https?://[^\s;\x1b]+)")
 # Its stop line: "web view stopped: N frames pushed, M failed".
 STOP_LINE = re.compile(r"web view stopped: (\d+) frames pushed, (\d+) failed")
 # What the view node publishes with virtual_hand (the hand and glove driver) and what it subscribes to.
-HAND_TOPICS = ("/hand/pose", "/glove/joint_states", "/glove/grasp")
-VIEWED_TOPICS = ("/parts/states", "/parts/contacts", "/hand/pose", "/hand/wrench", "/assembly/stiffness",
-                 "/assembly/joint_specs", "/assembly/events")
+HAND_TOPICS = (HAND_POSE, GLOVE_JOINT_STATES, GLOVE_GRASP)
+VIEWED_TOPICS = (PART_STATES, PART_CONTACTS, HAND_POSE, HAND_WRENCH, STIFFNESS_STATE, JOINT_SPECS, ASSEMBLY_EVENTS)
 START_TIMEOUT_S = 60.0
 
 
