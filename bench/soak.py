@@ -73,6 +73,7 @@ if str(REPOSITORY) not in sys.path:
 
 from virdas_ros.launch import stop_hung  # noqa: E402 - after the path is set
 from virdas_ros.report import tables  # noqa: E402
+from virdas_ros.ros.names import EVENT_KIND_NAMES  # noqa: E402
 from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV as COUNTS_ENV  # noqa: E402
 
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
@@ -93,10 +94,6 @@ MULTI_PUBLISHER_TOPICS = {
     "/parameter_events": ("node", "rcl_interfaces/msg/ParameterEvent"),
     "/rosout": ("name", "rcl_interfaces/msg/Log"),
 }
-# AssemblyEvent.KIND_*
-EVENT_KINDS = {0: "captured", 1: "joint_formed", 2: "joint_changed", 3: "joint_removed", 4: "released",
-               5: "redundant", 6: "conflict", 7: "hard_to_assemble", 8: "grasped", 9: "ungrasped", 10: "rollback",
-               11: "rejected_input", 12: "wrong_direction", 13: "experience_updated", 14: "behind_real_time", 15: "interference"}
 UNCOUNTED_TOPICS = ("/rosout",)  # published by rcl in C: no publication counter
 READER_DEPTH = 10000  # virdas_ros.bag.qos.recording_qos: the recorder's history per topic
 WRITER_DEPTH = 1000   # virdas_ros.ros.topics.STREAM_QOS: the streams' publisher history
@@ -472,7 +469,7 @@ def analyse(recording: Path, counts: dict[str, dict], subscribed_ns: dict[str, i
             decoded = deserialize_message(message.data, deserializers[topic])
             node = node_key(getattr(decoded, MULTI_PUBLISHER_TOPICS[topic][0]))
             if topic == "/assembly/events":
-                kind = EVENT_KINDS.get(decoded.kind, str(decoded.kind))
+                kind = EVENT_KIND_NAMES.get(decoded.kind, str(decoded.kind))
                 event_kinds[kind] = event_kinds.get(kind, 0) + 1
         else:
             owners = publishers_of.get(topic, [])

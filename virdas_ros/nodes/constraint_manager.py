@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from virdas_msgs.msg import AssemblyConstraint, AssemblyEvent, ConstraintRequest, JointSpec, JointSpecArray, PartStateArray
 from virdas_msgs.srv import EditConstraint
+from virdas_ros.core.capture import EVENT_KINDS as CAPTURE_EVENT_KINDS
 from virdas_ros.core.capture import CaptureEvent, CaptureSettings
 from virdas_ros.core.dof import JointResult
 from virdas_ros.core.errors import InputError, VirdasError
@@ -24,19 +25,12 @@ from virdas_ros.ros.conversions import (
     array_to_point, array_to_quaternion, array_to_vector3, pose_to_arrays, wrench_to_arrays,
 )
 from virdas_ros.ros.lockstep import LockstepAcknowledger
+from virdas_ros.ros.names import EVENT_KIND_NUMBERS
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.log_gate import log_due
 
-EVENT_KINDS = {
-    "captured": AssemblyEvent.KIND_CAPTURED,
-    "released": AssemblyEvent.KIND_RELEASED,
-    "joint_formed": AssemblyEvent.KIND_JOINT_FORMED,
-    "joint_changed": AssemblyEvent.KIND_JOINT_CHANGED,
-    "joint_removed": AssemblyEvent.KIND_JOINT_REMOVED,
-    "redundant": AssemblyEvent.KIND_REDUNDANT,
-    "conflict": AssemblyEvent.KIND_CONFLICT,
-}
+EVENT_KINDS = {kind: EVENT_KIND_NUMBERS[kind] for kind in CAPTURE_EVENT_KINDS}
 
 
 def _described(description: str) -> ParameterDescriptor:

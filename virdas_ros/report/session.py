@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from virdas_ros.core.errors import BagError
-from virdas_ros.ros_free_topics import (
+from virdas_ros.ros.names import (
     ASSEMBLY_EVENTS, CLOCK, EVENT_KIND_NAMES, HAND_POSE, HAND_WRENCH, JOINT_SPECS, PART_STATES, STIFFNESS_STATE,
 )
 

@@ -8,7 +8,7 @@ import time
 
 from virdas_ros.bag.schemas import message_definition
 from virdas_ros.physics.scene_loader import LoadedScene
-from virdas_ros.ros_free_topics import SCENE_FRAME
+from virdas_ros.ros.names import SCENE_FRAME
 
 SCENE_TOPIC = "/view/scene"            # foxglove.SceneUpdate: one model entity per part, in the part's frame
 TRANSFORMS_TOPIC = "/view/transforms"  # foxglove.FrameTransforms: scene frame -> each part's frame

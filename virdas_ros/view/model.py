@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.geometry import authored_quaternion
-from virdas_ros.ros_free_topics import EVENT_KIND_NAMES
+from virdas_ros.ros.names import EVENT_KIND_NAMES
 
 # virdas_msgs/StiffnessState BAND_* values, by number.
 BAND_NAMES = {0: "not evaluated", 1: "below band", 2: "in band", 3: "above band", 4: "wrong direction"}
