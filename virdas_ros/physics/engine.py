@@ -32,7 +32,7 @@ from virdas_ros.physics.joints import (
     joint_anchor_poses, joint_errors,
 )
 from virdas_ros.physics.interface import (
-    DEFAULT_TIMESTEP_S, MODES, ContactRecord, ContactSet, EngineState, GuardLimits, JointChanges, PartOutputs, PartState,
+    DEFAULT_TIMESTEP_S, ContactRecord, ContactSet, EngineBase, EngineState, GuardLimits, JointChanges, PartOutputs, PartState,
     StepResult, checked_vector, same_joint_geometry,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
@@ -74,7 +74,7 @@ def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
     return a.child2parent is None or bool(np.allclose(a.child2parent, b.child2parent, atol=tolerance))
 
 
-class BulletEngine:
+class BulletEngine(EngineBase):
     """PyBullet (DIRECT) engine for one scene: ``PhysicsEngine`` and ``InterferenceReporting``
     (virdas_ros.physics.interface).
 
@@ -177,32 +177,15 @@ class BulletEngine:
             self._apply_pair_surfaces()
 
     # --- the small interface -------------------------------------------------------------
-    @property
-    def time(self) -> float:
-        return self._time
-
-    @property
-    def timestep(self) -> float:
-        return self._timestep
-
-    @property
-    def part_names(self) -> tuple[str, ...]:
-        return self._names
-
-    @property
-    def mode(self) -> str:
-        return self._mode
-
-    @mode.setter
-    def mode(self, value: str) -> None:
-        if value not in MODES:
-            raise PhysicsError(f"mode {value!r}: expected one of {', '.join(MODES)}")
+    def _enter_mode(self, value: str) -> None:
         if value == "geometric" and getattr(self, "_states", None) is not None:
             self.wake()  # geometric mode writes every part each step: nothing sleeps
             self._states.linear[:] = 0.0
             self._states.angular[:] = 0.0
             self._write(self._dynamic)
-        self._mode = value
+
+    def _is_fixed(self, part: str) -> bool:
+        return self.bodies[self._index[part]].fixed
 
     @property
     def joints(self) -> dict[str, JointDef]:
@@ -218,12 +201,6 @@ class BulletEngine:
             self.close()
         except Exception:
             pass
-
-    def index_of(self, part: str, what: str = "part") -> int:
-        try:
-            return self._index[part]
-        except KeyError:
-            raise PhysicsError(f"{what}: unknown part {part!r}; parts are {', '.join(self._index)}") from None
 
     # --- state I/O ---------------------------------------------------------------------------
     def _read_all(self) -> BodyStates:
@@ -378,26 +355,12 @@ class BulletEngine:
         self._displacements[i] = (previous[0] + translation, previous[1] + rotation)
 
     # --- joints ------------------------------------------------------------------------------
-    def validate_joint(self, joint: JointDef) -> None:
-        """Raise PhysicsError if the joint names an unknown part or joins two fixed parts."""
-        for role, part in (("parent", joint.parent), ("child", joint.child)):
-            if part != WORLD and part not in self._index:
-                raise PhysicsError(f"joint {joint.name!r}: unknown {role} part {part!r}; parts are {', '.join(self._index)}")
-        if (self.bodies[self._index[joint.child]].fixed
-                and (joint.parent == WORLD or self.bodies[self._index[joint.parent]].fixed)):
-            raise PhysicsError(f"joint {joint.name!r}: both {joint.parent!r} and {joint.child!r} are fixed; nothing can move")
-
     def set_joints(self, joints: Iterable[JointDef]) -> JointChanges:
         """Make the engine's joints exactly ``joints``: add new ones, keep or update existing ones, remove the rest.
 
         Validated first: a bad joint raises PhysicsError and nothing changes.
         """
-        joints = list(joints)
-        names = [joint.name for joint in joints]
-        if len(set(names)) != len(names):
-            raise PhysicsError(f"set_joints: duplicate joint names in {names}")
-        for joint in joints:
-            self.validate_joint(joint)
+        joints = self._validated_joints(joints)
         wanted = {joint.name: joint for joint in joints}
         removed = [name for name in self._joints if name not in wanted]
         for name in removed:
@@ -546,9 +509,7 @@ class BulletEngine:
     # --- stepping ----------------------------------------------------------------------------
     def step(self, steps: int = 1) -> StepResult:
         """Advance ``steps`` timesteps; a diverging step is rolled back and ends the call early."""
-        if not isinstance(steps, int) or steps < 1:
-            raise PhysicsError(f"step: expected a positive number of steps, got {steps!r}")
-        for done in range(1, steps + 1):
+        for done in range(1, self._checked_steps(steps) + 1):
             if self._mode == "geometric":
                 self._step_geometric()
             else:

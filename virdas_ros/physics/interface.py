@@ -28,7 +28,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from virdas_ros.core.errors import InputError, PhysicsError
-from virdas_ros.core.joint_motion import JointDef
+from virdas_ros.core.joint_motion import WORLD, JointDef
 
 MODES = ("physical", "geometric")
 DEFAULT_TIMESTEP_S = 1e-3
@@ -275,6 +275,78 @@ class InterferenceReporting(Protocol):
 
 
 # --- helpers the implementations share -------------------------------------------------------------
+class EngineBase:
+    """What every engine shares: its clock, its parts by name, the mode check, and the checks of a
+    joint list and of a step count. A subclass sets ``_time``, ``_timestep``, ``_names`` and
+    ``_index`` (part name to index) and answers :meth:`_is_fixed`; :meth:`_enter_mode` is its hook
+    for a change of mode."""
+
+    _time: float
+    _timestep: float
+    _names: tuple[str, ...]
+    _index: dict[str, int]
+    _mode: str
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    @property
+    def timestep(self) -> float:
+        return self._timestep
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return self._names
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        if value not in MODES:
+            raise PhysicsError(f"mode {value!r}: expected one of {', '.join(MODES)}")
+        self._enter_mode(value)
+        self._mode = value
+
+    def _enter_mode(self, value: str) -> None:
+        """Called before the mode becomes ``value`` (a checked mode)."""
+
+    def _is_fixed(self, part: str) -> bool:
+        raise NotImplementedError
+
+    def index_of(self, part: str, what: str = "part") -> int:
+        try:
+            return self._index[part]
+        except KeyError:
+            raise PhysicsError(f"{what}: unknown part {part!r}; parts are {', '.join(self._index)}") from None
+
+    def validate_joint(self, joint: JointDef) -> None:
+        """Raise PhysicsError if the joint names an unknown part or joins two fixed parts."""
+        for role, part in (("parent", joint.parent), ("child", joint.child)):
+            if part != WORLD and part not in self._index:
+                raise PhysicsError(f"joint {joint.name!r}: unknown {role} part {part!r}; parts are {', '.join(self._index)}")
+        if self._is_fixed(joint.child) and (joint.parent == WORLD or self._is_fixed(joint.parent)):
+            raise PhysicsError(f"joint {joint.name!r}: both {joint.parent!r} and {joint.child!r} are fixed; nothing can move")
+
+    def _validated_joints(self, joints: Iterable[JointDef]) -> list[JointDef]:
+        """``joints`` as a list, each validated, with no name twice; PhysicsError otherwise."""
+        joints = list(joints)
+        names = [joint.name for joint in joints]
+        if len(set(names)) != len(names):
+            raise PhysicsError(f"set_joints: duplicate joint names in {names}")
+        for joint in joints:
+            self.validate_joint(joint)
+        return joints
+
+    @staticmethod
+    def _checked_steps(steps: object) -> int:
+        if not isinstance(steps, int) or steps < 1:
+            raise PhysicsError(f"step: expected a positive number of steps, got {steps!r}")
+        return steps
+
+
 def checked_vector(value, caller: str, part: str, name: str) -> np.ndarray:
     """``value`` as a finite (3,) float array, else PhysicsError naming ``caller``, the part and the
     argument (the message is built only on an error: this runs every step)."""

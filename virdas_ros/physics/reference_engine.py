@@ -23,7 +23,7 @@ from virdas_ros.core.reference_integrator import (
     STABILIZATIONS, JointConstraint, ReferenceIntegrator, RigidBody, RigidState, rotate_quaternions,
 )
 from virdas_ros.physics.interface import (
-    DEFAULT_TIMESTEP_S, MODES, ContactSet, EngineState, GuardLimits, JointChanges, PartOutputs, PartState, StepResult,
+    DEFAULT_TIMESTEP_S, ContactSet, EngineBase, EngineState, GuardLimits, JointChanges, PartOutputs, PartState, StepResult,
     checked_vector, outputs_from_part_states, same_joint_geometry,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
@@ -48,7 +48,7 @@ def contact_needs(scene: LoadedScene) -> list[str]:
     return reasons
 
 
-class ReferenceEngine:
+class ReferenceEngine(EngineBase):
     """The reference integrator behind the engine interface (virdas_ros.physics.interface.PhysicsEngine).
 
     Args:
@@ -113,30 +113,13 @@ class ReferenceEngine:
             self.set_joints(scene.spec.joints)
 
     # --- the small interface -------------------------------------------------------------
-    @property
-    def time(self) -> float:
-        return self._time
-
-    @property
-    def timestep(self) -> float:
-        return self._timestep
-
-    @property
-    def part_names(self) -> tuple[str, ...]:
-        return self._names
-
-    @property
-    def mode(self) -> str:
-        return self._mode
-
-    @mode.setter
-    def mode(self, value: str) -> None:
-        if value not in MODES:
-            raise PhysicsError(f"mode {value!r}: expected one of {', '.join(MODES)}")
+    def _enter_mode(self, value: str) -> None:
         if value == "geometric":
             self._state.linear_m_s[:] = 0.0
             self._state.angular_rad_s[:] = 0.0
-        self._mode = value
+
+    def _is_fixed(self, part: str) -> bool:
+        return part in self._fixed
 
     @property
     def joints(self) -> dict[str, JointDef]:
@@ -144,12 +127,6 @@ class ReferenceEngine:
 
     def close(self) -> None:
         """Nothing to release (the interface's symmetry with BulletEngine)."""
-
-    def index_of(self, part: str, what: str = "part") -> int:
-        try:
-            return self._index[part]
-        except KeyError:
-            raise PhysicsError(f"{what}: unknown part {part!r}; parts are {', '.join(self._index)}") from None
 
     # --- poses ---------------------------------------------------------------------------
     def com2world(self, part: str) -> np.ndarray:
@@ -248,12 +225,8 @@ class ReferenceEngine:
 
     # --- joints ------------------------------------------------------------------------------
     def validate_joint(self, joint: JointDef) -> None:
-        """Raise PhysicsError if the joint names an unknown part or joins two fixed parts."""
-        for role, part in (("parent", joint.parent), ("child", joint.child)):
-            if part != WORLD and part not in self._index:
-                raise PhysicsError(f"joint {joint.name!r}: unknown {role} part {part!r}; parts are {', '.join(self._index)}")
-        if joint.child in self._fixed and (joint.parent == WORLD or joint.parent in self._fixed):
-            raise PhysicsError(f"joint {joint.name!r}: both {joint.parent!r} and {joint.child!r} are fixed; nothing can move")
+        """Raise PhysicsError if the joint names an unknown part, joins two fixed parts, or has a fixed child."""
+        super().validate_joint(joint)
         if joint.child in self._fixed:
             raise PhysicsError(f"joint {joint.name!r}: the child {joint.child!r} is fixed; the reference engine needs the "
                                "moving part as the child")
@@ -269,12 +242,7 @@ class ReferenceEngine:
 
     def set_joints(self, joints: Iterable[JointDef]) -> JointChanges:
         """Make the engine's joints exactly ``joints`` (validated first: a bad joint changes nothing)."""
-        joints = list(joints)
-        names = [joint.name for joint in joints]
-        if len(set(names)) != len(names):
-            raise PhysicsError(f"set_joints: duplicate joint names in {names}")
-        for joint in joints:
-            self.validate_joint(joint)
+        joints = self._validated_joints(joints)
         wanted = {joint.name: joint for joint in joints}
         removed = tuple(name for name in self._joints if name not in wanted)
         added, changed = [], []
@@ -335,10 +303,8 @@ class ReferenceEngine:
     # --- stepping ----------------------------------------------------------------------------
     def step(self, steps: int = 1) -> StepResult:
         """Advance ``steps`` timesteps; a diverging step is rolled back and ends the call early."""
-        if not isinstance(steps, int) or steps < 1:
-            raise PhysicsError(f"step: expected a positive number of steps, got {steps!r}")
         n = len(self.integrator.bodies)
-        for done in range(1, steps + 1):
+        for done in range(1, self._checked_steps(steps) + 1):
             if self._mode == "geometric":
                 self._step_geometric()
             else:
