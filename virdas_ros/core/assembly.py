@@ -11,12 +11,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from virdas_ros.core.dof import Constraint, JointResult, Limits, Tolerances, analyze_constraints, validate_constraint
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.features import Feature
 from virdas_ros.core.geometry import pose_to_matrix
+from virdas_ros.core.yaml_file import read_yaml_file
 
 TOP_KEYS = ("parts", "features", "constraints")
 PART_KEYS = ("position", "orientation")
@@ -45,25 +45,6 @@ class Assembly:
 def load_assembly(path: str | Path) -> Assembly:
     """Read and validate an assembly YAML file; a missing file or bad YAML raises SceneError."""
     return parse_assembly(read_yaml_file(path), str(path))
-
-
-def read_yaml_file(path: str | Path) -> object:
-    """The YAML content of a file; SceneError naming the file for a missing file or bad YAML."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise SceneError(f"{path}: cannot read: {error}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(error, "problem", None) or "invalid syntax"
-        raise SceneError(f"{path}: malformed YAML{where}: {problem}") from None
-    return data
 
 
 def parse_assembly(data: object, source: str = "assembly") -> Assembly:

@@ -15,7 +15,8 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.core.assembly import parse_assembly, read_yaml_file
+from virdas_ros.core.assembly import parse_assembly
+from virdas_ros.core.yaml_file import read_yaml_file
 from virdas_ros.core.dof import Constraint, JointResult
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.features import Feature

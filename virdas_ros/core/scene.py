@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.geometry import pose_to_matrix
 from virdas_ros.core.joint_motion import WORLD, JointDef
+from virdas_ros.core.yaml_file import read_yaml_file
 
 # Metres per unit of length.
 LENGTH_UNITS: dict[str, float] = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "um": 1e-6, "in": 0.0254}
@@ -161,18 +161,7 @@ class SceneSpec:
 def read_scene_file(path: str | Path) -> tuple[dict, Path]:
     """Read a scene YAML file into a mapping; a missing file or malformed YAML raises SceneError."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such scene file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise SceneError(f"{path}: cannot read the scene file: {error}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise SceneError(f"{path}: malformed YAML{where}: {getattr(error, 'problem', None) or error}") from None
+    data = read_yaml_file(path, "scene file")
     if not isinstance(data, Mapping):
         raise SceneError(f"{path}: expected a mapping at the top of the scene file, got {_type_name(data)}")
     return dict(data), path
