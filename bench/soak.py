@@ -19,9 +19,9 @@ lift over 3 s, a hold, and again every 6 s: the hand grasps the peg and lifts it
 
 Counting:
 
-- *published*: every node process runs with ``VIRDAS_PUBLICATION_COUNTS_DIR`` set, so
-  ``virdas_ros.ros.node_main.run_node`` counts each publisher's successful ``publish`` calls from
-  before the node is built and writes them at shutdown (after SIGINT too);
+- *published*: every node process runs through ``bench/publication_counts.py``, which counts each
+  publisher's successful ``publish`` calls from before the node is built and writes them to
+  ``VIRDAS_PUBLICATION_COUNTS_DIR`` at shutdown (after SIGINT too);
 - *recorded*: the recording read back with ``BagReader``. The recorder writes each message's DDS
   publication sequence number (1, 2, ... per publisher) as its MCAP sequence, so each
   publisher's messages are known by number. Topics with several publishers (``/assembly/events``,
@@ -70,13 +70,17 @@ import numpy as np
 REPOSITORY = Path(__file__).resolve().parents[1]
 if str(REPOSITORY) not in sys.path:
     sys.path.insert(0, str(REPOSITORY))  # run as a script from anywhere
+if str(REPOSITORY / "bench") not in sys.path:
+    sys.path.insert(0, str(REPOSITORY / "bench"))  # its sibling, publication_counts.py
 
 from virdas_ros.launch import stop_hung  # noqa: E402 - after the path is set
 from virdas_ros.report import tables  # noqa: E402
 from virdas_ros.ros.names import EVENT_KIND_NAMES  # noqa: E402
-from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV as COUNTS_ENV  # noqa: E402
+
+from publication_counts import PUBLICATION_COUNTS_ENV as COUNTS_ENV  # noqa: E402
 
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"
+COUNTING_RUNNER = REPOSITORY / "bench" / "publication_counts.py"  # runs a node with its publications counted
 OUT_DIR = REPOSITORY / "bench"
 TRACKER_RATE_HZ = 1000.0
 SAMPLE_PERIOD_S = 1.0
@@ -321,7 +325,8 @@ def run_soak(duration_s: float, work: Path, *, tracker_rate_hz: float = TRACKER_
             for name, parameters in table:
                 log_path = logs / f"{name}.log"
                 with open(log_path, "w", encoding="utf-8") as log:
-                    command = [sys.executable, "-m", f"virdas_ros.nodes.{name}", *ros_args(parameters)]
+                    command = [sys.executable, str(COUNTING_RUNNER), "-m", f"virdas_ros.nodes.{name}",
+                               *ros_args(parameters)]
                     process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=work)
                 node = NodeRun(name, process, log_path)
                 nodes.append(node)
@@ -417,7 +422,7 @@ def machine_info() -> dict[str, object]:
 
 
 def read_counts(counts_dir: Path) -> dict[str, dict]:
-    """Node -> its publication counts document (virdas_ros.ros.node_main.PublicationCounter.write)."""
+    """Node -> its publication counts document (bench/publication_counts.py, PublicationCounter.write)."""
     documents = {}
     for path in sorted(Path(counts_dir).glob("*.json")):
         document = json.loads(path.read_text(encoding="utf-8"))
@@ -616,8 +621,8 @@ def write_report(results: dict, out_dir: Path, label: str = "") -> Path:
         f"**Lost in all: {total_lost(results)}** (published - before subscription - recorded, summed over every "
         "counted publisher).",
         "",
-        "Published: each node's own count of successful `publish` calls (`VIRDAS_PUBLICATION_COUNTS_DIR`, "
-        "`virdas_ros/ros/node_main.py`). Recorded: distinct DDS publication sequence numbers per publisher in the "
+        "Published: each node's own count of successful `publish` calls (`bench/publication_counts.py`, "
+        "into `VIRDAS_PUBLICATION_COUNTS_DIR`). Recorded: distinct DDS publication sequence numbers per publisher in the "
         "MCAP. Before subscription: the messages a publisher sent before its first recorded one (the first recorded "
         "sequence number - 1): the recorder subscribes to a topic only once it has discovered a publisher, so the "
         "first messages of each publisher precede the subscription; these are not counted as lost. "

@@ -37,3 +37,8 @@ def soak():
 @pytest.fixture(scope="module")
 def rediscovery():
     yield from load_bench_script("rediscovery")
+
+
+@pytest.fixture(scope="module")
+def publication_counts():
+    yield from load_bench_script("publication_counts")

@@ -2,117 +2,42 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.publisher import Publisher
 
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
 from virdas_ros.ros.executors import make_executor, needs_message_info
 
-# A directory: when set, run_node counts what the node's publishers publish and writes the
-# counts there at shutdown (also after SIGINT or SIGTERM), one file per process,
-# ``<node name>-<pid>.json``. bench/soak.py compares them with what the recorder recorded.
-PUBLICATION_COUNTS_ENV = "VIRDAS_PUBLICATION_COUNTS_DIR"
 # How long rclpy's and Fast DDS's teardown of a stopped node may take before the process ends without
 # it. Seen: one stop in seven of a six-node graph on a loaded 2-core machine hung for good in rclpy's
 # Node.destroy_node (destroy_when_not_in_use), after the node's own clean-up had run.
 TEARDOWN_TIMEOUT_S = 8.0
 
 
-class PublicationCounter:
-    """Counts, per publisher, the successful ``Publisher.publish`` calls made in this process while active.
+@dataclass
+class RunHooks:
+    """Callbacks of every :func:`run_node` in this process, for tools that wrap a node (e.g. the
+    soak's publication counter, bench/publication_counts.py): ``built`` runs with the node once it
+    is built, before it spins; ``finished`` with the node's name once it is destroyed, also after a
+    signal and when the teardown watchdog ends the process."""
 
-    A context manager that wraps ``Node.create_publisher`` and ``Publisher.publish`` (the classes,
-    so that what happens while the node is built counts too: the ``/parameter_events`` messages
-    of its parameter declarations, and the first messages of every publisher, whose DDS
-    sequence numbers start at 1). A publisher that never publishes is listed with 0.
-    :meth:`mark_built` notes how many each had published when the node was built (before it
-    spins). Publications made by rcl itself (``/rosout``) are not Python calls and are not
-    counted. Topics are the resolved names (after remapping).
-    """
+    built: list[Callable[[Node], None]] = field(default_factory=list)
+    finished: list[Callable[[str], None]] = field(default_factory=list)
 
-    def __init__(self) -> None:
-        # publisher -> [topic, count, first publish [ns], last publish [ns], count when built]
-        self._by_publisher: dict[Publisher, list] = {}
-        self._originals: tuple | None = None
 
-    def _entry(self, publisher: Publisher) -> list:
-        entry = self._by_publisher.get(publisher)
-        if entry is None:
-            entry = self._by_publisher[publisher] = [publisher.topic_name, 0, None, None, None]
-        return entry
-
-    def __enter__(self) -> PublicationCounter:
-        publish, create_publisher = self._originals = (Publisher.publish, Node.create_publisher)
-        entry_of = self._entry
-
-        def counted_publish(publisher: Publisher, message) -> None:
-            publish(publisher, message)
-            now_ns = time.time_ns()  # after the call: a publish that raised did not publish
-            entry = entry_of(publisher)
-            entry[1] += 1
-            entry[3] = now_ns
-            if entry[2] is None:
-                entry[2] = now_ns
-
-        def counted_create_publisher(node: Node, *args, **kwargs) -> Publisher:
-            publisher = create_publisher(node, *args, **kwargs)
-            entry_of(publisher)
-            return publisher
-
-        Publisher.publish = counted_publish
-        Node.create_publisher = counted_create_publisher
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        if self._originals is not None:
-            Publisher.publish, Node.create_publisher = self._originals
-            self._originals = None
-
-    def mark_built(self) -> None:
-        """Note each publisher's count now (the node is built and about to spin)."""
-        for entry in self._by_publisher.values():
-            entry[4] = entry[1]
-
-    @property
-    def counts(self) -> dict[str, int]:
-        """Messages published per topic (the publishers of one topic summed)."""
-        totals: dict[str, int] = {}
-        for topic, count, *_ in self._by_publisher.values():
-            totals[topic] = totals.get(topic, 0) + count
-        return dict(sorted(totals.items()))
-
-    @property
-    def publishers(self) -> list[dict[str, object]]:
-        """One entry per publisher: topic, count, first and last publish time [ns since the epoch, or
-        None], and how many it had published when the node was built (None if not marked)."""
-        return [{"topic": topic, "count": count, "first_ns": first_ns, "last_ns": last_ns, "count_when_built": built}
-                for topic, count, first_ns, last_ns, built in self._by_publisher.values()]
-
-    def write(self, directory: str | Path, node_name: str) -> Path:
-        """Write ``{"node", "pid", "topics": {topic: count}, "publishers": [...]}`` to ``directory/<node>-<pid>.json``
-        (atomically: a reader never sees half a file) and return its path."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        stem = node_name.strip("/").replace("/", ".") or "node"
-        path = directory / f"{stem}-{os.getpid()}.json"
-        partial = directory / f".{path.name}.partial"
-        document = {"node": node_name, "pid": os.getpid(), "topics": self.counts, "publishers": self.publishers}
-        partial.write_text(json.dumps(document, indent=1), encoding="utf-8")
-        os.replace(partial, path)
-        return path
+RUN_HOOKS = RunHooks()
 
 
 def _quiet_sigint() -> None:
@@ -131,9 +56,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     A signal that shuts rclpy down while the executor builds its wait set (rclpy raises
     RCLError "the given context is not valid") is a clean stop too, not a traceback and exit 1.
 
-    With ``VIRDAS_PUBLICATION_COUNTS_DIR`` set, every publication is counted (from before the
-    node is built until it is destroyed) and the counts are written there at shutdown, after a
-    signal too (see :class:`PublicationCounter`).
+    :data:`RUN_HOOKS` are called once the node is built and once it is destroyed (after a signal too).
 
     SIGINT (Ctrl-C) stops the node as SIGTERM does: rclpy shuts the context down and spinning ends
     after the callback in progress. Python's KeyboardInterrupt would be raised wherever the main
@@ -141,18 +64,14 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     RuntimeError and the node exits 1 on a plain Ctrl-C (seen one stop in four with six nodes
     exchanging messages), or between a message's publication and its count.
     """
-    counts_directory = os.environ.get(PUBLICATION_COUNTS_ENV)
-    counter = PublicationCounter() if counts_directory else None
     _quiet_sigint()  # before rclpy.init: rclpy's own handler chains to this one
     use_graph_dds_profile()  # before rclpy.init: Fast DDS reads its profile once, at the first participant
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     try:
-        if counter is not None:
-            counter.__enter__()
         node = make_node()
-        if counter is not None:
-            counter.mark_built()
+        for built in RUN_HOOKS.built:
+            built(node)
         executor = make_executor(message_info=needs_message_info(node))
         executor.add_node(node)
         try:
@@ -171,20 +90,19 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     finally:
         node_name = node.get_fully_qualified_name() if node is not None else ""
 
-        def write_counts() -> None:
-            if counter is not None:
-                counter.__exit__(None, None, None)
-                if node is not None:  # after destroy_node: whatever it published on the way out counts
-                    counter.write(counts_directory, node_name)
+        def finished() -> None:
+            if node is not None:  # after destroy_node: what it did on the way out is included
+                for hook in RUN_HOOKS.finished:
+                    hook(node_name)
 
-        watchdog = _TeardownWatchdog(TEARDOWN_TIMEOUT_S, node_name or "node", write_counts)
+        watchdog = _TeardownWatchdog(TEARDOWN_TIMEOUT_S, node_name or "node", finished)
         try:
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:
             if watchdog.cancel():
-                write_counts()
+                finished()
     return 0
 
 
@@ -204,7 +122,7 @@ class _TeardownWatchdog:
     table) runs first in its ``destroy_node`` and is never cut short: the watchdog fires only while the
     main thread is inside rclpy's Node.destroy_node or shutdown, else it waits on. A node that has
     stopped must not keep a launcher or a test waiting for its DDS participant. ``on_timeout`` runs
-    first (the publication counts)."""
+    first (the run hooks' ``finished``)."""
 
     def __init__(self, timeout_s: float, name: str, on_timeout: Callable[[], None]):
         self._lock = threading.Lock()

@@ -1,4 +1,4 @@
-"""run_node's publication counter (VIRDAS_PUBLICATION_COUNTS_DIR): exact counts, also after SIGINT mid-stream."""
+"""bench/publication_counts.py: exact counts of a node run through run_node, also after SIGINT mid-stream."""
 
 import json
 import os
@@ -12,8 +12,10 @@ import pytest
 from rclpy.publisher import Publisher
 from std_msgs.msg import Int64
 
-from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV, PublicationCounter
 from virdas_ros.ros.topics import STREAM_QOS
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
+PUBLICATION_COUNTS_ENV = "VIRDAS_PUBLICATION_COUNTS_DIR"
 
 # A tiny node run through run_node: publishes 1, 2, 3, ... on /ticker/count at rate_hz (up to
 # TICKER_LIMIT messages, 0 for no limit) once someone listens, and has a second publisher that
@@ -51,7 +53,8 @@ def start_ticker(ros_graph, tmp_path: Path, rate_hz: float, limit: int) -> tuple
     script.write_text(TICKER, encoding="utf-8")
     counts = tmp_path / f"counts_{limit}_{rate_hz:g}_{len(list(tmp_path.iterdir()))}"
     env = {**ros_graph.env(), PUBLICATION_COUNTS_ENV: str(counts), "TICKER_LIMIT": str(limit)}
-    process = subprocess.Popen([sys.executable, str(script), "--ros-args", "-p", f"rate_hz:={rate_hz}"], env=env,
+    process = subprocess.Popen([sys.executable, str(BENCH / "publication_counts.py"), str(script), "--ros-args", "-p",
+                                f"rate_hz:={rate_hz}"], env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     return process, counts
 
@@ -120,9 +123,9 @@ def test_sigint_mid_stream_leaves_no_delivered_message_uncounted(ros_graph, tmp_
         assert count >= 300
 
 
-def test_the_counter_restores_rclpy_and_counts_per_topic_in_process(ros_graph, tmp_path):
+def test_the_counter_restores_rclpy_and_counts_per_topic_in_process(ros_graph, tmp_path, publication_counts):
     original = Publisher.publish
-    with PublicationCounter() as counter:
+    with publication_counts.PublicationCounter() as counter:
         assert Publisher.publish is not original
         node = ros_graph.create_node("in_process")
         a = node.create_publisher(Int64, "a", 10)
