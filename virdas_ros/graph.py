@@ -13,12 +13,20 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
+
+if TYPE_CHECKING:
+    from virdas_ros.nodes.bag_player import BagPlayer
+    from virdas_ros.nodes.session_recorder import SessionRecorder
+    from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
+
+NodeT = TypeVar("NodeT", bound=Node)
 
 MODES = ("physical", "geometric")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
@@ -69,7 +77,7 @@ class RecorderThread:
     """Runs a :class:`SessionRecorder` that no executor spins: takes what waits on its subscriptions
     every ``RECORDER_POLL_PERIOD_S`` (``poll``), and runs its discovery and flushing, until stopped."""
 
-    def __init__(self, recorder: Node) -> None:
+    def __init__(self, recorder: SessionRecorder) -> None:
         self.recorder = recorder
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._record, name="session_recorder", daemon=True)
@@ -91,6 +99,12 @@ class RecorderThread:
         """Record what is still waiting and end the thread (the recorder stays, for its owner to destroy)."""
         self._stop.set()
         self._thread.join(timeout=5.0)
+
+
+def _number(value: object, what: str) -> float:
+    if isinstance(value, (int, float, str)):
+        return float(value)
+    raise TypeError(f"{what} must be a number, got {value!r}")
 
 
 def _overrides(values: dict[str, object]) -> list[Parameter]:
@@ -181,8 +195,8 @@ class ComposedGraph:
             if options.lockstep:
                 # Engine time 0 is the first clock; the clock runs on settle_s after the last message.
                 player.update(lockstep=True, lockstep_tail_s=float(options.settle_s),
-                              lockstep_step_s=1.0 / float({**physics, **extra.get("physics", {})}.get(
-                                  "publish_rate_hz", INPUT_RATE_HZ)))
+                              lockstep_step_s=1.0 / _number({**physics, **extra.get("physics", {})}.get(
+                                  "publish_rate_hz", INPUT_RATE_HZ), "the physics' publish_rate_hz"))
             player_node = self._add("bag_player", BagPlayer, {**player, **extra.get("bag_player", {})})
             self._wait_for_recorder()
             self._wait_for_inputs(player_node)
@@ -197,12 +211,38 @@ class ComposedGraph:
             self._add("tracker_driver", TrackerDriver, {"source": "synthetic", **extra.get("tracker_driver", {})})
             self._add("glove_driver", GloveDriver, {"source": "synthetic", **extra.get("glove_driver", {})})
 
+    def node(self, name: str, node_class: type[NodeT]) -> NodeT:
+        """The graph's node ``name``, checked to be a ``node_class`` (KeyError if the graph has no such node)."""
+        node = self.nodes[name]
+        if not isinstance(node, node_class):
+            raise TypeError(f"the graph's node {name!r} is a {type(node).__name__}, not a {node_class.__name__}")
+        return node
+
+    def _recorder(self) -> SessionRecorder | None:
+        if "session_recorder" not in self.nodes:
+            return None
+        from virdas_ros.nodes.session_recorder import SessionRecorder
+
+        return self.node("session_recorder", SessionRecorder)
+
+    def _player(self) -> BagPlayer | None:
+        if "bag_player" not in self.nodes:
+            return None
+        from virdas_ros.nodes.bag_player import BagPlayer
+
+        return self.node("bag_player", BagPlayer)
+
+    def _stiffness(self) -> StiffnessControllerNode:
+        from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
+
+        return self.node("stiffness_controller", StiffnessControllerNode)
+
     def _wait_for_recorder(self, timeout_s: float = 15.0, settle_s: float = 0.5) -> None:
         """Spin until the recorder subscribes to every topic the graph's nodes publish."""
-        recorder = self.nodes.get("session_recorder")
+        recorder = self._recorder()
         if recorder is None:
             return
-        published = set()
+        published: set[str] = set()
         for name, node in self.nodes.items():
             if name != "session_recorder":
                 publishers = node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())
@@ -216,11 +256,11 @@ class ComposedGraph:
             recorder.get_logger().warning(f"starting although not yet recording {sorted(missing)}")
         self.spin_for(settle_s)  # let the new subscriptions match their publishers
 
-    def _wait_for_inputs(self, player: Node, timeout_s: float = 15.0) -> None:
+    def _wait_for_inputs(self, player: BagPlayer, timeout_s: float = 15.0) -> None:
         """Spin until every subscriber in the graph hears the player and the stiffness controller
         knows every part's state: a grasp is taken on the glove's closing edge only, and one that
         finds no part state is lost for good."""
-        stiffness = self.nodes["stiffness_controller"]
+        stiffness = self._stiffness()
 
         def subscribers(topic: str) -> int:
             return sum(1 for node in self.nodes.values() for s in node.subscriptions if s.topic_name == topic)
@@ -237,17 +277,19 @@ class ComposedGraph:
         if not ready():
             player.get_logger().warning("starting although not every node hears the player or has the part states")
 
-    def _add(self, name: str, node_class: type, parameters: dict[str, object]) -> Node:
+    def _add(self, name: str, node_class: Callable[..., NodeT], parameters: dict[str, object]) -> NodeT:
         node = node_class(context=self.context, parameter_overrides=_overrides(parameters))
         self._parameters[name] = dict(parameters)
         self.nodes[name] = node
         if name == "session_recorder":
-            self._start_recorder_thread(node)
+            from virdas_ros.nodes.session_recorder import SessionRecorder
+
+            self._start_recorder_thread(self.node(name, SessionRecorder))
         else:
             self.executor.add_node(node)
         return node
 
-    def _start_recorder_thread(self, recorder: Node) -> None:
+    def _start_recorder_thread(self, recorder: SessionRecorder) -> None:
         self._recorder_thread = RecorderThread(recorder)
 
     def _flush_removed(self) -> None:
@@ -263,7 +305,7 @@ class ComposedGraph:
 
     def session_time_s(self) -> float:
         """Session time so far [s]: the simulated clock since the bag's start on a lockstep replay, else wall time."""
-        player = self.nodes.get("bag_player")
+        player = self._player()
         if self.options.lockstep and player is not None:
             return max(0.0, (player.clock_ns - player.bag_start_ns) * 1e-9)
         return time.monotonic() - self._started_s
@@ -271,8 +313,10 @@ class ComposedGraph:
     def planned_duration_s(self) -> float:
         if self.options.duration_s is not None:
             return float(self.options.duration_s)
-        player = self.nodes.get("bag_player")
+        player = self._player()
         if player is not None:
+            if player.bag_end_ns is None:  # the player refuses a bag without readable messages
+                raise RuntimeError("the bag player has no end time for its bag")
             if self.options.lockstep:
                 return (player.bag_end_ns - player.bag_start_ns) * 1e-9 + self.options.settle_s
             length_s = (player.bag_end_ns - player.bag_start_ns) * 1e-9 / max(self.options.rate, 1e-9)
@@ -295,7 +339,9 @@ class ComposedGraph:
         graph that stopped acknowledging; a session that hits it is cut short with a warning.
         """
         total_s = self.planned_duration_s()
-        player = self.nodes["bag_player"]
+        player = self._player()
+        if player is None:
+            raise RuntimeError("a lockstep session needs the graph's bag player")
         started = time.monotonic()
         deadline = started + (wall_timeout_s if wall_timeout_s is not None else 60.0 + 20.0 * total_s)
         next_progress = started
@@ -336,7 +382,7 @@ class ComposedGraph:
                 next_progress += 0.2
                 progress(min(elapsed_s, total_s), total_s)
         expected = self._expected_hand_poses()
-        stiffness = self.nodes["stiffness_controller"]
+        stiffness = self._stiffness()
         if expected and stiffness.hand_poses_received < expected:
             deadline = time.monotonic() + drain_timeout_s
             while self.context.ok() and stiffness.hand_poses_received < expected and time.monotonic() < deadline:
@@ -346,9 +392,11 @@ class ComposedGraph:
 
     def _expected_hand_poses(self) -> int:
         """How many hand poses the player sends in one pass (0 without a bag, or looping)."""
-        player = self.nodes.get("bag_player")
+        player = self._player()
         if player is None or player.loop or self.options.duration_s is not None:
             return 0
+        if self.options.bag is None:
+            raise RuntimeError("the graph has a bag player but its options name no bag")
         from virdas_ros.bag.reader import BagReader
 
         topic = BagReader(self.options.bag).scan().topics.get("/hand/pose")

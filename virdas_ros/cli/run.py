@@ -65,6 +65,7 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
 
     from virdas_ros.core.errors import VirdasError
     from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.nodes.physics import PhysicsNode
 
     options = GraphOptions(scene=Path(scene), bag=bag, mode=mode, record=record, duration_s=duration_s, rate=rate,
                            real_time=real_time, physics_rate_hz=physics_rate_hz, experience_table=experience_table,
@@ -88,7 +89,7 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
         wall_s = graph.run(show)
         bar.n = bar.total
         bar.close()
-        physics = graph.nodes["physics"]
+        physics = graph.node("physics", PhysicsNode)
         simulated_s = physics.engine.time
         summary = {
             "clock": "simulated (lockstep)" if options.lockstep else "wall (real time)",

@@ -35,6 +35,11 @@ def view_parameters(args: argparse.Namespace) -> dict[str, object] | None:
     wanted = getattr(args, "view", True) or args.virtual_hand or args.foxglove
     if not wanted:
         return None
+    return view_options(args)
+
+
+def view_options(args: argparse.Namespace) -> dict[str, object]:
+    """The web view node's parameters from the options."""
     return {"host": args.host, "port": int(args.port), "max_rate_hz": float(args.max_rate),
             "virtual_hand": bool(args.virtual_hand), "foxglove": bool(args.foxglove),
             "foxglove_port": int(args.foxglove_port)}
@@ -61,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from virdas_ros.nodes.web_view import WebViewNode
     from virdas_ros.ros.dds_profile import use_graph_dds_profile
 
-    parameters = {"scene": str(args.scene), **view_parameters(args)}
+    parameters = {"scene": str(args.scene), **view_options(args)}
     context = Context()
     use_graph_dds_profile()
     rclpy.init(context=context)
