@@ -308,17 +308,17 @@ def pull_off_force(ctype: str, fa: SceneFeature, fb: SceneFeature, relative_forc
     across the axis; coincident: the whole force; parallel: none (it resists only torque).
     """
     if ctype == "mate":
-        return float(relative_force_n @ fa.direction_scene)
+        return float(relative_force_n @ fa.direction)
     if ctype in ("point_on_plane", "line_on_plane"):
         plane = fa if fa.kind == "plane" else fb
         sign = 1.0 if plane is fa else -1.0
-        return float(sign * relative_force_n @ plane.direction_scene)
+        return float(sign * relative_force_n @ plane.direction)
     if ctype == "align":
-        return abs(float(relative_force_n @ fa.direction_scene))
+        return abs(float(relative_force_n @ fa.direction))
     if ctype in ("insert", "point_on_line"):
         axis = fa if fa.kind == "axis" else fb
-        along = relative_force_n @ axis.direction_scene
-        return float(np.linalg.norm(relative_force_n - along * axis.direction_scene))
+        along = relative_force_n @ axis.direction
+        return float(np.linalg.norm(relative_force_n - along * axis.direction))
     if ctype == "coincident":
         return float(np.linalg.norm(relative_force_n))
     if ctype == "parallel":

@@ -52,7 +52,7 @@ class HandSpring:
                   carried_force_n: object, geometric: bool = False) -> HandSpring:
         """A checked spring; InputError (one line) for NaN, a wrong shape, a non-unit quaternion or a negative gain."""
         what = f"hand spring on {part_name!r}"
-        gains = []
+        gains: list[float] = []
         for name, value in (("force_stiffness_n_per_m", force_stiffness_n_per_m),
                             ("torque_stiffness_nm_per_rad", torque_stiffness_nm_per_rad),
                             ("force_damping_n_s_per_m", force_damping_n_s_per_m),
@@ -64,8 +64,9 @@ class HandSpring:
         stamp = float(stamp_s)
         if not math.isfinite(stamp):
             raise InputError(f"{what}: stamp must be finite, got {stamp_s!r}")
+        force_k, torque_k, force_c, torque_c = gains
         return cls(part_name, stamp, as_vector3(target_position_m, f"{what} target position"),
-                   as_unit_quaternion(target_quat_xyzw, f"{what} target orientation"), *gains,
+                   as_unit_quaternion(target_quat_xyzw, f"{what} target orientation"), force_k, torque_k, force_c, torque_c,
                    as_vector3(hand_linear_velocity_m_s, f"{what} hand linear velocity"),
                    as_vector3(hand_angular_velocity_rad_s, f"{what} hand angular velocity"),
                    as_vector3(carried_force_n, f"{what} carried force"), bool(geometric))

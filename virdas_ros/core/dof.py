@@ -331,28 +331,28 @@ def _pick(fa: SceneFeature, fb: SceneFeature, kind: str) -> tuple[SceneFeature, 
 def constraint_rows(ctype: str, fa: SceneFeature, fb: SceneFeature, frame: _Frame) -> np.ndarray:
     """Linear equations (m, 6) on the dimensionless relative twist left free by one constraint."""
     if ctype in ("mate", "align"):
-        n = fa.direction_scene
+        n = fa.direction
         return np.vstack([_orientation_rows(_perp_basis(n)), _point_rows(frame.hat(fa.point_scene), n)])
     if ctype == "insert":
-        perp = _perp_basis(fa.direction_scene)
+        perp = _perp_basis(fa.direction)
         return np.vstack([_orientation_rows(perp), _point_rows(frame.hat(fa.point_scene), perp)])
     if ctype == "coincident":
         return _point_rows(frame.hat(fa.point_scene), np.eye(3))
     if ctype == "point_on_plane":
         point, plane = _pick(fa, fb, "point")
-        return _point_rows(frame.hat(point.point_scene), plane.direction_scene)
+        return _point_rows(frame.hat(point.point_scene), plane.direction)
     if ctype == "point_on_line":
         point, line = _pick(fa, fb, "point")
-        return _point_rows(frame.hat(point.point_scene), _perp_basis(line.direction_scene))
+        return _point_rows(frame.hat(point.point_scene), _perp_basis(line.direction))
     if ctype == "line_on_plane":
         line, plane = _pick(fa, fb, "axis")
-        n = plane.direction_scene
+        n = plane.direction
         return np.vstack([
-            _orientation_rows(_unit_or_zero(np.cross(line.direction_scene, n))),
+            _orientation_rows(_unit_or_zero(np.cross(line.direction, n))),
             _point_rows(frame.hat(line.point_scene), n),
         ])
     if ctype == "parallel":
-        return _orientation_rows(_perp_basis(fa.direction_scene))
+        return _orientation_rows(_perp_basis(fa.direction))
     raise ConstraintError(f"unknown constraint type {ctype!r}")
 
 
@@ -375,12 +375,13 @@ def constraint_residual(
     ctype: str, fa: SceneFeature, fb: SceneFeature, offset_m: float, length_m: float = 1.0,
 ) -> tuple[Residual, np.ndarray]:
     """Residual of one constraint and a smooth residual vector (dimensionless, for the solver)."""
-    na, nb = fa.direction_scene, fb.direction_scene
     if ctype in ("mate", "align"):
+        na, nb = fa.direction, fb.direction
         gap = float(np.dot(na, fb.point_scene - fa.point_scene)) - offset_m
         target = -nb if ctype == "mate" else nb
         return Residual(abs(gap), _angle(na, target)), np.r_[gap / length_m, na - target]
     if ctype == "insert":
+        na, nb = fa.direction, fb.direction
         lateral = _reject(fb.point_scene - fa.point_scene, na)
         return Residual(float(np.linalg.norm(lateral)), _line_angle(na, nb)), np.r_[lateral / length_m, np.cross(na, nb)]
     if ctype == "coincident":
@@ -388,19 +389,20 @@ def constraint_residual(
         return Residual(float(np.linalg.norm(delta)), 0.0), delta / length_m
     if ctype == "point_on_plane":
         point, plane = _pick(fa, fb, "point")
-        gap = float(np.dot(plane.direction_scene, point.point_scene - plane.point_scene)) - offset_m
+        gap = float(np.dot(plane.direction, point.point_scene - plane.point_scene)) - offset_m
         return Residual(abs(gap), 0.0), np.array([gap / length_m])
     if ctype == "point_on_line":
         point, line = _pick(fa, fb, "point")
-        lateral = _reject(point.point_scene - line.point_scene, line.direction_scene)
+        lateral = _reject(point.point_scene - line.point_scene, line.direction)
         return Residual(float(np.linalg.norm(lateral)), 0.0), lateral / length_m
     if ctype == "line_on_plane":
         line, plane = _pick(fa, fb, "axis")
-        n, u = plane.direction_scene, line.direction_scene
+        n, u = plane.direction, line.direction
         gap = float(np.dot(n, line.point_scene - plane.point_scene)) - offset_m
         tilt = float(np.arctan2(abs(np.dot(n, u)), np.linalg.norm(np.cross(n, u))))
         return Residual(abs(gap), tilt), np.array([gap / length_m, np.dot(n, u)])
     if ctype == "parallel":
+        na, nb = fa.direction, fb.direction
         return Residual(0.0, _line_angle(na, nb)), np.cross(na, nb)
     raise ConstraintError(f"unknown constraint type {ctype!r}")
 
@@ -448,7 +450,7 @@ class _Split:
         return v - t.T @ (t @ v) if len(t) else v
 
     def contains_rotation(self, direction: np.ndarray, tol: float) -> bool:
-        return len(self.rotations) > 0 and np.linalg.norm(self.rotations @ direction) > 1.0 - tol
+        return len(self.rotations) > 0 and bool(np.linalg.norm(self.rotations @ direction) > 1.0 - tol)
 
 
 def _split(basis: np.ndarray, tol: float) -> _Split:
@@ -476,6 +478,13 @@ class _Shape:
     plane_normal: np.ndarray | None = None
     center_hat: np.ndarray | None = None  # spherical: exact; sphere_plane: component across n
     translation_direction: np.ndarray | None = None  # ``other`` with one pure translation
+
+
+def _present(value: np.ndarray | None, shape: _Shape, what: str) -> np.ndarray:
+    """``value`` of ``shape``, which its joint type always sets (the classification gives it)."""
+    if value is None:
+        raise ConstraintError(f"a {shape.joint} joint's shape has no {what}")
+    return value
 
 
 def classify(basis: np.ndarray, tol: float) -> _Shape:
@@ -522,7 +531,7 @@ def _screw_axis(split: _Split, joint: str, tol: float) -> _Shape | None:
 
 def _spherical(split: _Split, tol: float) -> _Shape | None:
     m = np.column_stack([split.twist_v(e) for e in np.eye(3)])  # v = m @ omega
-    if np.linalg.norm(m + m.T) > tol * max(1.0, np.linalg.norm(m)):
+    if np.linalg.norm(m + m.T) > tol * max(1.0, float(np.linalg.norm(m))):
         return None
     center = np.array([m[2, 1], m[0, 2], m[1, 0]])  # m = [c]x, v = c x omega
     return _Shape("spherical", "R3", "T4", center_hat=center)
@@ -816,7 +825,8 @@ def _intersect_limits(strong: Sequence[Constraint]) -> tuple[Limits | None, list
     given = [c for c in strong if c.limits is not None]
     if not given:
         return None, []
-    ranges, findings = {}, []
+    ranges: dict[str, tuple[float, float] | None] = {}
+    findings: list[Finding] = []
     for key in ("rotation_rad", "translation_m"):
         pairs = [(c.name, getattr(c.limits, key)) for c in given if getattr(c.limits, key) is not None]
         if not pairs:
@@ -840,20 +850,20 @@ def _geometry(shape: _Shape, frame: _Frame, strong, scene, parent: str) -> dict:
     features = _strong_features(strong, scene)
     out: dict = {}
     if shape.joint in ("revolute", "cylindrical"):
-        out["axis_direction_scene"] = _oriented_axis(shape.axis_direction, features, parent)
-        out["axis_point_scene"] = frame.center_scene + frame.length_m * shape.axis_point_hat
+        out["axis_direction_scene"] = _oriented_axis(_present(shape.axis_direction, shape, "axis"), features, parent)
+        out["axis_point_scene"] = frame.center_scene + frame.length_m * _present(shape.axis_point_hat, shape, "axis point")
     elif shape.joint == "prismatic":
-        direction = _oriented_axis(shape.axis_direction, features, parent)
+        direction = _oriented_axis(_present(shape.axis_direction, shape, "axis"), features, parent)
         out["axis_direction_scene"] = direction
         out["axis_point_scene"] = _line_locus(direction, features, frame)
     elif shape.joint == "spherical":
-        out["center_scene"] = frame.center_scene + frame.length_m * shape.center_hat
+        out["center_scene"] = frame.center_scene + frame.length_m * _present(shape.center_hat, shape, "centre")
     if shape.plane_normal is not None:
         normal = _oriented_normal(shape.plane_normal, features, parent)
         out["plane_normal_scene"] = normal
         out["plane_point_scene"] = _plane_locus(normal, features, frame, parent)
     if shape.joint == "cylinder_plane":
-        direction = _oriented_axis(shape.axis_direction, features, parent)
+        direction = _oriented_axis(_present(shape.axis_direction, shape, "axis"), features, parent)
         out["axis_direction_scene"] = direction
         out["axis_point_scene"] = _line_locus(direction, features, frame)
     if shape.joint == "sphere_plane":
@@ -931,8 +941,8 @@ def _least_squares_point(eqs, frame: _Frame) -> np.ndarray:
 
 def _sphere_plane_center(shape: _Shape, frame: _Frame, features) -> np.ndarray:
     """Centre line from the twists, height along the normal from the point features."""
-    n = shape.plane_normal
-    base = frame.center_scene + frame.length_m * shape.center_hat
+    n = _present(shape.plane_normal, shape, "plane normal")
+    base = frame.center_scene + frame.length_m * _present(shape.center_hat, shape, "centre")
     points = [f.point_scene for f in features if f.kind == "point"
               and np.linalg.norm(_reject(f.point_scene - base, n)) < 1e-6 * frame.length_m]
     height = float(np.mean([n @ (p - base) for p in points])) if points else 0.0

@@ -8,7 +8,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from virdas_ros.core.errors import InputError
+from virdas_ros.core.errors import ConstraintError, InputError
 from virdas_ros.core.geometry import as_unit3, as_vector3
 
 FeatureKind = Literal["point", "axis", "plane"]
@@ -53,7 +53,9 @@ class Feature:
         label = "direction" if kind == "axis" else "normal"
         if direction is None:
             raise InputError(f"feature {name!r}: {'an axis' if kind == 'axis' else 'a plane'} needs a {label}")
-        return Feature(name, part, kind, point_part, as_unit3(direction, f"feature {name!r} {label}"), capture_radius_m)
+        line_or_plane: FeatureKind = "axis" if kind == "axis" else "plane"
+        return Feature(name, part, line_or_plane, point_part, as_unit3(direction, f"feature {name!r} {label}"),
+                       capture_radius_m)
 
     def in_scene(self, part2scene: np.ndarray) -> SceneFeature:
         """Return this feature expressed in the scene frame; ``part2scene`` is (4, 4)."""
@@ -71,6 +73,13 @@ class SceneFeature:
     kind: FeatureKind
     point_scene: np.ndarray
     direction_scene: np.ndarray | None
+
+    @property
+    def direction(self) -> np.ndarray:
+        """``direction_scene`` of an axis or a plane; ConstraintError for a point, which has none."""
+        if self.direction_scene is None:
+            raise ConstraintError(f"feature {self.name!r} of part {self.part!r} is a point: it has no direction")
+        return self.direction_scene
 
 
 def feature_reach_m(feature: SceneFeature, other: SceneFeature) -> float:

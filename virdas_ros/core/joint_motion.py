@@ -20,6 +20,7 @@ so that ``d(errors)/dt = rows @ relative_twist`` to first order.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -118,14 +119,14 @@ class JointDef:
     the child is)."""
 
     @staticmethod
-    def make(name: str, type: str, parent: str, child: str, *, axis_point_m=None, axis_direction=None,
+    def make(name: str, type: object, parent: str, child: str, *, axis_point_m=None, axis_direction=None,
              plane_point_m=None, plane_normal=None, center_m=None, translation_range_m=None,
              rotation_range_rad=None) -> JointDef:
         """Build a checked JointDef; raise InputError naming the joint and the bad field."""
         what = f"joint {name!r}"
         if not isinstance(name, str) or not name:
             raise InputError(f"joint: expected a non-empty name, got {name!r}")
-        if type not in REALIZABLE_JOINT_TYPES:
+        if not isinstance(type, str) or type not in REALIZABLE_JOINT_TYPES:
             raise InputError(f"{what}: type {type!r} cannot be realized; expected one of {', '.join(REALIZABLE_JOINT_TYPES)}")
         if not parent or not child:
             raise InputError(f"{what}: parent and child must be named, got {parent!r}, {child!r}")
@@ -137,7 +138,7 @@ class JointDef:
         needs_plane = type in ("planar", "cylinder_plane", "sphere_plane")
         needs_center = type in ("spherical", "sphere_plane")
 
-        def need(value, label: str, unit: bool):
+        def need(value, label: str, unit: bool) -> np.ndarray:
             if value is None:
                 raise InputError(f"{what}: a {type} joint needs {label}")
             return _unit3(value, f"{what} {label}") if unit else _vector3(value, f"{what} {label}")
@@ -152,6 +153,8 @@ class JointDef:
             plane_point = None
         center = need(center_m, "center", False) if needs_center else None
         if type == "cylinder_plane":
+            if axis_dir is None or normal is None:  # needs_axis and needs_plane hold for it
+                raise InputError(f"{what}: a cylinder_plane joint needs axis_direction and plane_normal")
             cosine = abs(float(axis_dir @ normal))
             if cosine > np.sin(PERPENDICULAR_TOLERANCE_RAD):
                 raise InputError(f"{what}: the cylinder axis must lie parallel to the plane "
@@ -187,6 +190,12 @@ def _frame(origin_m: np.ndarray, z_axis: np.ndarray | None, x_hint: np.ndarray |
     return anchor2world
 
 
+def _center_of(joint: JointDef) -> np.ndarray:
+    if joint.center_m is None:
+        raise InputError(f"joint {joint.name!r}: a {joint.type} joint needs center")
+    return joint.center_m
+
+
 def anchor_frame_world(joint: JointDef, child_com_world_m: np.ndarray) -> np.ndarray:
     """The joint's anchor frame (4, 4) in the scene frame at formation.
 
@@ -197,7 +206,7 @@ def anchor_frame_world(joint: JointDef, child_com_world_m: np.ndarray) -> np.nda
     if joint.type == "fixed":
         return _frame(com, None)
     if joint.type == "spherical":
-        return _frame(joint.center_m, None)
+        return _frame(_center_of(joint), None)
     if joint.type in ("revolute", "prismatic", "cylindrical"):
         axis = joint.axis_direction
         foot = joint.axis_point_m + ((com - joint.axis_point_m) @ axis) * axis
@@ -211,7 +220,7 @@ def anchor_frame_world(joint: JointDef, child_com_world_m: np.ndarray) -> np.nda
         foot = joint.axis_point_m + ((com - joint.axis_point_m) @ axis) * axis
         return _frame(foot, joint.plane_normal, x_hint=axis)
     if joint.type == "sphere_plane":
-        return _frame(joint.center_m, joint.plane_normal)
+        return _frame(_center_of(joint), joint.plane_normal)
     raise InputError(f"joint {joint.name!r}: type {joint.type!r} has no anchor frame")
 
 
@@ -335,7 +344,18 @@ def equality_rows(joint_type: str, parent_anchor2world: np.ndarray,
     return errors, rows
 
 
-def limit_rows(joint: JointDef, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray,
+class RangedJoint(Protocol):
+    """What :func:`limit_rows` reads of a joint (a JointDef, or a reference integrator's JointConstraint)."""
+
+    @property
+    def type(self) -> str: ...
+    @property
+    def translation_range_m(self) -> tuple[float, float] | None: ...
+    @property
+    def rotation_range_rad(self) -> tuple[float, float] | None: ...
+
+
+def limit_rows(joint: RangedJoint, parent_anchor2world: np.ndarray, child_anchor2world: np.ndarray,
                margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Violations (k,) and rows (k, 6) of the joint's active range limits, as one-sided constraints.
 

@@ -171,8 +171,13 @@ def describe(ranges: JointRanges) -> str:
 
 def relation_ranges(rotation_rad: Sequence[float] | None, translation_m: Sequence[float] | None) -> JointRanges:
     """JointRanges from a relation's optional limits (None: unbounded)."""
-    return JointRanges(tuple(float(v) for v in rotation_rad) if rotation_rad is not None else UNLIMITED,
-                       tuple(float(v) for v in translation_m) if translation_m is not None else UNLIMITED)
+    return JointRanges(_float_pair(rotation_rad) if rotation_rad is not None else UNLIMITED,
+                       _float_pair(translation_m) if translation_m is not None else UNLIMITED)
+
+
+def _float_pair(values: Sequence[float]) -> Range:
+    low, high = values
+    return (float(low), float(high))
 
 
 @dataclass(frozen=True)

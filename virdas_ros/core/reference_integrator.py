@@ -304,17 +304,17 @@ class ReferenceIntegrator:
         as_array = lambda values: np.array(values, dtype=float).reshape(-1, 3)  # noqa: E731
         k_axis, k_point = len(axis_parent), len(point_parent)
         self._axis_count, self._row_count = k_axis, k_axis + k_point
-        axis_parent, axis_child = np.array(axis_parent, int), np.array(axis_child, int)
-        point_parent, point_child = np.array(point_parent, int), np.array(point_child, int)
+        axis_parent_ids, axis_child_ids = np.array(axis_parent, int), np.array(axis_child, int)
+        point_parent_ids, point_child_ids = np.array(point_parent, int), np.array(point_child, int)
         # every local vector rotated by its body in one call: a (parent), b (child), d (parent), r_p, r_c
-        self._local_owner = np.concatenate([axis_parent, axis_child, point_parent, point_parent, point_child])
+        self._local_owner = np.concatenate([axis_parent_ids, axis_child_ids, point_parent_ids, point_parent_ids, point_child_ids])
         self._local_vectors = np.vstack([as_array(axis_a), as_array(axis_b), as_array(point_d), as_array(point_rp),
                                          as_array(point_rc)])
-        self._axis_bodies = (axis_parent, axis_child)
-        self._point_bodies = (point_parent, point_child)
+        self._axis_bodies = (axis_parent_ids, axis_child_ids)
+        self._point_bodies = (point_parent_ids, point_child_ids)
         # Jacobian scatter: per row (child v, child w, parent v, parent w) columns in the padded matrix
-        children = np.concatenate([axis_child, point_child])
-        parents = np.concatenate([axis_parent, point_parent])
+        children = np.concatenate([axis_child_ids, point_child_ids])
+        parents = np.concatenate([axis_parent_ids, point_parent_ids])
         offsets = np.arange(6)
         self._jacobian_columns = np.hstack([6 * children[:, None] + offsets, 6 * parents[:, None] + offsets])
         self._jacobian_rows = np.repeat(np.arange(self._row_count), 12).reshape(-1, 12)
@@ -528,9 +528,9 @@ class ReferenceIntegrator:
             if not np.any(pulling):
                 break
             active[np.flatnonzero(active)[pulling]] = False
-        u = (u + correction).reshape(-1, 6)
-        state.linear_m_s[:] = u[:, :3]
-        state.angular_rad_s[:] = u[:, 3:]
+        twists = (u + correction).reshape(-1, 6)
+        state.linear_m_s[:] = twists[:, :3]
+        state.angular_rad_s[:] = twists[:, 3:]
         for iteration in range(max(self.projection_iterations, 1)):
             if iteration:
                 rows = self.rows(state)

@@ -72,7 +72,7 @@ class LiveRelations:
         self.capture = CaptureManager(self.features, [], settings)
         self.capture.update({p: pose for p, pose in relations.part2scene.items() if p in self.parts})
         # A relation whose limits contradict the scene's joint is left out, like any bad relation.
-        kept = []
+        kept: list[Constraint] = []
         for constraint in constraints.values():
             try:
                 self._check_ranges(constraint, [*kept, constraint])
@@ -126,6 +126,8 @@ class LiveRelations:
         pair_group = [c for c in group if not c.weak and self.capture.pair_of(c) == pair]
         result = self.capture.trial(pair, pair_group)
         declared = self._declared_for(result)
+        if declared is None:
+            raise RuntimeError(f"the scene declares no joint {result.parent}__{result.child} for the pair {pair}")
         merged(declared, _limits_ranges(constraint.limits), f"{pair[0]}__{pair[1]}")
 
     # -- edits --------------------------------------------------------------------------------

@@ -340,10 +340,10 @@ def _parse_contact_pairs(value: object, part_names: set[str]) -> tuple[ContactPa
         a, b = body["a"], body["b"]
         if a == b:
             raise SceneError(f"{what}: a and b are both {a!r}; a pair needs two parts")
-        key = frozenset((a, b))
-        if key in seen:
-            raise SceneError(f"{what}: the pair {a!r}, {b!r} is given twice (also contact_pairs[{seen[key]}])")
-        seen[key] = index
+        pair = frozenset((a, b))
+        if pair in seen:
+            raise SceneError(f"{what}: the pair {a!r}, {b!r} is given twice (also contact_pairs[{seen[pair]}])")
+        seen[pair] = index
         collide = body.get("collide", True)
         if not isinstance(collide, bool):
             raise SceneError(f"{what} collide: expected true or false, got {collide!r}")
@@ -410,7 +410,8 @@ def _parse_part(raw: object, index: int, scene_scale: float, defaults: Mapping, 
     force = body.get("max_assembly_force_n", defaults.get("max_assembly_force_n"))
     max_force = None if force is None else _number(force, f"{what} max_assembly_force_n", positive=True)
     color = body.get("color_rgba", [0.7, 0.7, 0.75, 1.0])
-    color_rgba = tuple(float(c) for c in _numbers(color, 4, f"{what} color_rgba"))
+    red, green, blue, alpha = (float(c) for c in _numbers(color, 4, f"{what} color_rgba"))
+    color_rgba = (red, green, blue, alpha)
     collision = _parse_collision(body.get("collision"), what, scale, fixed, base_dir)
     rolling_friction_m = _number(body.get("rolling_friction_m", defaults.get("rolling_friction_m", DEFAULT_ROLLING_FRICTION_M)),
                                  f"{what} rolling_friction_m", non_negative=True)

@@ -61,9 +61,9 @@ def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
     else:
         s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
+    unit = np.array(q)
+    unit /= np.linalg.norm(unit)
+    return -unit if unit[3] < 0 else unit
 
 
 def quaternion_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
@@ -219,7 +219,8 @@ def _checked_trajectory(rows: list[list[float]], line_numbers: list[int], path: 
         if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
             raise InputError(f"{path}:{line_numbers[i]}: quaternion (qx qy qz qw) has norm {norm:.6g}; "
                              "expected a unit quaternion")
-    return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8], times_ns)
+    return Trajectory(data[:, 0], data[:, 1:4], data[:, 4:8],
+                      None if times_ns is None else np.asarray(times_ns, dtype=np.int64))
 
 
 def load_tum(path: str | Path) -> Trajectory:
@@ -368,6 +369,7 @@ class FrameConversion:
         if position_unit not in POSITION_SCALE_M_PER_UNIT:
             raise InputError(f"position unit {position_unit!r} unknown; expected one of "
                              f"{', '.join(POSITION_SCALE_M_PER_UNIT)}")
+        rotation: np.ndarray
         if axis_matrix:
             if len(axis_matrix) != 9:
                 raise InputError(f"axis_matrix must have 9 values (row-major 3x3), got {len(axis_matrix)}")
