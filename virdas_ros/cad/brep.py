@@ -9,11 +9,13 @@ spherical faces point features (ball or socket). Cones and tori are classified a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import trimesh
 
 from virdas_ros.cad.occ import MM_TO_M
+from virdas_ros.core.errors import CadError
 
 from OCP.BRep import BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Surface
@@ -68,6 +70,31 @@ class Face:
     u_span_rad: float = 0.0
     nodes_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
+    def plane(self) -> tuple[np.ndarray, np.ndarray]:
+        """``point`` and ``normal`` of a plane face."""
+        return _given(self, self.point, "point"), _given(self, self.normal, "normal")
+
+    def axis(self) -> tuple[np.ndarray, np.ndarray]:
+        """``axis_point`` and ``axis_direction`` of a cylinder, cone or torus face."""
+        return _given(self, self.axis_point, "axis point"), _given(self, self.axis_direction, "axis direction")
+
+    def sphere(self) -> tuple[np.ndarray, float]:
+        """``center`` and ``radius_m`` of a sphere face."""
+        return _given(self, self.center, "center"), _given(self, self.radius_m, "radius")
+
+    def radius(self) -> float:
+        """``radius_m`` of a cylinder, sphere or torus face."""
+        return _given(self, self.radius_m, "radius")
+
+
+_Value = TypeVar("_Value")
+
+
+def _given(face: Face, value: _Value | None, what: str) -> _Value:
+    if value is None:
+        raise CadError(f"{face.kind} face {face.index} has no {what}")
+    return value
+
 
 @dataclass
 class BrepFeature:
@@ -91,6 +118,26 @@ class BrepFeature:
     area_m2: float = 0.0
     extent_m: tuple[float, float] | None = None
     ends: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def unit(self) -> np.ndarray:
+        """``direction`` of an axis or a plane feature."""
+        return self._given(self.direction, "direction")
+
+    @property
+    def radius(self) -> float:
+        """``radius_m`` of an axis or a point feature."""
+        return self._given(self.radius_m, "radius")
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        """``extent_m`` of an axis feature."""
+        return self._given(self.extent_m, "axial extent")
+
+    def _given(self, value: _Value | None, what: str) -> _Value:
+        if value is None:
+            raise CadError(f"{self.kind} feature {self.name!r} has no {what}")
+        return value
 
 
 @dataclass
@@ -159,7 +206,8 @@ def analyze_solid(solid: TopoDS_Shape, part: str, lead_in_m: float = 0.02,
     edge_map = ShapeMap()
     TopExp.MapShapes_s(solid, TopAbs_EDGE, edge_map)
     faces: list[Face] = []
-    vertices, triangles = [], []
+    vertices: list[np.ndarray] = []
+    triangles: list[np.ndarray] = []
     explorer = TopExp_Explorer(solid, TopAbs_FACE)
     while explorer.More():
         face = TopoDS.Face(explorer.Current())
@@ -252,8 +300,8 @@ def _features(faces: list[Face], part: str, lead_in_m: float) -> list[BrepFeatur
     plane_of_face: dict[int, BrepFeature] = {}
     for count, group in enumerate(planes, start=1):
         area = sum(f.area_m2 for f in group)
-        point = sum(f.point * f.area_m2 for f in group) / area
-        normal = group[0].normal
+        point = sum((f.plane()[0] * f.area_m2 for f in group), np.zeros(3)) / area
+        normal = group[0].plane()[1]
         nodes = np.concatenate([f.nodes_m for f in group]) if any(len(f.nodes_m) for f in group) else point[None]
         in_plane = (nodes - point) - np.outer((nodes - point) @ normal, normal)
         extent = float(np.max(np.linalg.norm(in_plane, axis=1)))
@@ -267,15 +315,16 @@ def _features(faces: list[Face], part: str, lead_in_m: float) -> list[BrepFeatur
         if sum(f.u_span_rad for f in group) < MIN_AXIS_COVERAGE_RAD:
             continue
         first = group[0]
-        direction = canonical_direction(first.axis_direction)
+        axis_point, axis_direction = first.axis()
+        direction = canonical_direction(axis_direction)
         nodes = np.concatenate([f.nodes_m for f in group])
-        t = (nodes - first.axis_point) @ direction
+        t = (nodes - axis_point) @ direction
         t0, t1 = float(t.min()), float(t.max())
-        point = first.axis_point + 0.5 * (t0 + t1) * direction
+        axis_middle = axis_point + 0.5 * (t0 + t1) * direction
         role = "pin" if first.convex else "hole"
         counts[role] += 1
         half = 0.5 * (t1 - t0)
-        feature = BrepFeature(f"{part}_{role}{counts[role]}", part, "axis", role, point, direction, first.radius_m,
+        feature = BrepFeature(f"{part}_{role}{counts[role]}", part, "axis", role, axis_middle, direction, first.radius_m,
                               half + lead_in_m if role == "hole" else None, tuple(f.index for f in group),
                               sum(f.area_m2 for f in group), (-half, half))
         edges = set().union(*(f.edges for f in group))
@@ -283,7 +332,7 @@ def _features(faces: list[Face], part: str, lead_in_m: float) -> list[BrepFeatur
             plane = plane_of_face.get(face.index)
             if plane is None or not (face.edges & edges) or abs(abs(plane.direction @ direction) - 1.0) > 1e-9:
                 continue
-            position = float((plane.point - point) @ direction)
+            position = float((plane.point - axis_middle) @ direction)
             feature.ends[plane.name] = 1 if position < 0 else -1
         features.append(feature)
     counts = {"ball": 0, "socket": 0}
@@ -291,7 +340,7 @@ def _features(faces: list[Face], part: str, lead_in_m: float) -> list[BrepFeatur
         first = group[0]
         role = "ball" if first.convex else "socket"
         counts[role] += 1
-        features.append(BrepFeature(f"{part}_{role}{counts[role]}", part, "point", role, first.center, None,
+        features.append(BrepFeature(f"{part}_{role}{counts[role]}", part, "point", role, first.sphere()[0], None,
                                     first.radius_m, None, tuple(f.index for f in group),
                                     sum(f.area_m2 for f in group)))
     return features
@@ -312,8 +361,9 @@ def _group(faces: list[Face], kind: str, same) -> list[list[Face]]:
 
 
 def _same_plane(a: Face, b: Face) -> bool:
-    return (a.normal @ b.normal > 1.0 - SAME_ANGLE_RAD
-            and abs((b.point - a.point) @ a.normal) < SAME_DISTANCE_MM * MM_TO_M)
+    (a_point, a_normal), (b_point, b_normal) = a.plane(), b.plane()
+    return bool(a_normal @ b_normal > 1.0 - SAME_ANGLE_RAD
+                and abs((b_point - a_point) @ a_normal) < SAME_DISTANCE_MM * MM_TO_M)
 
 
 def _on_line(a_point, a_direction, b_point) -> bool:
@@ -322,11 +372,13 @@ def _on_line(a_point, a_direction, b_point) -> bool:
 
 
 def _same_cylinder(a: Face, b: Face) -> bool:
-    return (abs(abs(a.axis_direction @ b.axis_direction) - 1.0) < SAME_ANGLE_RAD
-            and _on_line(a.axis_point, a.axis_direction, b.axis_point)
-            and abs(a.radius_m - b.radius_m) < SAME_DISTANCE_MM * MM_TO_M and a.convex == b.convex)
+    (a_point, a_direction), (b_point, b_direction) = a.axis(), b.axis()
+    return bool(abs(abs(a_direction @ b_direction) - 1.0) < SAME_ANGLE_RAD
+                and _on_line(a_point, a_direction, b_point)
+                and abs(a.radius() - b.radius()) < SAME_DISTANCE_MM * MM_TO_M and a.convex == b.convex)
 
 
 def _same_sphere(a: Face, b: Face) -> bool:
-    return (np.linalg.norm(a.center - b.center) < SAME_DISTANCE_MM * MM_TO_M
-            and abs(a.radius_m - b.radius_m) < SAME_DISTANCE_MM * MM_TO_M and a.convex == b.convex)
+    (a_center, a_radius), (b_center, b_radius) = a.sphere(), b.sphere()
+    return bool(np.linalg.norm(a_center - b_center) < SAME_DISTANCE_MM * MM_TO_M
+                and abs(a_radius - b_radius) < SAME_DISTANCE_MM * MM_TO_M and a.convex == b.convex)

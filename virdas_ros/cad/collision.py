@@ -67,7 +67,7 @@ def choose_collision(solid: TopoDS_Shape, analysis: SolidAnalysis, unit_m: float
                                overfill_rel=hull_volume / analysis.volume_m3 - 1.0)
     pieces, sag_m = decompose(solid, analysis, sectors)
     volume = sum(ConvexHull(p).volume for p in pieces)
-    holes = [(f.point, f.direction) for f in analysis.features if f.kind == "axis" and f.role == "hole"]
+    holes = [(f.point, f.unit) for f in analysis.features if f.kind == "axis" and f.role == "hole"]
     pieces = [shrink_piece(p, PYBULLET_MESH_MARGIN_M, holes) for p in pieces]
     return CollisionChoice({"shape": "compound"}, "brep_pieces",
                            f"concave solid (volume {analysis.volume_m3 / hull_volume:.3f} of its hull): "
@@ -93,9 +93,10 @@ def _primitive(analysis: SolidAnalysis, unit_m: float) -> CollisionChoice | None
                                    "box faces aligned with the part axes")
     if counts == {"plane": 2, "cylinder": 1}:
         cylinder = next(f for f in faces if f.kind == "cylinder")
-        if cylinder.convex and abs(abs(cylinder.axis_direction @ z) - 1.0) < 1e-12:
+        axis_point, axis_direction = cylinder.axis()
+        if cylinder.convex and abs(abs(axis_direction @ z) - 1.0) < 1e-12:
             lower, upper = analysis.mesh.bounds
-            center = np.array([cylinder.axis_point[0], cylinder.axis_point[1], 0.5 * (lower[2] + upper[2])])
+            center = np.array([axis_point[0], axis_point[1], 0.5 * (lower[2] + upper[2])])
             return CollisionChoice({"shape": "cylinder", "radius": _round(cylinder.radius_m, unit_m)[0],
                                     "height": _round(upper[2] - lower[2], unit_m)[0],
                                     "center": _round(center, unit_m)}, "cylinder",
@@ -124,13 +125,13 @@ def decompose(solid: TopoDS_Shape, analysis: SolidAnalysis, sectors: int) -> tup
     tools = List_TopoDS_Shape()
     for feature in analysis.features:
         if feature.kind == "plane":
-            normal = feature.direction
+            normal = feature.unit
             tools.Append(_big_face(feature.point * mm, normal, _any_perpendicular(normal),
                                    (-size_mm, size_mm), (-size_mm, size_mm)))
     sag_m = 0.0
     for feature in analysis.features:
         if feature.kind == "axis" and feature.role == "hole":
-            axis = feature.direction
+            axis = feature.unit
             start = _any_perpendicular(axis)
             for k in range(sectors):
                 angle = 2.0 * np.pi * k / sectors

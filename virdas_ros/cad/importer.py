@@ -145,6 +145,7 @@ def _child_main(sender, step_path: Path, settings: ImportSettings) -> None:
     import faulthandler
 
     faulthandler.disable()  # a crash here is reported by the parent in one line, not as a dump
+    result: tuple[str, list[ImportedPart] | str]
     try:
         result = ("parts", _analyze_step(step_path, settings))
     except VirdasError as error:
@@ -206,7 +207,7 @@ def import_step(step_path: str | Path, scene_path: str | Path | None,
     scene_parts, features, mesh_files = [], {}, {}
     for index, part in enumerate(parts):
         mesh_files[f"{mesh_dir}/{part.name}.obj"] = part.analysis.mesh
-        entry = {"name": part.name, "mesh": f"{mesh_dir}/{part.name}.obj"}
+        entry: dict[str, object] = {"name": part.name, "mesh": f"{mesh_dir}/{part.name}.obj"}
         if part.fixed:
             entry["fixed"] = True
         entry["mass_kg"] = _num(part.mass_kg)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from virdas_ros.cad.brep import BrepFeature
+from virdas_ros.core.errors import CadError
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,13 @@ class WorldFeature:
     feature: BrepFeature
     point: np.ndarray
     direction: np.ndarray | None
+
+    @property
+    def unit(self) -> np.ndarray:
+        """``direction`` of an axis or a plane; CadError for a point feature, which has none."""
+        if self.direction is None:
+            raise CadError(f"feature {self.feature.name!r} is a point: it has no direction")
+        return self.direction
 
 
 def to_world(feature: BrepFeature, part2world: np.ndarray) -> WorldFeature:
@@ -91,21 +99,21 @@ def _parallel(a: np.ndarray, b: np.ndarray, settings: SuggestSettings) -> bool:
 
 def _line_distance(a: WorldFeature, b: WorldFeature) -> float:
     offset = b.point - a.point
-    return float(np.linalg.norm(offset - (offset @ a.direction) * a.direction))
+    return float(np.linalg.norm(offset - (offset @ a.unit) * a.unit))
 
 
 def _inserts(first: list[WorldFeature], second: list[WorldFeature], settings: SuggestSettings):
     axes = [(a, b) for a in first for b in second if a.feature.kind == "axis" and b.feature.kind == "axis"]
     for a, b in axes:
-        if not _parallel(a.direction, b.direction, settings):
+        if not _parallel(a.unit, b.unit, settings):
             continue
         roles = {a.feature.role, b.feature.role}
         if roles == {"hole", "pin"}:
             hole, pin = (a, b) if a.feature.role == "hole" else (b, a)
-            if _fits(hole.feature.radius_m, pin.feature.radius_m, settings):
+            if _fits(hole.feature.radius, pin.feature.radius, settings):
                 yield hole, pin
         elif roles == {"hole"}:
-            if (abs(a.feature.radius_m - b.feature.radius_m) <= settings.distance_m
+            if (abs(a.feature.radius - b.feature.radius) <= settings.distance_m
                     and _line_distance(a, b) <= settings.distance_m):
                 yield a, b
 
@@ -116,10 +124,10 @@ def _insert_mates(a: WorldFeature, b: WorldFeature, by_name: dict[str, WorldFeat
     for plane_a, sign_a in a.feature.ends.items():
         for plane_b, sign_b in b.feature.ends.items():
             pa, pb = by_name[plane_a], by_name[plane_b]
-            if float(pa.direction @ pb.direction) > -np.cos(settings.angle_rad):
+            if float(pa.unit @ pb.unit) > -np.cos(settings.angle_rad):
                 continue  # not opposed
-            run_a = sign_a * a.direction
-            run_b = sign_b * b.direction
+            run_a = sign_a * a.unit
+            run_b = sign_b * b.unit
             same_way = float(run_a @ run_b) > 0
             if both_holes:
                 if same_way:
@@ -133,7 +141,7 @@ def _insert_mates(a: WorldFeature, b: WorldFeature, by_name: dict[str, WorldFeat
 
 
 def _length(feature: BrepFeature) -> float:
-    return feature.extent_m[1] - feature.extent_m[0]
+    return feature.extent[1] - feature.extent[0]
 
 
 def _closed_far_end(hole: BrepFeature, near_plane: str, by_name: dict[str, WorldFeature]) -> bool:
@@ -143,8 +151,8 @@ def _closed_far_end(hole: BrepFeature, near_plane: str, by_name: dict[str, World
         if name == near_plane or sign == run:
             continue
         # A bottom's outward normal points back into the bore; a mouth's points out of it.
-        bottom_normal = by_name[name].feature.direction
-        if float(bottom_normal @ (run * hole.direction)) < 0:
+        bottom_normal = by_name[name].feature.unit
+        if float(bottom_normal @ (run * hole.unit)) < 0:
             return True
     return False
 
@@ -154,13 +162,13 @@ def _touching(first: list[WorldFeature], second: list[WorldFeature], settings: S
         if a.feature.kind != "plane":
             continue
         for b in second:
-            if b.feature.kind != "plane" or float(a.direction @ b.direction) > -np.cos(settings.angle_rad):
+            if b.feature.kind != "plane" or float(a.unit @ b.unit) > -np.cos(settings.angle_rad):
                 continue
-            gap = float((b.point - a.point) @ a.direction)
+            gap = float((b.point - a.point) @ a.unit)
             if abs(gap) > settings.distance_m:
                 continue
             offset = b.point - a.point
-            in_plane = float(np.linalg.norm(offset - (offset @ a.direction) * a.direction))
+            in_plane = float(np.linalg.norm(offset - (offset @ a.unit) * a.unit))
             if in_plane < (a.feature.capture_radius_m or 0.0) + (b.feature.capture_radius_m or 0.0):
                 yield a, b
 
@@ -170,5 +178,5 @@ def _sockets(pair: list[WorldFeature], settings: SuggestSettings):
     balls = [w for w in pair if w.feature.role == "ball"]
     for socket in sockets:
         for ball in balls:
-            if socket.feature.part != ball.feature.part and _fits(socket.feature.radius_m, ball.feature.radius_m, settings):
+            if socket.feature.part != ball.feature.part and _fits(socket.feature.radius, ball.feature.radius, settings):
                 yield socket, ball
