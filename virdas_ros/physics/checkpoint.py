@@ -18,6 +18,7 @@ import os
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -65,7 +66,7 @@ def _joint_to_dict(joint: JointDef) -> dict:
 
 def _joint_from_dict(data: dict) -> JointDef:
     ranges = ("translation_range_m", "rotation_range_rad")
-    values = {}
+    values: dict[str, Any] = {}  # JointDef's fields by name, of the types its fields have
     for field in fields(JointDef):
         value = data.get(field.name)
         if value is not None and field.name in ranges:

@@ -69,9 +69,9 @@ def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
     """Same ranges measured from the same configuration."""
     if (a.translation_range_m, a.rotation_range_rad) != (b.translation_range_m, b.rotation_range_rad):
         return False
-    if (a.child2parent is None) != (b.child2parent is None):
-        return False
-    return a.child2parent is None or bool(np.allclose(a.child2parent, b.child2parent, atol=tolerance))
+    if a.child2parent is None or b.child2parent is None:
+        return a.child2parent is None and b.child2parent is None
+    return bool(np.allclose(a.child2parent, b.child2parent, atol=tolerance))
 
 
 class BulletEngine:
@@ -95,6 +95,11 @@ class BulletEngine:
         pair_filtering: parts that can never touch are not collision-checked (their reaches,
             virdas_ros.core.reach); default on when sleeping is, or when the scene declares pairs.
     """
+
+    # Caches of the sleeping state (None: to be found), set up with it and cleared as joints change.
+    _awake_records: list[JointRecord] | None
+    _awake_jointed: np.ndarray | None
+    _joint_partners: dict[int, list[int]] | None
 
     def __init__(self, scene: LoadedScene, *, timestep_s: float | None = None, joint_design: str = DEFAULT_JOINT_DESIGN,
                  mode: str = "physical", collision_override: str | None = None, guard: GuardLimits = GuardLimits(),
@@ -602,9 +607,9 @@ class BulletEngine:
             records = list(self._joints.values())
             self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
             if self._jointed_indices is None:
-                jointed = {i for r in records for i in (r.parent_index, r.child_index)
-                           if i is not None and not self.bodies[i].fixed}
-                self._jointed_indices = np.array(sorted(jointed), dtype=np.int64)
+                moving = {i for r in records for i in (r.parent_index, r.child_index)
+                          if i is not None and not self.bodies[i].fixed}
+                self._jointed_indices = np.array(sorted(moving), dtype=np.int64)
             self._write(self._jointed_indices)
         else:
             self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
@@ -839,10 +844,10 @@ class BulletEngine:
         self._asleep = np.zeros(n, dtype=bool)
         self._quiet_s = np.zeros(n)
         self._awake_dynamic = self._dynamic_indices
-        self._awake_records: list[JointRecord] | None = None
-        self._awake_jointed: np.ndarray | None = None
+        self._awake_records = None
+        self._awake_jointed = None
         self._index_of_id = {body.body_id: i for i, body in enumerate(self.bodies)}
-        self._joint_partners: dict[int, list[int]] | None = None
+        self._joint_partners = None
         self._steps_to_sleep_check = 0
         if not spec.enabled:
             return
@@ -975,6 +980,8 @@ class BulletEngine:
             jointed = {i for r in records for i in (r.parent_index, r.child_index) if i is not None and not self.bodies[i].fixed}
             self._awake_records = records
             self._awake_jointed = np.array(sorted(jointed), dtype=np.int64)
+        if self._awake_jointed is None:  # found with the records, cleared with them
+            raise RuntimeError("the awake joints' parts were not found with the awake joints")
         return self._awake_records, self._awake_jointed
 
     # --- pairs: collision filters and surface values ---------------------------------------------

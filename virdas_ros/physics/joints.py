@@ -241,7 +241,7 @@ class ProjectionSolver:
                 if index is not None and not bodies[index].fixed and (mobile is None or index in mobile):
                     columns.setdefault(index, len(columns))
         k = len(columns)
-        order = np.array(sorted(columns, key=columns.get), dtype=int)
+        order = np.array(sorted(columns, key=columns.__getitem__), dtype=int)
         parent = np.array([n if r.parent_index is None else r.parent_index for r in records], dtype=int)
         child = np.array([r.child_index for r in records], dtype=int)
         row_joint, direction, measure, special, rotation = [], [], [], [], []
@@ -467,9 +467,9 @@ class ProjectionSolver:
                 if not np.any(pulling):
                     break
                 active[np.flatnonzero(active)[pulling]] = False
-            twist = (twist + correction).reshape(-1, 6)
-            states.angular[order] = twist[:, :3]
-            states.linear[order] = twist[:, 3:]
+            twists = (twist + correction).reshape(-1, 6)
+            states.angular[order] = twists[:, :3]
+            states.linear[order] = twists[:, 3:]
         # positions: one Gauss-Newton step on the violated rows (equalities and crossed limits)
         violated = equality | (rows.errors < 0.0)
         if violated.all():
@@ -591,13 +591,13 @@ class ChainBuilder:
             else:
                 pybullet.setJointMotorControl2(chain_id, link, pybullet.VELOCITY_CONTROL, force=0, physicsClientId=client)
         translation_link, rotation_link = CHAIN_RANGE_LINKS.get(joint_type, (None, None))
-        for link, bounds in ((translation_link, record.joint.translation_range_m),
-                             (rotation_link, record.joint.rotation_range_rad)):
-            if link is not None and bounds is not None:
+        for range_link, bounds in ((translation_link, record.joint.translation_range_m),
+                                   (rotation_link, record.joint.rotation_range_rad)):
+            if range_link is not None and bounds is not None:
                 lower, upper = (float(np.clip(b, -1e6, 1e6)) for b in bounds)  # PyBullet needs finite limits
-                pybullet.changeDynamics(chain_id, link, jointLowerLimit=lower, jointUpperLimit=upper,
+                pybullet.changeDynamics(chain_id, range_link, jointLowerLimit=lower, jointUpperLimit=upper,
                                         jointLimitForce=self.max_force_n, physicsClientId=client)
-        if dynamic_parent:
+        if parent is not None and dynamic_parent:
             constraint_ids.append(pybullet.createConstraint(
                 parent.body_id, -1, chain_id, -1, pybullet.JOINT_FIXED, [0, 0, 0],
                 parentFramePosition=record.anchor2parent[:3, 3].tolist(), childFramePosition=[0, 0, 0],

@@ -83,7 +83,9 @@ class ReferenceEngine:
         self._index = {name: i for i, name in enumerate(self._names)}
         self._fixed = {p.name for p in scene.parts if p.spec.fixed or p.mass_kg <= 0}
         self._body_of: dict[str, int] = {}
-        bodies, positions, quaternions = [], [], []
+        bodies: list[RigidBody] = []
+        positions: list[np.ndarray] = []
+        quaternions: list[np.ndarray] = []
         self._com2world_fixed: dict[str, np.ndarray] = {}
         self._com_part: dict[str, np.ndarray] = {}
         for part in scene.parts:
@@ -261,6 +263,8 @@ class ReferenceEngine:
     def _constraint(self, joint: JointDef) -> JointConstraint:
         child_part, parent_part = joint.child, joint.parent
         child, child2world = self._frame_of(child_part)
+        if child is None:  # validate_joint refuses a fixed child
+            raise PhysicsError(f"joint {joint.name!r}: the child {child_part!r} is fixed")
         parent, parent2world = self._frame_of(parent_part)
         anchor2world = anchor_frame_world(joint, self.com2world(child_part)[:3, 3])
         return JointConstraint(joint.type, parent, child, np.linalg.inv(parent2world) @ anchor2world,
@@ -277,7 +281,8 @@ class ReferenceEngine:
             self.validate_joint(joint)
         wanted = {joint.name: joint for joint in joints}
         removed = tuple(name for name in self._joints if name not in wanted)
-        added, changed = [], []
+        added: list[str] = []
+        changed: list[str] = []
         new: dict[str, tuple[JointDef, JointConstraint]] = {}
         for joint in joints:
             old = self._joints.get(joint.name)
