@@ -17,6 +17,7 @@ from virdas_ros.core.errors import InputError
 from virdas_ros.core.grasp import (
     DEFAULT_JOINT_NAMES,
     JOINT_UNITS,
+    GloveRecording,
     GraspDetector,
     SyntheticGlove,
     joint_positions_to_rad,
@@ -66,7 +67,7 @@ class GloveDriver(Node):
                 path = self.declare_parameter("file", "").value
                 if not path:
                     raise InputError("parameter file must name a glove CSV when source is 'file'")
-                self.glove = load_glove_csv(path, unit=self.input_unit)
+                self.glove: GloveRecording | SyntheticGlove = load_glove_csv(path, unit=self.input_unit)
             else:
                 self.glove = SyntheticGlove(
                     grasp_time_s=self._number("grasp_time_s", 1.0),
@@ -129,7 +130,7 @@ class GloveDriver(Node):
         duration_s = self.glove.duration_s
         motion_s = motion_time_s(elapsed_s, duration_s, self.loop)
         stamp = now.to_msg()
-        if self.source == "file" and self.stamp_source == "device":
+        if self.source == "file" and self.stamp_source == "device" and isinstance(self.glove, GloveRecording):
             laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
             stamp = seconds_to_time(float(self.glove.times_s[0]) + laps * duration_s + motion_s)
         self._publish(list(self.glove.joint_names), self.glove.positions_at(motion_s), stamp)

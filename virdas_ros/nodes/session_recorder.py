@@ -13,6 +13,7 @@ from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock as ClockMessage
 
 from virdas_ros.bag.qos import dump_offered_qos, recording_qos
@@ -75,7 +76,7 @@ class SessionRecorder(Node):
             self._channels: dict[str, int] = {}
             self._skipped: set[str] = set()
             self._own_topics = {f"{self.get_fully_qualified_name()}/{s}" for s in ("transition_event",)}
-            self._recording: list[tuple[str, int, object]] = []  # (topic, channel id, subscription)
+            self._recording: list[tuple[str, int, Subscription]] = []  # (topic, channel id, subscription)
             self._polled_clock_ns = 0  # poll(): the newest /clock received, on simulated time
             self._before_clock: list[tuple[str, int, bytes, dict]] = []  # received before the simulated clock started
             self.discovery_period_s = discovery_period_s
@@ -136,8 +137,9 @@ class SessionRecorder(Node):
             channel_id = self.writer.add_topic(topic, type_name, dump_offered_qos(profiles))
             self._channels[topic] = channel_id
             self.received_counts[topic] = 0
-            subscription = self.create_subscription(
-                message_type, topic, lambda data, info: None, recording_qos(profiles), raw=True)
+            # The callback needs the subscription: a placeholder first, replaced before anything is taken
+            # (rclpy reads a callback's arity as it is set: this one gets each message's info too).
+            subscription = self.create_subscription(message_type, topic, _nothing, recording_qos(profiles), raw=True)
             subscription.callback = partial(self._on_message, topic, channel_id, subscription)
             self._recording.append((topic, channel_id, subscription))
             self.get_logger().info(f"subscribed to {topic} [{type_name}]")
@@ -164,7 +166,7 @@ class SessionRecorder(Node):
         SingleThreadedExecutor costs about a millisecond per wake-up with this many subscriptions).
         On simulated time each message is logged at the newest recorded /clock received before it.
         """
-        batch = []
+        batch: list[tuple[int, int, str, int, tuple[bytes, dict]]] = []
         for topic, channel_id, subscription in self._recording:
             for _ in range(MAX_BURST):
                 with subscription.handle:
@@ -220,6 +222,10 @@ class SessionRecorder(Node):
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
+
+
+def _nothing(data: bytes) -> None:
+    """The placeholder callback of a new subscription."""
 
 
 def main(args: list[str] | None = None) -> int:

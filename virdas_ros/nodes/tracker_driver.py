@@ -24,7 +24,7 @@ from virdas_ros.core.trajectory import (
     motion_time_s,
 )
 from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, seconds_to_time
-from virdas_ros.ros.parameters import declare_choice, declare_number, declare_numbers
+from virdas_ros.ros.parameters import declare_choice, declare_number, declare_vector3
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import HAND_POSE, RELAY_QOS, SCENE_FRAME, STREAM_QOS
 from virdas_ros.ros.log_gate import log_due
@@ -84,9 +84,6 @@ class TrackerDriver(Node):
     def _number(self, name: str, default: float) -> float:
         return declare_number(self, name, default)
 
-    def _numbers(self, name: str, default: list[float]) -> tuple[float, ...]:
-        return declare_numbers(self, name, default)
-
     def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
         return declare_choice(self, name, default, choices)
 
@@ -94,14 +91,14 @@ class TrackerDriver(Node):
         name = self._choice("motion", "approach_insert", tuple(SYNTHETIC_MOTIONS))
         if name == "circle":
             return CircleMotion(
-                center_m=self._numbers("center_m", [0.0, 0.0, 0.10]),
+                center_m=declare_vector3(self, "center_m", [0.0, 0.0, 0.10]),
                 radius_m=self._number("radius_m", 0.05),
                 period_s=self._number("period_s", 4.0),
             )
         defaults = ApproachInsertMotion()
         return ApproachInsertMotion(
-            start_m=self._numbers("start_m", list(defaults.start_m)),
-            end_m=self._numbers("end_m", list(defaults.end_m)),
+            start_m=declare_vector3(self, "start_m", list(defaults.start_m)),
+            end_m=declare_vector3(self, "end_m", list(defaults.end_m)),
             move_start_s=self._number("move_start_s", defaults.move_start_s),
             move_duration_s=self._number("move_duration_s", defaults.move_duration_s),
             total_duration_s=self._number("duration_s", defaults.total_duration_s),
@@ -158,12 +155,15 @@ class TrackerDriver(Node):
         self.last_sample_index = max(self.last_sample_index, due_index)
 
     def _publish_sample(self, index: int) -> None:
+        motion, start_time_s = self.motion, self.start_time_s
+        if motion is None or start_time_s is None:  # the timer runs only with a motion and sets the start first
+            raise RuntimeError("tracker driver: a sample is due without a motion or a start time")
         elapsed_s = index / self.rate_hz
-        duration_s = self.motion.duration_s
+        duration_s = motion.duration_s
         if not self.loop and elapsed_s > duration_s and self.source == "file":
             return  # a file plays once unless looped; synthetic motions hold their last pose
         motion_s = motion_time_s(elapsed_s, duration_s, self.loop)
-        position_src, quaternion_src = self.motion.pose_at(motion_s)
+        position_src, quaternion_src = motion.pose_at(motion_s)
         if self.source == "file":
             position_m, quaternion_xyzw = self.conversion.apply(position_src, quaternion_src)
         else:
@@ -172,7 +172,7 @@ class TrackerDriver(Node):
             laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
             stamp = seconds_to_time(self.trajectory.start_s + laps * duration_s + motion_s)
         else:
-            stamp = seconds_to_time(self.start_time_s + elapsed_s)  # the sample's time on the node clock
+            stamp = seconds_to_time(start_time_s + elapsed_s)  # the sample's time on the node clock
         self._publish(position_m, quaternion_xyzw, stamp)
 
 def main(args: list[str] | None = None) -> int:

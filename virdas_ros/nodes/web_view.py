@@ -6,6 +6,7 @@ import math
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -44,6 +45,9 @@ from virdas_ros.view.model import (
     glove_positions_rad,
     joint_glyph,
 )
+
+if TYPE_CHECKING:
+    from virdas_ros.view.foxglove_live import FoxgloveLive
 
 # The view wants the newest state only: best effort, depth 1. A best-effort reader of a reliable
 # writer asks for no acknowledgements and no repairs, so the publishers never wait for the view.
@@ -148,6 +152,8 @@ class WebViewNode(Node):
         return hand
 
     def _publish_hand(self) -> None:
+        if self.hand is None:  # the timer is made with the virtual hand
+            raise RuntimeError("web view: the hand timer runs without a virtual hand")
         position_m, quaternion_xyzw, grasping = self.hand.sample()
         stamp = self.get_clock().now().to_msg()
         pose = PoseStamped()
@@ -245,11 +251,11 @@ class WebViewNode(Node):
                                    e.value, e.message) for e in events]
         self.view.push(frame)
         if self.foxglove is not None:
-            self._push_foxglove({PART_STATES: parts, PART_CONTACTS: contacts, HAND_POSE: hand, HAND_WRENCH: wrench,
+            self._push_foxglove(self.foxglove, {PART_STATES: parts, PART_CONTACTS: contacts, HAND_POSE: hand, HAND_WRENCH: wrench,
                                  JOINT_SPECS: joints, STIFFNESS_STATE: stiffness}, events, frame)
         self.frames_pushed += 1
 
-    def _push_foxglove(self, newest: dict, events: list, frame) -> None:
+    def _push_foxglove(self, foxglove: FoxgloveLive, newest: dict, events: list, frame) -> None:
         """The same topics as CDR (the newest of each stream, every event) and the parts' frames."""
         from rclpy.serialization import serialize_message
 
@@ -257,9 +263,9 @@ class WebViewNode(Node):
         messages = [(topic, message) for topic, message in newest.items() if message is not None]
         messages += [(ASSEMBLY_EVENTS, event) for event in events]
         for topic, message in messages:
-            self.foxglove.log(topic, _type_name(message), serialize_message(message), now_ns)
+            foxglove.log(topic, _type_name(message), serialize_message(message), now_ns)
         if frame.parts is not None:
-            self.foxglove.log_parts(frame.parts, now_ns)  # wall time, as every message here: a live source
+            foxglove.log_parts(frame.parts, now_ns)  # wall time, as every message here: a live source
 
     def destroy_node(self) -> None:
         self._stop.set()

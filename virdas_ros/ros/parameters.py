@@ -1,4 +1,4 @@
-"""Declaring checked node parameters: numbers that accept integers, number lists, choices."""
+"""Declaring checked node parameters: numbers that accept integers, number lists, 3-vectors, choices."""
 
 from __future__ import annotations
 
@@ -23,6 +23,14 @@ def declare_numbers(node: Node, name: str, default: list[float]) -> tuple[float,
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
         raise InputError(f"parameter {name} must be a list of numbers, got {values!r}")
     return tuple(float(v) for v in values)
+
+
+def declare_vector3(node: Node, name: str, default: list[float]) -> tuple[float, float, float]:
+    """A parameter of three numbers (a position), integers accepted (``start_m:=[0, 0, 1]``)."""
+    values = declare_numbers(node, name, default)
+    if len(values) != 3:
+        raise InputError(f"parameter {name} must be a list of 3 numbers, got {list(values)!r}")
+    return values[0], values[1], values[2]
 
 
 def declare_choice(node: Node, name: str, default: str, choices: tuple[str, ...]) -> str:
