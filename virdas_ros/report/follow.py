@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,7 @@ def follow_metrics(hand_time_s: np.ndarray, hand_position_m: np.ndarray, part_ti
 
     errors_m = error_m(0.0)
     lags_s = np.arange(0.0, max_lag_s + 1e-12, lag_step_s)
-    rms_by_lag_m = np.array([np.sqrt(np.mean(error_m(lag) ** 2)) for lag in lags_s])
+    rms_by_lag_m = np.array([np.sqrt(np.mean(error_m(float(lag)) ** 2)) for lag in lags_s])
     best = int(np.argmin(rms_by_lag_m))
     return FollowMetrics(samples=int(times_s.size), duration_s=float(times_s[-1] - times_s[0]),
                          rms_m=float(np.sqrt(np.mean(errors_m ** 2))), max_m=float(errors_m.max()),
@@ -85,7 +86,7 @@ def read_follow_series(path, part: str) -> FollowSeries:
     with AnyReader([Path(path)]) as reader:
         wanted = [c for c in reader.connections if c.topic in ("/hand/pose", "/parts/states", "/assembly/events")]
         for connection, _, raw in reader.messages(connections=wanted):
-            message = reader.deserialize(raw, connection.msgtype)
+            message: Any = reader.deserialize(raw, connection.msgtype)  # of the type stored in the file
             t_s = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
             if connection.topic == "/hand/pose":
                 hand_t.append(t_s)

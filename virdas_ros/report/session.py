@@ -147,7 +147,7 @@ def read_session(path: str | Path) -> SessionData:
     if start_ns is None:
         raise BagError(f"{path}: the recording holds no messages")
 
-    def seconds(t_ns: int) -> float:
+    def seconds(t_ns: float) -> float:  # an event holds its log time [ns] until made session time here
         return (t_ns - start_ns) * 1e-9
 
     session = SessionData(path, start_ns, seconds(end_ns), dict(counts))
@@ -156,8 +156,9 @@ def read_session(path: str | Path) -> SessionData:
     session.events = events
     for part, rows in stiffness_rows.items():
         columns = list(zip(*rows))
+        force_k, torque_k, ratio, force = (np.array(c, dtype=float) for c in columns[1:5])
         session.stiffness[part] = StiffnessSeries(
-            np.array([seconds(t) for t in columns[0]]), *(np.array(c, dtype=float) for c in columns[1:5]),
+            np.array([seconds(t) for t in columns[0]]), force_k, torque_k, ratio, force,
             np.array(columns[5], dtype=int), np.array(columns[6], dtype=bool), np.array(columns[7], dtype=bool))
     if part_rows:
         names = sorted({name for _, parts in part_rows for name in parts})

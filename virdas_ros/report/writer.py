@@ -82,9 +82,12 @@ def render_assembly(meshes: dict[str, tuple[np.ndarray, np.ndarray, tuple]], pos
     ``poses``: part name to (position (3,), quaternion (4,) xyzw) in the scene frame.
     """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
 
     figure = plt.figure(figsize=(6, 6))
     axis = figure.add_subplot(projection="3d")
+    if not isinstance(axis, Axes3D):
+        raise TypeError(f"matplotlib gave a {type(axis).__name__} for a 3-D projection")
     all_points = []
     for name, (vertices, faces, rgba) in meshes.items():
         position, quaternion = poses.get(name, (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])))
@@ -120,6 +123,8 @@ def load_scene_meshes(scene_path: Path, max_faces: int = 3000) -> dict[str, tupl
     meshes = {}
     for part in spec.parts:
         mesh = trimesh.load(part.mesh_path, force="mesh")
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise TypeError(f"{part.mesh_path}: trimesh read a {type(mesh).__name__}, not one mesh")
         vertices = np.asarray(mesh.vertices) * part.mesh_scale
         faces = np.asarray(mesh.faces)
         if len(faces) > max_faces:

@@ -10,6 +10,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -58,27 +59,28 @@ class PublicationCounter:
         publish, create_publisher = self._originals = (Publisher.publish, Node.create_publisher)
         entry_of = self._entry
 
-        def counted_publish(publisher: Publisher, message) -> None:
-            publish(publisher, message)
+        def counted_publish(self: Publisher, msg: Any) -> None:
+            publish(self, msg)
             now_ns = time.time_ns()  # after the call: a publish that raised did not publish
-            entry = entry_of(publisher)
+            entry = entry_of(self)
             entry[1] += 1
             entry[3] = now_ns
             if entry[2] is None:
                 entry[2] = now_ns
 
-        def counted_create_publisher(node: Node, *args, **kwargs) -> Publisher:
-            publisher = create_publisher(node, *args, **kwargs)
+        def counted_create_publisher(self: Node, *args: Any, **kwargs: Any) -> Publisher:
+            publisher = create_publisher(self, *args, **kwargs)
             entry_of(publisher)
             return publisher
 
-        Publisher.publish = counted_publish
-        Node.create_publisher = counted_create_publisher
+        # rclpy's classes patched on purpose: every publisher of the process, whoever made it, is counted.
+        Publisher.publish = counted_publish  # type: ignore[method-assign]
+        Node.create_publisher = counted_create_publisher  # type: ignore[method-assign]
         return self
 
     def __exit__(self, *exc_info) -> None:
         if self._originals is not None:
-            Publisher.publish, Node.create_publisher = self._originals
+            Publisher.publish, Node.create_publisher = self._originals  # type: ignore[method-assign]
             self._originals = None
 
     def mark_built(self) -> None:
@@ -172,7 +174,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         node_name = node.get_fully_qualified_name() if node is not None else ""
 
         def write_counts() -> None:
-            if counter is not None:
+            if counter is not None and counts_directory:
                 counter.__exit__(None, None, None)
                 if node is not None:  # after destroy_node: whatever it published on the way out counts
                     counter.write(counts_directory, node_name)

@@ -48,9 +48,10 @@ class HeadlessChromium:
     def __init__(self, url: str, *, width: int = 1280, height: int = 800, executable: str | None = None,
                  start_timeout_s: float = 60.0) -> None:
         self.url = url
-        self.executable = executable or find_chromium()
-        if self.executable is None:
+        found = executable or find_chromium()
+        if found is None:
             raise CdpError("no Chromium on PATH (Debian: apt-get install chromium)")
+        self.executable: str = found
         self.width, self.height = width, height
         self.start_timeout_s = start_timeout_s
         self.events: list[dict] = []
@@ -85,8 +86,9 @@ class HeadlessChromium:
         deadline = time.monotonic() + self.start_timeout_s
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
+                stderr = self.process.stderr.read() if self.process.stderr is not None else b""  # piped
                 raise CdpError(f"chromium exited with {self.process.returncode}: "
-                               f"{self.process.stderr.read().decode(errors='replace')[-2000:]}")
+                               f"{stderr.decode(errors='replace')[-2000:]}")
             if active.is_file():
                 lines = active.read_text().split()
                 if lines:

@@ -39,10 +39,10 @@ class RigidBodySim:
     def __init__(self, mass_kg: float, inertia_kgm2: float, start: Pose, slide: PrismaticSlide | None = None) -> None:
         self.mass_kg = as_positive(mass_kg, "mass_kg")
         self.inertia_kgm2 = as_positive(inertia_kgm2, "inertia_kgm2")
-        self.position_m = np.array(start.position_m, dtype=float)
+        self.position_m: np.ndarray = np.array(start.position_m, dtype=float)
         self.rotation = Rotation.from_quat(start.quat_xyzw)
-        self.velocity_m_per_s = np.zeros(3)
-        self.angular_velocity_rad_per_s = np.zeros(3)
+        self.velocity_m_per_s: np.ndarray = np.zeros(3)
+        self.angular_velocity_rad_per_s: np.ndarray = np.zeros(3)
         self.slide = slide
         self._start_m = self.position_m.copy()
         if slide is not None:

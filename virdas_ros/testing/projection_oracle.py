@@ -99,7 +99,7 @@ class LoopProjectionSolver:
         if not rows.columns:
             return report
         inverse_mass = self._inverse_mass(rows.columns, states, bodies)
-        order = sorted(rows.columns, key=rows.columns.get)
+        order = sorted(rows.columns, key=rows.columns.__getitem__)
         if velocities:
             twist = np.concatenate([np.concatenate([states.angular[i], states.linear[i]]) for i in order])
             relative = rows.jacobian @ twist

@@ -32,8 +32,9 @@ class ViserClient:
 
     def __enter__(self) -> ViserClient:
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
-        self._socket = connect(self.url, subprotocols=[self.subprotocol], max_size=64 * 1024 * 1024,
+        self._socket = connect(self.url, subprotocols=[Subprotocol(self.subprotocol)], max_size=64 * 1024 * 1024,
                                open_timeout=self.open_timeout_s, compression=None)
         self._reader = threading.Thread(target=self._read, name="viser-client", daemon=True)
         self._reader.start()

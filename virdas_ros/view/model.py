@@ -243,11 +243,13 @@ def contact_segments(positions_m: np.ndarray, normals: np.ndarray, length_m: flo
 def highlight_rgb(rgba) -> tuple[int, int, int]:
     """The held part's colour: its own, lightened halfway to white (8-bit RGB)."""
     rgb = np.asarray(rgba[:3], dtype=float)
-    return tuple(int(round(255 * v)) for v in 0.5 * (rgb + 1.0))
+    red, green, blue = (int(round(255 * v)) for v in 0.5 * (rgb + 1.0))
+    return red, green, blue
 
 
 def rgb8(rgba) -> tuple[int, int, int]:
-    return tuple(int(round(255 * float(v))) for v in rgba[:3])
+    red, green, blue = (int(round(255 * float(v))) for v in rgba[:3])
+    return red, green, blue
 
 
 class VirtualHand:

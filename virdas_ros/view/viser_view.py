@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import html
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 
@@ -27,7 +28,7 @@ HAND_RGB = (40, 160, 60)
 SPRING_RGB = (220, 40, 40)
 CONTACT_RGB = (230, 30, 200)
 JOINT_RGB = (30, 90, 230)
-GRASP_HOTKEY = "G"
+GRASP_HOTKEY: Final = "G"
 EVENT_LIST_STYLE = ("max-height: 220px; overflow-y: auto; font-family: monospace; font-size: 11px; "
                     "white-space: pre-wrap; overflow-wrap: anywhere; line-height: 1.35; margin: 0")
 
@@ -68,8 +69,8 @@ class ViserSessionView:
         self.frames_pushed = 0
         self._held = ""
         self._part_colors = {part.name: rgb8(part.spec.color_rgba) for part in scene.parts}
-        self._com = {}
-        self._hand_position_m = None
+        self._com: dict[str, np.ndarray] = {}
+        self._hand_position_m: np.ndarray | None = None
         self._joint_handles: list = []
         self._build_scene()
         self._build_panels()
@@ -153,7 +154,7 @@ class ViserSessionView:
 
     def _build_virtual_hand(self, hand: VirtualHand) -> None:
         gui = self.server.gui
-        position_m, quaternion_xyzw, _ = hand.sample()
+        position_m, quaternion_xyzw, _grasping = hand.sample()
         self._gizmo = self.server.scene.add_transform_controls(
             "/virtual_hand", scale=0.03, line_width=2.0, position=tuple(position_m),
             wxyz=tuple(xyzw_to_wxyz(quaternion_xyzw)), depth_test=False)
@@ -216,8 +217,8 @@ class ViserSessionView:
             handle = self._part_handles.get(name)
             if handle is None:
                 continue
-            handle.position = tuple(float(v) for v in position_m)
-            handle.wxyz = tuple(float(v) for v in xyzw_to_wxyz(quaternion_xyzw))
+            handle.position = _floats3(position_m)
+            handle.wxyz = _floats4(xyzw_to_wxyz(quaternion_xyzw))
             self._com[name] = np.asarray(com_m, dtype=float)
             rows.append((name, np.asarray(position_m, dtype=float), grasped, constrained))
         self._parts_text.content = parts_markdown(rows, sim_time_s)
@@ -264,6 +265,8 @@ class ViserSessionView:
                     f"{root}/axis", points=glyph.axis_segment_m[None].astype(np.float32), colors=JOINT_RGB,
                     thickness=3.0, thickness_units="screen"))
             if glyph.plane_center_m is not None:
+                if glyph.plane_wxyz is None:  # joint_glyph gives both
+                    raise ValueError(f"joint {glyph.name!r}: a plane glyph without its orientation")
                 self._joint_handles.append(scene.add_box(
                     f"{root}/plane", dimensions=(0.04, 0.04, 0.0004), color=JOINT_RGB, opacity=0.35,
                     position=tuple(glyph.plane_center_m), wxyz=tuple(glyph.plane_wxyz)))
@@ -278,3 +281,13 @@ class ViserSessionView:
 
     def stop(self) -> None:
         self.server.stop()
+
+
+def _floats3(values) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in values)
+    return x, y, z
+
+
+def _floats4(values) -> tuple[float, float, float, float]:
+    w, x, y, z = (float(v) for v in values)
+    return w, x, y, z
