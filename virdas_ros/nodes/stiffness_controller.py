@@ -42,7 +42,9 @@ class StiffnessControllerNode(Node):
         self.mode, self.spring_in_physics = params.mode, params.spring_in_physics
         self.parts = {part.name: part for part in scene.parts}  # mass_kg, inertia_kg_m2 (3, 3), spec (fixed, max force)
         self.fixed_parts = {name for name, part in self.parts.items() if part.spec.fixed}
-        self.gravity_m_s2 = np.asarray(scene.spec.gravity_m_s2, dtype=float)
+        # Each part's weight, which the hand carries besides the spring's assembly force [N].
+        gravity_m_s2 = np.asarray(scene.spec.gravity_m_s2, dtype=float) if params.gravity_compensation else np.zeros(3)
+        self.carried_n = {name: -part.mass_kg * gravity_m_s2 for name, part in self.parts.items()}
         self.table, self.table_warnings = ExperienceTable.load(self.table_path)
         for warning in self.table_warnings:
             self.get_logger().warning(warning)
@@ -215,7 +217,7 @@ class StiffnessControllerNode(Node):
         self.out.state(stamp, state)
         # The spring unstretched at the grasp: the part is held (and carried) from this pose on.
         self.out.spring(stamp, name, WrenchCommand(np.zeros(3), np.zeros(3), state, (), sample.com_m, sample.quat_xyzw),
-                        self._carried_n(name), sample)
+                        self.carried_n[name], sample)
 
     def _motion(self, name: str):
         motion = sampled_part_motion(name, self.part_states, self.joints, self.fixed_parts)
@@ -245,8 +247,8 @@ class StiffnessControllerNode(Node):
             self._release(f"the controller failed ({error})", stamp, publish_wrench=False)
             self.out.zero_wrench(stamp, self.held)
             return
-        self.out.spring(stamp, name, command, self._carried_n(name), sample)
-        self.out.wrench(stamp, name, *wrench_world_to_part(command.force_world_n + self._carried_n(name),
+        self.out.spring(stamp, name, command, self.carried_n[name], sample)
+        self.out.wrench(stamp, name, *wrench_world_to_part(command.force_world_n + self.carried_n[name],
                                                            command.torque_world_nm, sample.quat_xyzw))
         self.out.state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:  # one logger call per severity: rclpy's logger keys its call sites by line
@@ -261,10 +263,6 @@ class StiffnessControllerNode(Node):
                 self.get_logger().warning(report.text)
             elif report is not None:
                 self.get_logger().info(report.text)
-
-    def _carried_n(self, name: str) -> np.ndarray:
-        """The part's weight, which the hand carries besides the spring's assembly force [N]."""
-        return -self.parts[name].mass_kg * self.gravity_m_s2 if self.params.gravity_compensation else np.zeros(3)
 
     def _release(self, reason: str, stamp, publish_wrench: bool = True) -> None:
         name = self.held
