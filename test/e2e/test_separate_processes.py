@@ -36,8 +36,8 @@ def test_the_peg_session_as_one_process_per_node_ends_assembled_like_the_compose
         ros_graph.spin_for(0.5)  # the last states reach the recorder
     finally:
         codes = graph.stop()
-    assert all(code == 0 for code in codes.values()), {
-        name: (code, graph.node(name).log_excerpt()) for name, code in codes.items() if code}
+    assert all(code == 0 for code in codes.values()), "\n".join(  # text, not a dict: pytest would shorten it
+        f"--- {name} exited {code}:\n{graph.node(name).log_excerpt()}" for name, code in codes.items() if code)
 
     session = read_session(record)
     final_peg_m = session.part_positions_m["peg"][-1]

@@ -24,6 +24,8 @@ from virdas_ros.ros.executors import make_executor, needs_message_info
 # it. Seen: one stop in seven of a six-node graph on a loaded 2-core machine hung for good in rclpy's
 # Node.destroy_node (destroy_when_not_in_use), after the node's own clean-up had run.
 TEARDOWN_TIMEOUT_S = 8.0
+# The longest a spinning node waits before it checks whether its context was shut down [s].
+SPIN_RECHECK_S = 0.5
 
 
 @dataclass
@@ -75,7 +77,13 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         executor = make_executor(message_info=needs_message_info(node))
         executor.add_node(node)
         try:
-            executor.spin()
+            # Not executor.spin(), whose wait has no timeout: SIGINT wakes the executor through a guard
+            # condition and shuts the context down from rclpy's signal thread, and a wake-up that comes
+            # before the shutdown leaves the executor waiting again. An idle node (every node of a replay
+            # once its clock has stopped) then never ended: seen as a node aborted 15 s after Ctrl-C,
+            # inside its spin. The context is checked again at least every SPIN_RECHECK_S.
+            while executor.context.ok():
+                executor.spin_once(timeout_sec=SPIN_RECHECK_S)
         finally:
             executor.remove_node(node)
             executor.shutdown()
