@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.joint_motion import JointDef
 from virdas_ros.core.joint_ranges import (
-    UNLIMITED, JointRanges, RangeConflict, coordinates, declared_in_spec_zero, declared_joints, guard_ranges, intersect,
-    merged, parse_declared_joints, widens,
+    UNLIMITED, JointRanges, RangeConflict, bounded_joint, coordinates, declared_in_spec_zero, declared_joints, guard_ranges,
+    intersect, merged, parse_declared_joints, widens,
 )
 
 
@@ -99,3 +99,19 @@ def test_declared_joints_are_parsed_one_at_a_time():
     assert parse_declared_joints({"not": "a list"}, set(), "s.yaml")[1] == [
         "s.yaml: 'joints' must be a list; no declared joint ranges apply"]
     assert math.isinf(UNLIMITED[1])
+
+
+def test_a_spec_joint_is_bounded_by_the_declared_one_and_the_narrowing_noted(declared):
+    wide = JointDef.make("post__door", "revolute", "post", "door", axis_point_m=[-0.08, 0.02, 0.0], axis_direction=[0, 0, 1])
+    bounded, note = bounded_joint(wide, declared[("post", "door")], np.array([0, 0, 1.0]), door_at(0.0))
+    assert bounded.rotation_range_rad == pytest.approx((-1.5708, 1.5708)) and bounded.translation_range_m is None
+    assert "wider than the scene declares" in note
+    assert (bounded.name, bounded.type, bounded.parent, bounded.child) == (wide.name, wide.type, wide.parent, wide.child)
+    narrow = JointDef.make("post__door", "revolute", "post", "door", axis_point_m=[-0.08, 0.02, 0.0],
+                           axis_direction=[0, 0, 1], rotation_range_rad=(-0.2, 0.3))
+    assert bounded_joint(narrow, declared[("post", "door")], np.array([0, 0, 1.0]), door_at(0.0)) == (narrow, None)
+    assert bounded_joint(wide, None, None, None) == (wide, None)
+    outside = JointDef.make("post__door", "revolute", "post", "door", axis_point_m=[-0.08, 0.02, 0.0],
+                            axis_direction=[0, 0, 1], rotation_range_rad=(2.0, 3.0))
+    with pytest.raises(RangeConflict, match="rotation range"):
+        bounded_joint(outside, declared[("post", "door")], np.array([0, 0, 1.0]), door_at(0.0))

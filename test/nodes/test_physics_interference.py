@@ -51,7 +51,7 @@ def run_pushing(ros_graph, **parameters):
     start_m = node.engine.com2world("peg")[:3, 3].copy()
     target_m = start_m - np.array([0.030, 0.0, 0.0])
     clock.publish(Clock(clock=seconds_to_time(0.0)))
-    assert ros_graph.spin_until(lambda: node.clock_started, 5.0)
+    assert ros_graph.spin_until(lambda: node.clock.started, 5.0)
     for k in range(1, 81):  # a spring per 10 ms hand pose, as the controller sends them
         springs.publish(geometric_spring("peg", 0.01 * (k - 1), target_m))
         assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(0.01 * (k - 1)), 5.0)

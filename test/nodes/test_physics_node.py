@@ -292,7 +292,7 @@ def test_the_hand_spring_is_evaluated_at_every_step_and_lets_go_when_it_is_old(r
     start_m = node.engine.com2world("peg")[:3, 3].copy()
     target_m = start_m + np.array([0.0, 0.0, 0.02])
     clock.publish(Clock(clock=_stamp(0.0)))
-    assert ros_graph.spin_until(lambda: node.clock_started, 5.0)
+    assert ros_graph.spin_until(lambda: node.clock.started, 5.0)
     for k in range(1, 101):  # 1 s, a spring every 10 ms as the controller sends one per hand pose
         springs.publish(hand_spring("peg", 0.01 * (k - 1), target_m, carried_n=(0.0, 0.0, 9.81 * mass_kg)))
         wrenches.publish(wrench("peg", fx=5.0))  # the viewers' copy: not applied once a spring has come
@@ -400,7 +400,7 @@ def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catc
     def stamps_after() -> np.ndarray:
         stamps_s = np.array([Time.from_msg(m.header.stamp).nanoseconds * 1e-9 for m in states])
         return stamps_s[stamps_s > before_s + 1e-9]
-    node.wall_start_s -= 0.1
+    node.clock.wall_start_s -= 0.1
     node.on_tick()
     assert ros_graph.spin_until(lambda: len(stamps_after()) >= 9, 10.0)
     gaps_s = np.diff(np.concatenate([[before_s], np.sort(stamps_after())]))

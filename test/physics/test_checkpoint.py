@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from virdas_ros.core.joint_motion import JointDef
-from virdas_ros.physics.checkpoint import Checkpoint, CheckpointError, read_checkpoint, scene_digest, write_checkpoint
+from virdas_ros.physics.checkpoint import (
+    Checkpoint, CheckpointError, read_checkpoint, resume_engine, scene_digest, write_checkpoint,
+)
 from virdas_ros.physics.engine import BulletEngine
 from virdas_ros.physics.scene_loader import load_scene
 
@@ -106,3 +108,44 @@ def test_a_checkpoint_of_another_scene_file_or_none_at_all_is_refused(tmp_path):
         read_checkpoint(tmp_path / "c.json", scene_digest(SCENES_DIR / "peg_in_hole.yaml"))
     with pytest.raises(CheckpointError, match="no checkpoint"):
         read_checkpoint(tmp_path / "missing.json", scene_digest(HINGE_SLIDER))
+
+
+def test_resuming_restores_a_fresh_checkpoint_and_says_so(tmp_path):
+    engine = moved_engine()
+    digest, path = scene_digest(HINGE_SLIDER), tmp_path / "c.json"
+    write_checkpoint(path, Checkpoint(digest, engine.get_state(), tuple(engine.joints.values()), 12.5, 1000.0))
+    resumed = BulletEngine(load_scene(HINGE_SLIDER))
+    outcome = resume_engine(resumed, path, digest, 60.0, 1000.25)
+    assert outcome.found and outcome.checkpoint is not None and outcome.age_s == pytest.approx(0.25)
+    assert outcome.note.startswith(f"resumed from checkpoint {path} (0.25 s old): engine time 0.200 s, joints [")
+    np.testing.assert_array_equal(resumed.get_state().positions_m, engine.get_state().positions_m)
+    assert set(resumed.joints) == set(engine.joints)
+    # a clock set back (the wall time before the writing) is an age of 0, not a negative one
+    assert resume_engine(BulletEngine(load_scene(HINGE_SLIDER)), path, digest, 60.0, 900.0).age_s == 0.0
+
+
+def test_without_a_usable_checkpoint_the_engine_stays_as_the_scene_has_it(tmp_path):
+    engine = moved_engine()
+    digest, path = scene_digest(HINGE_SLIDER), tmp_path / "c.json"
+    missing = resume_engine(engine, path, digest, 60.0, 0.0)
+    assert (missing.found, missing.checkpoint) == (False, None)
+    assert missing.note == f"no checkpoint at {path}: starting from the scene"
+    write_checkpoint(path, Checkpoint(digest, engine.get_state(), (), 0.0, 1000.0))
+    fresh = BulletEngine(load_scene(HINGE_SLIDER))
+    scene_state = fresh.get_state()
+    old = resume_engine(fresh, path, digest, 60.0, 1100.0)
+    assert old.found and old.checkpoint is None
+    assert old.note == (f"not resuming: {path}: 100.0 s old, more than checkpoint_max_age_s 60 s; "
+                        "starting from the scene")
+    # a checkpoint of the same file whose parts the engine does not have: refused, the engine put back
+    state = engine.get_state()
+    renamed = type(state)(state.time_s, tuple(f"x_{name}" for name in state.names), state.positions_m,
+                          state.quaternions_xyzw, state.linear_m_s, state.angular_rad_s)
+    write_checkpoint(path, Checkpoint(digest, renamed, (), 0.0, 1000.0))
+    refused = resume_engine(fresh, path, digest, 60.0, 1000.0)
+    assert refused.found and refused.checkpoint is None
+    assert refused.note.startswith(f"not resuming from {path}: ") and refused.note.endswith("; starting from the scene")
+    after = fresh.get_state()
+    assert after.time_s == scene_state.time_s
+    np.testing.assert_array_equal(after.positions_m, scene_state.positions_m)
+    assert fresh.joints.keys() == BulletEngine(load_scene(HINGE_SLIDER)).joints.keys()

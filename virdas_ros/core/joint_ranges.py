@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -200,3 +200,21 @@ def guard_ranges(declared: Declared | None, joint_type: str, axis_parent: np.nda
         return GuardResult(ranges, f"joint {name!r}: the spec's {describe(sent)} is wider than the scene declares; "
                                    f"applying {describe(ranges)}")
     return GuardResult(ranges)
+
+
+def bounded_joint(joint: JointDef, declared: Declared | None, axis_parent: np.ndarray | None,
+                  child2parent: np.ndarray | None) -> tuple[JointDef, str | None]:
+    """``joint`` (from a JointSpec) with its ranges bounded by the scene's ``declared`` joint of its pair
+    (``guard_ranges``), and the note saying when they were narrowed; RangeConflict when they do not overlap.
+
+    ``axis_parent`` and ``child2parent`` are the spec's, in its parent frame. An unlimited range is None.
+    """
+    sent = JointRanges(joint.rotation_range_rad or UNLIMITED, joint.translation_range_m or UNLIMITED)
+    guard = guard_ranges(declared, joint.type, axis_parent, child2parent, sent, joint.name)
+    if guard.ranges == sent:
+        return joint, guard.note
+
+    def bounded(bounds: Range) -> Range | None:
+        return None if bounds == UNLIMITED else bounds
+    return replace(joint, rotation_range_rad=bounded(guard.ranges.rotation_rad),
+                   translation_range_m=bounded(guard.ranges.translation_m)), guard.note

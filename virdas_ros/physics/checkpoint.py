@@ -23,7 +23,7 @@ import numpy as np
 
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.core.joint_motion import JointDef
-from virdas_ros.physics.interface import EngineState
+from virdas_ros.physics.interface import EngineState, PhysicsEngine
 
 FORMAT = "virdas-physics-checkpoint/1"
 
@@ -135,3 +135,58 @@ def read_checkpoint(path: str | os.PathLike, scene_sha256: str) -> Checkpoint:
     if not (all(math.isfinite(v) for v in numbers) and all(np.all(np.isfinite(a)) for a in arrays)):
         raise CheckpointError(f"{path}: damaged checkpoint (non-finite values)")
     return checkpoint
+
+
+
+@dataclass(frozen=True)
+class Resumption:
+    """What came of resuming from a checkpoint file: ``checkpoint`` and its ``age_s`` [s] when the engine
+    now holds its state (None: it starts from the scene); ``found``: there was a file; ``note`` says which."""
+
+    checkpoint: Checkpoint | None
+    age_s: float
+    found: bool
+    note: str
+
+
+def read_fresh_checkpoint(path: str | os.PathLike, scene_sha256: str, max_age_s: float,
+                          now_wall_s: float) -> tuple[Checkpoint, float]:
+    """``read_checkpoint``, refused (CheckpointError) when it is older than ``max_age_s`` [s] at the wall-clock
+    time ``now_wall_s`` [s, ``time.time()``]; with its age [s]."""
+    checkpoint = read_checkpoint(path, scene_sha256)
+    age_s = max(0.0, now_wall_s - checkpoint.written_wall_s)
+    if age_s > max_age_s:
+        raise CheckpointError(f"{path}: {age_s:.1f} s old, more than checkpoint_max_age_s {max_age_s:g} s")
+    return checkpoint, age_s
+
+
+def restore_checkpoint(engine: PhysicsEngine, checkpoint: Checkpoint) -> None:
+    """Put the checkpoint's state and joints in ``engine``, or nothing: on a VirdasError (e.g. the scene's
+    parts differ) the engine is put back as it was and the error raised."""
+    initial_state, initial_joints = engine.get_state(), tuple(engine.joints.values())
+    try:
+        engine.set_state(checkpoint.state)
+        engine.set_joints(checkpoint.joints)
+    except VirdasError:
+        engine.set_state(initial_state)
+        engine.set_joints(initial_joints)
+        raise
+
+
+def resume_engine(engine: PhysicsEngine, path: str | os.PathLike, scene_sha256: str, max_age_s: float,
+                  now_wall_s: float) -> Resumption:
+    """Restore the checkpoint at ``path`` into ``engine`` if there is a usable one (written for the scene
+    with ``scene_sha256``, at most ``max_age_s`` [s] before the wall-clock time ``now_wall_s``)."""
+    if not Path(path).exists():
+        return Resumption(None, math.nan, False, f"no checkpoint at {path}: starting from the scene")
+    try:
+        checkpoint, age_s = read_fresh_checkpoint(path, scene_sha256, max_age_s, now_wall_s)
+    except VirdasError as error:
+        return Resumption(None, math.nan, True, f"not resuming: {error}; starting from the scene")
+    try:
+        restore_checkpoint(engine, checkpoint)
+    except VirdasError as error:  # e.g. the scene's parts differ: back to the scene as it was
+        return Resumption(None, math.nan, True, f"not resuming from {path}: {error}; starting from the scene")
+    return Resumption(checkpoint, age_s, True,
+                      f"resumed from checkpoint {path} ({age_s:.2f} s old): engine time {checkpoint.state.time_s:.3f} s, "
+                      f"joints {sorted(j.name for j in checkpoint.joints)}")

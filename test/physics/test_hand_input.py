@@ -1,0 +1,176 @@
+"""The hand's input on the engine: held wrenches and springs with their timeouts, geometric goals, drag lines."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from virdas_ros.core.coupling import HandSpring
+from virdas_ros.physics.hand_input import HandInput, spring_elapsed_s, usable_stiffness
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+
+class FakeEngine:
+    """Just what HandInput calls, recording every input it is given."""
+
+    def __init__(self, mode: str = "physical", timestep: float = 1e-3) -> None:
+        self.mode, self.timestep, self.time = mode, timestep, 0.0
+        self.poses = {"peg": np.eye(4)}
+        self.velocities = {"peg": (np.zeros(3), np.zeros(3))}
+        self.calls: list[tuple] = []
+
+    def com2world(self, part: str) -> np.ndarray:
+        return self.poses[part].copy()
+
+    def com_state(self, part: str):
+        pose = self.poses[part]
+        return pose[:3, 3].copy(), Rotation.from_matrix(pose[:3, :3]).as_quat(), *self.velocities[part]
+
+    def apply_wrench(self, part, force_n, torque_nm):
+        self.calls.append(("wrench", part, np.asarray(force_n), np.asarray(torque_nm)))
+
+    def apply_wrench_com(self, part, force_n, torque_nm):
+        self.calls.append(("wrench_com", part, np.asarray(force_n), np.asarray(torque_nm)))
+
+    def command_displacement(self, part, translation_m, rotation_rad):
+        self.calls.append(("displace", part, np.asarray(translation_m), np.asarray(rotation_rad)))
+
+
+def hand(engine: FakeEngine, **options) -> HandInput:
+    settings = {"wrench_timeout_s": 0.2, "spring_timeout_s": 1.0, "spring_extrapolate": True,
+                "geometric_stiffness": (100.0, 1.0), "geometric_time_constant_s": 0.05, **options}
+    return HandInput(engine, **settings)
+
+
+def spring(stamp_s: float, target_m=(0.0, 0.0, 0.02), velocity_m_s=(0.0, 0.0, 0.0)) -> HandSpring:
+    return HandSpring.validated("peg", stamp_s, target_m, [0.0, 0.0, 0.0, 1.0], 50.0, 0.5, 1.5, 0.01,
+                                velocity_m_s, [0.0, 0.0, 0.0], [0.0, 0.0, 0.3])
+
+
+def test_a_wrench_is_applied_as_held_until_its_timeout():
+    engine = FakeEngine()
+    held = hand(engine)
+    held.take_wrench("peg", np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.1]))
+    assert held.holds("peg") and held.apply(0.0) == []
+    (kind, part, force_n, torque_nm), = engine.calls
+    assert (kind, part) == ("wrench_com", "peg")
+    np.testing.assert_allclose(force_n, [1.0, 0.0, 0.0], rtol=0, atol=0)
+    np.testing.assert_allclose(torque_nm, [0.0, 0.0, 0.1], rtol=0, atol=0)
+    engine.time = 0.2  # just at the timeout: still held
+    held.apply(0.0)
+    assert len(engine.calls) == 2
+    engine.time = 0.2 + 1e-6
+    held.apply(0.0)
+    assert len(engine.calls) == 2 and not held.holds("peg")
+
+
+def test_in_geometric_mode_a_wrench_moves_the_part_toward_its_goal_from_the_grasp_pose():
+    engine = FakeEngine("geometric")
+    held = hand(engine)
+    held.take_wrench("peg", np.array([1.0, 0.0, 0.0]), np.zeros(3))  # 1 N at 100 N/m: 10 mm along x
+    engine.poses["peg"][0, 3] = 0.004  # the part has gone 4 mm since
+    held.take_wrench("peg", np.array([1.0, 0.0, 0.0]), np.zeros(3))  # the goal stays measured from the grasp
+    held.apply(0.0)
+    (kind, part, translation_m, rotation_rad), = engine.calls
+    assert kind == "displace"
+    np.testing.assert_allclose(translation_m, [0.02 * (0.010 - 0.004), 0.0, 0.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(rotation_rad, np.zeros(3), rtol=0, atol=1e-15)
+    goal_m, _ = held.targets["peg"]
+    np.testing.assert_allclose(goal_m, [0.010, 0.0, 0.0], rtol=0, atol=1e-15)
+    held.release_wrenches()  # the next wrench is a new grasp, measured from where the part is then
+    assert held.wrenches == {} and held.goals == {} and held.grasp_poses == {}
+    held.take_wrench("peg", np.array([1.0, 0.0, 0.0]), np.zeros(3))
+    np.testing.assert_allclose(held.goals["peg"][0], [0.014, 0.0, 0.0], rtol=0, atol=1e-15)
+
+
+def test_the_spring_wins_over_wrenches_and_is_evaluated_on_the_state_now():
+    engine = FakeEngine()
+    held = hand(engine)
+    held.take_wrench("peg", np.array([5.0, 0.0, 0.0]), np.zeros(3))
+    held.spring_seen = True
+    held.take_spring(spring(0.0))
+    engine.time = 0.01
+    assert held.apply(0.0) == []
+    (kind, part, force_n, torque_nm), = engine.calls  # the wrench is not applied
+    assert (kind, part) == ("wrench", "peg")
+    # F = Cf (target - x) + carried, the part at rest at the origin: 50 N/m * 20 mm + 0.3 N
+    np.testing.assert_allclose(force_n, [0.0, 0.0, 50.0 * 0.02 + 0.3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(torque_nm, np.zeros(3), rtol=0, atol=1e-12)
+
+
+def test_a_spring_older_than_its_timeout_lets_go_and_says_so():
+    engine = FakeEngine()
+    held = hand(engine, spring_timeout_s=0.25)
+    held.spring_seen = True
+    held.take_spring(spring(0.0))
+    engine.time = 0.3
+    assert held.apply(0.0) == ["peg"]
+    assert engine.calls == [] and held.springs == {} and not held.holds("peg")
+
+
+def test_the_spring_s_target_moves_on_with_the_hand_since_its_stamp_on_this_clock():
+    engine = FakeEngine("geometric")
+    held = hand(engine)
+    held.spring_seen = True
+    held.take_spring(spring(10.02, velocity_m_s=(0.1, 0.0, 0.0)))  # stamped on the scene clock
+    engine.time = 0.05
+    held.apply(10.0)  # scene time now 10.05: 30 ms since the stamp
+    target_m, _ = held.targets["peg"]
+    np.testing.assert_allclose(target_m, [0.1 * 0.03, 0.0, 0.02], rtol=0, atol=1e-12)
+    (kind, _, translation_m, _), = engine.calls
+    assert kind == "displace"
+    np.testing.assert_allclose(translation_m, 0.02 * target_m, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("scene_now_s, expected_s", [(10.03, 0.03), (9.99, 0.5), (12.0, 0.5)])
+def test_the_time_since_a_spring_is_by_its_stamp_when_on_this_clock_else_its_age(scene_now_s, expected_s):
+    assert spring_elapsed_s(scene_now_s, 10.0, 0.5, 1.0) == pytest.approx(expected_s, abs=1e-12)
+
+
+def test_a_rolled_back_part_is_let_go_and_a_controller_s_unusable_stiffness_ignored():
+    engine = FakeEngine()
+    held = hand(engine)
+    held.take_wrench("peg", np.ones(3), np.zeros(3))
+    held.take_spring(spring(0.0))
+    held.drop(["peg", "other"])
+    assert held.wrenches == {} and held.springs == {}
+    for force, torque in ((math.nan, 1.0), (200.0, 0.0), (-1.0, 1.0), (200.0, math.inf)):
+        assert not usable_stiffness(force, torque)
+        held.use_spring_stiffness(force, torque)
+    assert held.geometric_stiffness == (100.0, 1.0)
+    held.use_spring_stiffness(200.0, 2.0)
+    assert held.geometric_stiffness == (200.0, 2.0)
+
+
+def test_the_drag_lines_run_from_the_com_by_the_wrench_s_displacement_or_to_the_spring_s_target():
+    engine = FakeEngine()
+    engine.poses["peg"][:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    engine.poses["peg"][:3, 3] = [0.1, 0.0, 0.0]
+    held = hand(engine)
+    held.take_wrench("peg", np.array([2.0, 0.0, 0.0]), np.zeros(3))  # COM axes: the world's y
+    (start_m, end_m), = held.drag_lines_m()
+    np.testing.assert_allclose(start_m, [0.1, 0.0, 0.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(end_m, [0.1, 0.02, 0.0], rtol=0, atol=1e-15)
+    held.release_all()
+    held.take_spring(spring(0.0))
+    (start_m, end_m), = held.drag_lines_m()
+    np.testing.assert_allclose(end_m, [0.0, 0.0, 0.02], rtol=0, atol=0)
+
+
+def test_the_modules_import_neither_rclpy_nor_an_engine():
+    code = ("import sys\n"
+            "import virdas_ros.physics.hand_input, virdas_ros.physics.interference_report\n"
+            "print(sorted(n for n in ('pybullet', 'rclpy') if n in sys.modules))\n")
+    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPOSITORY), os.environ.get("PYTHONPATH", "")])}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environment, timeout=120,
+                            check=False)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
