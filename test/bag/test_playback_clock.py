@@ -1,8 +1,8 @@
-"""Playback timing with a driven wall clock: rate, pause, resume, remap rules."""
+"""Playback timing with a driven wall clock: rate, pause, resume, the /clock ticks, remap rules."""
 
 import pytest
 
-from virdas_ros.bag.playback import PlaybackClock, parse_remaps
+from virdas_ros.bag.playback import ClockTicker, PlaybackClock, parse_remaps
 from virdas_ros.core.errors import InputError
 
 
@@ -51,3 +51,14 @@ def test_remap_rules() -> None:
         "/hand/pose": "/replay/hand", "/glove/grasp": "/g"}
     with pytest.raises(InputError, match="must have the form old_topic:=new_topic"):
         parse_remaps(["/hand/pose=/x"])
+
+
+def test_clock_ticks_come_every_period_and_after_a_stall_go_on_from_then_without_a_burst():
+    ticker = ClockTicker(10_000_000, 1_000)
+    assert ticker.until_ns(1_000) == 0  # the first tick is due at the start
+    ticker.ticked(1_000)
+    assert ticker.until_ns(4_000_000) == 10_001_000 - 4_000_000
+    ticker.ticked(10_001_500)  # on time (a little late): the grid holds
+    assert ticker.next_wall_ns == 20_001_000
+    ticker.ticked(95_000_000)  # a stall of several periods: the next a period from now, not the missed ones
+    assert ticker.next_wall_ns == 105_000_000 and ticker.until_ns(95_000_000) == 10_000_000

@@ -1,4 +1,5 @@
-"""Playback timing without ROS: bag time to wall time at a rate, with pause and resume, and remap rules."""
+"""Playback timing without ROS: bag time to wall time at a rate, with pause and resume, the /clock ticks of a
+real-time playback, and remap rules."""
 
 from __future__ import annotations
 
@@ -94,3 +95,22 @@ class PlaybackClock:
         else:
             self.pause()
         return self.paused
+
+
+class ClockTicker:
+    """When a real-time playback publishes /clock: every ``period_ns`` of wall time [ns, monotonic] from
+    ``start_wall_ns``; after a stall it goes on a period from then, without a burst of the ticks it missed."""
+
+    def __init__(self, period_ns: int, start_wall_ns: int) -> None:
+        self.period_ns = period_ns
+        self.next_wall_ns = start_wall_ns
+
+    def until_ns(self, wall_ns: int) -> int:
+        """Wall time [ns] until the next tick is due (<= 0: due now)."""
+        return self.next_wall_ns - wall_ns
+
+    def ticked(self, wall_ns: int) -> None:
+        """A tick was published at ``wall_ns``: plan the next."""
+        self.next_wall_ns += self.period_ns
+        if self.next_wall_ns < wall_ns:
+            self.next_wall_ns = wall_ns + self.period_ns

@@ -17,8 +17,8 @@ from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
-from virdas_ros.bag.lockstep import Acknowledgement, AckTable
-from virdas_ros.bag.playback import PlaybackClock, parse_remaps
+from virdas_ros.bag.lockstep import Acknowledgement, AckTable, LockstepBarrier, LockstepSchedule
+from virdas_ros.bag.playback import ClockTicker, PlaybackClock, parse_remaps
 from virdas_ros.bag.qos import playback_qos
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.errors import BagError, InputError, VirdasError
@@ -122,7 +122,7 @@ class BagPlayer(Node):
                                     if self.clock_hz > 0.0 or self.lockstep else None)
             self.acks = AckTable()
             self.clock_ns = self.bag_start_ns  # the simulated time published last (lockstep)
-            self._input_offset_ns = 0  # lockstep: recorded messages wait this much longer (hold_inputs)
+            self.schedule = LockstepSchedule(self.bag_start_ns, self.lockstep_step_ns, self.lockstep_max_gap_ns)
             self._types = {topic: message_type_from_name(scan.topics[topic].type_name) for topic in self._topic_publishers}
             if self.lockstep:
                 self.create_subscription(LockstepAck, LOCKSTEP_ACK, self._on_ack, LOCKSTEP_QOS)
@@ -132,6 +132,12 @@ class BagPlayer(Node):
             self.finished = threading.Event()
             self.error: str | None = None
             self._stop = threading.Event()
+            log = self.get_logger()  # one call site per filter: rclpy refuses another throttle at the same line
+            self.barrier = LockstepBarrier(
+                self.acks, self._stop, self.lockstep_nudge_s, lambda: self.playback_clock.paused,
+                lambda: {info.node_name for info in self.get_publishers_info_by_topic(LOCKSTEP_ACK)},
+                warn_missing=lambda text: log.warning(text),
+                warn_lagging=lambda text: log.warning(text, throttle_duration_sec=10.0))
             for name, handler in (("pause", self._pause), ("resume", self._resume),
                                   ("toggle_paused", self._toggle)):
                 self.create_service(Trigger, f"~/{name}", handler)
@@ -187,20 +193,17 @@ class BagPlayer(Node):
 
     def _wait_until(self, bag_time_ns: int) -> bool:
         """Sleep until ``bag_time_ns`` is due, publishing /clock meanwhile; False if stopped."""
-        clock_period_ns = int(1e9 / self.clock_hz) if self.clock_hz > 0 else None
         while not self._stop.is_set():
             self.playback_clock.changed.clear()
             remaining_ns = self.playback_clock.wall_until_ns(bag_time_ns)
             if remaining_ns is not None and remaining_ns <= 0:
                 return True
             sleep_ns = MAX_SLEEP_S * 1e9 if remaining_ns is None else min(remaining_ns, MAX_SLEEP_S * 1e9)
-            if clock_period_ns is not None:
-                due_ns = self._next_clock_wall_ns - self._monotonic_ns()
+            if self._clock_ticker is not None:
+                due_ns = self._clock_ticker.until_ns(self._monotonic_ns())
                 if due_ns <= 0:
                     self._publish_clock()
-                    self._next_clock_wall_ns += clock_period_ns
-                    if self._next_clock_wall_ns < self._monotonic_ns():
-                        self._next_clock_wall_ns = self._monotonic_ns() + clock_period_ns
+                    self._clock_ticker.ticked(self._monotonic_ns())
                     continue
                 sleep_ns = min(sleep_ns, due_ns)
             self.playback_clock.changed.wait(sleep_ns / 1e9)
@@ -211,7 +214,7 @@ class BagPlayer(Node):
         return time.monotonic_ns()
 
     def _play(self) -> None:
-        self._next_clock_wall_ns = self._monotonic_ns()
+        self._clock_ticker = ClockTicker(int(1e9 / self.clock_hz), self._monotonic_ns()) if self.clock_hz > 0 else None
         if self.delay_s > 0.0 and self._stop.wait(self.delay_s):
             self.finished.set()
             return
@@ -247,52 +250,7 @@ class BagPlayer(Node):
     def hold_inputs(self, duration_s: float) -> None:
         """Lockstep: let the clock run ``duration_s`` on while the recorded messages wait (a tracker and
         glove silent that long); every later message comes that much later on the clock."""
-        self._input_offset_ns += int(round(duration_s * 1e9))
-
-    def _wait_for_acks(self, topic: str, stamp_ns: int, republish: Callable[[], None]) -> bool:
-        """Block until every node acknowledging ``topic`` has acted on ``stamp_ns`` (and, for the clock,
-        every node acknowledging part states has acted on the newest the physics published); False if stopped.
-
-        A node that announces itself meanwhile (restarted, or late) has not seen the message: it is
-        sent again then, and every ``lockstep_nudge_s`` until that node acts on it (its subscription
-        may match after the first). Every ``lockstep_nudge_s`` the nodes that have left the graph
-        are forgotten, and a long wait says who it waits for.
-        """
-        def lagging() -> list[str]:
-            if topic == self.clock_publisher.topic_name:
-                return self.acks.lagging(topic, stamp_ns) or self.acks.lagging(
-                    PART_STATES, self.acks.newest_part_states_ns(topic))
-            return self.acks.lagging(topic, stamp_ns)
-
-        watched = (topic, PART_STATES) if topic == self.clock_publisher.topic_name else (topic,)
-
-        def rejoins() -> int:
-            return sum(self.acks.rejoins(name) for name in watched)
-
-        announcements = rejoins()
-        rejoined = False
-        waited_s = 0.0
-        while True:
-            self.acks.wait_until(lambda: self._stop.is_set() or rejoins() != announcements
-                                 or (not self.playback_clock.paused and not lagging()), self.lockstep_nudge_s)
-            if self._stop.is_set():
-                return False
-            if rejoins() != announcements:
-                announcements, rejoined = rejoins(), True
-                republish()
-                continue
-            if self.playback_clock.paused:
-                continue
-            if not lagging():
-                return True
-            waited_s += self.lockstep_nudge_s
-            alive = {info.node_name for info in self.get_publishers_info_by_topic(LOCKSTEP_ACK)}
-            self.acks.forget(self.acks.nodes() - alive)
-            if rejoined:
-                republish()
-            if lagging() and waited_s >= 10.0:
-                self.get_logger().warning(f"lockstep: waiting {waited_s:.0f} s for {', '.join(lagging())} to act on "
-                                          f"{topic} at {stamp_ns * 1e-9:.3f} s", throttle_duration_sec=10.0)
+        self.schedule.hold_inputs(int(round(duration_s * 1e9)))
 
     def _advance_clock(self, clock_ns: int) -> bool:
         self.clock_ns = clock_ns
@@ -300,7 +258,7 @@ class BagPlayer(Node):
         message.clock.sec, message.clock.nanosec = divmod(clock_ns, 1_000_000_000)
         publish = lambda: self.clock_publisher.publish(message)  # noqa: E731
         publish()
-        return self._wait_for_acks(self.clock_publisher.topic_name, clock_ns, publish)
+        return self.barrier.wait(self.clock_publisher.topic_name, clock_ns, publish, part_states_topic=PART_STATES)
 
     def _publish_lockstep(self, message) -> bool:
         publisher = self._topic_publishers[message.topic]
@@ -310,44 +268,27 @@ class BagPlayer(Node):
         if not self.acks.nodes(publisher.topic_name):
             return True
         stamp = getattr(deserialize_message(message.data, self._types[message.topic]), "header", None)
-        return self._wait_for_acks(publisher.topic_name, 0 if stamp is None else _stamp_ns(stamp.stamp), publish)
-
-    def _wait_for_lockstep_nodes(self) -> bool:
-        """Block until the nodes named by ``lockstep_nodes`` have announced themselves; False if stopped."""
-        wanted = set(self.lockstep_nodes)
-        waited_s = 0.0
-        while not self.acks.wait_until(lambda: self._stop.is_set() or wanted <= self.acks.nodes(), 5.0):
-            waited_s += 5.0
-            self.get_logger().warning(f"lockstep: waiting for {', '.join(sorted(wanted - self.acks.nodes()))} "
-                                      f"({waited_s:.0f} s); start them with use_sim_time:=true")
-        # A node announces each topic it acknowledges in turn: hear the rest of what is on its way.
-        heard = len(self.acks)
-        while not self._stop.wait(0.2) and len(self.acks) != heard:
-            heard = len(self.acks)
-        return not self._stop.is_set()
+        return self.barrier.wait(publisher.topic_name, 0 if stamp is None else _stamp_ns(stamp.stamp), publish)
 
     def _play_lockstep(self) -> None:
         """Play the recording on simulated time, in steps acknowledged by the graph (see the class docstring)."""
-        if (self.delay_s > 0.0 and self._stop.wait(self.delay_s)) or not self._wait_for_lockstep_nodes():
+        if (self.delay_s > 0.0 and self._stop.wait(self.delay_s)) or not self.barrier.wait_for_nodes(self.lockstep_nodes):
             self.finished.set()
             return
         while self.playback_clock.paused and not self._stop.is_set():  # nothing, not even the first clock, before
             self.playback_clock.changed.wait(MAX_SLEEP_S)
             self.playback_clock.changed.clear()
+        schedule = self.schedule
         try:
             while not self._stop.is_set():
-                clock_ns = self.bag_start_ns + self._input_offset_ns
-                if not self._advance_clock(clock_ns):
+                if not self._advance_clock(schedule.start_pass()):
                     return
                 for message in self.reader.ordered_messages(list(self._topic_publishers), start_ns=self.bag_start_ns):
-                    due_ns = message.log_time_ns + self._input_offset_ns
-                    if due_ns - clock_ns > self.lockstep_max_gap_ns:
-                        # A gap this long is a break in the recording's clock, not a stretch to simulate.
-                        self.get_logger().warning(f"lockstep: skipping a {1e-9 * (due_ns - clock_ns):.1f} s gap before "
+                    gap_ns = schedule.skip_gap(message.log_time_ns)
+                    if gap_ns is not None:
+                        self.get_logger().warning(f"lockstep: skipping a {1e-9 * gap_ns:.1f} s gap before "
                                                   f"{message.topic} (more than lockstep_max_gap_s)")
-                        clock_ns = due_ns - self.lockstep_step_ns
-                    while message.log_time_ns + self._input_offset_ns > clock_ns:  # (hold_inputs may move it)
-                        clock_ns += self.lockstep_step_ns
+                    while (clock_ns := schedule.next_clock_ns(message.log_time_ns)) is not None:
                         if not self._advance_clock(clock_ns):
                             return
                     if not self._publish_lockstep(message):
@@ -355,10 +296,10 @@ class BagPlayer(Node):
                 self.loops_done += 1
                 if not self.loop:
                     break
-                self._input_offset_ns = clock_ns + self.lockstep_step_ns - self.bag_start_ns
-            end_ns = clock_ns + self.lockstep_tail_ns
-            while clock_ns < end_ns:
-                clock_ns += self.lockstep_step_ns
+                schedule.next_pass()
+            if self._stop.is_set():
+                return
+            for clock_ns in schedule.tail(self.lockstep_tail_ns):
                 if not self._advance_clock(clock_ns):
                     return
         except Exception as error:  # noqa: BLE001 - reported, never a silent thread death
