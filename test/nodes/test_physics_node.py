@@ -164,8 +164,8 @@ def test_a_restarted_physics_node_resumes_from_its_checkpoint(ros_graph, tmp_pat
         ros_graph.spin_until(lambda: "slider" in first.wrenches, 2.0)
         clock.publish(Clock(clock=_stamp(0.02 * k)))
         assert ros_graph.spin_until(lambda: first.engine.time >= 0.02 * k - 1e-9, 5.0)
-    ros_graph.spin_until(lambda: first.last_checkpoint_wall_s > 0 and checkpoint.exists(), 5.0)
-    first.last_checkpoint_wall_s = -math.inf  # take one at exactly the last step: the test compares to it
+    ros_graph.spin_until(lambda: first.checkpoints.last_write_monotonic_s > 0 and checkpoint.exists(), 5.0)
+    first.checkpoints.last_write_monotonic_s = -math.inf  # take one at exactly the last step: the test compares to it
     first.maybe_checkpoint()
     killed = first.engine.get_state()
     steps, joints = first.steps_done, set(first.engine.joints)

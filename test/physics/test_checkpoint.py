@@ -12,7 +12,7 @@ import pytest
 
 from virdas_ros.core.joint_motion import JointDef
 from virdas_ros.physics.checkpoint import (
-    Checkpoint, CheckpointError, read_checkpoint, resume_engine, scene_digest, write_checkpoint,
+    Checkpoint, CheckpointError, Checkpointer, read_checkpoint, resume_engine, scene_digest, write_checkpoint,
 )
 from virdas_ros.physics.engine import BulletEngine
 from virdas_ros.physics.scene_loader import load_scene
@@ -149,3 +149,25 @@ def test_without_a_usable_checkpoint_the_engine_stays_as_the_scene_has_it(tmp_pa
     assert after.time_s == scene_state.time_s
     np.testing.assert_array_equal(after.positions_m, scene_state.positions_m)
     assert fresh.joints.keys() == BulletEngine(load_scene(HINGE_SLIDER)).joints.keys()
+
+
+def test_the_checkpointer_writes_once_a_period_and_resumes_from_what_it_wrote(tmp_path):
+    engine = moved_engine()
+    path = tmp_path / "c.json"
+    checkpoints = Checkpointer(path, HINGE_SLIDER, 0.1)
+    assert checkpoints.scene_sha256 == scene_digest(HINGE_SLIDER)
+    assert checkpoints.write_due(engine, 3.0, 50.0, 1000.0) and path.exists()
+    assert not checkpoints.write_due(engine, 3.0, 50.05, 1000.05)  # within the period
+    assert checkpoints.write_due(engine, 3.0, 50.1, 1000.1)
+    assert read_checkpoint(path, checkpoints.scene_sha256).written_wall_s == pytest.approx(1000.1)
+    resumed = BulletEngine(load_scene(HINGE_SLIDER))
+    outcome = checkpoints.resume(resumed, 60.0, 1000.6)
+    assert outcome.checkpoint is not None and outcome.checkpoint.time_origin_s == 3.0
+    assert outcome.age_s == pytest.approx(0.5)
+    np.testing.assert_array_equal(resumed.get_state().positions_m, engine.get_state().positions_m)
+    # a failed write is tried again a period later, not at every step
+    blocked = Checkpointer(tmp_path / "file" / "c.json", HINGE_SLIDER, 0.1)
+    (tmp_path / "file").write_text("a file where the folder should be")
+    with pytest.raises(OSError):
+        blocked.write_due(engine, 0.0, 10.0, 0.0)
+    assert not blocked.write_due(engine, 0.0, 10.05, 0.0)

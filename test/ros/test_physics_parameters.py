@@ -38,3 +38,25 @@ def test_the_hand_input_options_carry_the_timeouts_and_the_geometric_spring():
     assert DEFAULTS.hand_input_options() == {
         "wrench_timeout_s": 0.2, "spring_timeout_s": 1.0, "spring_extrapolate": True,
         "geometric_time_constant_s": 0.05, "geometric_stiffness": (100.0, 1.0)}
+
+
+def test_a_re_simulation_needs_the_recorded_clock_and_starts_from_the_scene(ros_graph):
+    from rclpy.parameter import Parameter
+
+    from virdas_ros.core.errors import InputError
+    from virdas_ros.ros.physics_parameters import declare_physics_parameters
+
+    names = iter(range(100))
+
+    def declared(**values):
+        node = ros_graph.create_node(f"parameters_{next(names)}", parameter_overrides=[
+            Parameter(name, value=value) for name, value in {"scene": "scene.yaml", **values}.items()])
+        return declare_physics_parameters(node)
+
+    assert declared(replay_inputs="session.mcap", use_clock_lockstep=True).replay_inputs == "session.mcap"
+    with pytest.raises(InputError, match="replay_inputs needs use_clock_lockstep:=true"):
+        declared(replay_inputs="session.mcap")
+    with pytest.raises(InputError, match="checkpoint_file and replay_inputs exclude each other"):
+        declared(replay_inputs="session.mcap", use_clock_lockstep=True, checkpoint_file="c.json")
+    with pytest.raises(InputError, match="parameter scene must name a scene file"):
+        declared(scene="")

@@ -256,9 +256,11 @@ class BagPlayer(Node):
         self.clock_ns = clock_ns
         message = Clock()
         message.clock.sec, message.clock.nanosec = divmod(clock_ns, 1_000_000_000)
-        publish = lambda: self.clock_publisher.publish(message)  # noqa: E731
+        publisher = self.clock_publisher
+        assert publisher is not None  # made whenever lockstep is on
+        publish = lambda: publisher.publish(message)  # noqa: E731
         publish()
-        return self.barrier.wait(self.clock_publisher.topic_name, clock_ns, publish, part_states_topic=PART_STATES)
+        return self.barrier.wait(publisher.topic_name, clock_ns, publish, part_states_topic=PART_STATES)
 
     def _publish_lockstep(self, message) -> bool:
         publisher = self._topic_publishers[message.topic]

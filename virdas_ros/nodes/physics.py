@@ -19,12 +19,12 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, HandSpring, JointSpecArray, PartStateArray, StiffnessState
-from virdas_ros.core.errors import InputError, VirdasError
+from virdas_ros.core.errors import VirdasError
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.core.replay_queue import ReplayQueue
 from virdas_ros.core.scene_clock import ResumeHold, SceneClock, tick_chunks
-from virdas_ros.physics.checkpoint import Checkpoint, resume_engine, scene_digest, write_checkpoint
+from virdas_ros.physics.checkpoint import Checkpointer
 from virdas_ros.physics.factory import make_engine
 from virdas_ros.physics.hand_input import HandInput
 from virdas_ros.physics.interface import PhysicsEngine
@@ -60,9 +60,8 @@ class PhysicsNode(Node):
                  engine_factory: Callable[..., PhysicsEngine] = make_engine, **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         p = declare_physics_parameters(self)
-        self.lockstep, self.publish_clock, self.checkpoint_file = p.use_clock_lockstep, p.publish_clock, p.checkpoint_file
+        self.lockstep, self.publish_clock, self.max_steps_per_tick = p.use_clock_lockstep, p.publish_clock, p.max_steps_per_tick
         self.steps_per_publish, self.markers_period_s = p.steps_per_publish, p.markers_period_s
-        self.max_steps_per_tick, self.checkpoint_period_s = p.max_steps_per_tick, p.checkpoint_period_s
         # the scene time of engine time 0: the first /clock in lockstep, the first recorded input in a re-simulation
         self.clock = SceneClock(origin_fixed=bool(p.replay_inputs), max_jump_s=p.max_clock_jump_s)
         self.scene = load_scene(p.scene)
@@ -82,8 +81,6 @@ class PhysicsNode(Node):
         # its recorded time on the recorded clock, so every run steps through the same inputs.
         self.replay: ReplayQueue[object] = ReplayQueue(())
         if p.replay_inputs:
-            if not self.lockstep:
-                raise InputError("parameter replay_inputs needs use_clock_lockstep:=true (the recorded clock drives it)")
             self.replay = ReplayQueue(load_replay_inputs(p.replay_inputs))
             # Engine time 0 is the first recorded input, whatever clock message arrives first.
             self.clock.origin_s = self.replay.first_time_s
@@ -104,9 +101,8 @@ class PhysicsNode(Node):
         self.last_markers_s = -math.inf
         self.steps_behind = 0
         self.pace = PaceMonitor()
-        self.scene_sha256 = scene_digest(p.scene) if self.checkpoint_file else ""
-        self.last_checkpoint_wall_s = -math.inf
-        resumed_outage_s = self.resume_from_checkpoint(p.checkpoint_max_age_s) if self.checkpoint_file else None
+        self.checkpoints = Checkpointer(p.checkpoint_file, p.scene, p.checkpoint_period_s) if p.checkpoint_file else None
+        resumed_outage_s = self.resume_from_checkpoint(self.checkpoints, p.checkpoint_max_age_s) if self.checkpoints else None
         # After a resume the simulation stands still until the first hand wrench (or the wait ends).
         self.hold = ResumeHold()
         if resumed_outage_s is not None:
@@ -132,9 +128,9 @@ class PhysicsNode(Node):
     time_origin_s = property(lambda self: self.clock.origin_s, doc="The scene time [s] of engine time 0.")
 
     # --- checkpoint --------------------------------------------------------------------------
-    def resume_from_checkpoint(self, max_age_s: float) -> float | None:
+    def resume_from_checkpoint(self, checkpoints: Checkpointer, max_age_s: float) -> float | None:
         """Restore the checkpoint if there is a usable one; its age [s], or None (starting from the scene)."""
-        resumed = resume_engine(self.engine, self.checkpoint_file, self.scene_sha256, max_age_s, time.time())
+        resumed = checkpoints.resume(self.engine, max_age_s, time.time())
         if resumed.found:
             self.get_logger().warning(resumed.note)
         else:
@@ -161,17 +157,13 @@ class PhysicsNode(Node):
         self.get_logger().info(f"simulation goes on from the checkpoint: {why}")
 
     def maybe_checkpoint(self) -> None:
-        now_s = time.monotonic()
-        if not self.checkpoint_file or now_s - self.last_checkpoint_wall_s < self.checkpoint_period_s:
+        if self.checkpoints is None:
             return
-        self.last_checkpoint_wall_s = now_s
         try:
-            write_checkpoint(self.checkpoint_file, Checkpoint(
-                self.scene_sha256, self.engine.get_state(), tuple(self.engine.joints.values()),
-                self.clock.origin_s, time.time()))
+            self.checkpoints.write_due(self.engine, self.clock.origin_s, time.monotonic(), time.time())
         except (OSError, ValueError) as error:  # ValueError: a non-finite state, which JSON cannot hold
             if log_due(self, "checkpoint", 10.0):
-                self.get_logger().error(f"cannot write checkpoint {self.checkpoint_file}: {error}")
+                self.get_logger().error(f"cannot write checkpoint {self.checkpoints.path}: {error}")
 
     # --- inputs ------------------------------------------------------------------------------
     @staticmethod

@@ -190,3 +190,28 @@ def resume_engine(engine: PhysicsEngine, path: str | os.PathLike, scene_sha256: 
     return Resumption(checkpoint, age_s, True,
                       f"resumed from checkpoint {path} ({age_s:.2f} s old): engine time {checkpoint.state.time_s:.3f} s, "
                       f"joints {sorted(j.name for j in checkpoint.joints)}")
+
+
+class Checkpointer:
+    """A physics process's checkpoint file ``path`` for the scene file ``scene_path``: resumed from when the
+    process starts, written every ``period_s`` of wall time."""
+
+    def __init__(self, path: str | os.PathLike, scene_path: str | os.PathLike, period_s: float) -> None:
+        self.path, self.period_s = path, period_s
+        self.scene_sha256 = scene_digest(scene_path)
+        self.last_write_monotonic_s = -math.inf  # of the last write, or attempt
+
+    def resume(self, engine: PhysicsEngine, max_age_s: float, now_wall_s: float) -> Resumption:
+        """``resume_engine`` from this file (``now_wall_s``: ``time.time()``)."""
+        return resume_engine(engine, self.path, self.scene_sha256, max_age_s, now_wall_s)
+
+    def write_due(self, engine: PhysicsEngine, time_origin_s: float, monotonic_s: float, now_wall_s: float) -> bool:
+        """Write the engine's state and joints if ``period_s`` has passed since the last write (or attempt);
+        True if it wrote. OSError, or ValueError for a non-finite state (JSON cannot hold it), when the
+        write fails: the next attempt is a period later."""
+        if monotonic_s - self.last_write_monotonic_s < self.period_s:
+            return False
+        self.last_write_monotonic_s = monotonic_s
+        write_checkpoint(self.path, Checkpoint(self.scene_sha256, engine.get_state(), tuple(engine.joints.values()),
+                                               time_origin_s, now_wall_s))
+        return True

@@ -135,6 +135,8 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
     _check(engine in ENGINES, f"parameter engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     _check(not (lockstep and publish_clock),
            "use_clock_lockstep and publish_clock exclude each other (the node would follow itself)")
+    _check(lockstep or not replay_inputs,
+           "parameter replay_inputs needs use_clock_lockstep:=true (the recorded clock drives it)")
     _check(not (checkpoint_file and replay_inputs),
            "checkpoint_file and replay_inputs exclude each other (a re-simulation starts from the scene)")
     _check(math.isfinite(checkpoint_period_s) and checkpoint_period_s > 0,
