@@ -149,6 +149,10 @@ class InterferenceStart:
     time_s: float
     depth_m: float
 
+    def text(self) -> str:
+        return (f"interference: the hand asks {self.part!r} {1e3 * self.depth_m:.2f} mm into {self.other!r}; "
+                "it stops at contact")
+
 
 class InterferenceEpisodes:
     """The contact episodes of blocked pairs, so that an interference event is raised once per episode.

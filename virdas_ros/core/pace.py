@@ -14,6 +14,14 @@ class PaceReport:
     real_time_factor: float
     window_s: float
 
+    def text(self, steps_behind: int) -> str:
+        """The line that tells it, with the steps the loop is behind so far."""
+        if self.behind:
+            return (f"physics cannot keep real time: it reaches {self.real_time_factor:.2f} of real time over "
+                    f"{self.window_s:.1f} s ({steps_behind} steps behind so far; the simulation runs slower "
+                    "than the wall clock)")
+        return f"physics keeps real time again after a slow spell of {self.window_s:.1f} s ({steps_behind} steps behind in all)"
+
 
 class PaceMonitor:
     """Tells once when a loop stepping simulated time on the wall clock falls behind, and once when it keeps up again.

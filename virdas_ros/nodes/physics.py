@@ -291,13 +291,9 @@ class PhysicsNode(Node):
 
     def report_pace(self, pace: PaceReport) -> None:
         if pace.behind:
-            self.event(AssemblyEvent.KIND_BEHIND_REAL_TIME,
-                       f"physics cannot keep real time: it reaches {pace.real_time_factor:.2f} of real time over "
-                       f"{pace.window_s:.1f} s ({self.steps_behind} steps behind so far; the simulation runs slower "
-                       "than the wall clock)", [], value=pace.real_time_factor)
+            self.event(AssemblyEvent.KIND_BEHIND_REAL_TIME, pace.text(self.steps_behind), [], value=pace.real_time_factor)
         else:
-            self.get_logger().info(f"physics keeps real time again after a slow spell of {pace.window_s:.1f} s "
-                                   f"({self.steps_behind} steps behind in all)")
+            self.get_logger().info(pace.text(self.steps_behind))
 
     def advance(self, steps: int) -> None:
         """Step the engine ``steps`` times, applying the held input; rollbacks and interference become events."""
@@ -310,9 +306,7 @@ class PhysicsNode(Node):
             self.steps_done += 1
             if self.engine.mode == "geometric":
                 for start in self.interference.update(self.engine, self.hand.targets):
-                    self.event(AssemblyEvent.KIND_INTERFERENCE,
-                               f"interference: the hand asks {start.part!r} {1e3 * start.depth_m:.2f} mm into "
-                               f"{start.other!r}; it stops at contact", [start.part, start.other], value=start.depth_m)
+                    self.event(AssemblyEvent.KIND_INTERFERENCE, start.text(), [start.part, start.other], value=start.depth_m)
             if result.rolled_back:
                 self.event(AssemblyEvent.KIND_ROLLBACK, f"rolled back: {result.message}", list(result.parts))
                 self.hand.drop(result.parts)
