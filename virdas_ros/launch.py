@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import IO, TextIO
 
 # In start order: the recorder first (it hears everything), the inputs last.
 NODE_MODULES = {
@@ -202,7 +202,7 @@ class EchoedOutput:
     ``sys.stderr`` at the time of each line, the terminal of a session) from a thread of its own, and
     keeps the last ``keep`` lines. ``on_line`` is called with each line (from that thread)."""
 
-    def __init__(self, pipe: TextIO, stream: TextIO | None = None, keep: int = 2000,
+    def __init__(self, pipe: IO[str], stream: TextIO | None = None, keep: int = 2000,
                  on_line: Callable[[str], None] | None = None) -> None:
         self.pipe, self.stream, self.on_line = pipe, stream, on_line
         self.lines: deque[str] = deque(maxlen=keep)
@@ -240,4 +240,5 @@ def start_echoed(name: str, parameters: dict[str, object], env: dict[str, str] |
     process = subprocess.Popen(node_command(name, parameters), env=environment, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, errors="replace",
                                bufsize=1)
+    assert process.stdout is not None  # stdout=PIPE
     return process, EchoedOutput(process.stdout, stream, on_line=on_line)

@@ -6,7 +6,6 @@ websocket and its topics only."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,6 @@ import numpy as np
 from virdas_ros.core.grasp import smoothstep
 from virdas_ros.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
-from virdas_ros.ros.node_main import PUBLICATION_COUNTS_ENV
 from virdas_ros.testing.viser_client import ViserClient
 
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -33,10 +31,8 @@ def hand_path_m(elapsed_s: float) -> np.ndarray:
     return WAYPOINTS_M[-1]
 
 
-def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path, monkeypatch):
+def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path):
     record = tmp_path / "session.mcap"
-    counts = tmp_path / "publication-counts"
-    monkeypatch.setenv(PUBLICATION_COUNTS_ENV, str(counts))  # the view's process writes what it published
     graph = ComposedGraph(GraphOptions(scene=SCENE, record=record, experience_table=tmp_path / "experience.json",
                                        view={"port": port, "virtual_hand": True}), ros_graph.context)
     try:
@@ -73,8 +69,8 @@ def test_a_mouse_assembles_the_peg(ros_graph, port, tmp_path, monkeypatch):
     finally:
         graph.close()
     assert view.process.returncode == 0, list(view.output.lines)[-20:]  # stopped by SIGINT, cleanly
-    [view_counts] = [json.loads(path.read_text()) for path in counts.glob("web_view-*.json")]
-    hand_published = view_counts["topics"]["/hand/pose"]
+    hand_published = view.hand_published  # from the view's stop line
+    assert hand_published is not None, list(view.output.lines)[-20:]
 
     assert joints == {"block__peg": "revolute"}, joints  # as with the recorded session
     # Seated: on the hole's axis, its lower end (15 mm below its centre) on the hole's bottom (z = 10 mm),

@@ -18,12 +18,13 @@ import os
 import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.core.joint_motion import JointDef
-from virdas_ros.physics.interface import EngineState
+from virdas_ros.physics.interface import EngineState, PhysicsEngine
 
 FORMAT = "virdas-physics-checkpoint/1"
 
@@ -65,7 +66,7 @@ def _joint_to_dict(joint: JointDef) -> dict:
 
 def _joint_from_dict(data: dict) -> JointDef:
     ranges = ("translation_range_m", "rotation_range_rad")
-    values = {}
+    values: dict[str, Any] = {}  # JointDef's fields by name, of the types its fields have
     for field in fields(JointDef):
         value = data.get(field.name)
         if value is not None and field.name in ranges:
@@ -135,3 +136,83 @@ def read_checkpoint(path: str | os.PathLike, scene_sha256: str) -> Checkpoint:
     if not (all(math.isfinite(v) for v in numbers) and all(np.all(np.isfinite(a)) for a in arrays)):
         raise CheckpointError(f"{path}: damaged checkpoint (non-finite values)")
     return checkpoint
+
+
+
+@dataclass(frozen=True)
+class Resumption:
+    """What came of resuming from a checkpoint file: ``checkpoint`` and its ``age_s`` [s] when the engine
+    now holds its state (None: it starts from the scene); ``found``: there was a file; ``note`` says which."""
+
+    checkpoint: Checkpoint | None
+    age_s: float
+    found: bool
+    note: str
+
+
+def read_fresh_checkpoint(path: str | os.PathLike, scene_sha256: str, max_age_s: float,
+                          now_wall_s: float) -> tuple[Checkpoint, float]:
+    """``read_checkpoint``, refused (CheckpointError) when it is older than ``max_age_s`` [s] at the wall-clock
+    time ``now_wall_s`` [s, ``time.time()``]; with its age [s]."""
+    checkpoint = read_checkpoint(path, scene_sha256)
+    age_s = max(0.0, now_wall_s - checkpoint.written_wall_s)
+    if age_s > max_age_s:
+        raise CheckpointError(f"{path}: {age_s:.1f} s old, more than checkpoint_max_age_s {max_age_s:g} s")
+    return checkpoint, age_s
+
+
+def restore_checkpoint(engine: PhysicsEngine, checkpoint: Checkpoint) -> None:
+    """Put the checkpoint's state and joints in ``engine``, or nothing: on a VirdasError (e.g. the scene's
+    parts differ) the engine is put back as it was and the error raised."""
+    initial_state, initial_joints = engine.get_state(), tuple(engine.joints.values())
+    try:
+        engine.set_state(checkpoint.state)
+        engine.set_joints(checkpoint.joints)
+    except VirdasError:
+        engine.set_state(initial_state)
+        engine.set_joints(initial_joints)
+        raise
+
+
+def resume_engine(engine: PhysicsEngine, path: str | os.PathLike, scene_sha256: str, max_age_s: float,
+                  now_wall_s: float) -> Resumption:
+    """Restore the checkpoint at ``path`` into ``engine`` if there is a usable one (written for the scene
+    with ``scene_sha256``, at most ``max_age_s`` [s] before the wall-clock time ``now_wall_s``)."""
+    if not Path(path).exists():
+        return Resumption(None, math.nan, False, f"no checkpoint at {path}: starting from the scene")
+    try:
+        checkpoint, age_s = read_fresh_checkpoint(path, scene_sha256, max_age_s, now_wall_s)
+    except VirdasError as error:
+        return Resumption(None, math.nan, True, f"not resuming: {error}; starting from the scene")
+    try:
+        restore_checkpoint(engine, checkpoint)
+    except VirdasError as error:  # e.g. the scene's parts differ: back to the scene as it was
+        return Resumption(None, math.nan, True, f"not resuming from {path}: {error}; starting from the scene")
+    return Resumption(checkpoint, age_s, True,
+                      f"resumed from checkpoint {path} ({age_s:.2f} s old): engine time {checkpoint.state.time_s:.3f} s, "
+                      f"joints {sorted(j.name for j in checkpoint.joints)}")
+
+
+class Checkpointer:
+    """A physics process's checkpoint file ``path`` for the scene file ``scene_path``: resumed from when the
+    process starts, written every ``period_s`` of wall time."""
+
+    def __init__(self, path: str | os.PathLike, scene_path: str | os.PathLike, period_s: float) -> None:
+        self.path, self.period_s = path, period_s
+        self.scene_sha256 = scene_digest(scene_path)
+        self.last_write_monotonic_s = -math.inf  # of the last write, or attempt
+
+    def resume(self, engine: PhysicsEngine, max_age_s: float, now_wall_s: float) -> Resumption:
+        """``resume_engine`` from this file (``now_wall_s``: ``time.time()``)."""
+        return resume_engine(engine, self.path, self.scene_sha256, max_age_s, now_wall_s)
+
+    def write_due(self, engine: PhysicsEngine, time_origin_s: float, monotonic_s: float, now_wall_s: float) -> bool:
+        """Write the engine's state and joints if ``period_s`` has passed since the last write (or attempt);
+        True if it wrote. OSError, or ValueError for a non-finite state (JSON cannot hold it), when the
+        write fails: the next attempt is a period later."""
+        if monotonic_s - self.last_write_monotonic_s < self.period_s:
+            return False
+        self.last_write_monotonic_s = monotonic_s
+        write_checkpoint(self.path, Checkpoint(self.scene_sha256, engine.get_state(), tuple(engine.joints.values()),
+                                               time_origin_s, now_wall_s))
+        return True

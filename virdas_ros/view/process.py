@@ -34,8 +34,8 @@ from virdas_ros.ros.topics import (
 # The view node's start line: "web view of <scene> at http://host:port/ ..." (then the virtual hand's or
 # Foxglove's note); ANSI colours where the terminal has them.
 URL_LINE = re.compile(r"web view of .+? at (https?://[^\s;\x1b]+)")
-# Its stop line: "web view stopped: N frames pushed, M failed".
-STOP_LINE = re.compile(r"web view stopped: (\d+) frames pushed, (\d+) failed")
+# Its stop line: "web view stopped: N frames pushed, M failed[, K hand poses published]".
+STOP_LINE = re.compile(r"web view stopped: (\d+) frames pushed, (\d+) failed(?:, (\d+) hand poses published)?")
 # What the view node publishes with virtual_hand (the hand and glove driver) and what it subscribes to.
 HAND_TOPICS = (HAND_POSE, GLOVE_JOINT_STATES, GLOVE_GRASP)
 VIEWED_TOPICS = (PART_STATES, PART_CONTACTS, HAND_POSE, HAND_WRENCH, STIFFNESS_STATE, JOINT_SPECS, ASSEMBLY_EVENTS)
@@ -99,14 +99,24 @@ class ViewProcess:
         assert self.url is not None
         return self.url
 
-    @property
-    def frames_pushed(self) -> tuple[int, int] | None:
-        """(frames pushed, failed pushes) from the view's stop line, once it has stopped; else None."""
+    def _stop_line(self) -> re.Match[str] | None:
         for line in reversed(self.output.lines):
             match = STOP_LINE.search(line)
             if match:
-                return int(match.group(1)), int(match.group(2))
+                return match
         return None
+
+    @property
+    def frames_pushed(self) -> tuple[int, int] | None:
+        """(frames pushed, failed pushes) from the view's stop line, once it has stopped; else None."""
+        match = self._stop_line()
+        return None if match is None else (int(match.group(1)), int(match.group(2)))
+
+    @property
+    def hand_published(self) -> int | None:
+        """How many poses the virtual hand published, from the view's stop line; None before it or without the hand."""
+        match = self._stop_line()
+        return None if match is None or match.group(3) is None else int(match.group(3))
 
     def interrupt(self) -> None:
         """Ask the view to stop (SIGINT, as Ctrl-C would); :meth:`stop` waits for it."""
@@ -118,6 +128,7 @@ class ViewProcess:
         """SIGINT (unless it was sent or the view has ended), wait, abort it if it hangs (``stop_hung``);
         its exit code. Every line of its output has been copied when this returns."""
         self.interrupt()
+        code: int | None
         try:
             code = wait_or_abort(self.process, timeout_s)
         except subprocess.SubprocessError:
