@@ -150,6 +150,8 @@ class ComposedGraph:
         self.options = options
         self.context = context
         self._started_s = time.monotonic()
+        # Set (from a SIGINT handler, say) to end run() early, as a planned end would: nodes stopped, recording closed.
+        self.interrupted = threading.Event()
         self.executor = make_executor(context, default=COMPOSED_EXECUTOR)
         self._recorder_thread: RecorderThread | None = None
         self.nodes: dict[str, Node] = {}
@@ -370,7 +372,8 @@ class ComposedGraph:
         deadline = started + (wall_timeout_s if wall_timeout_s is not None else 60.0 + 20.0 * total_s)
         next_progress = started
         limit_s = self.options.duration_s if self.options.duration_s is not None else math.inf
-        while self.context.ok() and not player.finished.is_set() and self.session_time_s() < limit_s:
+        while (self.context.ok() and not self.interrupted.is_set() and not player.finished.is_set()
+               and self.session_time_s() < limit_s):
             if time.monotonic() > deadline:
                 player.get_logger().warning(f"lockstep session cut short at {self.session_time_s():.2f} s of "
                                             f"{total_s:.2f} s: the graph stopped keeping up")
@@ -397,7 +400,7 @@ class ComposedGraph:
         total_s = self.planned_duration_s()
         started = time.monotonic()
         next_progress = started
-        while self.context.ok():
+        while self.context.ok() and not self.interrupted.is_set():
             elapsed_s = time.monotonic() - started
             if elapsed_s >= total_s:
                 break
@@ -407,7 +410,7 @@ class ComposedGraph:
                 progress(min(elapsed_s, total_s), total_s)
         expected = self._expected_hand_poses()
         stiffness = self._stiffness()
-        if expected and stiffness.hand_poses_received < expected:
+        if expected and stiffness.hand_poses_received < expected and not self.interrupted.is_set():
             deadline = time.monotonic() + drain_timeout_s
             while self.context.ok() and stiffness.hand_poses_received < expected and time.monotonic() < deadline:
                 self.executor.spin_once(timeout_sec=0.01)

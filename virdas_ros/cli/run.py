@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
@@ -54,6 +58,47 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def _interrupt_sets(interrupted: threading.Event, received: list[str]) -> Iterator[None]:
+    """While inside, SIGINT (Ctrl-C) and SIGTERM set ``interrupted`` (and name themselves in ``received``)
+    instead of raising KeyboardInterrupt or ending the process."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals reach the main thread only
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        received.append("Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name)
+        interrupted.set()
+    previous = {signum: signal.signal(signum, stop) for signum in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _run(graph, progress: bool) -> tuple[float, bool]:
+    """Run the session with a progress bar; its wall seconds, and whether it ran to its planned end."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=round(graph.planned_duration_s(), 1), unit="s", desc="session", disable=not progress,
+               file=sys.stderr, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s")
+
+    def show(elapsed_s: float, total_s: float) -> None:
+        bar.n = round(elapsed_s, 1)
+        bar.refresh()
+
+    wall_s = graph.run(show)
+    complete = not graph.interrupted.is_set()
+    if complete:
+        bar.n = bar.total
+    bar.close()
+    return wall_s, complete
+
+
 def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical", record: Path | None = None,
                 duration_s: float | None = None, rate: float = 1.0, real_time: bool = False,
                 physics_rate_hz: float | None = None,
@@ -62,9 +107,6 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
     """Run one composed session and return a summary: final joints and part positions."""
     import rclpy
     from rclpy.context import Context
-    from tqdm import tqdm
-
-    from virdas_ros.core.errors import VirdasError
     from virdas_ros.graph import ComposedGraph, GraphOptions
     from virdas_ros.nodes.physics import PhysicsNode
 
@@ -73,26 +115,23 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
                            extra_parameters=extra_parameters or {}, view=view)
     context = Context()
     use_graph_dds_profile()
-    rclpy.init(context=context)
+    # Ctrl-C (or SIGTERM) ends the session as its planned end does (nodes stopped, the recording closed,
+    # the summary printed): the handler only sets a flag that run() checks between callbacks. rclpy's own
+    # handlers would shut the context down under the running callbacks, and Python's would raise
+    # KeyboardInterrupt inside one of them.
+    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     graph = None
+    interrupted = threading.Event()  # a signal while the graph is built too: the session then ends at once
+    received: list[str] = []
     try:
-        try:
+        with _interrupt_sets(interrupted, received):
             graph = ComposedGraph(options, context)
-        except VirdasError:
-            raise
-        bar = tqdm(total=round(graph.planned_duration_s(), 1), unit="s", desc="session", disable=not progress,
-                   file=sys.stderr, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s")
-
-        def show(elapsed_s: float, total_s: float) -> None:
-            bar.n = round(elapsed_s, 1)
-            bar.refresh()
-
-        wall_s = graph.run(show)
-        bar.n = bar.total
-        bar.close()
+            graph.interrupted = interrupted
+            wall_s, complete = _run(graph, progress)
         physics = graph.node("physics", PhysicsNode)
         simulated_s = physics.engine.time
-        summary = {
+        summary = {} if complete else {"stopped": f"{received[0]} after {wall_s:.1f} s"}
+        summary |= {
             "clock": "simulated (lockstep)" if options.lockstep else "wall (real time)",
             "real-time factor": f"{simulated_s / wall_s:.2f} ({simulated_s:.2f} s simulated in {wall_s:.2f} s)",
             "joints": ", ".join(f"{name} ({joint.type})" for name, joint in sorted(physics.engine.joints.items())) or "none",
