@@ -15,7 +15,7 @@ and one report holds them all.
 It writes ``bench/graph_latency.md`` (tables), ``bench/graph_latency.json`` (every figure) and
 ``bench/graph_latency_cdf.png``. For each graph layout (``composed``: constraint manager,
 stiffness controller and physics on one executor in one process, as ``virdas run`` builds them;
-``separate``: one process per node, as ``virdas_ros.launch`` starts them) and each physics
+``separate``: one process per node, as ``virdas_ros.session.launch`` starts them) and each physics
 ``publish_rate_hz``:
 
 - a driver process publishes ``/hand/pose`` at 1 kHz, each pose stamped with the wall clock
@@ -256,7 +256,7 @@ def _child_composed(args: list[str]) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.session.graph import ComposedGraph, GraphOptions
 
     parser = argparse.ArgumentParser()
     parser.add_argument("--publish-rate", type=float, required=True)
@@ -410,7 +410,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     """One measurement: start the graph and the driver, grasp, measure ``duration_s``, stop, analyse."""
     import psutil
 
-    from virdas_ros.launch import ros_args
+    from virdas_ros.session.launch import ros_args
 
     case = f"{layout}_{int(publish_rate_hz)}hz_poses_{int(pose_rate_hz)}hz"
     record_dir = work / case
@@ -632,9 +632,9 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              "of hand poses with the peg held (after the grasp and 2 s of settling); the reference cases at "
              f"{meta['reference_rate']:g} Hz measure {min(meta['duration_s'], 20.0):g} s. Load average before "
              f"the run: {meta['load_before']} (other jobs shared the machine).", "",
-             "Layouts: `composed` is `virdas_ros.graph.ComposedGraph` (constraint manager, stiffness controller "
+             "Layouts: `composed` is `virdas_ros.session.graph.ComposedGraph` (constraint manager, stiffness controller "
              "and physics on one executor in one process, rclpy's EventsExecutor) without its synthetic drivers; "
-             "`separate` is one process per node, as `virdas_ros.launch` starts them. In both, a driver process "
+             "`separate` is one process per node, as `virdas_ros.session.launch` starts them. In both, a driver process "
              "publishes `/hand/pose` and this benchmark's probe process grasps the peg and listens.", "",
              "Latencies are wall-clock (`CLOCK_REALTIME`, shared by every process): a pose's stamp is the time "
              "the driver published it; (a) ends when the probe receives the `/hand/wrench` with the "

@@ -41,7 +41,7 @@ def run_session(bag: str, record: Path, experience_table: Path) -> dict[str, flo
     import rclpy
     from rclpy.context import Context
 
-    from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.session.graph import ComposedGraph, GraphOptions
     from virdas_ros.ros.dds_profile import use_graph_dds_profile
 
     scene, _ = SESSIONS[bag]

@@ -73,7 +73,7 @@ if str(REPOSITORY) not in sys.path:
 if str(REPOSITORY / "bench") not in sys.path:
     sys.path.insert(0, str(REPOSITORY / "bench"))  # its sibling, publication_counts.py
 
-from virdas_ros.launch import stop_hung  # noqa: E402 - after the path is set
+from virdas_ros.session.launch import stop_hung  # noqa: E402 - after the path is set
 from virdas_ros.report import tables  # noqa: E402
 from virdas_ros.ros.names import EVENT_KIND_NAMES  # noqa: E402
 
@@ -305,7 +305,7 @@ def run_soak(duration_s: float, work: Path, *, tracker_rate_hz: float = TRACKER_
     import psutil
     from tqdm import tqdm
 
-    from virdas_ros.launch import ros_args
+    from virdas_ros.session.launch import ros_args
     from virdas_ros.ros.dds_profile import use_graph_dds_profile
     from virdas_ros.testing.ros_harness import free_domain_id
 

@@ -2,8 +2,8 @@
 
 Each session is replayed on simulated time (lockstep) in two layouts, each run in a fresh process on a
 ROS domain of its own (virdas_ros.testing.ros_harness.free_domain_id): ``composed``, every node in
-one process (virdas_ros.graph.ComposedGraph), and ``separate``, one process per node
-(virdas_ros.launch.ProcessGraph, as test/e2e/test_separate_processes.py starts it). The recording
+one process (virdas_ros.session.graph.ComposedGraph), and ``separate``, one process per node
+(virdas_ros.session.launch.ProcessGraph, as test/e2e/test_separate_processes.py starts it). The recording
 is read with rosbags. Writes bench/spring_report.md and bench/spring_results.json.
 
 Run:  .venv/bin/python bench/spring_sessions.py [--only peg_in_hole hinge_door hand_held] [--hold peg_in_hole]
@@ -52,7 +52,7 @@ def run_child(bag: str, record: Path, table: Path, hold: bool = False) -> None:
     import rclpy
     from rclpy.context import Context
 
-    from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.session.graph import ComposedGraph, GraphOptions
     from virdas_ros.ros.dds_profile import use_graph_dds_profile
     from virdas_ros.testing.ros_harness import free_domain_id
 
@@ -76,7 +76,7 @@ def run_child(bag: str, record: Path, table: Path, hold: bool = False) -> None:
 def run_separate_child(bag: str, record: Path, table: Path, hold: bool = False) -> None:
     """One replay on simulated time with one process per node, started and stopped as
     test/e2e/test_separate_processes.py does, on a domain no other process holds."""
-    from virdas_ros.launch import ProcessGraph
+    from virdas_ros.session.launch import ProcessGraph
     from virdas_ros.testing.ros_harness import ros_graph
 
     scene = str(REPO / "scenes" / SESSIONS[bag][0])
@@ -213,8 +213,8 @@ def write_report(results: dict[str, dict[str, dict[str, object]]], args: argpars
                         *([f"--only {' '.join(args.only)}"] if args.only else []),
                         *([f"--hold {' '.join(args.hold)}"] if args.hold else []),
                         *([f"--layouts {' '.join(args.layouts)}"] if args.layouts != list(LAYOUTS) else [])]) + "`"
-    described = {"composed": "composed (every node in one process, `virdas_ros.graph.ComposedGraph`)",
-                 "separate": "one process per node (`virdas_ros.launch.ProcessGraph`, started as "
+    described = {"composed": "composed (every node in one process, `virdas_ros.session.graph.ComposedGraph`)",
+                 "separate": "one process per node (`virdas_ros.session.launch.ProcessGraph`, started as "
                              "`test/e2e/test_separate_processes.py` does: the player starts "
                              f"{SEPARATE_DELAY_S:g} s after the recorder, the clock runs {SEPARATE_TAIL_S:g} s on "
                              "after the last message)"}

@@ -58,7 +58,7 @@ def _timed(function, totals: list[float]):
 def one_session(context, condition: str, folder: Path, browser=None, real_time: bool = False) -> dict:
     """One replay of the peg recording under ``condition`` (on simulated time, or on the wall clock as a
     live session with ``real_time``); the physics' figures over the session."""
-    from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.session.graph import ComposedGraph, GraphOptions
 
     import psutil
 

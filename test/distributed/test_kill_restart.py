@@ -1,6 +1,6 @@
 """Every node of a running session killed with SIGKILL and restarted in turn: the session goes on.
 
-One process per node (``virdas_ros.launch.ProcessGraph``), as on a real set-up. The test plays the
+One process per node (``virdas_ros.session.launch.ProcessGraph``), as on a real set-up. The test plays the
 devices itself, live: an in-process node publishes the tracker's poses and the glove's joint
 angles on the device topics (``/mocap/hand/pose``, ``/glove/raw_joint_states``) at 100 Hz, and the
 tracker and glove drivers relay them, so they can be killed like any other node. The hand stays
@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.grasp import DEFAULT_JOINT_NAMES, SyntheticGlove
-from virdas_ros.launch import ProcessGraph
+from virdas_ros.session.launch import ProcessGraph
 from virdas_ros.physics.checkpoint import CheckpointError, read_checkpoint, scene_digest
 from virdas_ros.ros.subscriptions import take_waiting
 from virdas_ros.ros.topics import (

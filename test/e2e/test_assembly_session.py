@@ -12,7 +12,7 @@ import pytest
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]

@@ -4,7 +4,7 @@ from pathlib import Path
 
 
 from virdas_ros.cli.replay import compare_part_states, part_state_series, resimulate
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.physics.engine import BulletEngine
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.report.session import read_session

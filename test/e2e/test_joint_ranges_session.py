@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.bag.importer import write_session
 from virdas_ros.core.grasp import GraspDetector, SyntheticGlove
 from virdas_ros.core.trajectory import WaypointMotion, sample_motion
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 from virdas_ros.ros.topics import JOINT_SPECS
 

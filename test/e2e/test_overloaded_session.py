@@ -12,7 +12,7 @@ import math
 import time
 from pathlib import Path
 
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.launch import ProcessGraph
+from virdas_ros.session.launch import ProcessGraph
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]

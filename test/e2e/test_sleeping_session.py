@@ -7,7 +7,7 @@ import numpy as np
 import trimesh
 import yaml
 
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]

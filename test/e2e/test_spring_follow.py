@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 SCENE = REPOSITORY / "scenes" / "peg_in_hole.yaml"

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]

@@ -14,7 +14,7 @@ import pytest
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.bag.recover import _copy_channel
 from virdas_ros.bag.writer import BagWriter
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]

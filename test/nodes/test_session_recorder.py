@@ -191,7 +191,7 @@ def test_sigkill_leaves_a_file_readable_up_to_the_last_flush_and_recover_rewrite
 def test_on_simulated_time_what_comes_before_the_clock_is_logged_at_its_first_time(ros_graph, tmp_path, polled) -> None:
     from rosgraph_msgs.msg import Clock
 
-    from virdas_ros.graph import RecorderThread
+    from virdas_ros.session.graph import RecorderThread
 
     output = tmp_path / "sim.mcap"
     source = ros_graph.create_node("source")

@@ -19,7 +19,7 @@ import time
 
 from geometry_msgs.msg import PoseStamped
 
-from virdas_ros.launch import ProcessGraph
+from virdas_ros.session.launch import ProcessGraph
 from virdas_ros.ros.dds_profile import LOOPBACK_DDS_PROFILE, transport_environment
 from virdas_ros.ros.topics import HAND_POSE, STREAM_QOS
 from virdas_ros.testing.leftovers import (

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from virdas_ros.core.grasp import smoothstep
-from virdas_ros.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 from virdas_ros.testing.viser_client import ViserClient
 

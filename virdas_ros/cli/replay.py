@@ -44,7 +44,7 @@ def resimulate(session: Path, scene: Path, output: Path, *, mode: str = "physica
     from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
     from rclpy.parameter import Parameter
 
-    from virdas_ros.graph import RecorderThread, serve_queued_events
+    from virdas_ros.session.graph import RecorderThread, serve_queued_events
 
     from virdas_ros.nodes.bag_player import BagPlayer
     from virdas_ros.nodes.physics import PhysicsNode

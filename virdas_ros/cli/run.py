@@ -107,7 +107,7 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
     """Run one composed session and return a summary: final joints and part positions."""
     import rclpy
     from rclpy.context import Context
-    from virdas_ros.graph import ComposedGraph, GraphOptions
+    from virdas_ros.session.graph import ComposedGraph, GraphOptions
     from virdas_ros.nodes.physics import PhysicsNode
 
     options = GraphOptions(scene=Path(scene), bag=bag, mode=mode, record=record, duration_s=duration_s, rate=rate,

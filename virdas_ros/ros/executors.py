@@ -27,7 +27,7 @@ from virdas_ros.core.errors import InputError
 EXECUTOR_ENV = "VIRDAS_EXECUTOR"
 EXECUTORS = ("single", "events")
 DEFAULT_EXECUTOR = "single"
-# The composed graph (virdas_ros/graph.py) runs on the EventsExecutor: its recorder is not on the
+# The composed graph (virdas_ros/session/graph.py) runs on the EventsExecutor: its recorder is not on the
 # executor but polled by a thread of its own, and the other nodes held up there.
 COMPOSED_EXECUTOR = "events"
 

@@ -3,7 +3,7 @@
 ``virdas run --view`` runs the session's nodes on one executor in one process; the view (viser's
 server threads, the view node's callbacks and its push thread) would share that process's GIL with the
 physics. Here it is ``python -m virdas_ros.nodes.web_view --ros-args ...`` on the session's ROS domain
-and DDS profile, started as ``ProcessGraph`` starts a node (``virdas_ros/launch.py``), its output
+and DDS profile, started as ``ProcessGraph`` starts a node (``virdas_ros/session/launch.py``), its output
 copied to the session's terminal, stopped with SIGINT when the session ends.
 """
 
@@ -18,7 +18,7 @@ from collections.abc import Callable
 from typing import TextIO
 
 from virdas_ros.core.errors import InputError, VirdasError
-from virdas_ros.launch import interrupt, start_echoed, wait_or_abort
+from virdas_ros.session.launch import interrupt, start_echoed, wait_or_abort
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS,
     GLOVE_GRASP,
