@@ -15,8 +15,9 @@ from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.joint_motion import JointDef
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.physics.interface import PartOutputs
+from virdas_ros.ros.conversions import pose_matrix
 from virdas_ros.ros.physics_messages import (
-    joint_def_from_msg, joints_from_specs, pose_matrix, spring_from_msg, states_message, wrench_from_msg,
+    joint_def_from_msg, joints_from_specs, spring_from_msg, states_message, wrench_from_msg,
 )
 
 

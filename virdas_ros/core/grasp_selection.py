@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.geometry import as_unit_quaternion, as_vector3, null_space, row_span
-from virdas_ros.core.joint_motion import WORLD, JointDef, anchor_frame_world, free_twist_basis
+from virdas_ros.core.joint_motion import WORLD, JointGeometry, anchor_frame_world, free_twist_basis, joint_in_world
 from virdas_ros.core.stiffness import FreeMotion
 
 FREE_JOINT_TYPE = "free"
@@ -106,59 +106,17 @@ def _world_to_part_rotation(part_quat_xyzw: object) -> Rotation:
 # -- joints and free motion -------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class JointGeometry:
-    """A joint as a JointSpec gives it: geometry in the PARENT part's frame (the scene frame for "world").
-
-    Points in metres, directions unit (zero where the type has none).
-    """
-
-    name: str
-    type: str
-    parent: str
-    child: str
-    axis_point_parent_m: np.ndarray
-    axis_direction_parent: np.ndarray
-    plane_point_parent_m: np.ndarray
-    plane_normal_parent: np.ndarray
-    center_parent_m: np.ndarray
-
-    def involves(self, part_name: str) -> bool:
-        return part_name in (self.parent, self.child)
-
-    def other(self, part_name: str) -> str:
-        return self.parent if part_name == self.child else self.child
+def _pose_matrix(joint: JointGeometry, pose: tuple[object, object]) -> np.ndarray:
+    """(position (3,) m, quat xyzw) of ``joint``'s parent as a (4, 4) transform; InputError for a bad one."""
+    parent2world = np.eye(4)
+    parent2world[:3, :3] = Rotation.from_quat(as_unit_quaternion(pose[1], f"joint {joint.name!r} parent")).as_matrix()
+    parent2world[:3, 3] = as_vector3(pose[0], f"joint {joint.name!r} parent position")
+    return parent2world
 
 
 def is_constrained_by_joints(part_name: str, joints: Iterable[JointGeometry]) -> bool:
     """True when the part is the parent or child of any joint whose type is not "free"."""
     return any(joint.involves(part_name) and joint.type != FREE_JOINT_TYPE for joint in joints)
-
-
-def joint_in_world(joint: JointGeometry, parent2world: tuple[object, object] | None) -> JointDef:
-    """The joint as a checked :class:`JointDef` in the scene frame.
-
-    ``parent2world``: (position (3,) m, quat xyzw) of the parent, None for "world".
-    """
-    if parent2world is None:
-        rotation, origin = Rotation.identity(), np.zeros(3)
-    else:
-        origin = as_vector3(parent2world[0], f"joint {joint.name!r} parent position")
-        rotation = Rotation.from_quat(as_unit_quaternion(parent2world[1], f"joint {joint.name!r} parent"))
-
-    def point(value: np.ndarray) -> np.ndarray:
-        return rotation.apply(np.asarray(value, dtype=float)) + origin
-
-    def direction(value: np.ndarray) -> np.ndarray | None:
-        vector = np.asarray(value, dtype=float)
-        return rotation.apply(vector) if float(np.linalg.norm(vector)) > 0.0 else None
-
-    return JointDef.make(
-        joint.name, joint.type, joint.parent, joint.child,
-        axis_point_m=point(joint.axis_point_parent_m), axis_direction=direction(joint.axis_direction_parent),
-        plane_point_m=point(joint.plane_point_parent_m), plane_normal=direction(joint.plane_normal_parent),
-        center_m=point(joint.center_parent_m),
-    )
 
 
 @dataclass(frozen=True)
@@ -209,10 +167,10 @@ def part_motion(
             unknown = True
             continue
         try:
-            parent2world = None if joint.parent == WORLD else part_poses.get(joint.parent)
-            if joint.parent != WORLD and parent2world is None:
+            parent_pose = None if joint.parent == WORLD else part_poses.get(joint.parent)
+            if joint.parent != WORLD and parent_pose is None:
                 raise InputError(f"joint {joint.name!r}: no pose known for parent {joint.parent!r}")
-            definition = joint_in_world(joint, parent2world)
+            definition = joint_in_world(joint, None if parent_pose is None else _pose_matrix(joint, parent_pose))
             anchor2world = anchor_frame_world(definition, com)
             twists = free_twist_basis(definition.type, anchor2world)  # (6, k): (omega, v at the anchor)
         except InputError as error:

@@ -19,6 +19,7 @@ so that ``d(errors)/dt = rows @ relative_twist`` to first order.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -194,6 +195,56 @@ def _center_of(joint: JointDef) -> np.ndarray:
     if joint.center_m is None:
         raise InputError(f"joint {joint.name!r}: a {joint.type} joint needs center")
     return joint.center_m
+
+
+@dataclass(frozen=True)
+class JointGeometry:
+    """A joint as a JointSpec gives it: geometry in the PARENT part's frame (the scene frame for "world").
+
+    Points in metres, directions unit (zero where the type has none). Ranges (lower, upper) as
+    :meth:`JointDef.make` takes them (lower >= upper: unlimited); ``child2parent`` (4, 4) or None.
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    axis_point_parent_m: np.ndarray
+    axis_direction_parent: np.ndarray
+    plane_point_parent_m: np.ndarray
+    plane_normal_parent: np.ndarray
+    center_parent_m: np.ndarray
+    translation_range_m: tuple[float, float] = (0.0, 0.0)
+    rotation_range_rad: tuple[float, float] = (0.0, 0.0)
+    child2parent: np.ndarray | None = None
+
+    def involves(self, part_name: str) -> bool:
+        return part_name in (self.parent, self.child)
+
+    def other(self, part_name: str) -> str:
+        return self.parent if part_name == self.child else self.child
+
+
+def joint_in_world(joint: JointGeometry, parent2world: np.ndarray | None) -> JointDef:
+    """The joint as a checked :class:`JointDef` in the scene frame, its parent at ``parent2world``
+    (4, 4) now (None for "world"); InputError naming the joint and the bad field."""
+    rotation = np.eye(3) if parent2world is None else np.asarray(parent2world, dtype=float)[:3, :3]
+    origin = np.zeros(3) if parent2world is None else np.asarray(parent2world, dtype=float)[:3, 3]
+
+    def point(value: np.ndarray) -> np.ndarray:
+        return rotation @ np.asarray(value, dtype=float) + origin
+
+    def direction(value: np.ndarray) -> np.ndarray | None:
+        vector = np.asarray(value, dtype=float)
+        return rotation @ vector if float(np.linalg.norm(vector)) > 0.0 else None
+
+    definition = JointDef.make(
+        joint.name, joint.type, joint.parent, joint.child,
+        axis_point_m=point(joint.axis_point_parent_m), axis_direction=direction(joint.axis_direction_parent),
+        plane_point_m=point(joint.plane_point_parent_m), plane_normal=direction(joint.plane_normal_parent),
+        center_m=point(joint.center_parent_m),
+        translation_range_m=joint.translation_range_m, rotation_range_rad=joint.rotation_range_rad)
+    return definition if joint.child2parent is None else dataclasses.replace(definition, child2parent=joint.child2parent)
 
 
 def anchor_frame_world(joint: JointDef, child_com_world_m: np.ndarray) -> np.ndarray:

@@ -12,7 +12,8 @@ from rclpy.node import Node
 from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
 from virdas_ros.core.errors import InputError, StiffnessError, VirdasError
 from virdas_ros.core.experience import ExperienceTable
-from virdas_ros.core.grasp_selection import JointGeometry, PartSample, nearest_part, sampled_part_motion, wrench_world_to_part
+from virdas_ros.core.grasp_selection import PartSample, nearest_part, sampled_part_motion, wrench_world_to_part
+from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.hand_loop import GraspIntent, HandStampGate, LoopDelayEstimate
 from virdas_ros.core.stiffness import (
     ExperienceUpdated, HardToAssemble, StiffnessController, WrenchCommand, WrongDirection,

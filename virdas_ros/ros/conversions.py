@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, Wrench
 
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
+from virdas_ros.core.joint_motion import JointGeometry
 
 
 def point_to_array(point: Point | Vector3) -> np.ndarray:
@@ -77,3 +79,28 @@ def seconds_to_time(time_s: float) -> Time:
     """A builtin_interfaces/Time from seconds, rounded to the nanosecond."""
     total_ns = int(round(time_s * 1e9))
     return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+
+
+def pose_matrix(pose: Pose) -> np.ndarray | None:
+    """(4, 4) of a geometry_msgs/Pose; None for an unset (zero) or non-finite one."""
+    quaternion = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
+    position = point_to_array(pose.position)
+    norm = float(np.linalg.norm(quaternion))
+    if not (np.all(np.isfinite(position)) and np.isfinite(norm) and abs(norm - 1.0) < 1e-3):
+        return None
+    matrix = np.eye(4)
+    matrix[:3, :3] = Rotation.from_quat(quaternion / norm).as_matrix()
+    matrix[:3, 3] = position
+    return matrix
+
+
+def joint_geometry(spec) -> JointGeometry:
+    """A virdas_msgs/JointSpec as the core's JointGeometry (its geometry in the parent's frame): the one
+    conversion of a joint spec, for the physics and the stiffness controller alike."""
+    return JointGeometry(spec.name, spec.type, spec.parent, spec.child,
+                         point_to_array(spec.axis_point), point_to_array(spec.axis_direction),
+                         point_to_array(spec.plane_point), point_to_array(spec.plane_normal),
+                         point_to_array(spec.center),
+                         translation_range_m=(spec.translation_lower_m, spec.translation_upper_m),
+                         rotation_range_rad=(spec.rotation_lower_rad, spec.rotation_upper_rad),
+                         child2parent=pose_matrix(spec.child2parent))

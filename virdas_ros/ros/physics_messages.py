@@ -3,14 +3,12 @@ part states, contacts, markers and events."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Collection, Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, WrenchStamped
-from scipy.spatial.transform import Rotation
 from std_msgs.msg import ColorRGBA
 from virdas_msgs.msg import (
     AssemblyEvent, ContactConstraint, ContactConstraintArray, HandSpring, JointSpecArray, PartState, PartStateArray,
@@ -19,12 +17,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from virdas_ros.core.coupling import HandSpring as Spring
 from virdas_ros.core.errors import InputError, PhysicsError, VirdasError
-from virdas_ros.core.joint_motion import WORLD, JointDef
+from virdas_ros.core.joint_motion import WORLD, JointDef, joint_in_world
 from virdas_ros.core.joint_ranges import Declared, RangeConflict, bounded_joint
 from virdas_ros.physics.interface import PartOutputs, PhysicsEngine
 from virdas_ros.physics.scene_loader import LoadedPart
 from virdas_ros.ros.conversions import (
-    array_to_point, array_to_vector3, arrays_to_pose, point_to_array, quaternion_to_array, time_to_seconds,
+    joint_geometry, array_to_point, array_to_vector3, arrays_to_pose, point_to_array, quaternion_to_array, time_to_seconds,
     wrench_to_arrays,
 )
 from virdas_ros.ros.topics import HAND_SPRING, HAND_WRENCH, JOINT_SPECS, SCENE_FRAME
@@ -44,19 +42,6 @@ def load_replay_inputs(path: str) -> list[tuple[float, object]]:
     return inputs
 
 
-def pose_matrix(pose: Pose) -> np.ndarray | None:
-    """(4, 4) of a geometry_msgs/Pose; None for an unset (zero) or non-finite one."""
-    quaternion = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
-    position = point_to_array(pose.position)
-    norm = float(np.linalg.norm(quaternion))
-    if not (np.all(np.isfinite(position)) and np.isfinite(norm) and abs(norm - 1.0) < 1e-3):
-        return None
-    matrix = np.eye(4)
-    matrix[:3, :3] = Rotation.from_quat(quaternion / norm).as_matrix()
-    matrix[:3, 3] = position
-    return matrix
-
-
 def spec_axis(spec) -> np.ndarray | None:
     """A JointSpec's axis (3,) in its parent frame; None when unset (zero)."""
     axis = point_to_array(spec.axis_direction)
@@ -69,35 +54,14 @@ def spec_parts(spec) -> list[str]:
 
 
 def joint_def_from_msg(spec, parent2world: np.ndarray | None = None) -> JointDef | None:
-    """A JointSpec as a scene-frame JointDef; None for "free" (nothing to realize).
-
-    The spec's geometry is in its parent's frame; ``parent2world`` (4, 4) is the parent's pose
-    now (None for "world"). Ranges: -inf/+inf are unbounded sides; lower >= upper (e.g. the
-    message default 0, 0) is unlimited. ``child2parent`` is the spec's (None when unset).
-    """
+    """A JointSpec as a scene-frame JointDef, its parent at ``parent2world`` (4, 4) now (None for
+    "world"); None for "free" (nothing to realize); PhysicsError for bad geometry."""
     if spec.type == "free":
         return None
-    rotation = np.eye(3) if parent2world is None else parent2world[:3, :3]
-    origin = np.zeros(3) if parent2world is None else parent2world[:3, 3]
-
-    def point(v):
-        return rotation @ point_to_array(v) + origin
-
-    def vector(v):
-        array = point_to_array(v)
-        return rotation @ array if np.linalg.norm(array) > 0 else None
-    translation = (spec.translation_lower_m, spec.translation_upper_m)
-    rotation_range = (spec.rotation_lower_rad, spec.rotation_upper_rad)
     try:
-        joint = JointDef.make(
-            spec.name, spec.type, spec.parent, spec.child,
-            axis_point_m=point(spec.axis_point), axis_direction=vector(spec.axis_direction),
-            plane_point_m=point(spec.plane_point), plane_normal=vector(spec.plane_normal),
-            center_m=point(spec.center),
-            translation_range_m=translation, rotation_range_rad=rotation_range)
+        return joint_in_world(joint_geometry(spec), parent2world)
     except InputError as error:
         raise PhysicsError(str(error)) from None
-    return dataclasses.replace(joint, child2parent=pose_matrix(spec.child2parent))
 
 
 def joint_from_spec(spec, part_names: Collection[str], part2world: Callable[[str], np.ndarray]) -> JointDef | None:

@@ -13,9 +13,11 @@ from virdas_msgs.msg import PartState as PartStateMsg
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.grasp_selection import JointGeometry, PartSample
+from virdas_ros.core.grasp_selection import PartSample
+from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.stiffness import StiffnessState, WrenchCommand
 from virdas_ros.ros.conversions import (
+    joint_geometry,
     array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, point_to_array,
     pose_to_arrays, twist_to_arrays,
 )
@@ -54,10 +56,7 @@ def joint_geometries(message: JointSpecArray, known_parts) -> tuple[list[JointGe
         if unknown:
             rejected.append(f"joint {spec.name!r} names unknown part(s) {unknown}; ignored")
             continue
-        joints.append(JointGeometry(spec.name, spec.type, spec.parent, spec.child,
-                                    point_to_array(spec.axis_point), point_to_array(spec.axis_direction),
-                                    point_to_array(spec.plane_point), point_to_array(spec.plane_normal),
-                                    point_to_array(spec.center)))
+        joints.append(joint_geometry(spec))
     return joints, rejected
 
 
