@@ -59,23 +59,23 @@ class BagPlayer(Node):
             path = self.declare_parameter("bag", "").value
             if not path:
                 raise InputError("parameter bag must name an MCAP file")
-            rate = self._number("rate", 1.0)
+            rate = declare_number(self, "rate", 1.0)
             self.loop = bool(self.declare_parameter("loop", False).value)
-            start_offset_s = self._number("start_offset_s", 0.0)
+            start_offset_s = declare_number(self, "start_offset_s", 0.0)
             if start_offset_s < 0.0:
                 raise InputError(f"parameter start_offset_s must be >= 0, got {start_offset_s}")
             wanted = self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or []
             remaps = parse_remaps(self.declare_parameter("remap", Parameter.Type.STRING_ARRAY).value or [])
-            self.clock_hz = self._number("clock_hz", 0.0)
+            self.clock_hz = declare_number(self, "clock_hz", 0.0)
             start_paused = bool(self.declare_parameter("start_paused", False).value)
-            self.delay_s = self._number("delay_s", 0.0)
+            self.delay_s = declare_number(self, "delay_s", 0.0)
             if self.delay_s < 0.0:
                 raise InputError(f"parameter delay_s must be >= 0, got {self.delay_s}")
             self.lockstep = bool(self.declare_parameter("lockstep", False).value)
-            self.lockstep_step_ns = int(round(self._number("lockstep_step_s", 0.01) * 1e9))
-            self.lockstep_tail_ns = int(round(self._number("lockstep_tail_s", 0.0) * 1e9))
-            self.lockstep_nudge_s = self._number("lockstep_nudge_s", 2.0)
-            self.lockstep_max_gap_ns = int(round(self._number("lockstep_max_gap_s", 60.0) * 1e9))
+            self.lockstep_step_ns = int(round(declare_number(self, "lockstep_step_s", 0.01) * 1e9))
+            self.lockstep_tail_ns = int(round(declare_number(self, "lockstep_tail_s", 0.0) * 1e9))
+            self.lockstep_nudge_s = declare_number(self, "lockstep_nudge_s", 2.0)
+            self.lockstep_max_gap_ns = int(round(declare_number(self, "lockstep_max_gap_s", 60.0) * 1e9))
             self.lockstep_nodes = list(self.declare_parameter("lockstep_nodes", LOCKSTEP_NODES).value)
             if self.lockstep_step_ns <= 0 or self.lockstep_tail_ns < 0 or self.lockstep_nudge_s <= 0.0:
                 raise InputError("parameters lockstep_step_s and lockstep_nudge_s must be > 0 and lockstep_tail_s >= 0")
@@ -150,9 +150,6 @@ class BagPlayer(Node):
             self._thread.start()
         except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
             raise InputError(f"{self.get_name()}: {error}") from None
-
-    def _number(self, name: str, default: float) -> float:
-        return declare_number(self, name, default)
 
     # ------------------------------------------------------------------ pause control
 

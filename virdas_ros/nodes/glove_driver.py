@@ -39,18 +39,18 @@ class GloveDriver(Node):
     def __init__(self, *, context=None, node_name: str = "glove_driver", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         try:
-            self.source = self._choice("source", "synthetic", SOURCES)
+            self.source = declare_choice(self, "source", "synthetic", SOURCES)
             self.frame_id = self.declare_parameter("frame_id", "glove").value
-            self.rate_hz = self._number("rate_hz", 100.0)
+            self.rate_hz = declare_number(self, "rate_hz", 100.0)
             if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
                 raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
-            self.stamp_source = self._choice("stamp_source", "receive", ("receive", "device"))
+            self.stamp_source = declare_choice(self, "stamp_source", "receive", ("receive", "device"))
             self.loop = bool(self.declare_parameter("loop", False).value)
-            self.input_unit = self._choice("input_unit", "rad", tuple(JOINT_UNITS))
+            self.input_unit = declare_choice(self, "input_unit", "rad", tuple(JOINT_UNITS))
             flexion_joints = self.declare_parameter("flexion_joints", Parameter.Type.STRING_ARRAY).value or ()
             self.detector = GraspDetector(
-                close_threshold_rad=self._number("close_threshold_rad", 1.0),
-                open_threshold_rad=self._number("open_threshold_rad", 0.6),
+                close_threshold_rad=declare_number(self, "close_threshold_rad", 1.0),
+                open_threshold_rad=declare_number(self, "open_threshold_rad", 0.6),
                 flexion_joints=tuple(flexion_joints),
             )
             self.published_count = 0
@@ -70,22 +70,16 @@ class GloveDriver(Node):
                 self.glove: GloveRecording | SyntheticGlove = load_glove_csv(path, unit=self.input_unit)
             else:
                 self.glove = SyntheticGlove(
-                    grasp_time_s=self._number("grasp_time_s", 1.0),
-                    release_time_s=self._number("release_time_s", 5.0),
+                    grasp_time_s=declare_number(self, "grasp_time_s", 1.0),
+                    release_time_s=declare_number(self, "release_time_s", 5.0),
                     joint_names=tuple(self.declare_parameter("joint_names", list(DEFAULT_JOINT_NAMES)).value),
-                    open_rad=self._number("open_rad", 0.1),
-                    closed_rad=self._number("closed_rad", 1.4),
-                    total_duration_s=self._number("duration_s", 6.0),
+                    open_rad=declare_number(self, "open_rad", 0.1),
+                    closed_rad=declare_number(self, "closed_rad", 1.4),
+                    total_duration_s=declare_number(self, "duration_s", 6.0),
                 )
             self.create_timer(1.0 / self.rate_hz, self._on_timer)
         except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
             raise InputError(f"{self.get_name()}: {error}") from None
-
-    def _number(self, name: str, default: float) -> float:
-        return declare_number(self, name, default)
-
-    def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
-        return declare_choice(self, name, default, choices)
 
     def _publish(self, names: list[str], positions_rad: np.ndarray, stamp, velocities=(), efforts=()) -> None:
         flexion_rad = self.detector.flexion_rad(names, positions_rad)  # validates before anything is sent

@@ -58,8 +58,8 @@ class SessionRecorder(Node):
             except re.error as error:
                 raise InputError(f"parameter exclude is not a valid regular expression: {error}") from None
             self.include_hidden = bool(self.declare_parameter("include_hidden_topics", False).value)
-            discovery_period_s = self._number("discovery_period_s", 0.2)
-            flush_period_s = self._number("flush_period_s", DEFAULT_FLUSH_PERIOD_S)
+            discovery_period_s = declare_number(self, "discovery_period_s", 0.2)
+            flush_period_s = declare_number(self, "flush_period_s", DEFAULT_FLUSH_PERIOD_S)
             if not self.requested_topics and not self.record_all:
                 raise InputError("nothing to record: give parameter topics (a list) or set all:=true")
             if not (discovery_period_s > 0 and flush_period_s > 0):
@@ -90,9 +90,6 @@ class SessionRecorder(Node):
             self.get_logger().info(f"recording {what} to {self.output}")
         except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
             raise InputError(f"{self.get_name()}: {error}") from None
-
-    def _number(self, name: str, default: float) -> float:
-        return declare_number(self, name, default)
 
     def wants(self, topic: str) -> bool:
         """Whether this recorder records ``topic`` (given its topics, ``all`` and ``exclude``)."""

@@ -41,18 +41,18 @@ class TrackerDriver(Node):
     def __init__(self, *, context=None, node_name: str = "tracker_driver", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         try:
-            self.source = self._choice("source", "synthetic", SOURCES)
+            self.source = declare_choice(self, "source", "synthetic", SOURCES)
             self.frame_id = self.declare_parameter("frame_id", SCENE_FRAME).value
-            self.rate_hz = self._number("rate_hz", 100.0)
+            self.rate_hz = declare_number(self, "rate_hz", 100.0)
             if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
                 raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
-            self.stamp_source = self._choice("stamp_source", "receive", STAMP_SOURCES)
+            self.stamp_source = declare_choice(self, "stamp_source", "receive", STAMP_SOURCES)
             self.loop = bool(self.declare_parameter("loop", False).value)
             self.conversion = FrameConversion.from_names(
                 position_unit=self.declare_parameter("position_unit", "m").value,
                 axis_convention=self.declare_parameter("axis_convention", "z_up").value,
                 axis_matrix=self.declare_parameter("axis_matrix", Parameter.Type.DOUBLE_ARRAY).value,
-                position_scale=self._number("position_scale", 1.0),
+                position_scale=declare_number(self, "position_scale", 1.0),
             )
             self.published_count = 0
             self.rejected_count = 0
@@ -63,7 +63,7 @@ class TrackerDriver(Node):
             self.start_time_s: float | None = None
             if self.source == "relay":
                 input_topic = self.declare_parameter("input_topic", "/mocap/pose").value
-                input_type = self._choice("input_type", "PoseStamped", tuple(INPUT_TYPES))
+                input_type = declare_choice(self, "input_type", "PoseStamped", tuple(INPUT_TYPES))
                 self.create_subscription(INPUT_TYPES[input_type], input_topic, self._on_relay, RELAY_QOS)
                 self.get_logger().info(f"relaying {input_type} from {input_topic} to {HAND_POSE}")
                 return
@@ -81,27 +81,21 @@ class TrackerDriver(Node):
         except (ParameterException, NameValidationException) as error:  # e.g. a wrong type
             raise InputError(f"{self.get_name()}: {error}") from None
 
-    def _number(self, name: str, default: float) -> float:
-        return declare_number(self, name, default)
-
-    def _choice(self, name: str, default: str, choices: tuple[str, ...]) -> str:
-        return declare_choice(self, name, default, choices)
-
     def _synthetic_motion(self) -> Motion:
-        name = self._choice("motion", "approach_insert", tuple(SYNTHETIC_MOTIONS))
+        name = declare_choice(self, "motion", "approach_insert", tuple(SYNTHETIC_MOTIONS))
         if name == "circle":
             return CircleMotion(
                 center_m=declare_vector3(self, "center_m", [0.0, 0.0, 0.10]),
-                radius_m=self._number("radius_m", 0.05),
-                period_s=self._number("period_s", 4.0),
+                radius_m=declare_number(self, "radius_m", 0.05),
+                period_s=declare_number(self, "period_s", 4.0),
             )
         defaults = ApproachInsertMotion()
         return ApproachInsertMotion(
             start_m=declare_vector3(self, "start_m", list(defaults.start_m)),
             end_m=declare_vector3(self, "end_m", list(defaults.end_m)),
-            move_start_s=self._number("move_start_s", defaults.move_start_s),
-            move_duration_s=self._number("move_duration_s", defaults.move_duration_s),
-            total_duration_s=self._number("duration_s", defaults.total_duration_s),
+            move_start_s=declare_number(self, "move_start_s", defaults.move_start_s),
+            move_duration_s=declare_number(self, "move_duration_s", defaults.move_duration_s),
+            total_duration_s=declare_number(self, "duration_s", defaults.total_duration_s),
         )
 
     def _now_s(self) -> float:
