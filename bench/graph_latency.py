@@ -626,7 +626,7 @@ LABEL = ["transport", "layout", "poses [Hz]", "states [Hz]"]
 
 def write_report(results: list[dict], meta: dict, path: Path) -> None:
     lines = ["# Graph latency: hand pose in at 1 kHz, hand wrench and part state out", "",
-             "Written by `bench/graph_latency.py` (issue 8). Reproduce with", "",
+             "Written by `bench/graph_latency.py`. Reproduce with", "",
              "```sh", meta["command"], "```", "",
              f"Machine: {meta['machine']}. Measured {meta['date']}; each 1 kHz case measures {meta['duration_s']:g} s "
              "of hand poses with the peg held (after the grasp and 2 s of settling); the reference cases at "

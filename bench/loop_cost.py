@@ -47,7 +47,7 @@ BENCH = REPO / "bench"
 SCENES = REPO / "scenes"
 RATE_HZ = 1000.0
 STEPS_PER_TICK = 10  # 1 kHz physics, 100 Hz outputs: the node's defaults
-# The targets of issue 14 for the engine step against Bullet's own step; the other scenes have none.
+# The targets for the engine step against Bullet's own step; the other scenes have none.
 TARGETS = {"peg_in_hole": 3.0, "mechanism": 1.5}
 HELD = {"peg_in_hole": "peg", "hinge_slider": "slider", "mechanism": "slider", "boxes30": "box0"}
 

@@ -1,4 +1,4 @@
-"""The link between the hosts cut mid-session while the hand holds the peg, then restored (issue 9, fault 1).
+"""The link between the hosts cut mid-session while the hand holds the peg, then restored.
 
 Host A (operator) runs the tracker and glove drivers and a session recorder; host B (compute)
 runs the constraint manager, the stiffness controller and the physics on
