@@ -361,9 +361,15 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
 
     from virdas_ros.ros.topics import HAND_SPRING
 
-    callbacks = []
-    on_spring = PhysicsNode.on_spring
-    monkeypatch.setattr(PhysicsNode, "on_spring", lambda self, message: (callbacks.append(1), on_spring(self, message)))
+    from virdas_ros.ros import subscriptions
+
+    callbacks = []  # each callback takes what waits behind its message once
+    take_waiting = subscriptions.take_waiting
+
+    def counted(subscription, *args):
+        callbacks.append(subscription.topic_name)
+        return take_waiting(subscription, *args)
+    monkeypatch.setattr(subscriptions, "take_waiting", counted)
     node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True)
     helper = ros_graph.create_node("helper")
     springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
@@ -380,7 +386,7 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     assert len(handled) == count  # every spring is checked, in order
     handled_ns = [Time.from_msg(stamp).nanoseconds for stamp in handled]
     assert handled_ns == sorted(handled_ns)
-    assert len(callbacks) < count
+    assert 0 < callbacks.count(HAND_SPRING) < count
 
 
 def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catches_up(ros_graph):

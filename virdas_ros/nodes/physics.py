@@ -15,6 +15,7 @@ from pathlib import Path
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
@@ -39,7 +40,7 @@ from virdas_ros.ros.physics_messages import (
     wrench_from_msg,
 )
 from virdas_ros.ros.physics_parameters import declare_physics_parameters
-from virdas_ros.ros.subscriptions import take_waiting
+from virdas_ros.ros.subscriptions import subscription_taking_waiting, take_waiting
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES,
     STIFFNESS_STATE, STREAM_QOS,
@@ -85,19 +86,21 @@ class PhysicsNode(Node):
             # Engine time 0 is the first recorded input, whatever clock message arrives first.
             self.clock.origin_s = self.replay.first_time_s
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {p.replay_inputs}")
-        self._input_subscriptions = []  # (subscription, handler): taken before each lockstep step
-        if not p.replay_inputs:
-            self._input_subscriptions += [
-                (self.create_subscription(JointSpecArray, JOINT_SPECS, self.on_joint_specs, LATCHED_QOS), self.on_joint_specs),
-                (self.create_subscription(HandSpring, HAND_SPRING, self.on_spring, STREAM_QOS), self.handle_spring),
-                (self.create_subscription(WrenchStamped, HAND_WRENCH, self.on_wrench, STREAM_QOS), self.handle_wrench)]
-            self._spring_subscription, self._wrench_subscription = (self._input_subscriptions[1][0],
-                                                                    self._input_subscriptions[2][0])
+        # (subscription, handler), taken before each lockstep step. Each callback takes what waits behind
+        # its message too: the newest wrench, spring or stiffness holds, and one message per executor
+        # wake-up let the queue (depth 1000) fill while the ticks took the CPU: the part followed a
+        # hand of seconds ago. (Handlers looked up at each call: tests wrap them.)
+        inputs: list[tuple[type, str, str, QoSProfile]] = [] if p.replay_inputs else [
+            (JointSpecArray, JOINT_SPECS, "on_joint_specs", LATCHED_QOS), (HandSpring, HAND_SPRING, "handle_spring", STREAM_QOS),
+            (WrenchStamped, HAND_WRENCH, "handle_wrench", STREAM_QOS)]
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
-        self._stiffness_subscription = self.create_subscription(StiffnessState, STIFFNESS_STATE, self.on_stiffness_states,
-                                                                STREAM_QOS)
-        self._input_subscriptions.append((self._stiffness_subscription, self.on_stiffness_state))
+        inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state", STREAM_QOS))
+        self._input_subscriptions = []
+        for message_type, topic, name, qos in inputs:
+            def handle(message, name=name) -> None:
+                getattr(self, name)(message)
+            self._input_subscriptions.append((subscription_taking_waiting(self, message_type, topic, handle, qos), handle))
         self.last_markers_s = -math.inf
         self.steps_behind = 0
         self.pace = PaceMonitor()
@@ -166,18 +169,6 @@ class PhysicsNode(Node):
                 self.get_logger().error(f"cannot write checkpoint {self.checkpoints.path}: {error}")
 
     # --- inputs ------------------------------------------------------------------------------
-    @staticmethod
-    def _with_waiting(message, subscription, handle: Callable[[object], None]) -> None:
-        """``message``, and every one already waiting behind it on ``subscription``, handled in order."""
-        handle(message)
-        for waiting in take_waiting(subscription):
-            handle(waiting)
-
-    def on_wrench(self, message: WrenchStamped) -> None:
-        """A hand wrench and every one waiting behind it: the held wrench is the newest (one per
-        executor wake-up would fall behind a fast stiffness controller)."""
-        self._with_waiting(message, self._wrench_subscription, self.handle_wrench)
-
     def handle_wrench(self, message: WrenchStamped) -> None:
         self.end_resume_hold("the hand wrench is back")
         if self.hand.spring_seen:  # the spring is the input; this wrench is the copy for viewers
@@ -193,12 +184,6 @@ class PhysicsNode(Node):
         else:
             self.hand.take_wrench(part, force_n, torque_nm)
 
-    def on_spring(self, message: HandSpring) -> None:
-        """A hand spring and every one waiting behind it: the newest is the one evaluated. One per executor
-        wake-up let the queue (depth 1000) fill while the ticks took the CPU, and the part then followed a
-        hand of seconds ago."""
-        self._with_waiting(message, self._spring_subscription, self.handle_spring)
-
     def handle_spring(self, message: HandSpring) -> None:
         """The stiffness controller's spring for the held part ("" = nothing held), evaluated from the next step on."""
         self.end_resume_hold("the hand spring is back")
@@ -213,10 +198,6 @@ class PhysicsNode(Node):
             self.reject(str(error), [part])
         else:
             self.hand.take_spring(spring)  # one part is held at a time
-
-    def on_stiffness_states(self, message: StiffnessState) -> None:
-        """A stiffness state and every one waiting behind it (the newest holds)."""
-        self._with_waiting(message, self._stiffness_subscription, self.on_stiffness_state)
 
     def on_stiffness_state(self, message: StiffnessState) -> None:
         if message.grasped:

@@ -9,9 +9,11 @@ order, cheaply, so that it always acts on the newest message.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 
@@ -27,6 +29,20 @@ def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator
         if taken is None:
             return
         yield taken[0]
+
+
+def subscription_taking_waiting(node: Node, message_type: type, topic: str, handle: Callable[[object], None],
+                                qos: QoSProfile) -> Subscription:
+    """A subscription whose callback gives ``handle`` its message and then every one already waiting
+    behind it, in order: at one message per executor wake-up a busy node would act on an ever older one."""
+    subscription: Subscription
+
+    def callback(message: object) -> None:
+        handle(message)
+        for waiting in take_waiting(subscription):
+            handle(waiting)
+    subscription = node.create_subscription(message_type, topic, callback, qos)
+    return subscription
 
 
 def message_waiting(subscription: Subscription, context: Context) -> bool:
