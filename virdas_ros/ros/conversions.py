@@ -8,7 +8,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, Wrench
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
+from virdas_ros.core.geometry import QUATERNION_NORM_TOLERANCE, as_unit_quaternion, as_vector3
 from virdas_ros.core.joint_motion import JointGeometry
 
 
@@ -82,11 +82,12 @@ def seconds_to_time(time_s: float) -> Time:
 
 
 def pose_matrix(pose: Pose) -> np.ndarray | None:
-    """(4, 4) of a geometry_msgs/Pose; None for an unset (zero) or non-finite one."""
+    """(4, 4) of a geometry_msgs/Pose; None for an unset (zero), non-finite or non-unit one (the
+    project's one tolerance, ``QUATERNION_NORM_TOLERANCE``)."""
     quaternion = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
     position = point_to_array(pose.position)
     norm = float(np.linalg.norm(quaternion))
-    if not (np.all(np.isfinite(position)) and np.isfinite(norm) and abs(norm - 1.0) < 1e-3):
+    if not (np.all(np.isfinite(position)) and np.isfinite(norm) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
         return None
     matrix = np.eye(4)
     matrix[:3, :3] = Rotation.from_quat(quaternion / norm).as_matrix()
