@@ -10,6 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.geometry import pose_to_matrix
 from virdas_ros.view.model import (
     EventList,
     EventQueue,
@@ -22,7 +23,6 @@ from virdas_ros.view.model import (
     highlight_rgb,
     joint_glyph,
     parts_markdown,
-    pose_matrix,
     stiffness_markdown,
     wxyz_to_xyzw,
     wxyz_z_to,
@@ -102,14 +102,14 @@ def test_quaternion_orders_and_the_z_to_direction_rotation():
 
 
 def test_a_joint_glyph_is_drawn_in_the_frame_given():
-    parent2world = pose_matrix([0.1, 0.0, 0.0], Rotation.from_euler("x", 90, degrees=True).as_quat())
+    parent2world = pose_to_matrix([0.1, 0.0, 0.0], Rotation.from_euler("x", 90, degrees=True).as_quat())
     glyph = joint_glyph("a__b", "cylinder_plane", "a", parent2world, [0.0, 0.0, 0.02], [0.0, 0.0, 1.0],
                         [0.0, 0.0, 0.01], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], np.eye(4), half_length_m=0.01)
     # The parent's z is the world's -y after the rotation about x.
     np.testing.assert_allclose(glyph.axis_segment_m, [[0.1, -0.01, 0.0], [0.1, -0.03, 0.0]], atol=1e-12)
     np.testing.assert_allclose(glyph.plane_center_m, [0.1, -0.01, 0.0], atol=1e-12)
     assert glyph.center_m is None and glyph.parent == "a"
-    child2parent = pose_matrix([0.0, 0.0, 0.05], [0.0, 0.0, 0.0, 1.0])
+    child2parent = pose_to_matrix([0.0, 0.0, 0.05], [0.0, 0.0, 0.0, 1.0])
     fixed = joint_glyph("a__b", "fixed", "a", np.eye(4), [0] * 3, [0] * 3, [0] * 3, [0] * 3, [0] * 3, child2parent)
     assert fixed.axis_segment_m is None and fixed.plane_center_m is None
     np.testing.assert_allclose(fixed.center_m, [0.0, 0.0, 0.05])

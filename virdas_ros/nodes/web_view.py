@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, GraspState, JointSpecArray, PartStateArray, StiffnessState
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.grasp import DEFAULT_JOINT_NAMES, GraspDetector
-from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, point_to_array, quaternion_to_array
+from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, point_to_array, pose_matrix, quaternion_to_array
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.topics import (
@@ -257,7 +257,7 @@ class WebViewNode(Node):
             frame.joints = [joint_glyph(
                 j.name, j.type, j.parent, np.eye(4), point_to_array(j.axis_point), point_to_array(j.axis_direction),
                 point_to_array(j.plane_point), point_to_array(j.plane_normal), point_to_array(j.center),
-                _pose_matrix(j.child2parent)) for j in joints.joints]
+                _child2parent(j)) for j in joints.joints]
         stiffness = self._take("stiffness")
         if stiffness is not None:
             frame.stiffness = StiffnessView(
@@ -317,10 +317,10 @@ def _type_name(message) -> str:
     return f"{type(message).__module__.split('.')[0]}/msg/{type(message).__name__}"
 
 
-def _pose_matrix(pose) -> np.ndarray:
-    from virdas_ros.view.model import pose_matrix
-
-    return pose_matrix(point_to_array(pose.position), quaternion_to_array(pose.orientation))
+def _child2parent(joint) -> np.ndarray:
+    """A joint spec's child pose in its parent's frame (4, 4); the identity where the spec leaves it unset."""
+    child2parent = pose_matrix(joint.child2parent)
+    return np.eye(4) if child2parent is None else child2parent
 
 
 def main(args: list[str] | None = None) -> int:

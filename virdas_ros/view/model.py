@@ -170,14 +170,6 @@ def wxyz_to_xyzw(quaternion_wxyz) -> np.ndarray:
     return np.array([q[1], q[2], q[3], q[0]])
 
 
-def pose_matrix(position_m, quaternion_xyzw) -> np.ndarray:
-    """4x4 transform from a position [m] and a unit quaternion (x, y, z, w)."""
-    matrix = np.eye(4)
-    matrix[:3, :3] = Rotation.from_quat(np.asarray(quaternion_xyzw, dtype=float)).as_matrix()
-    matrix[:3, 3] = np.asarray(position_m, dtype=float)
-    return matrix
-
-
 def wxyz_z_to(direction) -> np.ndarray:
     """A rotation (w, x, y, z) taking +z onto ``direction`` (drawn glyphs are made along z)."""
     d = np.asarray(direction, dtype=float)
