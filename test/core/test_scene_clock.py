@@ -1,17 +1,13 @@
 """The physics' time: steps to a /clock on the grid, re-based absolute and jumping clocks, wall-clock steps, the resume hold."""
 
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
+from virdas_ros.testing.imports import modules_loaded_by
 from virdas_ros.core.scene_clock import ABSOLUTE_CLOCK_S, ClockSteps, ResumeHold, SceneClock, tick_chunks
 
 H = 1e-3
-REPOSITORY = Path(__file__).resolve().parents[2]
 
 
 def test_a_simulated_clock_near_zero_is_taken_as_it_is_and_steps_land_on_the_grid():
@@ -92,11 +88,5 @@ def test_the_resume_hold_waits_until_it_ends_or_its_time_runs_out():
 
 
 def test_the_modules_import_neither_rclpy_nor_an_engine():
-    code = ("import sys\n"
-            "import virdas_ros.core.scene_clock, virdas_ros.core.replay_queue, virdas_ros.core.geometric_goal\n"
-            "print(sorted(n for n in ('pybullet', 'rclpy') if n in sys.modules))\n")
-    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPOSITORY), os.environ.get("PYTHONPATH", "")])}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environment, timeout=120,
-                            check=False)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[]"
+    assert modules_loaded_by(["virdas_ros.core.scene_clock", "virdas_ros.core.replay_queue",
+                              "virdas_ros.core.geometric_goal"], ("pybullet", "rclpy")) == []

@@ -3,19 +3,15 @@
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from virdas_ros.testing.imports import modules_loaded_by
 from virdas_ros.core.coupling import HandSpring
 from virdas_ros.physics.hand_input import HandInput, spring_elapsed_s, usable_stiffness
 
-REPOSITORY = Path(__file__).resolve().parents[2]
 
 
 class FakeEngine:
@@ -166,11 +162,5 @@ def test_the_drag_lines_run_from_the_com_by_the_wrench_s_displacement_or_to_the_
 
 
 def test_the_modules_import_neither_rclpy_nor_an_engine():
-    code = ("import sys\n"
-            "import virdas_ros.physics.hand_input, virdas_ros.physics.interference_report\n"
-            "print(sorted(n for n in ('pybullet', 'rclpy') if n in sys.modules))\n")
-    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPOSITORY), os.environ.get("PYTHONPATH", "")])}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environment, timeout=120,
-                            check=False)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[]"
+    assert modules_loaded_by(["virdas_ros.physics.hand_input", "virdas_ros.physics.interference_report"],
+                             ("pybullet", "rclpy")) == []

@@ -5,19 +5,16 @@ from __future__ import annotations
 
 import ast
 import inspect
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from virdas_ros.testing.imports import modules_loaded_by
 from virdas_ros.physics import interface
 from virdas_ros.physics.engine import BulletEngine
 from virdas_ros.physics.interface import InterferenceReporting, PhysicsEngine
 from virdas_ros.physics.reference_engine import ReferenceEngine
 
-REPOSITORY = Path(__file__).resolve().parents[2]
 
 
 def protocol_members(protocol: type) -> dict[str, object]:
@@ -65,15 +62,8 @@ def test_engine_instances_satisfy_the_runtime_checkable_protocols(scene_builder)
 
 
 def test_the_interface_checkpoint_and_reference_engine_load_without_pybullet_or_numba():
-    code = ("import sys\n"
-            "import virdas_ros.physics.interface, virdas_ros.physics.checkpoint, virdas_ros.physics.reference_engine\n"
-            "import virdas_ros.physics.factory\n"
-            "print(sorted(name for name in ('pybullet', 'numba', 'rclpy') if name in sys.modules))\n")
-    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPOSITORY), os.environ.get("PYTHONPATH", "")])}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environment, timeout=120,
-                            check=False)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "[]"
+    assert modules_loaded_by(["virdas_ros.physics.interface", "virdas_ros.physics.checkpoint",
+                              "virdas_ros.physics.reference_engine", "virdas_ros.physics.factory"]) == []
 
 
 def test_the_interface_module_imports_no_engine():

@@ -1,12 +1,10 @@
 """The rclpy-free names agree with the interface package and with the QoS module that re-exports them."""
 
-import subprocess
-import sys
-
 from virdas_msgs.msg import AssemblyEvent
 
 from virdas_ros.core.capture import EVENT_KINDS as CAPTURE_EVENT_KINDS
 from virdas_ros.ros import names, topics
+from virdas_ros.testing.imports import modules_loaded_by
 
 
 def test_every_event_kind_of_the_message_has_its_name_and_number():
@@ -27,5 +25,4 @@ def test_the_topics_module_gives_the_same_names():
 
 
 def test_the_names_import_without_rclpy():
-    code = "import sys, virdas_ros.ros.names; assert 'rclpy' not in sys.modules, sorted(m for m in sys.modules if 'rcl' in m)"
-    subprocess.run([sys.executable, "-c", code], check=True)
+    assert modules_loaded_by(["virdas_ros.ros.names"], ("rclpy",)) == []
