@@ -357,6 +357,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
 
         from virdas_msgs.msg import GraspState, PartStateArray
+        from virdas_ros.ros.subscriptions import PolledStreams
         from virdas_ros.ros.topics import GLOVE_GRASP, HAND_WRENCH, PART_STATES, STREAM_QOS
 
         import rclpy
@@ -370,16 +371,26 @@ class Probe:
         self.grasp_type = GraspState
         self.grasp_publisher = self.node.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
         self.node.create_subscription(WrenchStamped, HAND_WRENCH, self._on_wrench, STREAM_QOS)
-        self.node.create_subscription(PartStateArray, PART_STATES, self._on_states, STREAM_QOS)
+        # Polled, not spun (1 kHz of executor wake-ups would take a third of a core), raw (the probe needs only
+        # each array's stamp, read from the bytes), each with its DDS receive time.
+        self._streams = PolledStreams(self.node)
+        self._states = self._streams.subscribe(PartStateArray, PART_STATES, raw=True, qos=STREAM_QOS)
 
     def _on_wrench(self, message) -> None:
         now_ns = time.time_ns()
         self.wrenches.append((stamp_to_ns(message.header.stamp.sec, message.header.stamp.nanosec), now_ns))
         self.held = message.header.frame_id
 
-    def _on_states(self, message) -> None:
-        now_ns = time.time_ns()
-        self.states.append((stamp_to_ns(message.header.stamp.sec, message.header.stamp.nanosec), now_ns))
+    def _take_states(self) -> None:
+        from virdas_ros.ros.newest_message import header_stamp
+
+        for _ in range(10_000):
+            with self._states.handle:
+                taken = self._states.handle.take_message(self._states.msg_type, True)
+            if taken is None:
+                return
+            data, info = taken
+            self.states.append((stamp_to_ns(*header_stamp(data)), int(info["received_timestamp"])))
 
     def grasp(self, grasping: bool) -> None:
         message = self.grasp_type(grasping=grasping, flexion_rad=1.0 if grasping else 0.0)
@@ -390,6 +401,7 @@ class Probe:
         deadline = time.monotonic() + duration_s
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
+            self._take_states()
 
     def spin_until(self, condition, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -397,6 +409,7 @@ class Probe:
             if condition():
                 return True
             self.executor.spin_once(timeout_sec=0.01)
+            self._take_states()
         return condition()
 
 
@@ -638,8 +651,9 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              "publishes `/hand/pose` and this benchmark's probe process grasps the peg and listens.", "",
              "Latencies are wall-clock (`CLOCK_REALTIME`, shared by every process): a pose's stamp is the time "
              "the driver published it; (a) ends when the probe receives the `/hand/wrench` with the "
-             "same stamp; (b) ends when the probe receives the first `/parts/states` that the physics published "
-             "after it had received that pose's hand spring (or wrench) (the first state that can reflect the pose). "
+             "same stamp (its callback's time); (b) ends when the probe's DDS reader receives the first `/parts/states` "
+             "that the physics published after it had received that pose's hand spring (or wrench) (the first state "
+             "that can reflect the pose; the reader's receive time, so the probe's own wake-ups do not count). "
              "The physics and the stiffness controller run as their own classes with a recording layer "
              "(receive and publish times appended to a list), so the hops inside the graph are measured too. "
              "Losses: the driver stops first and the graph drains before it is stopped, so what is missing was "

@@ -5,9 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from scipy.spatial.transform import Rotation
 
@@ -26,8 +28,9 @@ from virdas_ros.ros.conversions import (
 )
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.names import EVENT_KIND_NUMBERS
+from virdas_ros.ros.newest_message import header_stamp
 from virdas_ros.ros.node_main import run_node
-from virdas_ros.ros.subscriptions import take_waiting
+from virdas_ros.ros.subscriptions import PolledStreams, take_newest, take_waiting
 from virdas_ros.ros.log_gate import log_due
 
 EVENT_KINDS = {kind: EVENT_KIND_NUMBERS[kind] for kind in CAPTURE_EVENT_KINDS}
@@ -87,33 +90,57 @@ class ConstraintManagerNode(Node):
         self._publish_joints()
         self._edit_service = self.create_service(EditConstraint, topics.EDIT_CONSTRAINT, self._on_edit)
 
-        states = self.create_subscription(PartStateArray, topics.PART_STATES, self._on_part_states, topics.STREAM_QOS)
-        self._wrench_subscription = self.create_subscription(
-            WrenchStamped, topics.HAND_WRENCH, self._on_wrench, topics.STREAM_QOS)
-        # On simulated time the bag player waits until the part states are acted on (docs/simulated-time.md).
-        self._lockstep = (LockstepAcknowledger(self, [states.topic_name])
-                          if self.get_parameter("use_sim_time").value else None)
-        self._part_states_topic = states.topic_name
+        self._lockstep: LockstepAcknowledger | None = None
+        self._polled: PolledStreams | None = None
+        if self.get_parameter("use_sim_time").value or update_rate_hz <= 0:
+            # Every part state is looked at (raw: of 1 kHz states only those due for an analysis are deserialized).
+            states = self.create_subscription(PartStateArray, topics.PART_STATES, self._on_part_states,
+                                              topics.STREAM_QOS, raw=True)
+            self._wrench_subscription = self.create_subscription(
+                WrenchStamped, topics.HAND_WRENCH, self._on_wrench, topics.STREAM_QOS)
+            if self.get_parameter("use_sim_time").value:  # the player waits until the states are acted on
+                self._lockstep = LockstepAcknowledger(self, [states.topic_name])
+        else:
+            # Live: the newest states and wrench, taken at update_rate_hz; no executor wake-up per message.
+            self._polled = PolledStreams(self)
+            states = self._polled.subscribe(PartStateArray, topics.PART_STATES, raw=True)
+            self._wrench_subscription = self._polled.subscribe(WrenchStamped, topics.HAND_WRENCH)
+            self.create_timer(1.0 / update_rate_hz, self._on_update_timer)
+        self._states_subscription, self._part_states_topic = states, states.topic_name
 
     # -- inputs -------------------------------------------------------------------------------
 
-    def _on_part_states(self, message: PartStateArray) -> None:
+    def _on_part_states(self, data: bytes) -> None:
         if self._lockstep is None:
-            self._update(message)
+            self._update(data)
             return
         # The wrench sent before these states belongs to the time before them, whichever the executor serves first.
         for waiting in take_waiting(self._wrench_subscription):
             self._on_wrench(waiting)
+        sec, nanosec = header_stamp(data)
         try:
-            self._update(message)
+            self._update(data)
         finally:
-            self._lockstep.ack(self._part_states_topic, message.header.stamp)
+            self._lockstep.ack(self._part_states_topic, TimeMsg(sec=sec, nanosec=nanosec))
 
-    def _update(self, message: PartStateArray) -> None:
-        if message.header.stamp.sec < 0:  # rclpy Time refuses negative times
-            self._reject(f"part states rejected: negative stamp ({message.header.stamp.sec} s)")
+    def _on_update_timer(self) -> None:
+        wrench = take_newest(self._wrench_subscription)
+        if wrench is not None:
+            self._on_wrench(wrench)
+        data = take_newest(self._states_subscription)
+        if data is not None:
+            self._update(data, throttled=False)
+
+    def _update(self, data: bytes, throttled: bool = True) -> None:
+        sec, nanosec = header_stamp(data)
+        if sec < 0:  # rclpy Time refuses negative times
+            self._reject(f"part states rejected: negative stamp ({sec} s)")
             return
-        stamp_ns = Time.from_msg(message.header.stamp).nanoseconds
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        # Throttle on the message stamps, not on a timer, so that a replay is deterministic.
+        if throttled and self._last_update_ns is not None and 0 <= stamp_ns - self._last_update_ns < self._min_interval_ns:
+            return
+        message = deserialize_message(data, PartStateArray)
         poses = {}
         for state in message.parts:
             if state.name not in self._known_parts:
@@ -125,10 +152,7 @@ class ConstraintManagerNode(Node):
                 return
             poses[state.name] = (position_m, quaternion_xyzw)
         for name, (_, quaternion_xyzw) in poses.items():
-            self._part_quaternions[name] = quaternion_xyzw
-        # Throttle on the message stamps, not on a timer, so that a replay is deterministic.
-        if self._last_update_ns is not None and 0 <= stamp_ns - self._last_update_ns < self._min_interval_ns:
-            return
+            self._part_quaternions[name] = quaternion_xyzw  # for the wrenches until the next analysis
         self._last_update_ns = stamp_ns
         try:
             events = self._live.capture.update(poses, self._force_world_n)
@@ -246,6 +270,11 @@ class ConstraintManagerNode(Node):
         if log_due(self, "reject", 1.0):
             self.get_logger().error(text)
         self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=text)
+
+    def destroy_node(self) -> None:
+        if self._polled is not None:
+            self._polled.destroy()
+        super().destroy_node()
 
 
 def edit_request(request: EditConstraint.Request) -> EditRequest:

@@ -22,8 +22,9 @@ from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import time_to_seconds
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.log_gate import log_due
+from virdas_ros.ros.newest_message import NewestMessage
 from virdas_ros.ros.node_main import run_node
-from virdas_ros.ros.stiffness_messages import StiffnessOutputs, hand_pose_arrays, joint_geometries, part_sample
+from virdas_ros.ros.stiffness_messages import StiffnessOutputs, hand_pose_arrays, joint_geometries, read_part_samples
 from virdas_ros.ros.stiffness_parameters import declare_scene_path, declare_stiffness_parameters
 from virdas_ros.ros.subscriptions import MAX_TAKEN, message_waiting, take_waiting
 from virdas_ros.ros.topics import GLOVE_GRASP, HAND_POSE, JOINT_SPECS, LATCHED_QOS, PART_STATES, STREAM_QOS
@@ -54,7 +55,8 @@ class StiffnessControllerNode(Node):
         self.stamps = HandStampGate(self.tracker_timeout_s, params.max_stamp_jump_s)
         self.intent = GraspIntent()
         self.hand_poses_received = self.hand_poses_superseded = 0  # superseded: a newer pose was waiting, no update
-        self.part_states: dict[str, PartSample] = {}
+        self._part_samples: dict[str, PartSample] = {}
+        self._newest_states = NewestMessage(PartStateArray)  # deserialized when read: states come at 1 kHz
         self.joints: list[JointGeometry] = []
         self.hand: tuple[np.ndarray, np.ndarray] | None = None
         self._destroyed = False
@@ -65,8 +67,8 @@ class StiffnessControllerNode(Node):
         self._grasp_subscription = self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
         # Taken before each hand pose and glove sample on simulated time (docs/simulated-time.md).
         self._state_subscriptions = (
-            (self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS), self._on_part_states),
-            (self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS), self._on_joint_specs))
+            self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS, raw=True),
+            self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS))
         self._lockstep = (LockstepAcknowledger(self, [self._hand_subscription.topic_name, self._grasp_subscription.topic_name])
                           if self.get_parameter("use_sim_time").value else None)
         self.create_timer(self.tracker_timeout_s / 4.0, self._on_timer)
@@ -92,14 +94,12 @@ class StiffnessControllerNode(Node):
     # -- inputs --------------------------------------------------------------------------
 
     def _take_states_sent_before(self) -> None:
-        """On simulated time, take the part states and joint specs already waiting before acting on an input:
-        they were sent before it, whichever the executor would serve first."""
-        for subscription, handle in self._state_subscriptions if self._lockstep is not None else ():
+        """On simulated time, first take the part states and joint specs waiting: they were sent before the input."""
+        for subscription in self._state_subscriptions if self._lockstep is not None else ():
             for waiting in take_waiting(subscription):
-                handle(waiting)
+                subscription.callback(waiting)
 
-    def _ack(self, subscription, stamp) -> None:
-        """On simulated time, tell the player this input has been acted on."""
+    def _ack(self, subscription, stamp) -> None:  # on simulated time: the player waits for it
         if self._lockstep is not None:
             self._lockstep.ack(subscription.topic_name, stamp)
 
@@ -154,19 +154,19 @@ class StiffnessControllerNode(Node):
         finally:
             self._ack(self._grasp_subscription, message.header.stamp)
 
-    def _on_part_states(self, message: PartStateArray) -> None:
+    def _on_part_states(self, data: bytes) -> None:
         if self.delay.part_states_came(self._now_ns() * 1e-9):
             self.get_logger().info("part states are back: stiffness tuning and the delay estimate resume")
-        for state in message.parts:
-            if state.name not in self.parts:
-                self.out.reject(f"part state for unknown part {state.name!r} ignored; the scene has "
-                                f"{', '.join(sorted(self.parts))}", message.header.stamp, once=f"unknown:{state.name}")
-                continue
-            try:
-                self.part_states[state.name] = part_sample(state, message.header.stamp)
-            except InputError as error:
-                self.out.reject(f"rejected part state: {error}; keeping the previous one", message.header.stamp,
-                                once=f"bad:{state.name}")
+        self._newest_states.put(data)
+
+    @property
+    def part_states(self) -> dict[str, PartSample]:
+        """Each part's newest valid state: the newest array received is checked and read here, when it is needed."""
+        message = self._newest_states.take()
+        if message is not None:
+            for text, key in read_part_samples(message, self.parts, self._part_samples):
+                self.out.reject(text, message.header.stamp, once=key)
+        return self._part_samples
 
     def _on_joint_specs(self, message: JointSpecArray) -> None:
         self.joints, rejected = joint_geometries(message, self.parts)
@@ -175,6 +175,7 @@ class StiffnessControllerNode(Node):
         self.get_logger().info(f"{len(self.joints)} joint(s): {', '.join(f'{j.name} ({j.type})' for j in self.joints) or 'none'}")
 
     def _on_timer(self) -> None:
+        self.part_states  # noqa: B018 -- a bad or unknown part's state is reported without waiting for a hand pose
         if self.held is not None and not self._tracker_alive():
             self._release(f"the tracker has been silent for {self.stamps.silent_for_s(self._now_ns()):.3f} s "
                           f"(> {self.tracker_timeout_s:g} s)", self.get_clock().now().to_msg())
@@ -183,8 +184,7 @@ class StiffnessControllerNode(Node):
             self.intent.rearm()
 
     def _tracker_alive(self) -> bool:
-        # A pose waiting to be taken is not a silent tracker: on a busy single-threaded executor
-        # (the composed graph on a loaded machine) the timer can run before the poses behind it.
+        # A pose waiting to be taken is not a silent tracker: a busy executor can run this timer before the poses behind it.
         return self.stamps.received_ns is not None and (
             self.stamps.heard_within_timeout(self._now_ns()) or message_waiting(self._hand_subscription, self.context))
 

@@ -12,7 +12,6 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, GraspState, JointSpecArray, PartStateArray, StiffnessState
@@ -21,6 +20,7 @@ from virdas_ros.core.grasp import DEFAULT_JOINT_NAMES, GraspDetector
 from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, point_to_array, pose_matrix, quaternion_to_array
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.parameters import declare_number
+from virdas_ros.ros.subscriptions import PolledStreams, take_newest
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS,
     EVENT_QOS,
@@ -52,7 +52,6 @@ if TYPE_CHECKING:
 # The view wants the newest state only: best effort, depth 1. A best-effort reader of a reliable
 # writer asks for no acknowledgements and no repairs, so the publishers never wait for the view; and
 # a depth-1 reader that nobody takes from keeps the newest sample, dropping the older ones unread.
-NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 STREAMS = {  # topic: (type, slot name)
     PART_STATES: (PartStateArray, "parts"),
     PART_CONTACTS: (ContactConstraintArray, "contacts"),
@@ -96,13 +95,9 @@ class WebViewNode(Node):
 
         # The streams (part states and contacts, hand pose, wrench and stiffness: 100 to 1000 messages a
         # second each) are taken by the view's thread, the newest once per frame, never by an executor:
-        # however fast they come, the view converts at most max_rate_hz messages a second of each. They
-        # belong to a node of their own that no executor spins (an executor takes every message of the
-        # nodes it spins, and rclpy's SingleThreadedExecutor wakes up, at a cost, for each).
-        self._streams_node = Node(f"{self.get_name()}_streams", context=self.context, namespace=self.get_namespace(),
-                                  start_parameter_services=False, enable_rosout=False)
-        self.streams = {name: self._streams_node.create_subscription(message_type, topic, _untaken, NEWEST_QOS)
-                        for topic, (message_type, name) in STREAMS.items()}
+        # however fast they come, the view converts at most max_rate_hz messages a second of each.
+        self._streams = PolledStreams(self)
+        self.streams = {name: self._streams.subscribe(message_type, topic) for topic, (message_type, name) in STREAMS.items()}
         self.slots = {"joints": NewestSlot()}
         self.event_queue = EventQueue()
         self.events_received = 0
@@ -214,19 +209,12 @@ class WebViewNode(Node):
         if subscription is None:
             self._seen[name], value = self.slots[name].take(self._seen[name])
             return value
-        newest = None
-        for _ in range(8):  # depth 1: one at most, unless one arrives meanwhile
-            try:
-                with subscription.handle:
-                    taken = subscription.handle.take_message(subscription.msg_type, False)
-            except Exception:
-                if self.context.ok():
-                    raise
-                return None  # stopping: the context is shut down (SIGINT) before the node is destroyed
-            if taken is None:
-                break
-            newest = taken[0]
-        return newest
+        try:
+            return take_newest(subscription)
+        except Exception:
+            if self.context.ok():
+                raise
+            return None  # stopping: the context is shut down (SIGINT) before the node is destroyed
 
     def push_once(self) -> None:
         """Turn the newest messages into one view frame and draw it (the view's thread)."""
@@ -297,7 +285,7 @@ class WebViewNode(Node):
         self.view.stop()
         if self.foxglove is not None:
             self.foxglove.stop()
-        self._streams_node.destroy_node()
+        self._streams.destroy()
         message = f"web view stopped: {self.frames_pushed} frames pushed, {self.push_errors} failed"
         if self.hand is not None:
             message += f", {self.hand_published} hand poses published"
@@ -306,10 +294,6 @@ class WebViewNode(Node):
         else:  # stopped by a signal: the context is shut down, and a log line could not go to /rosout
             print(f"[INFO] [{time.time():.9f}] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
         super().destroy_node()
-
-
-def _untaken(message) -> None:
-    """The callback of a stream subscription: never called, no executor spins their node."""
 
 
 def _type_name(message) -> str:

@@ -8,7 +8,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.node import Node
-from virdas_msgs.msg import AssemblyEvent, HandSpring, JointSpecArray
+from virdas_msgs.msg import AssemblyEvent, HandSpring, JointSpecArray, PartStateArray
 from virdas_msgs.msg import PartState as PartStateMsg
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 
@@ -46,6 +46,22 @@ def part_sample(state: PartStateMsg, stamp: Time) -> PartSample:
     if not (np.all(np.isfinite(com_m)) and np.all(np.isfinite(twist))):
         raise InputError(f"part {state.name!r}: non-finite com {com_m.tolist()} or twist {twist.tolist()}")
     return PartSample(position_m, quat_xyzw, com_m, twist, bool(state.fixed), bool(state.constrained), stamp)
+
+
+def read_part_samples(message: PartStateArray, known_parts, samples: dict[str, PartSample]) -> list[tuple[str, str]]:
+    """Each known part's state in ``message`` into ``samples``, where it is valid (a bad one keeps the previous
+    sample); the rejections as (text, key), one key per part and kind, for reporting each once."""
+    rejected = []
+    for state in message.parts:
+        if state.name not in known_parts:
+            rejected.append((f"part state for unknown part {state.name!r} ignored; the scene has "
+                             f"{', '.join(sorted(known_parts))}", f"unknown:{state.name}"))
+            continue
+        try:
+            samples[state.name] = part_sample(state, message.header.stamp)
+        except InputError as error:
+            rejected.append((f"rejected part state: {error}; keeping the previous one", f"bad:{state.name}"))
+    return rejected
 
 
 def joint_geometries(message: JointSpecArray, known_parts) -> tuple[list[JointGeometry], list[str]]:

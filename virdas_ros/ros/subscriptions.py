@@ -10,10 +10,11 @@ order, cheaply, so that it always acts on the newest message.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from typing import Any
 
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 
@@ -21,7 +22,7 @@ from rclpy.subscription import Subscription
 MAX_TAKEN = 1000
 
 
-def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator[object]:
+def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator[Any]:
     """The messages waiting on ``subscription`` (deserialized), oldest first, at most ``limit``."""
     for _ in range(limit):
         with subscription.handle:
@@ -57,3 +58,43 @@ def message_waiting(subscription: Subscription, context: Context) -> bool:
         wait_set.add_subscription(subscription.handle)
         wait_set.wait(0)
         return subscription.handle.pointer in wait_set.get_ready_entities("subscription")
+
+
+# A polled stream keeps only its newest message: older ones are replaced, never queued.
+NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+class PolledStreams:
+    """Subscriptions that no executor serves: the node takes the newest message when it wants one.
+
+    An executor takes every message of the nodes it spins, and rclpy's SingleThreadedExecutor wakes up,
+    at a cost of a few hundred microseconds in Python, for each: part states at 1 kHz would keep a node
+    that acts at 100 Hz busy with wake-ups for states it never reads. These subscriptions belong to a
+    node of their own (``<name>_streams``, without parameter services or /rosout) that no executor
+    spins; the topic is resolved by the owning node, so its remappings hold.
+    """
+
+    def __init__(self, owner: Node) -> None:
+        self._owner = owner
+        self.node = Node(f"{owner.get_name()}_streams", context=owner.context, namespace=owner.get_namespace(),
+                         start_parameter_services=False, enable_rosout=False)
+
+    def subscribe(self, message_type: type, topic: str, raw: bool = False, qos: QoSProfile = NEWEST_QOS) -> Subscription:
+        return self.node.create_subscription(message_type, self._owner.resolve_topic_name(topic), _untaken, qos, raw=raw)
+
+    def destroy(self) -> None:
+        self.node.destroy_node()
+
+
+def take_newest(subscription: Subscription, limit: int = 8) -> Any:
+    """The newest message waiting on ``subscription`` (taken with every older one), or None.
+
+    ``limit`` bounds the takes: a depth-1 stream holds one at most, unless one arrives meanwhile."""
+    newest = None
+    for taken in take_waiting(subscription, limit):
+        newest = taken
+    return newest
+
+
+def _untaken(message: object) -> None:
+    """The callback of a polled subscription: never called, no executor spins its node."""
