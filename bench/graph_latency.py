@@ -157,8 +157,11 @@ class _RecordingPublisher:
         self._publisher, self._rows = publisher, rows
 
     def publish(self, message) -> None:
-        stamp = message.header.stamp
-        self._rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
+        from virdas_ros.ros.newest_message import header_stamp
+
+        stamp_ns = stamp_to_ns(*header_stamp(message)) if isinstance(message, bytes) else stamp_to_ns(
+            message.header.stamp.sec, message.header.stamp.nanosec)
+        self._rows.append((stamp_ns, time.time_ns()))
         self._publisher.publish(message)
 
     def __getattr__(self, name):

@@ -8,16 +8,17 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
+from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 
-from virdas_msgs.msg import HandSpring, JointSpec
+from virdas_msgs.msg import HandSpring, JointSpec, PartStateArray
 from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.joint_motion import JointDef
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.physics.interface import PartOutputs
 from virdas_ros.ros.conversions import pose_matrix
 from virdas_ros.ros.physics_messages import (
-    joint_def_from_msg, joints_from_specs, spring_from_msg, states_message, wrench_from_msg,
+    joint_def_from_msg, joints_from_specs, spring_from_msg, states_cdr, wrench_from_msg,
 )
 
 
@@ -132,7 +133,7 @@ def test_part_states_carry_every_part_with_the_held_ones_grasped():
     outputs = PartOutputs(("peg", "block"), np.array([[0.0, 0.0, 0.1], [0.2, 0.0, 0.0]]),
                           np.array([[0.0, 0.0, 0.0, 1.0]] * 2), np.array([[0.0, 0.0, 0.12], [0.2, 0.0, 0.02]]),
                           np.array([[0.0, 0.0, -0.5], [0.0, 0.0, 0.0]]), np.zeros((2, 3)), (False, True), (False, False))
-    states = states_message(Time(sec=1), outputs, {"peg"})
+    states = deserialize_message(states_cdr(Time(sec=1), outputs, {"peg"}), PartStateArray)
     peg, block = states.parts
     assert (peg.name, peg.grasped, peg.fixed) == ("peg", True, False)
     assert (block.name, block.grasped, block.fixed) == ("block", False, True)

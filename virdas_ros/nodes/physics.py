@@ -36,7 +36,7 @@ from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.log_gate import log_due
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.physics_messages import (
-    contact_message, event_message, joints_from_specs, load_replay_inputs, markers_message, spring_from_msg, states_message,
+    contact_message, event_message, joints_from_specs, load_replay_inputs, markers_message, spring_from_msg, states_cdr,
     wrench_from_msg,
 )
 from virdas_ros.ros.physics_parameters import declare_physics_parameters
@@ -308,7 +308,7 @@ class PhysicsNode(Node):
     def publish_outputs(self) -> None:
         stamp = seconds_to_time(self.clock.scene_time_s(self.engine.time))
         outputs = self.engine.part_outputs()
-        self.state_publisher.publish(states_message(stamp, outputs, self.hand.wrenches.keys() | self.hand.springs.keys()))
+        self.state_publisher.publish(states_cdr(stamp, outputs, self.hand.wrenches.keys() | self.hand.springs.keys()))
         self.last_states_stamp = stamp
         contacts = self.engine.contacts()
         if contacts.changed:

@@ -3,15 +3,17 @@ part states, contacts, markers and events."""
 
 from __future__ import annotations
 
+import functools
+
 import math
 from collections.abc import Callable, Collection, Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from std_msgs.msg import ColorRGBA
 from virdas_msgs.msg import (
-    AssemblyEvent, ContactConstraint, ContactConstraintArray, HandSpring, JointSpecArray, PartState, PartStateArray,
+    AssemblyEvent, ContactConstraint, ContactConstraintArray, HandSpring, JointSpecArray,
 )
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -25,6 +27,7 @@ from virdas_ros.ros.conversions import (
     joint_geometry, array_to_point, array_to_vector3, arrays_to_pose, point_to_array, quaternion_to_array, time_to_seconds,
     wrench_to_arrays,
 )
+from virdas_ros.ros.part_states_cdr import PartStatesEncoder
 from virdas_ros.ros.topics import HAND_SPRING, HAND_WRENCH, JOINT_SPECS, SCENE_FRAME
 
 
@@ -125,23 +128,15 @@ def spring_from_msg(message: HandSpring, part_names: Collection[str]) -> Spring:
         point_to_array(message.hand_angular_velocity), point_to_array(message.carried_force), message.geometric)
 
 
-def states_message(stamp: Time, outputs: PartOutputs, held: Collection[str]) -> PartStateArray:
-    """Every part's state from the engine's batched outputs (its frames converted once per part);
-    ``held``: the parts the hand holds (``grasped``)."""
-    states = PartStateArray()
-    states.header.stamp, states.header.frame_id = stamp, SCENE_FRAME
-    # Python floats from one tolist() each, not a float() per component
-    rows = zip(outputs.names, outputs.part_positions_m.tolist(), outputs.quaternions_xyzw.tolist(),
-               outputs.com_positions_m.tolist(), outputs.linear_m_s.tolist(), outputs.angular_rad_s.tolist(),
-               outputs.fixed, outputs.constrained)
-    parts = states.parts
-    for name, (x, y, z), (qx, qy, qz, qw), (cx, cy, cz), (vx, vy, vz), (wx, wy, wz), fixed, constrained in rows:
-        # PartState.pose is the part frame (that of its mesh and features); com is the COM.
-        parts.append(PartState(
-            name=name, pose=Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
-            twist=Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(x=wx, y=wy, z=wz)),
-            com=Point(x=cx, y=cy, z=cz), fixed=fixed, constrained=constrained, grasped=name in held))
-    return states
+def states_cdr(stamp: Time, outputs: PartOutputs, held: Collection[str]) -> bytes:
+    """Every part's state from the engine's batched outputs, serialized (``ros/part_states_cdr.py``: a
+    fraction of the cost of building and serializing rclpy objects); ``held``: the parts the hand holds."""
+    return _states_encoder(outputs.names).encode(stamp.sec, stamp.nanosec, outputs, held)
+
+
+@functools.lru_cache(maxsize=8)
+def _states_encoder(names: tuple[str, ...]) -> PartStatesEncoder:
+    return PartStatesEncoder(names, SCENE_FRAME)
 
 
 def contact_message(records, stamp: Time) -> ContactConstraintArray:

@@ -1,0 +1,85 @@
+"""Part states packed to CDR by one struct: the bytes rclpy would write, read back by rclpy and by rosbags."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from virdas_msgs.msg import PartState, PartStateArray
+from virdas_ros.physics.interface import PartOutputs
+from virdas_ros.ros.part_states_cdr import PartStatesEncoder
+
+MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
+
+
+def outputs_of(names: tuple[str, ...], seed: int = 0) -> PartOutputs:
+    rng = np.random.default_rng(seed)
+    n = len(names)
+    quaternions = rng.normal(size=(n, 4))
+    return PartOutputs(names, rng.normal(size=(n, 3)), quaternions / np.linalg.norm(quaternions, axis=1, keepdims=True),
+                       rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3)),
+                       tuple(bool(i % 2) for i in range(n)), tuple(bool(i % 3 == 0) for i in range(n)))
+
+
+def rclpy_message(sec: int, nanosec: int, frame_id: str, outputs: PartOutputs, held) -> PartStateArray:
+    """The same array built field by field as rclpy message objects."""
+    message = PartStateArray()
+    message.header.stamp, message.header.frame_id = Time(sec=sec, nanosec=nanosec), frame_id
+    for i, name in enumerate(outputs.names):
+        state = PartState(name=name, fixed=outputs.fixed[i], constrained=outputs.constrained[i], grasped=name in held)
+        p, q, c = outputs.part_positions_m[i], outputs.quaternions_xyzw[i], outputs.com_positions_m[i]
+        v, w = outputs.linear_m_s[i], outputs.angular_rad_s[i]
+        state.pose.position.x, state.pose.position.y, state.pose.position.z = (float(x) for x in p)
+        o = state.pose.orientation
+        o.x, o.y, o.z, o.w = (float(x) for x in q)
+        state.twist.linear.x, state.twist.linear.y, state.twist.linear.z = (float(x) for x in v)
+        state.twist.angular.x, state.twist.angular.y, state.twist.angular.z = (float(x) for x in w)
+        state.com.x, state.com.y, state.com.z = (float(x) for x in c)
+        message.parts.append(state)
+    return message
+
+
+# Names of every length modulo 8, so that each alignment of the doubles after a name occurs.
+NAME_SETS = [(), ("peg",), ("peg", "block"), ("a", "bb", "ccc", "dddd", "eeeee", "ffffff", "ggggggg", "hhhhhhhh"),
+             ("base", "crank", "rod", "slider", "pin_1", "pin_2", "link_a", "link_b", "cover", "shaft", "gear")]
+
+
+@pytest.mark.parametrize("names", NAME_SETS, ids=lambda names: f"{len(names)}_parts")
+@pytest.mark.parametrize("frame_id", ["scene", "world", ""])
+def test_the_bytes_are_rclpys_and_read_back_as_the_same_message(names, frame_id) -> None:
+    outputs, held = outputs_of(names), set(names[:1])
+    encoder = PartStatesEncoder(names, frame_id)
+    data = encoder.encode(12, 345_678, outputs, held)
+    reference = rclpy_message(12, 345_678, frame_id, outputs, held)
+    expected = serialize_message(reference)
+    assert len(data) == len(expected) == encoder.size
+    # Fast CDR leaves alignment padding as it found it, so compare where the packed bytes are not padding.
+    padding = np.frombuffer(encoder.padding_mask(), dtype=bool)
+    assert np.array_equal(np.frombuffer(data, np.uint8)[~padding], np.frombuffer(expected, np.uint8)[~padding])
+    assert deserialize_message(data, PartStateArray) == reference
+
+
+def test_rosbags_reads_the_bytes_as_the_interface_defines_them() -> None:
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for name in ("PartState", "PartStateArray"):
+        types.update(get_types_from_msg((MSG_DIR / f"{name}.msg").read_text(), f"virdas_msgs/msg/{name}"))
+    typestore.register(types)
+    outputs = outputs_of(("peg", "block"), seed=3)
+    decoded = typestore.deserialize_cdr(PartStatesEncoder(outputs.names, "scene").encode(7, 9, outputs, {"block"}),
+                                        "virdas_msgs/msg/PartStateArray")
+    assert (decoded.header.stamp.sec, decoded.header.stamp.nanosec, decoded.header.frame_id) == (7, 9, "scene")
+    peg, block = decoded.parts
+    assert (peg.name, peg.grasped, block.name, block.grasped) == ("peg", False, "block", True)
+    assert [block.pose.orientation.x, block.pose.orientation.y, block.pose.orientation.z, block.pose.orientation.w] == \
+        outputs.quaternions_xyzw[1].tolist()
+    assert [peg.twist.angular.x, peg.twist.angular.y, peg.twist.angular.z] == outputs.angular_rad_s[0].tolist()
+    assert [peg.com.x, peg.com.y, peg.com.z] == outputs.com_positions_m[0].tolist()
+
+
+def test_outputs_of_other_parts_are_refused() -> None:
+    with pytest.raises(ValueError, match="encoder of"):
+        PartStatesEncoder(("peg",), "scene").encode(0, 0, outputs_of(("block",)), set())
