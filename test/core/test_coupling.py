@@ -136,11 +136,11 @@ def physics_loop(delay_s: float, extrapolate: bool, mass_kg: float = 0.018, upda
                                         np.concatenate([seen_velocity, ZERO]), False)
             state = command.state
             updates += 1
-            clamped += state.force_clamp_active
+            clamped += state.force.clamp_active
             in_flight.append((t + delay_s, HandSpring.validated(
-                "part", t, command.target_position_m, command.target_quat_xyzw, state.force_stiffness_used_n_per_m,
-                state.torque_stiffness_used_nm_per_rad, state.force_damping_n_s_per_m,
-                state.torque_damping_nm_s_per_rad, command.hand_velocity_m_s, command.hand_angular_velocity_rad_s, ZERO)))
+                "part", t, command.target_position_m, command.target_quat_xyzw, state.force.stiffness_used,
+                state.torque.stiffness_used, state.force.damping,
+                state.torque.damping, command.hand_velocity_m_s, command.hand_angular_velocity_rad_s, ZERO)))
         while in_flight and in_flight[0][0] <= t + 1e-12:
             held = in_flight.popleft()[1]
         force = np.zeros(3)

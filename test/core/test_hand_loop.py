@@ -82,7 +82,7 @@ def test_a_slow_loop_is_reported_once_when_it_softens_the_spring_and_once_when_i
 
 
 def _with_clamp(state, active: bool):
-    return dataclasses.replace(state, force_clamp_active=active)
+    return dataclasses.replace(state, force=dataclasses.replace(state.force, clamp_active=active))
 
 
 def test_the_grasp_intent_follows_the_glove_and_rearms_while_it_stays_closed():
@@ -105,7 +105,7 @@ def test_the_controller_state_carries_the_hard_to_assemble_decision_and_the_hand
     assert not state.hard_to_assemble and state.commanded_displacement_m == 0.0
     assert state.mass_class == controller.table.scheme.class_index(1.0)
     command = controller.update(0.01, (np.array([0.5, 0.0, 0.0]), identity), (np.zeros(3), identity), np.zeros(6), False)
-    spring_n = command.state.force_stiffness_used_n_per_m * 0.5
+    spring_n = command.state.force.stiffness_used * 0.5
     assert command.state.hard_to_assemble == (spring_n > 1.0)
     assert command.state.commanded_displacement_m == pytest.approx(0.5)
     assert any(type(e).__name__ == "HardToAssemble" for e in command.events) == command.state.hard_to_assemble
@@ -119,5 +119,5 @@ def test_geometric_mode_measures_the_spring_from_the_grasp_pose_with_the_part_at
     state = controller.grasp("r", 1.0, 0.01, (np.zeros(3), identity), (np.zeros(3), identity), False, 0.0)
     moved_part = (np.array([0.3, 0.0, 0.0]), identity)  # wherever the part is, F = Cf P0
     command = controller.update(0.01, (np.array([0.01, 0.0, 0.0]), identity), moved_part, np.full(6, 5.0), False)
-    np.testing.assert_allclose(command.force_world_n, [state.force_stiffness_used_n_per_m * 0.01, 0.0, 0.0])
+    np.testing.assert_allclose(command.force_world_n, [state.force.stiffness_used * 0.01, 0.0, 0.0])
     assert math.isclose(float(np.linalg.norm(command.torque_world_nm)), 0.0, abs_tol=1e-12)

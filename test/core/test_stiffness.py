@@ -94,9 +94,9 @@ def test_grasp_applies_the_selection_rule_to_force_and_torsion(constrained, befo
     elif expected_force == "C2":
         expected_force, after = row.c2_n_per_m, PartHistory(0.0, row.c2_n_per_m, 0.0, row.cs2_nm_per_rad)
     expected_torque = after.hs2_nm_per_rad if constrained else after.hs1_nm_per_rad
-    assert state.force_stiffness_n_per_m == pytest.approx(expected_force, rel=1e-12)
-    assert state.torque_stiffness_nm_per_rad == pytest.approx(expected_torque, rel=1e-12)
-    assert state.force_source == source and state.torque_source == source
+    assert state.force.stiffness == pytest.approx(expected_force, rel=1e-12)
+    assert state.torque.stiffness == pytest.approx(expected_torque, rel=1e-12)
+    assert state.force.source == source and state.torque.source == source
     assert state.constrained is constrained
     assert controller.history("r") == after
 
@@ -106,12 +106,12 @@ def test_a_new_part_gets_the_table_value_and_keeps_it_as_history_on_regrasp() ->
     table.record_force(0.5, 33.0, 0.0)
     controller = StiffnessController(table, quiet_config())
     state = controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 0.0)
-    assert state.force_stiffness_n_per_m == pytest.approx(33.0, rel=1e-12)
+    assert state.force.stiffness == pytest.approx(33.0, rel=1e-12)
     assert controller.release() == controller.history("new")
     assert controller.grasped_part is None
     table.record_force(0.5, 99.0, 0.0)  # the table moves on; the part's history does not
     state = controller.grasp("new", 0.5, 0.001, ORIGIN, ORIGIN, False, 1.0)
-    assert state.force_source == "history" and state.force_stiffness_n_per_m == pytest.approx(33.0, rel=1e-12)
+    assert state.force.source == "history" and state.force.stiffness == pytest.approx(33.0, rel=1e-12)
 
 
 def test_entering_constrained_space_during_a_grasp_selects_for_that_space() -> None:
@@ -119,11 +119,11 @@ def test_entering_constrained_space_during_a_grasp_selects_for_that_space() -> N
     controller.set_history("r", PartHistory(h1_n_per_m=80.0, hs1_nm_per_rad=0.5))
     controller.grasp("r", MASS_KG, 0.01, ORIGIN, ORIGIN, False, 0.0)
     state = controller.update(0.01, ORIGIN, ORIGIN, ZERO_TWIST, True).state
-    assert (state.constrained, state.force_source) == (True, "other_history")
-    assert state.force_stiffness_n_per_m == pytest.approx(80.0, rel=1e-12)
+    assert (state.constrained, state.force.source) == (True, "other_history")
+    assert state.force.stiffness == pytest.approx(80.0, rel=1e-12)
     assert controller.history("r").h2_n_per_m == pytest.approx(80.0, rel=1e-12)
     state = controller.update(0.02, ORIGIN, ORIGIN, ZERO_TWIST, False).state
-    assert not state.constrained and state.force_stiffness_n_per_m == pytest.approx(80.0, rel=1e-12)
+    assert not state.constrained and state.force.stiffness == pytest.approx(80.0, rel=1e-12)
 
 
 # -- the spring law ----------------------------------------------------------------------
@@ -173,7 +173,7 @@ def test_damping_acts_on_the_velocity_of_the_target_relative_to_the_part() -> No
     part_twist = np.array([0.0, 0.0, 0.3, 0.1, 0.0, 0.0])  # (omega, v)
     command = controller.update(0.01, at([0.002, 0.0, 0.0], [0.0, 0.0, 0.01]), ORIGIN, part_twist, False)
     damping = 2 * 0.5 * math.sqrt(400.0 * 2.0)
-    assert command.state.force_damping_n_s_per_m == pytest.approx(damping)
+    assert command.state.force.damping == pytest.approx(damping)
     np.testing.assert_allclose(command.force_world_n, 400.0 * np.array([0.002, 0, 0]) + damping * np.array([0.2 - 0.1, 0, 0]))
     torque_damping = 2 * 0.5 * math.sqrt(1.0 * 0.01)
     np.testing.assert_allclose(command.torque_world_nm, [0, 0, 0.01 + torque_damping * (1.0 - 0.3)], atol=1e-12)
@@ -308,9 +308,9 @@ def test_clamp_keeps_a_ten_gram_part_stable_at_ten_milliseconds() -> None:
     body, state = _hold_against_a_step(0.01, 0.01, 1000.0, clamp=False, steps=20)
     assert np.linalg.norm(body.position_m) > 1.0  # 5 cm commanded, metres after 20 steps
     body, state = _hold_against_a_step(0.01, 0.01, 1000.0, clamp=True, steps=200)
-    assert state.force_clamp_active and state.torque_clamp_active
-    assert state.force_stiffness_used_n_per_m == pytest.approx(100.0)
-    assert state.force_stiffness_n_per_m == pytest.approx(1000.0, rel=1e-12)
+    assert state.force.clamp_active and state.torque.clamp_active
+    assert state.force.stiffness_used == pytest.approx(100.0)
+    assert state.force.stiffness == pytest.approx(1000.0, rel=1e-12)
     np.testing.assert_allclose(body.position_m, [0.05, 0.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(body.rotation.as_rotvec(), [0.0, 0.0, 0.3], atol=1e-9)
 
@@ -321,7 +321,7 @@ def test_clamp_keeps_a_ten_gram_part_stable_at_ten_milliseconds() -> None:
 def test_clamped_coupling_is_stable_for_any_mass_step_and_stiffness(mass_kg, timestep_s, substeps) -> None:
     """An absurd requested stiffness, a semi-implicit (substeps=1) or zero-order-hold (10) integrator."""
     body, state = _hold_against_a_step(mass_kg, timestep_s, 1e12, clamp=True, steps=300, substeps=substeps)
-    assert state.force_clamp_active
+    assert state.force.clamp_active
     np.testing.assert_allclose(body.position_m, [0.05, 0.0, 0.0], atol=1e-6)
     np.testing.assert_allclose(body.velocity_m_per_s, 0.0, atol=1e-6)
 
@@ -332,7 +332,7 @@ def test_clamp_uses_the_longer_measured_update_interval() -> None:
     controller.grasp("r", 1.0, 0.01, ORIGIN, ORIGIN, False, 0.0)
     state = controller.update(0.02, ORIGIN, ORIGIN, ZERO_TWIST, False).state
     assert state.timestep_s == pytest.approx(0.02)
-    assert state.force_stiffness_used_n_per_m == pytest.approx(1.0 / 0.02**2)
+    assert state.force.stiffness_used == pytest.approx(1.0 / 0.02**2)
 
 
 # -- band logic ----------------------------------------------------------------------------
@@ -406,12 +406,12 @@ def _tuning_controller(**overrides) -> StiffnessController:
 def test_below_the_band_raises_the_stiffness_once_per_window() -> None:
     controller = _tuning_controller()
     commands = _drive(controller, 0.5, 0.0, 1.0)
-    stiffnesses = [c.state.force_stiffness_n_per_m for c in commands]
-    changes = [(round(c.state.t_s, 2), c.state.force_stiffness_n_per_m) for prev, c in zip(commands, commands[1:])
-               if c.state.force_stiffness_n_per_m != prev.state.force_stiffness_n_per_m]
+    stiffnesses = [c.state.force.stiffness for c in commands]
+    changes = [(round(c.state.t_s, 2), c.state.force.stiffness) for prev, c in zip(commands, commands[1:])
+               if c.state.force.stiffness != prev.state.force.stiffness]
     assert stiffnesses[0] == pytest.approx(100.0, rel=1e-12)
-    first_evaluated = next(c for c in commands if c.state.force_band != "not_evaluated")
-    assert first_evaluated.state.force_band == "below" and first_evaluated.state.force_ratio == pytest.approx(0.5)
+    first_evaluated = next(c for c in commands if c.state.force.band != "not_evaluated")
+    assert first_evaluated.state.force.band == "below" and first_evaluated.state.force.ratio == pytest.approx(0.5)
     # the first evaluation (hand moved 5 mm) raises by 1.5, then one raise per 0.3 s window
     assert len(changes) >= 3
     assert [s for _, s in changes] == pytest.approx([100.0 * 1.5**k for k in range(1, len(changes) + 1)])
@@ -422,8 +422,8 @@ def test_below_the_band_raises_the_stiffness_once_per_window() -> None:
 def test_above_the_band_lowers_the_stiffness() -> None:
     controller = _tuning_controller()
     commands = _drive(controller, 1.5, 0.0, 0.2)
-    assert commands[-1].state.force_band == "above"
-    assert commands[-1].state.force_stiffness_n_per_m == pytest.approx(80.0)
+    assert commands[-1].state.force.band == "above"
+    assert commands[-1].state.force.stiffness == pytest.approx(80.0)
 
 
 def test_below_the_band_at_the_clamp_reports_the_limit() -> None:
@@ -432,8 +432,8 @@ def test_below_the_band_at_the_clamp_reports_the_limit() -> None:
     controller.set_history("r", PartHistory(h1_n_per_m=1e4, hs1_nm_per_rad=1.0))  # = m / h^2 at h = 10 ms
     controller.grasp("r", MASS_KG, 0.01, ORIGIN, ORIGIN, False, 0.0)
     commands = _drive(controller, 0.5, 0.0, 0.2)
-    assert commands[-1].state.force_at_limit
-    assert commands[-1].state.force_stiffness_n_per_m == pytest.approx(1e4, rel=1e-12)
+    assert commands[-1].state.force.at_limit
+    assert commands[-1].state.force.stiffness == pytest.approx(1e4, rel=1e-12)
 
 
 def test_staying_in_the_band_commits_the_stiffness_once() -> None:
@@ -442,7 +442,7 @@ def test_staying_in_the_band_commits_the_stiffness_once() -> None:
     commits = [(c.state.t_s, e) for c in commands for e in c.events if isinstance(e, ExperienceUpdated)]
     assert len(commits) == 1
     t_commit, event = commits[0]
-    first_in_band = next(c.state.t_s for c in commands if c.state.force_band == "in")
+    first_in_band = next(c.state.t_s for c in commands if c.state.force.band == "in")
     assert t_commit - first_in_band == pytest.approx(0.5 - 0.01)  # 0.5 s of in-band evaluations
     assert (event.spring, event.constrained, event.part_name) == ("force", False, "r")
     assert event.stiffness == pytest.approx(100.0, rel=1e-12)
@@ -458,8 +458,8 @@ def test_staying_in_the_band_commits_the_stiffness_once() -> None:
 def test_an_out_of_band_evaluation_restarts_the_settle_time() -> None:
     controller = _tuning_controller(tuning_enabled=True)
     commands = _drive(controller, 1.0, 0.0, 0.4) + _drive(controller, 0.0, 0.4, 0.41)
-    assert commands[-1].state.force_in_band_time_s == pytest.approx(0.0, abs=1e-12)
-    assert commands[-2].state.force_in_band_time_s > 0.3
+    assert commands[-1].state.force.in_band_time_s == pytest.approx(0.0, abs=1e-12)
+    assert commands[-2].state.force.in_band_time_s > 0.3
 
 
 def test_commit_averages_in_the_other_space_stiffness_when_the_part_has_one() -> None:
@@ -483,15 +483,15 @@ def test_wrong_direction_emits_one_event_and_keeps_the_stiffness() -> None:
     assert len(events) == 1 and isinstance(events[0], WrongDirection)
     assert events[0].spring == "force" and events[0].free_fraction == pytest.approx(0.0)
     np.testing.assert_allclose(events[0].commanded_direction_world, [0.0, 1.0, 0.0])
-    assert commands[-1].state.force_band == "wrong_direction"
-    assert commands[-1].state.force_stiffness_n_per_m == pytest.approx(100.0, rel=1e-12)
+    assert commands[-1].state.force.band == "wrong_direction"
+    assert commands[-1].state.force.stiffness == pytest.approx(100.0, rel=1e-12)
 
 
 def test_tuning_off_keeps_the_stiffness() -> None:
     controller = _tuning_controller(tuning_enabled=False)
     commands = _drive(controller, 0.5, 0.0, 1.0)
-    assert [c.state.force_stiffness_n_per_m for c in commands] == pytest.approx([100.0] * len(commands), rel=1e-12)
-    assert commands[-1].state.force_band == "below"
+    assert [c.state.force.stiffness for c in commands] == pytest.approx([100.0] * len(commands), rel=1e-12)
+    assert commands[-1].state.force.band == "below"
 
 
 def test_torsion_spring_is_tuned_on_angles() -> None:
@@ -501,11 +501,11 @@ def test_torsion_spring_is_tuned_on_angles() -> None:
         hand = at([0.0, 0.0, 0.0], [0.0, 0.0, 1.0 * t_s])
         part = at([0.0, 0.0, 0.0], [0.0, 0.0, 0.3 * t_s])
         state = controller.update(t_s, hand, part, ZERO_TWIST, False).state
-    assert state.torque_band == "below"
-    assert state.torque_ratio == pytest.approx(0.3)
-    assert state.commanded_rotation_rad == pytest.approx(0.3)
-    assert state.torque_stiffness_nm_per_rad == pytest.approx(1.5)
-    assert state.force_band == "not_evaluated"
+    assert state.torque.band == "below"
+    assert state.torque.ratio == pytest.approx(0.3)
+    assert state.torque.commanded == pytest.approx(0.3)
+    assert state.torque.stiffness == pytest.approx(1.5)
+    assert state.force.band == "not_evaluated"
 
 
 # -- maximum assembly force ----------------------------------------------------------------

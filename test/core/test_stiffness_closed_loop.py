@@ -89,11 +89,11 @@ def test_free_part_reaches_the_band_for_force_and_torque(mass_kg: float) -> None
     assert row.n2 == 0 and row.ns2 == 0  # never constrained: no constrained stiffness to average in
     # after settling, every evaluated update of the last reach is in the band, and the part follows the hand
     last_cycle = [c for step, c in history if step * TIMESTEP_S > 9.0]
-    evaluated = [c.state.force_band for c in last_cycle if c.state.force_band != "not_evaluated"]
+    evaluated = [c.state.force.band for c in last_cycle if c.state.force.band != "not_evaluated"]
     assert evaluated and set(evaluated) == {"in"}
     final = history[-1][1].state
     assert np.linalg.norm(final.elongation_world_m) < 0.01 * 0.2
-    assert not final.force_clamp_active
+    assert not final.force.clamp_active
 
 
 @pytest.mark.parametrize("mass_kg", MASSES_KG)
@@ -138,7 +138,7 @@ def test_pushing_across_the_slide_is_the_wrong_direction_not_a_soft_spring() -> 
     assert {e.spring for e in wrong} == {"force", "torque"}
     assert all(e.free_fraction < 0.5 for e in wrong)
     # the stiffness is not raised against the joint
-    assert history[-1][1].state.force_stiffness_n_per_m == pytest.approx(start_c2, rel=1e-12)
+    assert history[-1][1].state.force.stiffness == pytest.approx(start_c2, rel=1e-12)
     assert not any(isinstance(e, ExperienceUpdated) for _, c in history for e in c.events)
 
 
@@ -150,6 +150,6 @@ def test_sideways_motion_without_a_basis_is_the_wrong_direction() -> None:
     body = RigidBodySim(mass_kg, sphere_inertia_kgm2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
     hand_start = Pose(np.zeros(3), IDENTITY_XYZW)
     history = run_closed_loop(controller, body, hand_start, np.array([0.1, 0.25, 0.0]), np.zeros(3), True, None, 1.0)
-    bands = [c.state.force_band for _, c in history]
+    bands = [c.state.force.band for _, c in history]
     assert "wrong_direction" in bands
     assert any(isinstance(e, WrongDirection) and e.spring == "force" for _, c in history for e in c.events)

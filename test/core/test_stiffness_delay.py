@@ -23,7 +23,7 @@ def delayed_loop(loop_delay_s: float, clamp_delay_s: float, mass_kg: float = 0.0
     controller.set_history("part", PartHistory(h1_n_per_m=stiffness_n_per_m))
     state = controller.grasp("part", mass_kg, mass_kg * 1e-5, (np.zeros(3), IDENTITY), (np.zeros(3), IDENTITY),
                              False, 0.0)
-    assert state.force_stiffness_n_per_m == pytest.approx(stiffness_n_per_m) or state.force_clamp_active
+    assert state.force.stiffness == pytest.approx(stiffness_n_per_m) or state.force.clamp_active
     position, velocity = np.zeros(3), np.zeros(3)
     seen = deque([(0.0, position.copy(), velocity.copy())])
     force = np.zeros(3)

@@ -85,7 +85,7 @@ def lift_carry(delay_s: float, duration_s: float = 2 * CYCLE_S, history_n_per_m:
                                         np.concatenate([np.zeros(3), seen_velocity]), False)
             force = command.force_world_n - MASS_KG * GRAVITY  # the node adds the weight the hand carries
             state = command.state
-            records.append((t_s, state.force_stiffness_n_per_m, state.force_stiffness_used_n_per_m, state.force_band,
+            records.append((t_s, state.force.stiffness, state.force.stiffness_used, state.force.band,
                             position.copy(), hand_at(t_s)))
         velocity = velocity + PHYSICS_STEP_S * (force + MASS_KG * GRAVITY) / MASS_KG
         position = position + PHYSICS_STEP_S * velocity
@@ -150,9 +150,9 @@ def test_above_the_band_while_clamped_leaves_the_stiffness_to_the_clamp() -> Non
     controller.grasp("r", 1.0, 0.01, (np.zeros(3), IDENTITY), (np.zeros(3), IDENTITY), False, 0.0)
     states = [controller.update(i * 0.01, (np.array([0.001 * i, 0, 0]), IDENTITY), (np.array([0.0015 * i, 0, 0]), IDENTITY),
                                 np.zeros(6), False).state for i in range(1, 21)]
-    assert states[-1].force_band == "above" and states[-1].force_clamp_active
-    assert [s.force_stiffness_n_per_m for s in states] == pytest.approx([1e5] * len(states), rel=1e-12)
-    assert all(s.force_stiffness_used_n_per_m == pytest.approx(1e4) for s in states)
+    assert states[-1].force.band == "above" and states[-1].force.clamp_active
+    assert [s.force.stiffness for s in states] == pytest.approx([1e5] * len(states), rel=1e-12)
+    assert all(s.force.stiffness_used == pytest.approx(1e4) for s in states)
 
 
 def test_a_transient_window_is_not_evaluated() -> None:

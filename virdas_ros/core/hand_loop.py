@@ -136,9 +136,9 @@ class LoopDelayEstimate:
         """A report when the delay ``delay_s`` [s] starts making the clamp soften the held part's spring, and
         when that ends; None otherwise. A spring clamped for a slow loop is stable but soft, and with its
         weight carried a part then floats almost free (docs/reliability.md)."""
-        slow = delay_s > self.slow_warning_s and state.force_clamp_active
+        slow = delay_s > self.slow_warning_s and state.force.clamp_active
         was_slow, self.too_slow = self.too_slow, slow
-        stiffness = state.force_stiffness_used_n_per_m
+        stiffness = state.force.stiffness_used
         if slow and not was_slow:
             return LoopReport(True, (
                 f"the hand-part loop takes {1e3 * delay_s:.0f} ms (> {1e3 * self.slow_warning_s:.0f} ms; the newest part "

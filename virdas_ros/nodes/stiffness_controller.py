@@ -213,8 +213,8 @@ class StiffnessControllerNode(Node):
             return
         self.out.event(AssemblyEvent.KIND_GRASPED, stamp, f"grasped {name!r} ({choice.distance_m:.3f} m from the hand, "
                        f"{'constrained' if motion.constrained else 'free'} space)", name, pose=sample)
-        self.get_logger().info(f"grasped {name!r}: Cf {state.force_stiffness_used_n_per_m:.4g} N/m "
-                               f"({state.force_source}), Cs {state.torque_stiffness_used_nm_per_rad:.4g} N m/rad")
+        self.get_logger().info(f"grasped {name!r}: Cf {state.force.stiffness_used:.4g} N/m "
+                               f"({state.force.source}), Cs {state.torque.stiffness_used:.4g} N m/rad")
         self.out.state(stamp, state)
         # The spring unstretched at the grasp: the part is held (and carried) from this pose on.
         self.out.spring(stamp, name, WrenchCommand(np.zeros(3), np.zeros(3), state, (), sample.com_m, sample.quat_xyzw),

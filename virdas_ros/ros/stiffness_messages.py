@@ -69,10 +69,10 @@ def spring_message(stamp: Time, frame_id: str, part: str, command: WrenchCommand
     spring.part = part
     spring.target_position = array_to_point(command.target_position_m)
     spring.target_orientation = array_to_quaternion(command.target_quat_xyzw)
-    spring.force_stiffness_n_per_m = float(state.force_stiffness_used_n_per_m)
-    spring.torque_stiffness_nm_per_rad = float(state.torque_stiffness_used_nm_per_rad)
-    spring.force_damping_n_s_per_m = float(state.force_damping_n_s_per_m)
-    spring.torque_damping_nm_s_per_rad = float(state.torque_damping_nm_s_per_rad)
+    spring.force_stiffness_n_per_m = float(state.force.stiffness_used)
+    spring.torque_stiffness_nm_per_rad = float(state.torque.stiffness_used)
+    spring.force_damping_n_s_per_m = float(state.force.damping)
+    spring.torque_damping_nm_s_per_rad = float(state.torque.damping)
     spring.hand_linear_velocity = array_to_vector3(command.hand_velocity_m_s)
     spring.hand_angular_velocity = array_to_vector3(command.hand_angular_velocity_rad_s)
     spring.carried_force = array_to_vector3(carried_n)
@@ -109,13 +109,13 @@ def state_message(stamp: Time, frame_id: str, state: StiffnessState | None, forc
     if state is not None:
         message.part, message.grasped, message.constrained = state.part_name, True, state.constrained
         message.mass_class = state.mass_class
-        message.force_stiffness_n_per_m = state.force_stiffness_used_n_per_m
-        message.torque_stiffness_nm_per_rad = state.torque_stiffness_used_nm_per_rad
-        message.force_damping_n_s_per_m = state.force_damping_n_s_per_m
-        message.torque_damping_nm_s_per_rad = state.torque_damping_nm_s_per_rad
-        message.clamp_active = state.force_clamp_active or state.torque_clamp_active
-        message.displacement_ratio, message.rotation_ratio = state.force_ratio, state.torque_ratio
-        message.band, message.rotation_band = BAND_CODES[state.force_band], BAND_CODES[state.torque_band]
+        message.force_stiffness_n_per_m = state.force.stiffness_used
+        message.torque_stiffness_nm_per_rad = state.torque.stiffness_used
+        message.force_damping_n_s_per_m = state.force.damping
+        message.torque_damping_nm_s_per_rad = state.torque.damping
+        message.clamp_active = state.force.clamp_active or state.torque.clamp_active
+        message.displacement_ratio, message.rotation_ratio = state.force.ratio, state.torque.ratio
+        message.band, message.rotation_band = BAND_CODES[state.force.band], BAND_CODES[state.torque.band]
         message.commanded_displacement_m = state.commanded_displacement_m
         message.force_n = float(np.linalg.norm(force_world_n))
         message.torque_nm = float(np.linalg.norm(torque_world_nm))

@@ -23,7 +23,8 @@ from virdas_ros.core.stiffness.band import (
     BandEvaluation, settled_evaluation, evaluate_band, FreeMotion,
 )
 from virdas_ros.core.stiffness.records import (
-    StiffnessConfig, HardToAssemble, WrongDirection, ExperienceUpdated, StiffnessEvent, StiffnessState, WrenchCommand,
+    StiffnessConfig, HardToAssemble, WrongDirection, ExperienceUpdated, StiffnessEvent, SpringState, StiffnessState,
+    WrenchCommand,
 )
 from virdas_ros.core.stiffness.controller import (
     StiffnessController,
@@ -36,5 +37,5 @@ __all__ = [
     "rotation_displacement_rotvec", "spring_force_n", "torsion_torque_nm", "CouplingGains", "stiffness_limit",
     "clamp_coupling", "PartHistory", "Selection", "select_stiffness", "BandEvaluation", "settled_evaluation",
     "evaluate_band", "FreeMotion", "StiffnessConfig", "HardToAssemble", "WrongDirection", "ExperienceUpdated",
-    "StiffnessEvent", "StiffnessState", "WrenchCommand", "StiffnessController",
+    "StiffnessEvent", "SpringState", "StiffnessState", "WrenchCommand", "StiffnessController",
 ]

@@ -13,15 +13,15 @@ from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.geometry import Pose, as_pose, as_twist
 from virdas_ros.core.stiffness.law import (
-    CouplingGains, DELAY_DAMPING_FACTOR, DELAY_STIFFNESS_FACTOR, SelectionSource, SpringKind, as_positive,
+    BandStatus, CouplingGains, DELAY_DAMPING_FACTOR, DELAY_STIFFNESS_FACTOR, SelectionSource, SpringKind, as_positive,
     clamp_coupling, rotation_displacement_rotvec, smallest_principal_inertia_kgm2, spring_force_n,
     stiffness_limit, torsion_torque_nm,
 )
 from virdas_ros.core.stiffness.selection import PartHistory, select_stiffness
 from virdas_ros.core.stiffness.band import BandEvaluation, FreeMotion, _check_basis, evaluate_band, settled_evaluation
 from virdas_ros.core.stiffness.records import (
-    ExperienceUpdated, HardToAssemble, StiffnessConfig, StiffnessEvent, StiffnessState, WrenchCommand,
-    WrongDirection,
+    ExperienceUpdated, HardToAssemble, SpringState, StiffnessConfig, StiffnessEvent, StiffnessState,
+    WrenchCommand, WrongDirection,
 )
 from virdas_ros.core.stiffness.follower import _Follower, _Sample
 
@@ -38,6 +38,28 @@ class _SpringTuning:
     wrong_direction_active: bool = False
     at_limit: bool = False
 
+    def state(self, constrained: bool, gains: CouplingGains, evaluation: BandEvaluation | None) -> SpringState:
+        """This spring's record at an update: its stiffness in the space, the clamped gains, the band
+        evaluation (None: not evaluated yet, at the grasp)."""
+        band: BandStatus
+        if evaluation is None:
+            band, ratio, commanded, expected_ratio = "not_evaluated", math.nan, 0.0, math.nan
+        else:
+            band, ratio, commanded = evaluation.status, evaluation.ratio, evaluation.alpha
+            expected_ratio = evaluation.expected_ratio
+        return SpringState(
+            stiffness=self.current[constrained],
+            stiffness_used=gains.stiffness,
+            damping=gains.damping,
+            clamp_active=gains.clamp_active,
+            band=band,
+            ratio=ratio,
+            commanded=commanded,
+            in_band_time_s=self.in_band_time_s,
+            at_limit=self.at_limit,
+            source=self.source[constrained],
+            expected_ratio=expected_ratio,
+        )
 
 
 @dataclass
@@ -452,30 +474,10 @@ class StiffnessController:
             t_s=time_s,
             constrained=space,
             timestep_s=timestep_s,
-            force_stiffness_n_per_m=grasp.force.current[space],
-            force_stiffness_used_n_per_m=force_gains.stiffness,
-            force_damping_n_s_per_m=force_gains.damping,
-            force_clamp_active=force_gains.clamp_active,
-            force_band=force_eval.status if force_eval else "not_evaluated",
-            force_ratio=force_eval.ratio if force_eval else math.nan,
-            commanded_translation_m=force_eval.alpha if force_eval else 0.0,
-            force_in_band_time_s=grasp.force.in_band_time_s,
-            force_at_limit=grasp.force.at_limit,
-            force_source=grasp.force.source[space],
-            torque_stiffness_nm_per_rad=grasp.torque.current[space],
-            torque_stiffness_used_nm_per_rad=torque_gains.stiffness,
-            torque_damping_nm_s_per_rad=torque_gains.damping,
-            torque_clamp_active=torque_gains.clamp_active,
-            torque_band=torque_eval.status if torque_eval else "not_evaluated",
-            torque_ratio=torque_eval.ratio if torque_eval else math.nan,
-            commanded_rotation_rad=torque_eval.alpha if torque_eval else 0.0,
-            torque_in_band_time_s=grasp.torque.in_band_time_s,
-            torque_at_limit=grasp.torque.at_limit,
-            torque_source=grasp.torque.source[space],
+            force=grasp.force.state(space, force_gains, force_eval),
+            torque=grasp.torque.state(space, torque_gains, torque_eval),
             elongation_world_m=elongation_world_m,
             twist_error_world_rad=twist_error_world_rad,
-            force_expected_ratio=force_eval.expected_ratio if force_eval else math.nan,
-            torque_expected_ratio=torque_eval.expected_ratio if torque_eval else math.nan,
             hard_to_assemble=grasp.over_max_force,
             commanded_displacement_m=float(np.linalg.norm(hand.position_m - grasp.hand_at_grasp.position_m)),
             mass_class=int(self.table.scheme.class_index(grasp.mass_kg)),

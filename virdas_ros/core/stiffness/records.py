@@ -148,6 +148,35 @@ StiffnessEvent = HardToAssemble | WrongDirection | ExperienceUpdated
 
 
 @dataclass(frozen=True)
+class SpringState:
+    """What one spring, the translational (force) or the torsion (torque) one, did at one update.
+
+    The same record serves both springs, so its fields carry no unit: SI, the force spring's
+    then the torsion spring's, stiffness N/m | N m/rad, damping N s/m | N m s/rad, commanded
+    displacement m | rad.
+    """
+
+    stiffness: float
+    """The tuned stiffness of the space the part is in (before the stability clamp)."""
+    stiffness_used: float
+    """The stiffness the spring acts with: :attr:`stiffness` after the stability clamp."""
+    damping: float
+    clamp_active: bool
+    band: BandStatus
+    ratio: float
+    """beta / alpha over the window; NaN if not evaluated."""
+    commanded: float
+    """alpha, the commanded displacement over the window (0 before the first update)."""
+    in_band_time_s: float
+    at_limit: bool
+    """The last raise was capped at the stability limit."""
+    source: SelectionSource
+    expected_ratio: float = math.nan
+    """Ratio a free part following under the same coupling would have over the window (see
+    :func:`settled_evaluation`); NaN before the first update."""
+
+
+@dataclass(frozen=True)
 class StiffnessState:
     """What the controller did at one update (published by the node as the stiffness state)."""
 
@@ -155,32 +184,12 @@ class StiffnessState:
     t_s: float
     constrained: bool
     timestep_s: float
-    force_stiffness_n_per_m: float
-    force_stiffness_used_n_per_m: float
-    force_damping_n_s_per_m: float
-    force_clamp_active: bool
-    force_band: BandStatus
-    force_ratio: float
-    commanded_translation_m: float
-    force_in_band_time_s: float
-    force_at_limit: bool
-    force_source: SelectionSource
-    torque_stiffness_nm_per_rad: float
-    torque_stiffness_used_nm_per_rad: float
-    torque_damping_nm_s_per_rad: float
-    torque_clamp_active: bool
-    torque_band: BandStatus
-    torque_ratio: float
-    commanded_rotation_rad: float
-    torque_in_band_time_s: float
-    torque_at_limit: bool
-    torque_source: SelectionSource
+    force: SpringState
+    """The translational spring (N/m, N s/m, m)."""
+    torque: SpringState
+    """The torsion spring (N m/rad, N m s/rad, rad)."""
     elongation_world_m: np.ndarray
     twist_error_world_rad: np.ndarray
-    force_expected_ratio: float = math.nan
-    """Ratio a free part following under the same coupling would have over the window (see
-    :func:`settled_evaluation`); NaN before the first update."""
-    torque_expected_ratio: float = math.nan
     hard_to_assemble: bool = False
     """The spring force is above the part's maximum assembly force (the HardToAssemble event's state)."""
     commanded_displacement_m: float = 0.0
