@@ -25,6 +25,8 @@ from virdas_ros.core.stiffness.records import (
 )
 from virdas_ros.core.stiffness.follower import _Follower, _Sample
 
+SPRING_KINDS: tuple[SpringKind, ...] = ("force", "torque")
+
 
 @dataclass
 class _SpringTuning:
@@ -85,6 +87,9 @@ class _Grasp:
     def __post_init__(self) -> None:
         self.hand_at_grasp_inverse = self.hand_at_grasp.rotation().inv()
         self.part_at_grasp_rotation = self.part_at_grasp.rotation()
+
+    def spring(self, kind: SpringKind) -> _SpringTuning:
+        return self.force if kind == "force" else self.torque
 
 
 # -- the controller -------------------------------------------------------------------------
@@ -200,30 +205,25 @@ class StiffnessController:
     def _enter_space(self, grasp: _Grasp, history: PartHistory, constrained: bool) -> None:
         """Apply the selection rule the first time the grasped part is in a space during this grasp."""
         grasp.constrained = constrained
-        if grasp.force.current[constrained] == 0.0:
-            same, other = (history.h2_n_per_m, history.h1_n_per_m) if constrained else (history.h1_n_per_m, history.h2_n_per_m)
-            selection = select_stiffness(same, other, self.table.force_stiffness_n_per_m(grasp.mass_kg, constrained))
-            grasp.force.current[constrained] = selection.stiffness
-            grasp.force.source[constrained] = selection.source
-            if constrained:
-                history.h2_n_per_m = selection.history_same
-            else:
-                history.h1_n_per_m = selection.history_same
-        if grasp.torque.current[constrained] == 0.0:
-            same, other = ((history.hs2_nm_per_rad, history.hs1_nm_per_rad) if constrained
-                           else (history.hs1_nm_per_rad, history.hs2_nm_per_rad))
-            selection = select_stiffness(same, other, self.table.torque_stiffness_nm_per_rad(grasp.mass_kg, constrained))
-            grasp.torque.current[constrained] = selection.stiffness
-            grasp.torque.source[constrained] = selection.source
-            if constrained:
-                history.hs2_nm_per_rad = selection.history_same
-            else:
-                history.hs1_nm_per_rad = selection.history_same
-        for tuning in (grasp.force, grasp.torque):
+        for kind in SPRING_KINDS:
+            tuning = grasp.spring(kind)
+            if tuning.current[constrained] == 0.0:
+                selection = select_stiffness(history.stiffness(kind, constrained),
+                                             history.stiffness(kind, not constrained),
+                                             self._table_stiffness(kind, grasp.mass_kg, constrained))
+                tuning.current[constrained] = selection.stiffness
+                tuning.source[constrained] = selection.source
+                history.set_stiffness(kind, constrained, selection.history_same)
             tuning.in_band_time_s = 0.0
             tuning.cooldown_until_s = -math.inf
             tuning.wrong_direction_active = False
             tuning.at_limit = False
+
+    def _table_stiffness(self, kind: SpringKind, mass_kg: float, constrained: bool) -> float:
+        """The experience table's stiffness of one spring for the part's mass class and space."""
+        if kind == "force":
+            return self.table.force_stiffness_n_per_m(mass_kg, constrained)
+        return self.table.torque_stiffness_nm_per_rad(mass_kg, constrained)
 
     # -- update ------------------------------------------------------------------------
 
@@ -385,7 +385,7 @@ class StiffnessController:
               time_s: float, dt_s: float, limit: float) -> list[StiffnessEvent]:
         """Apply the band rule to one spring; commit a stiffness that stayed in the band for settle_time_s."""
         config = self.config
-        tuning = grasp.force if kind == "force" else grasp.torque
+        tuning = grasp.spring(kind)
         space = grasp.constrained
         events: list[StiffnessEvent] = []
         status = evaluation.status
@@ -443,26 +443,13 @@ class StiffnessController:
         used for it during this grasp, or else the part's history value for it, and 0
         (none: column skipped, see :meth:`ExperienceTable.record_force`) if it has neither.
         """
-        tuning = grasp.force if kind == "force" else grasp.torque
+        tuning = grasp.spring(kind)
         space = grasp.constrained
-        if kind == "force":
-            if space:
-                history.h2_n_per_m = stiffness
-            else:
-                history.h1_n_per_m = stiffness
-            other_history = history.h1_n_per_m if space else history.h2_n_per_m
-        else:
-            if space:
-                history.hs2_nm_per_rad = stiffness
-            else:
-                history.hs1_nm_per_rad = stiffness
-            other_history = history.hs1_nm_per_rad if space else history.hs2_nm_per_rad
-        other = tuning.current[not space] or other_history
+        history.set_stiffness(kind, space, stiffness)
+        other = tuning.current[not space] or history.stiffness(kind, not space)
         free_value, constrained_value = (other, stiffness) if space else (stiffness, other)
-        if kind == "force":
-            row = self.table.record_force(grasp.mass_kg, free_value, constrained_value)
-        else:
-            row = self.table.record_torque(grasp.mass_kg, free_value, constrained_value)
+        record = self.table.record_force if kind == "force" else self.table.record_torque
+        row = record(grasp.mass_kg, free_value, constrained_value)
         return ExperienceUpdated(grasp.part_name, time_s, kind, space, stiffness, row)
 
     def _state(self, grasp: _Grasp, time_s: float, timestep_s: float, force_gains: CouplingGains,

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
-
-from virdas_ros.core.stiffness.law import SelectionSource
+from virdas_ros.core.stiffness.law import SelectionSource, SpringKind
 
 
 @dataclass
@@ -20,6 +20,19 @@ class PartHistory:
     h2_n_per_m: float = 0.0
     hs1_nm_per_rad: float = 0.0
     hs2_nm_per_rad: float = 0.0
+
+    FIELDS: ClassVar[dict[tuple[SpringKind, bool], str]] = {
+        ("force", False): "h1_n_per_m", ("force", True): "h2_n_per_m",
+        ("torque", False): "hs1_nm_per_rad", ("torque", True): "hs2_nm_per_rad",
+    }
+    """The field of each (spring, constrained space)."""
+
+    def stiffness(self, kind: SpringKind, constrained: bool) -> float:
+        """The history stiffness of one spring in one space (0: none)."""
+        return float(getattr(self, self.FIELDS[(kind, constrained)]))
+
+    def set_stiffness(self, kind: SpringKind, constrained: bool, stiffness: float) -> None:
+        setattr(self, self.FIELDS[(kind, constrained)], stiffness)
 
 
 @dataclass(frozen=True)
