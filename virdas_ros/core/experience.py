@@ -8,7 +8,7 @@ import os
 import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from virdas_ros.core.errors import InputError, StiffnessError
 
@@ -186,23 +186,21 @@ class ExperienceTable:
         the mean toward zero and the count would claim a sample that does not exist.
         Returns the new row.
         """
-        c1 = _check_sample("c1_n_per_m", c1_n_per_m)
-        c2 = _check_sample("c2_n_per_m", c2_n_per_m)
-        row = self.row(mass_kg)
-        mean1, n1 = _running_mean(row.c1_n_per_m, row.n1, c1) if c1 > 0.0 else (row.c1_n_per_m, row.n1)
-        mean2, n2 = _running_mean(row.c2_n_per_m, row.n2, c2) if c2 > 0.0 else (row.c2_n_per_m, row.n2)
-        new_row = replace(row, c1_n_per_m=mean1, n1=n1, c2_n_per_m=mean2, n2=n2)
-        self.rows[row.class_index] = new_row
-        return new_row
+        return self._record(mass_kg, (("c1_n_per_m", "n1", c1_n_per_m), ("c2_n_per_m", "n2", c2_n_per_m)))
 
     def record_torque(self, mass_kg: float, cs1_nm_per_rad: float, cs2_nm_per_rad: float) -> ExperienceRow:
         """Same as :meth:`record_force` for the torsion columns (Cs1_r, Cs2_r); 0 = none, column skipped."""
-        cs1 = _check_sample("cs1_nm_per_rad", cs1_nm_per_rad)
-        cs2 = _check_sample("cs2_nm_per_rad", cs2_nm_per_rad)
+        return self._record(mass_kg, (("cs1_nm_per_rad", "ns1", cs1_nm_per_rad), ("cs2_nm_per_rad", "ns2", cs2_nm_per_rad)))
+
+    def _record(self, mass_kg: float, samples: tuple[tuple[str, str, float], ...]) -> ExperienceRow:
+        """The running mean of each (mean column, count column, sample) of the class record; 0 = none, skipped."""
+        checked = [(column, count, _check_sample(column, value)) for column, count, value in samples]
         row = self.row(mass_kg)
-        mean1, n1 = _running_mean(row.cs1_nm_per_rad, row.ns1, cs1) if cs1 > 0.0 else (row.cs1_nm_per_rad, row.ns1)
-        mean2, n2 = _running_mean(row.cs2_nm_per_rad, row.ns2, cs2) if cs2 > 0.0 else (row.cs2_nm_per_rad, row.ns2)
-        new_row = replace(row, cs1_nm_per_rad=mean1, ns1=n1, cs2_nm_per_rad=mean2, ns2=n2)
+        changes: dict[str, Any] = {}  # mean columns float, count columns int
+        for column, count, sample in checked:
+            if sample > 0.0:
+                changes[column], changes[count] = _running_mean(getattr(row, column), getattr(row, count), sample)
+        new_row = replace(row, **changes)
         self.rows[row.class_index] = new_row
         return new_row
 
