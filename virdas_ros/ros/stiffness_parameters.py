@@ -12,9 +12,9 @@ from rclpy.node import Node
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.experience import default_table_path
 from virdas_ros.core.stiffness import StiffnessConfig
+from virdas_ros.physics.interface import MODES
 from virdas_ros.ros.topics import SCENE_FRAME
 
-MODES = ("physical", "geometric")
 DEFAULT_TIMESTEP_S = 0.001
 """The physics step when the scene names none [s]."""
 

@@ -19,6 +19,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from virdas_ros.physics.interface import MODES
 from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
 
 if TYPE_CHECKING:
@@ -29,7 +30,6 @@ if TYPE_CHECKING:
 
 NodeT = TypeVar("NodeT", bound=Node)
 
-MODES = ("physical", "geometric")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
 RECORDER_POLL_PERIOD_S = 0.005  # how often the recorder's thread takes what waits on its subscriptions
 INPUT_RATE_HZ = 100.0             # hand poses and glove samples (the recordings, the synthetic drivers)
