@@ -16,7 +16,7 @@ from virdas_ros.core.dof import Constraint, JointResult, Limits, Tolerances, ana
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.features import Feature
 from virdas_ros.core.geometry import pose_to_matrix
-from virdas_ros.core.yaml_file import read_yaml_file
+from virdas_ros.core.yaml_file import read_yaml_file, yaml_number, yaml_numbers
 
 TOP_KEYS = ("parts", "features", "constraints")
 PART_KEYS = ("position", "orientation")
@@ -104,27 +104,9 @@ def _parse_pose(value: object, what: str) -> np.ndarray:
         return np.eye(4)
     pose = _mapping(value, what, SceneError)
     _known_keys(pose, PART_KEYS, what, SceneError)
-    position = _numbers(pose.get("position", [0.0, 0.0, 0.0]), 3, f"{what} position", SceneError)
-    orientation = _numbers(pose.get("orientation", [0.0, 0.0, 0.0, 1.0]), 4, f"{what} orientation", SceneError)
+    position = yaml_numbers(pose.get("position", [0.0, 0.0, 0.0]), 3, f"{what} position", SceneError)
+    orientation = yaml_numbers(pose.get("orientation", [0.0, 0.0, 0.0, 1.0]), 4, f"{what} orientation", SceneError)
     return pose_to_matrix(position, orientation, what)
-
-
-def _numbers(value: object, count: int, what: str, error: type[Exception]) -> list[float]:
-    if not isinstance(value, (list, tuple)) or len(value) != count:
-        raise error(f"{what}: expected a list of {count} numbers, got {value!r}")
-    return [_number(x, what, error) for x in value]
-
-
-def _number(value: object, what: str, error: type[Exception]) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise error(f"{what}: expected a number, got {value!r}")
-    try:
-        number = float(value)
-    except OverflowError:  # an integer beyond the float range (YAML 10**400)
-        number = float("inf")
-    if not np.isfinite(number):
-        raise error(f"{what}: expected a finite number, got {value!r}")
-    return number
 
 
 def _parse_features(value: object, parts: dict[str, np.ndarray] | None) -> dict[str, Feature]:
@@ -139,7 +121,7 @@ def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None
     _known_keys(body, ("part", *FEATURE_KINDS, "capture_radius", *INFO_KEYS), what, SceneError)
     _check_info(body, what)
     radius = body.get("capture_radius")
-    radius_m = None if radius is None else _number(radius, f"{what} capture_radius", SceneError)
+    radius_m = None if radius is None else yaml_number(radius, f"{what} capture_radius", SceneError)
     part = body.get("part")
     if not isinstance(part, str) or not part:
         raise SceneError(f"{what}: expected 'part: <part name>', got {part!r}")
@@ -150,7 +132,7 @@ def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None
         raise SceneError(f"{what}: expected exactly one of point, axis, plane, got {kinds or 'none'}")
     kind = kinds[0]
     if kind == "point":
-        return Feature.make(name, part, "point", _numbers(body["point"], 3, f"{what} point", SceneError),
+        return Feature.make(name, part, "point", yaml_numbers(body["point"], 3, f"{what} point", SceneError),
                             capture_radius_m=radius_m)
     label = "direction" if kind == "axis" else "normal"
     geometry = _mapping(body[kind], f"{what} {kind}", SceneError)
@@ -158,14 +140,14 @@ def _parse_feature(name: str, value: object, parts: dict[str, np.ndarray] | None
     for key in ("point", label):
         if key not in geometry:
             raise SceneError(f"{what} {kind}: missing {key!r}")
-    point = _numbers(geometry["point"], 3, f"{what} point", SceneError)
-    direction = _numbers(geometry[label], 3, f"{what} {label}", SceneError)
+    point = yaml_numbers(geometry["point"], 3, f"{what} point", SceneError)
+    direction = yaml_numbers(geometry[label], 3, f"{what} {label}", SceneError)
     return Feature.make(name, part, kind, point, direction, capture_radius_m=radius_m)
 
 
 def _check_info(body: Mapping, what: str) -> None:
     if "radius" in body:
-        radius = _number(body["radius"], f"{what} radius", SceneError)
+        radius = yaml_number(body["radius"], f"{what} radius", SceneError)
         if radius <= 0:
             raise SceneError(f"{what} radius: expected a positive number of metres, got {body['radius']!r}")
     if "role" in body and body["role"] not in FEATURE_ROLES:
@@ -194,7 +176,7 @@ def _parse_constraint(name: str, value: object) -> Constraint:
     weak = body.get("weak", False)
     if not isinstance(weak, bool):
         raise ConstraintError(f"{what}: 'weak' must be true or false, got {weak!r}")
-    offset = _number(body.get("offset", 0.0), f"{what} offset", ConstraintError)
+    offset = yaml_number(body.get("offset", 0.0), f"{what} offset", ConstraintError)
     limits = _parse_limits(body.get("limits"), what)
     return Constraint(name, body["type"], body["a"], body["b"], offset, weak, limits)
 
@@ -207,7 +189,7 @@ def _parse_limits(value: object, what: str) -> Limits | None:
     pairs = {}
     for key in LIMIT_KEYS:
         if key in body:
-            low, high = _numbers(body[key], 2, f"{what} limits {key}", ConstraintError)
+            low, high = yaml_numbers(body[key], 2, f"{what} limits {key}", ConstraintError)
             if low > high:
                 raise ConstraintError(f"{what} limits {key}: expected [min, max] with min <= max, got {[low, high]}")
             pairs[key] = (low, high)

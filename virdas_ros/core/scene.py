@@ -16,7 +16,7 @@ import numpy as np
 from virdas_ros.core.errors import ConstraintError, InputError, SceneError
 from virdas_ros.core.geometry import pose_to_matrix
 from virdas_ros.core.joint_motion import WORLD, JointDef
-from virdas_ros.core.yaml_file import read_yaml_file
+from virdas_ros.core.yaml_file import read_yaml_file, yaml_number, yaml_numbers
 
 # Metres per unit of length.
 LENGTH_UNITS: dict[str, float] = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "um": 1e-6, "in": 0.0254}
@@ -201,14 +201,7 @@ def _known(value: Mapping, allowed: tuple[str, ...], what: str) -> None:
 
 def _number(value: object, what: str, *, positive: bool = False, non_negative: bool = False,
             unit_interval: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SceneError(f"{what}: expected a number, got {value!r}")
-    try:
-        number = float(value)
-    except OverflowError:  # an integer beyond the float range (YAML 10**400)
-        number = float("inf")
-    if not np.isfinite(number):
-        raise SceneError(f"{what}: expected a finite number, got {value!r}")
+    number = yaml_number(value, what)
     if positive and number <= 0:
         raise SceneError(f"{what}: expected a positive number, got {value!r}")
     if non_negative and number < 0:
@@ -219,9 +212,7 @@ def _number(value: object, what: str, *, positive: bool = False, non_negative: b
 
 
 def _numbers(value: object, count: int, what: str) -> np.ndarray:
-    if not isinstance(value, (list, tuple)) or len(value) != count:
-        raise SceneError(f"{what}: expected a list of {count} numbers, got {value!r}")
-    return np.array([_number(v, what) for v in value])
+    return np.array(yaml_numbers(value, count, what))
 
 
 def _length_unit(value: object, what: str) -> float:
