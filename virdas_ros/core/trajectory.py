@@ -578,3 +578,10 @@ def motion_time_s(elapsed_s: float, duration_s: float, loop: bool) -> float:
     if loop and duration_s > 0.0:
         return math.fmod(elapsed_s, duration_s)
     return min(elapsed_s, duration_s)
+
+
+def recorded_time_s(first_s: float, elapsed_s: float, duration_s: float, loop: bool) -> float:
+    """The recorded time of the sample a recording plays ``elapsed_s`` after its start: its first
+    time ``first_s``, plus the laps done when looping, plus :func:`motion_time_s`."""
+    laps = math.floor(elapsed_s / duration_s) if (loop and duration_s > 0) else 0
+    return first_s + laps * duration_s + motion_time_s(elapsed_s, duration_s, loop)

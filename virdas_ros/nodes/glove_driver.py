@@ -3,7 +3,6 @@ a file or a script."""
 
 from __future__ import annotations
 
-import math
 import sys
 
 import numpy as np
@@ -23,14 +22,12 @@ from virdas_ros.core.grasp import (
     joint_positions_to_rad,
     load_glove_csv,
 )
-from virdas_ros.core.trajectory import motion_time_s
+from virdas_ros.core.trajectory import motion_time_s, recorded_time_s
 from virdas_ros.ros.conversions import seconds_to_time
-from virdas_ros.ros.parameters import declare_choice, declare_number
+from virdas_ros.ros.parameters import declare_choice, declare_driver_settings, declare_input_file, declare_number
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import GLOVE_GRASP, GLOVE_JOINT_STATES, RELAY_QOS, STREAM_QOS
 from virdas_ros.ros.log_gate import log_due
-
-SOURCES = ("relay", "file", "synthetic")
 
 
 class GloveDriver(Node):
@@ -39,13 +36,8 @@ class GloveDriver(Node):
     def __init__(self, *, context=None, node_name: str = "glove_driver", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         try:
-            self.source = declare_choice(self, "source", "synthetic", SOURCES)
-            self.frame_id = self.declare_parameter("frame_id", "glove").value
-            self.rate_hz = declare_number(self, "rate_hz", 100.0)
-            if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
-                raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
-            self.stamp_source = declare_choice(self, "stamp_source", "receive", ("receive", "device"))
-            self.loop = bool(self.declare_parameter("loop", False).value)
+            self.source, self.frame_id, self.rate_hz, self.stamp_source, self.loop = \
+                declare_driver_settings(self, "glove")
             self.input_unit = declare_choice(self, "input_unit", "rad", tuple(JOINT_UNITS))
             flexion_joints = self.declare_parameter("flexion_joints", Parameter.Type.STRING_ARRAY).value or ()
             self.detector = GraspDetector(
@@ -64,9 +56,7 @@ class GloveDriver(Node):
                 self.get_logger().info(f"relaying JointState [{self.input_unit}] from {input_topic}")
                 return
             if self.source == "file":
-                path = self.declare_parameter("file", "").value
-                if not path:
-                    raise InputError("parameter file must name a glove CSV when source is 'file'")
+                path = declare_input_file(self, "a glove CSV")
                 self.glove: GloveRecording | SyntheticGlove = load_glove_csv(path, unit=self.input_unit)
             else:
                 self.glove = SyntheticGlove(
@@ -125,8 +115,7 @@ class GloveDriver(Node):
         motion_s = motion_time_s(elapsed_s, duration_s, self.loop)
         stamp = now.to_msg()
         if self.source == "file" and self.stamp_source == "device" and isinstance(self.glove, GloveRecording):
-            laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
-            stamp = seconds_to_time(float(self.glove.times_s[0]) + laps * duration_s + motion_s)
+            stamp = seconds_to_time(recorded_time_s(float(self.glove.times_s[0]), elapsed_s, duration_s, self.loop))
         self._publish(list(self.glove.joint_names), self.glove.positions_at(motion_s), stamp)
 
 

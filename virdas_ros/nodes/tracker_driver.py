@@ -22,15 +22,16 @@ from virdas_ros.core.trajectory import (
     TrajectoryMotion,
     load_trajectory,
     motion_time_s,
+    recorded_time_s,
 )
 from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, seconds_to_time
-from virdas_ros.ros.parameters import declare_choice, declare_number, declare_vector3
+from virdas_ros.ros.parameters import (
+    declare_choice, declare_driver_settings, declare_input_file, declare_number, declare_vector3,
+)
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.topics import HAND_POSE, RELAY_QOS, SCENE_FRAME, STREAM_QOS
 from virdas_ros.ros.log_gate import log_due
 
-SOURCES = ("relay", "file", "synthetic")
-STAMP_SOURCES = ("receive", "device")
 INPUT_TYPES = {"PoseStamped": PoseStamped, "TransformStamped": TransformStamped}
 CATCH_UP_S = 0.1  # a late timer tick publishes the samples it missed, at most this much of them
 
@@ -41,13 +42,8 @@ class TrackerDriver(Node):
     def __init__(self, *, context=None, node_name: str = "tracker_driver", **kwargs) -> None:
         super().__init__(node_name, context=context, **kwargs)
         try:
-            self.source = declare_choice(self, "source", "synthetic", SOURCES)
-            self.frame_id = self.declare_parameter("frame_id", SCENE_FRAME).value
-            self.rate_hz = declare_number(self, "rate_hz", 100.0)
-            if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
-                raise InputError(f"parameter rate_hz must be finite and > 0, got {self.rate_hz}")
-            self.stamp_source = declare_choice(self, "stamp_source", "receive", STAMP_SOURCES)
-            self.loop = bool(self.declare_parameter("loop", False).value)
+            self.source, self.frame_id, self.rate_hz, self.stamp_source, self.loop = \
+                declare_driver_settings(self, SCENE_FRAME)
             self.conversion = FrameConversion.from_names(
                 position_unit=self.declare_parameter("position_unit", "m").value,
                 axis_convention=self.declare_parameter("axis_convention", "z_up").value,
@@ -68,10 +64,7 @@ class TrackerDriver(Node):
                 self.get_logger().info(f"relaying {input_type} from {input_topic} to {HAND_POSE}")
                 return
             if self.source == "file":
-                path = self.declare_parameter("file", "").value
-                if not path:
-                    raise InputError("parameter file must name a TUM or CSV trajectory when source is 'file'")
-                self.trajectory = load_trajectory(path)
+                self.trajectory = load_trajectory(declare_input_file(self, "a TUM or CSV trajectory"))
                 self.motion = TrajectoryMotion(self.trajectory)
             else:
                 self.motion = self._synthetic_motion()
@@ -163,8 +156,7 @@ class TrackerDriver(Node):
         else:
             position_m, quaternion_xyzw = position_src, quaternion_src  # synthetic: already metres, z up
         if self.stamp_source == "device" and self.source == "file":
-            laps = math.floor(elapsed_s / duration_s) if (self.loop and duration_s > 0) else 0
-            stamp = seconds_to_time(self.trajectory.start_s + laps * duration_s + motion_s)
+            stamp = seconds_to_time(recorded_time_s(self.trajectory.start_s, elapsed_s, duration_s, self.loop))
         else:
             stamp = seconds_to_time(start_time_s + elapsed_s)  # the sample's time on the node clock
         self._publish(position_m, quaternion_xyzw, stamp)

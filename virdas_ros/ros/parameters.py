@@ -1,6 +1,10 @@
-"""Declaring checked node parameters: numbers that accept integers, number lists, 3-vectors, choices."""
+"""Declaring checked node parameters: numbers that accept integers, number lists, 3-vectors, choices,
+and the settings every input driver (tracker, glove) shares."""
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -39,3 +43,38 @@ def declare_choice(node: Node, name: str, default: str, choices: tuple[str, ...]
     if value not in choices:
         raise InputError(f"parameter {name} must be one of {', '.join(choices)}, got {value!r}")
     return value
+
+
+DRIVER_SOURCES = ("relay", "file", "synthetic")
+STAMP_SOURCES = ("receive", "device")
+
+
+class DriverSettings(NamedTuple):
+    """What an input driver publishes from and how (docs/bags-and-drivers.md)."""
+
+    source: str
+    frame_id: str
+    rate_hz: float
+    stamp_source: str
+    loop: bool
+
+
+def declare_driver_settings(node: Node, frame_id: str) -> DriverSettings:
+    """The parameters every input driver has: ``source`` (DRIVER_SOURCES, default synthetic),
+    ``frame_id``, ``rate_hz`` (finite, > 0), ``stamp_source`` (STAMP_SOURCES) and ``loop``."""
+    source = declare_choice(node, "source", "synthetic", DRIVER_SOURCES)
+    frame = node.declare_parameter("frame_id", frame_id).value
+    rate_hz = declare_number(node, "rate_hz", 100.0)
+    if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+        raise InputError(f"parameter rate_hz must be finite and > 0, got {rate_hz}")
+    stamp_source = declare_choice(node, "stamp_source", "receive", STAMP_SOURCES)
+    loop = bool(node.declare_parameter("loop", False).value)
+    return DriverSettings(source, frame, rate_hz, stamp_source, loop)
+
+
+def declare_input_file(node: Node, what: str) -> str:
+    """The ``file`` parameter of a driver whose source is "file"; it must name ``what``."""
+    path = node.declare_parameter("file", "").value
+    if not path:
+        raise InputError(f"parameter file must name {what} when source is 'file'")
+    return path
