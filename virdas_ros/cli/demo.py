@@ -14,6 +14,8 @@ DEFAULT_BAG = REPO_DIR / "bags" / "peg_in_hole.mcap"
 
 
 def add_parser(subparsers) -> None:
+    from virdas_ros.physics.interface import MODES  # numpy: loaded only when this command's parser is built
+
     parser = subparsers.add_parser(
         "demo", help="replay a shipped assembly session through the graph and write a session report",
         description="Replays bags/peg_in_hole.mcap through the whole graph composed in one process "
@@ -24,7 +26,7 @@ def add_parser(subparsers) -> None:
                         help="output folder (default out/demo, or $VIRDAS_DEMO_OUT)")
     parser.add_argument("--scene", type=Path, default=DEFAULT_SCENE, help=f"scene (default {DEFAULT_SCENE.name})")
     parser.add_argument("--bag", type=Path, default=DEFAULT_BAG, help=f"recording (default {DEFAULT_BAG.name})")
-    parser.add_argument("--modes", nargs="+", choices=("physical", "geometric"), default=["physical", "geometric"])
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
     parser.set_defaults(func=run)
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from virdas_ros.cli.run import add_mode_argument
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
 
 
@@ -23,7 +24,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("session", type=Path, help="a session recording (virdas run --record, virdas demo)")
     parser.add_argument("--scene", type=Path, required=True, help="the session's scene")
     parser.add_argument("-o", "--output", type=Path, required=True, help="MCAP file for the re-simulated states")
-    parser.add_argument("--mode", choices=("physical", "geometric"), default="physical")
+    add_mode_argument(parser)
     parser.set_defaults(func=run)
 
 

@@ -15,6 +15,15 @@ from virdas_ros.ros.dds_profile import use_graph_dds_profile
 VIRTUAL_HAND_DURATION_S = 600.0
 
 
+def add_mode_argument(parser: argparse.ArgumentParser) -> None:
+    """``--mode``, one of the simulation modes (physics.interface.MODES): ``virdas run`` and ``virdas replay``."""
+    from virdas_ros.physics.interface import MODES  # numpy: loaded only when this command's parser is built
+
+    parser.add_argument("--mode", choices=MODES, default="physical",
+                        help="physical: forces, joints, contacts, dynamics; geometric: parts follow the hand "
+                        "within their joints' free motion (default physical)")
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "run", help="run the graph composed in one process on a scene",
@@ -24,9 +33,7 @@ def add_parser(subparsers) -> None:
         "same ROS domain, and stops with the session. Honours ROS_DOMAIN_ID.")
     parser.add_argument("scene", type=Path, help="scene YAML file (docs/scene-format.md)")
     parser.add_argument("--bag", type=Path, help="hand pose and glove recording to replay (default: synthetic input)")
-    parser.add_argument("--mode", choices=("physical", "geometric"), default="physical",
-                        help="physical: forces, joints, contacts, dynamics; geometric: parts follow the hand "
-                        "within their joints' free motion (default physical)")
+    add_mode_argument(parser)
     parser.add_argument("--record", type=Path, help="record every topic of the session to this MCAP file")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S seconds of session time (default: the bag's length plus 1 s, or 8 s)")
