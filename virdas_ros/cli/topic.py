@@ -184,6 +184,16 @@ def _wait_or_explain(session: _Session, topic: str, args, verb: str) -> list[str
     return types
 
 
+def _subscribe(session: _Session, topic: str, args, verb: str, callback) -> bool:
+    """Wait for the topic's publisher, then subscribe ``callback`` with its message type and a QoS that
+    matches it; False (after saying why) when no publisher came."""
+    types = _wait_or_explain(session, topic, args, verb)
+    if types is None:
+        return False
+    session.node.create_subscription(_resolve_type(types), topic, callback, _subscription_qos(session, topic))
+    return True
+
+
 def run_echo(args: argparse.Namespace) -> int:
     from virdas_ros.ros.messages import message_to_yaml
 
@@ -191,10 +201,6 @@ def run_echo(args: argparse.Namespace) -> int:
     limit = 1 if args.once else args.count
     session = _Session("virdas_topic_echo")
     try:
-        types = _wait_or_explain(session, topic, args, "echo")
-        if types is None:
-            return 1
-        message_class = _resolve_type(types)
         printed = 0
 
         def on_message(message) -> None:
@@ -205,7 +211,8 @@ def run_echo(args: argparse.Namespace) -> int:
             print("---", flush=True)
             printed += 1
 
-        session.node.create_subscription(message_class, topic, on_message, _subscription_qos(session, topic))
+        if not _subscribe(session, topic, args, "echo", on_message):
+            return 1
         while session.context.ok() and not (limit and printed >= limit):
             session.executor.spin_once(timeout_sec=0.1)
     finally:
@@ -232,14 +239,9 @@ def run_hz(args: argparse.Namespace) -> int:
     topic = _normalised(args.topic)
     session = _Session("virdas_topic_hz")
     try:
-        types = _wait_or_explain(session, topic, args, "hz")
-        if types is None:
-            return 1
-        message_class = _resolve_type(types)
         receive_times_s: deque[float] = deque(maxlen=args.window + 1)
-        session.node.create_subscription(
-            message_class, topic, lambda _m: receive_times_s.append(time.monotonic()),
-            _subscription_qos(session, topic))
+        if not _subscribe(session, topic, args, "hz", lambda _m: receive_times_s.append(time.monotonic())):
+            return 1
         started = time.monotonic()
         next_report = started + 1.0
         while session.context.ok():
