@@ -15,6 +15,7 @@ from virdas_ros.core.trajectory import (
     matrix_to_quaternion,
     motion_time_s,
     quaternion_multiply,
+    recorded_time_s,
     quaternion_to_matrix,
     sample_motion,
     save_csv,
@@ -186,6 +187,13 @@ def test_motion_time_loops_or_holds() -> None:
     assert motion_time_s(7.0, 3.0, loop=True) == pytest.approx(1.0)
     assert motion_time_s(7.0, 3.0, loop=False) == pytest.approx(3.0, rel=1e-12)
     assert motion_time_s(-1.0, 3.0, loop=True) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_recorded_time_counts_the_laps_of_a_looped_recording() -> None:
+    # a recording from 100 s to 103 s: 7 s after the start is 1 s into its third lap
+    assert recorded_time_s(100.0, 7.0, 3.0, loop=True) == pytest.approx(100.0 + 2 * 3.0 + 1.0)
+    assert recorded_time_s(100.0, 7.0, 3.0, loop=False) == pytest.approx(103.0)
+    assert recorded_time_s(100.0, 2.0, 0.0, loop=True) == pytest.approx(100.0)
 
 
 def test_trajectory_validates_shapes() -> None:
