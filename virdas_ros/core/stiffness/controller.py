@@ -13,17 +13,19 @@ from virdas_ros.core.errors import InputError, StiffnessError
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.geometry import Pose, as_pose, as_twist
 from virdas_ros.core.stiffness.law import (
-    CouplingGains, DELAY_DAMPING_FACTOR, DELAY_STIFFNESS_FACTOR, SelectionSource, SpringKind, as_positive,
+    BandStatus, CouplingGains, DELAY_DAMPING_FACTOR, DELAY_STIFFNESS_FACTOR, SelectionSource, SpringKind, as_positive,
     clamp_coupling, rotation_displacement_rotvec, smallest_principal_inertia_kgm2, spring_force_n,
     stiffness_limit, torsion_torque_nm,
 )
 from virdas_ros.core.stiffness.selection import PartHistory, select_stiffness
 from virdas_ros.core.stiffness.band import BandEvaluation, FreeMotion, _check_basis, evaluate_band, settled_evaluation
 from virdas_ros.core.stiffness.records import (
-    ExperienceUpdated, HardToAssemble, StiffnessConfig, StiffnessEvent, StiffnessState, WrenchCommand,
-    WrongDirection,
+    ExperienceUpdated, HardToAssemble, SpringState, StiffnessConfig, StiffnessEvent, StiffnessState,
+    WrenchCommand, WrongDirection,
 )
 from virdas_ros.core.stiffness.follower import _Follower, _Sample
+
+SPRING_KINDS: tuple[SpringKind, ...] = ("force", "torque")
 
 
 @dataclass
@@ -38,6 +40,28 @@ class _SpringTuning:
     wrong_direction_active: bool = False
     at_limit: bool = False
 
+    def state(self, constrained: bool, gains: CouplingGains, evaluation: BandEvaluation | None) -> SpringState:
+        """This spring's record at an update: its stiffness in the space, the clamped gains, the band
+        evaluation (None: not evaluated yet, at the grasp)."""
+        band: BandStatus
+        if evaluation is None:
+            band, ratio, commanded, expected_ratio = "not_evaluated", math.nan, 0.0, math.nan
+        else:
+            band, ratio, commanded = evaluation.status, evaluation.ratio, evaluation.alpha
+            expected_ratio = evaluation.expected_ratio
+        return SpringState(
+            stiffness=self.current[constrained],
+            stiffness_used=gains.stiffness,
+            damping=gains.damping,
+            clamp_active=gains.clamp_active,
+            band=band,
+            ratio=ratio,
+            commanded=commanded,
+            in_band_time_s=self.in_band_time_s,
+            at_limit=self.at_limit,
+            source=self.source[constrained],
+            expected_ratio=expected_ratio,
+        )
 
 
 @dataclass
@@ -63,6 +87,9 @@ class _Grasp:
     def __post_init__(self) -> None:
         self.hand_at_grasp_inverse = self.hand_at_grasp.rotation().inv()
         self.part_at_grasp_rotation = self.part_at_grasp.rotation()
+
+    def spring(self, kind: SpringKind) -> _SpringTuning:
+        return self.force if kind == "force" else self.torque
 
 
 # -- the controller -------------------------------------------------------------------------
@@ -178,30 +205,25 @@ class StiffnessController:
     def _enter_space(self, grasp: _Grasp, history: PartHistory, constrained: bool) -> None:
         """Apply the selection rule the first time the grasped part is in a space during this grasp."""
         grasp.constrained = constrained
-        if grasp.force.current[constrained] == 0.0:
-            same, other = (history.h2_n_per_m, history.h1_n_per_m) if constrained else (history.h1_n_per_m, history.h2_n_per_m)
-            selection = select_stiffness(same, other, self.table.force_stiffness_n_per_m(grasp.mass_kg, constrained))
-            grasp.force.current[constrained] = selection.stiffness
-            grasp.force.source[constrained] = selection.source
-            if constrained:
-                history.h2_n_per_m = selection.history_same
-            else:
-                history.h1_n_per_m = selection.history_same
-        if grasp.torque.current[constrained] == 0.0:
-            same, other = ((history.hs2_nm_per_rad, history.hs1_nm_per_rad) if constrained
-                           else (history.hs1_nm_per_rad, history.hs2_nm_per_rad))
-            selection = select_stiffness(same, other, self.table.torque_stiffness_nm_per_rad(grasp.mass_kg, constrained))
-            grasp.torque.current[constrained] = selection.stiffness
-            grasp.torque.source[constrained] = selection.source
-            if constrained:
-                history.hs2_nm_per_rad = selection.history_same
-            else:
-                history.hs1_nm_per_rad = selection.history_same
-        for tuning in (grasp.force, grasp.torque):
+        for kind in SPRING_KINDS:
+            tuning = grasp.spring(kind)
+            if tuning.current[constrained] == 0.0:
+                selection = select_stiffness(history.stiffness(kind, constrained),
+                                             history.stiffness(kind, not constrained),
+                                             self._table_stiffness(kind, grasp.mass_kg, constrained))
+                tuning.current[constrained] = selection.stiffness
+                tuning.source[constrained] = selection.source
+                history.set_stiffness(kind, constrained, selection.history_same)
             tuning.in_band_time_s = 0.0
             tuning.cooldown_until_s = -math.inf
             tuning.wrong_direction_active = False
             tuning.at_limit = False
+
+    def _table_stiffness(self, kind: SpringKind, mass_kg: float, constrained: bool) -> float:
+        """The experience table's stiffness of one spring for the part's mass class and space."""
+        if kind == "force":
+            return self.table.force_stiffness_n_per_m(mass_kg, constrained)
+        return self.table.torque_stiffness_nm_per_rad(mass_kg, constrained)
 
     # -- update ------------------------------------------------------------------------
 
@@ -363,7 +385,7 @@ class StiffnessController:
               time_s: float, dt_s: float, limit: float) -> list[StiffnessEvent]:
         """Apply the band rule to one spring; commit a stiffness that stayed in the band for settle_time_s."""
         config = self.config
-        tuning = grasp.force if kind == "force" else grasp.torque
+        tuning = grasp.spring(kind)
         space = grasp.constrained
         events: list[StiffnessEvent] = []
         status = evaluation.status
@@ -421,26 +443,13 @@ class StiffnessController:
         used for it during this grasp, or else the part's history value for it, and 0
         (none: column skipped, see :meth:`ExperienceTable.record_force`) if it has neither.
         """
-        tuning = grasp.force if kind == "force" else grasp.torque
+        tuning = grasp.spring(kind)
         space = grasp.constrained
-        if kind == "force":
-            if space:
-                history.h2_n_per_m = stiffness
-            else:
-                history.h1_n_per_m = stiffness
-            other_history = history.h1_n_per_m if space else history.h2_n_per_m
-        else:
-            if space:
-                history.hs2_nm_per_rad = stiffness
-            else:
-                history.hs1_nm_per_rad = stiffness
-            other_history = history.hs1_nm_per_rad if space else history.hs2_nm_per_rad
-        other = tuning.current[not space] or other_history
+        history.set_stiffness(kind, space, stiffness)
+        other = tuning.current[not space] or history.stiffness(kind, not space)
         free_value, constrained_value = (other, stiffness) if space else (stiffness, other)
-        if kind == "force":
-            row = self.table.record_force(grasp.mass_kg, free_value, constrained_value)
-        else:
-            row = self.table.record_torque(grasp.mass_kg, free_value, constrained_value)
+        record = self.table.record_force if kind == "force" else self.table.record_torque
+        row = record(grasp.mass_kg, free_value, constrained_value)
         return ExperienceUpdated(grasp.part_name, time_s, kind, space, stiffness, row)
 
     def _state(self, grasp: _Grasp, time_s: float, timestep_s: float, force_gains: CouplingGains,
@@ -452,30 +461,10 @@ class StiffnessController:
             t_s=time_s,
             constrained=space,
             timestep_s=timestep_s,
-            force_stiffness_n_per_m=grasp.force.current[space],
-            force_stiffness_used_n_per_m=force_gains.stiffness,
-            force_damping_n_s_per_m=force_gains.damping,
-            force_clamp_active=force_gains.clamp_active,
-            force_band=force_eval.status if force_eval else "not_evaluated",
-            force_ratio=force_eval.ratio if force_eval else math.nan,
-            commanded_translation_m=force_eval.alpha if force_eval else 0.0,
-            force_in_band_time_s=grasp.force.in_band_time_s,
-            force_at_limit=grasp.force.at_limit,
-            force_source=grasp.force.source[space],
-            torque_stiffness_nm_per_rad=grasp.torque.current[space],
-            torque_stiffness_used_nm_per_rad=torque_gains.stiffness,
-            torque_damping_nm_s_per_rad=torque_gains.damping,
-            torque_clamp_active=torque_gains.clamp_active,
-            torque_band=torque_eval.status if torque_eval else "not_evaluated",
-            torque_ratio=torque_eval.ratio if torque_eval else math.nan,
-            commanded_rotation_rad=torque_eval.alpha if torque_eval else 0.0,
-            torque_in_band_time_s=grasp.torque.in_band_time_s,
-            torque_at_limit=grasp.torque.at_limit,
-            torque_source=grasp.torque.source[space],
+            force=grasp.force.state(space, force_gains, force_eval),
+            torque=grasp.torque.state(space, torque_gains, torque_eval),
             elongation_world_m=elongation_world_m,
             twist_error_world_rad=twist_error_world_rad,
-            force_expected_ratio=force_eval.expected_ratio if force_eval else math.nan,
-            torque_expected_ratio=torque_eval.expected_ratio if torque_eval else math.nan,
             hard_to_assemble=grasp.over_max_force,
             commanded_displacement_m=float(np.linalg.norm(hand.position_m - grasp.hand_at_grasp.position_m)),
             mass_class=int(self.table.scheme.class_index(grasp.mass_kg)),
