@@ -1,9 +1,9 @@
-"""The newest message of a raw stream: its stamp read from the serialized bytes, deserialized once when read."""
+"""The newest message of a raw stream: its stamp read from the serialized bytes, decoded once when read."""
 
 import struct
 
 import pytest
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from virdas_msgs.msg import PartState, PartStateArray
 from virdas_ros.core.errors import InputError
@@ -28,12 +28,12 @@ def test_a_big_endian_stamp_is_read_and_anything_else_is_refused() -> None:
         header_stamp(b"\x00\x07\x00\x00" + b"\x00" * 12)
 
 
-def test_only_the_newest_message_is_deserialized_and_only_once() -> None:
-    newest = NewestMessage(PartStateArray)
+def test_only_the_newest_message_is_decoded_and_only_once() -> None:
+    newest = NewestMessage(lambda data: deserialize_message(data, PartStateArray))
     assert not newest.pending and newest.take() is None
     for sec in range(5):
         newest.put(serialize_message(states(sec, 0, f"part{sec}")))
     assert newest.pending and newest.received == 5
     message = newest.take()
     assert message is not None and message.header.stamp.sec == 4 and [p.name for p in message.parts] == ["part4"]
-    assert newest.take() is None and newest.deserialized == 1
+    assert newest.take() is None and newest.decoded == 1

@@ -10,7 +10,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from virdas_msgs.msg import PartState, PartStateArray
 from virdas_ros.physics.interface import PartOutputs
-from virdas_ros.ros.part_states_cdr import PartStatesEncoder
+from virdas_ros.core.errors import InputError
+from virdas_ros.ros.part_states_cdr import PartStatesEncoder, decode_part_states
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
 
@@ -83,3 +84,22 @@ def test_rosbags_reads_the_bytes_as_the_interface_defines_them() -> None:
 def test_outputs_of_other_parts_are_refused() -> None:
     with pytest.raises(ValueError, match="encoder of"):
         PartStatesEncoder(("peg",), "scene").encode(0, 0, outputs_of(("block",)), set())
+
+
+@pytest.mark.parametrize("names", NAME_SETS, ids=lambda names: f"{len(names)}_parts")
+def test_rclpys_bytes_decode_to_the_same_values(names) -> None:
+    outputs, held = outputs_of(names, seed=5), set(names[-1:])
+    decoded = decode_part_states(serialize_message(rclpy_message(3, 4, "scene", outputs, held)))
+    assert (decoded.sec, decoded.nanosec, decoded.frame_id, decoded.names) == (3, 4, "scene", list(names))
+    expected = np.hstack((outputs.part_positions_m, outputs.quaternions_xyzw, outputs.linear_m_s, outputs.angular_rad_s,
+                          outputs.com_positions_m)).reshape(len(names), 16)
+    assert np.array_equal(decoded.values, expected)
+    assert decoded.fixed == list(outputs.fixed) and decoded.constrained == list(outputs.constrained)
+    assert decoded.grasped == [name in held for name in names]
+
+
+def test_bytes_that_are_not_part_states_are_a_clear_error() -> None:
+    data = PartStatesEncoder(("peg", "block"), "scene").encode(1, 2, outputs_of(("peg", "block")), set())
+    for broken in (data[:-5], data[:30], b"\x00\x00\x00\x00" + data[4:], b"", data[:12] + b"\xff\xff\xff\x7f" + data[16:]):
+        with pytest.raises(InputError, match="part states"):
+            decode_part_states(broken)

@@ -9,7 +9,6 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from scipy.spatial.transform import Rotation
 
@@ -19,16 +18,18 @@ from virdas_ros.core.capture import EVENT_KINDS as CAPTURE_EVENT_KINDS
 from virdas_ros.core.capture import CaptureEvent, CaptureSettings
 from virdas_ros.core.dof import JointResult
 from virdas_ros.core.errors import InputError, VirdasError
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
 from virdas_ros.core.joint_ranges import JointRanges
 from virdas_ros.core.relation_edits import EditRequest, LiveRelations, feature_of, load_live_relations
 from virdas_ros.core.relations import joint_in_parent_frame
 from virdas_ros.ros import topics
 from virdas_ros.ros.conversions import (
-    array_to_point, array_to_quaternion, array_to_vector3, pose_to_arrays, wrench_to_arrays,
+    array_to_point, array_to_quaternion, array_to_vector3, wrench_to_arrays,
 )
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.names import EVENT_KIND_NUMBERS
 from virdas_ros.ros.newest_message import header_stamp
+from virdas_ros.ros.part_states_cdr import decode_part_states
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import PolledStreams, take_newest, take_waiting
 from virdas_ros.ros.log_gate import log_due
@@ -140,17 +141,21 @@ class ConstraintManagerNode(Node):
         # Throttle on the message stamps, not on a timer, so that a replay is deterministic.
         if throttled and self._last_update_ns is not None and 0 <= stamp_ns - self._last_update_ns < self._min_interval_ns:
             return
-        message = deserialize_message(data, PartStateArray)
+        try:
+            states = decode_part_states(data)
+        except InputError as error:
+            self._reject(f"part states rejected: {error}")
+            return
         poses = {}
-        for state in message.parts:
-            if state.name not in self._known_parts:
+        for name, row in zip(states.names, states.values):
+            if name not in self._known_parts:
                 continue  # parts without relations are not this node's business
             try:
-                position_m, quaternion_xyzw = pose_to_arrays(state.pose, f"part {state.name!r} pose")
+                poses[name] = (as_vector3(row[0:3], f"part {name!r} pose position"),
+                               as_unit_quaternion(row[3:7], f"part {name!r} pose orientation"))
             except InputError as error:
                 self._reject(f"part states rejected: {error}")
                 return
-            poses[state.name] = (position_m, quaternion_xyzw)
         for name, (_, quaternion_xyzw) in poses.items():
             self._part_quaternions[name] = quaternion_xyzw  # for the wrenches until the next analysis
         self._last_update_ns = stamp_ns
@@ -159,7 +164,7 @@ class ConstraintManagerNode(Node):
         except VirdasError as error:
             self._reject(f"capture update failed: {error}")
             return
-        self._handle(events, Time.from_msg(message.header.stamp))
+        self._handle(events, Time.from_msg(TimeMsg(sec=sec, nanosec=nanosec)))
 
     def _on_wrench(self, message: WrenchStamped) -> None:
         part = message.header.frame_id

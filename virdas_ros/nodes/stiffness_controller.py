@@ -56,7 +56,7 @@ class StiffnessControllerNode(Node):
         self.intent = GraspIntent()
         self.hand_poses_received = self.hand_poses_superseded = 0  # superseded: a newer pose was waiting, no update
         self._part_samples: dict[str, PartSample] = {}
-        self._newest_states = NewestMessage(PartStateArray)  # deserialized when read: states come at 1 kHz
+        self._newest_states = NewestMessage(bytes)  # read when needed: states come at 1 kHz
         self.joints: list[JointGeometry] = []
         self.hand: tuple[np.ndarray, np.ndarray] | None = None
         self._destroyed = False
@@ -162,10 +162,10 @@ class StiffnessControllerNode(Node):
     @property
     def part_states(self) -> dict[str, PartSample]:
         """Each part's newest valid state: the newest array received is checked and read here, when it is needed."""
-        message = self._newest_states.take()
-        if message is not None:
-            for text, key in read_part_samples(message, self.parts, self._part_samples):
-                self.out.reject(text, message.header.stamp, once=key)
+        data = self._newest_states.take()
+        stamp, rejected = read_part_samples(data, self.parts, self._part_samples) if data is not None else (None, [])
+        for text, key in rejected:
+            self.out.reject(text, stamp, once=key)
         return self._part_samples
 
     def _on_joint_specs(self, message: JointSpecArray) -> None:

@@ -1,4 +1,4 @@
-"""The newest message of a stream, kept serialized and deserialized only when a node reads it.
+"""The newest message of a stream, kept serialized and decoded only when a node reads it.
 
 rclpy builds a Python object for every nested message it deserializes: a part-state array costs
 about 25 us per part (276 us for the 11-part mechanism), more than everything else its subscribers do
@@ -6,15 +6,14 @@ with it. The physics publishes part states at 1 kHz, and the stiffness controlle
 manager act at the hand's rate or their own (100 Hz); deserializing every array would take them a
 large share of a core for states that the next one replaces. A raw subscription hands over the
 serialized bytes instead: the header stamp is read from them directly (in CDR a message's header
-comes first), and the message is deserialized once, when it is read.
+comes first), and the message is decoded once, when it is read.
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Generic, TypeVar
-
-from rclpy.serialization import deserialize_message
 
 from virdas_ros.core.errors import InputError
 
@@ -38,14 +37,14 @@ def header_stamp(data: bytes) -> tuple[int, int]:
 
 
 class NewestMessage(Generic[Message]):
-    """The last message put (serialized), deserialized at most once, when :meth:`take` is called."""
+    """The last message put (serialized), read by ``decode`` at most once, when :meth:`take` is called."""
 
-    def __init__(self, message_type: type[Message]) -> None:
-        self.message_type = message_type
+    def __init__(self, decode: Callable[[bytes], Message]) -> None:
+        self._decode = decode
         self._data: bytes | None = None
         self.received = 0
         """Messages put so far (each replaces the one before)."""
-        self.deserialized = 0
+        self.decoded = 0
 
     def put(self, data: bytes) -> None:
         self._data = data
@@ -57,9 +56,9 @@ class NewestMessage(Generic[Message]):
         return self._data is not None
 
     def take(self) -> Message | None:
-        """The newest message put since the last take (deserialized now), or None if there is none."""
+        """The newest message put since the last take (decoded now), or None if there is none."""
         data, self._data = self._data, None
         if data is None:
             return None
-        self.deserialized += 1
-        return deserialize_message(data, self.message_type)
+        self.decoded += 1
+        return self._decode(data)

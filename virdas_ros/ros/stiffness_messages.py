@@ -8,20 +8,21 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.node import Node
-from virdas_msgs.msg import AssemblyEvent, HandSpring, JointSpecArray, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, HandSpring, JointSpecArray
 from virdas_msgs.msg import PartState as PartStateMsg
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
 from virdas_ros.core.grasp_selection import PartSample
 from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.stiffness import StiffnessState, WrenchCommand
 from virdas_ros.ros.conversions import (
     joint_geometry,
-    array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, point_to_array,
-    pose_to_arrays, twist_to_arrays,
+    array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, pose_to_arrays,
 )
 from virdas_ros.ros.log_gate import log_due
+from virdas_ros.ros.part_states_cdr import decode_part_states
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, EVENT_QOS, HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE, STREAM_QOS
 
 BAND_CODES = {
@@ -39,29 +40,43 @@ def hand_pose_arrays(message: PoseStamped, frame_id: str) -> tuple[np.ndarray, n
 
 
 def part_sample(state: PartStateMsg, stamp: Time) -> PartSample:
-    """A validated sample of one PartState; InputError for a non-finite pose, COM or twist, or a non-unit quaternion."""
-    position_m, quat_xyzw = pose_to_arrays(state.pose, f"part {state.name!r} pose")
-    linear_m_s, angular_rad_s = twist_to_arrays(state.twist)
-    com_m, twist = point_to_array(state.com), np.concatenate([angular_rad_s, linear_m_s])
+    """A validated sample of one PartState message (see ``part_sample_from_row``)."""
+    p, q, v, w, c = state.pose.position, state.pose.orientation, state.twist.linear, state.twist.angular, state.com
+    row = np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, w.x, w.y, w.z, c.x, c.y, c.z], dtype=float)
+    return part_sample_from_row(state.name, row, bool(state.fixed), bool(state.constrained), stamp)
+
+
+def part_sample_from_row(name: str, row: np.ndarray, fixed: bool, constrained: bool, stamp: Time) -> PartSample:
+    """A validated sample of one part from its (16,) row (``ros/part_states_cdr.DecodedPartStates``); InputError
+    for a non-finite pose, COM or twist, or a non-unit quaternion."""
+    position_m = as_vector3(row[0:3], f"part {name!r} pose position")
+    quat_xyzw = as_unit_quaternion(row[3:7], f"part {name!r} pose orientation")
+    com_m, twist = row[13:16].copy(), np.concatenate([row[10:13], row[7:10]])  # twist (omega, v)
     if not (np.all(np.isfinite(com_m)) and np.all(np.isfinite(twist))):
-        raise InputError(f"part {state.name!r}: non-finite com {com_m.tolist()} or twist {twist.tolist()}")
-    return PartSample(position_m, quat_xyzw, com_m, twist, bool(state.fixed), bool(state.constrained), stamp)
+        raise InputError(f"part {name!r}: non-finite com {com_m.tolist()} or twist {twist.tolist()}")
+    return PartSample(position_m, quat_xyzw, com_m, twist, fixed, constrained, stamp)
 
 
-def read_part_samples(message: PartStateArray, known_parts, samples: dict[str, PartSample]) -> list[tuple[str, str]]:
-    """Each known part's state in ``message`` into ``samples``, where it is valid (a bad one keeps the previous
-    sample); the rejections as (text, key), one key per part and kind, for reporting each once."""
+def read_part_samples(data: bytes, known_parts, samples: dict[str, PartSample]) -> tuple[Time, list[tuple[str, str]]]:
+    """Each known part's state in the serialized PartStateArray ``data`` into ``samples``, where it is valid (a bad
+    one keeps the previous sample); the array's stamp (zero if unreadable) and the rejections as (text, key), one
+    key per part and kind, for reporting each once."""
+    try:
+        states = decode_part_states(data)
+    except InputError as error:
+        return Time(), [(f"part states rejected: {error}", "unreadable")]
     rejected = []
-    for state in message.parts:
-        if state.name not in known_parts:
-            rejected.append((f"part state for unknown part {state.name!r} ignored; the scene has "
-                             f"{', '.join(sorted(known_parts))}", f"unknown:{state.name}"))
+    stamp = Time(sec=states.sec, nanosec=states.nanosec)
+    for name, row, fixed, constrained in zip(states.names, states.values, states.fixed, states.constrained):
+        if name not in known_parts:
+            rejected.append((f"part state for unknown part {name!r} ignored; the scene has "
+                             f"{', '.join(sorted(known_parts))}", f"unknown:{name}"))
             continue
         try:
-            samples[state.name] = part_sample(state, message.header.stamp)
+            samples[name] = part_sample_from_row(name, row, fixed, constrained, stamp)
         except InputError as error:
-            rejected.append((f"rejected part state: {error}; keeping the previous one", f"bad:{state.name}"))
-    return rejected
+            rejected.append((f"rejected part state: {error}; keeping the previous one", f"bad:{name}"))
+    return stamp, rejected
 
 
 def joint_geometries(message: JointSpecArray, known_parts) -> tuple[list[JointGeometry], list[str]]:
