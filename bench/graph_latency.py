@@ -356,10 +356,9 @@ class Probe:
     """This process's node: grasps, receives wrenches and part states with their receive times."""
 
     def __init__(self, context) -> None:
-        from geometry_msgs.msg import WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
 
-        from virdas_msgs.msg import GraspState, PartStateArray
+        from virdas_msgs.msg import GraspState, HandWrench, PartStateArray
         from virdas_ros.ros.subscriptions import PolledStreams
         from virdas_ros.ros.topics import GLOVE_GRASP, HAND_WRENCH, PART_STATES, STREAM_QOS
 
@@ -373,7 +372,7 @@ class Probe:
         self.held = ""
         self.grasp_type = GraspState
         self.grasp_publisher = self.node.create_publisher(GraspState, GLOVE_GRASP, STREAM_QOS)
-        self.node.create_subscription(WrenchStamped, HAND_WRENCH, self._on_wrench, STREAM_QOS)
+        self.node.create_subscription(HandWrench, HAND_WRENCH, self._on_wrench, STREAM_QOS)
         # Polled, not spun (1 kHz of executor wake-ups would take a third of a core), raw (the probe needs only
         # each array's stamp, read from the bytes), each with its DDS receive time.
         self._streams = PolledStreams(self.node)
@@ -382,7 +381,7 @@ class Probe:
     def _on_wrench(self, message) -> None:
         now_ns = time.time_ns()
         self.wrenches.append((stamp_to_ns(message.header.stamp.sec, message.header.stamp.nanosec), now_ns))
-        self.held = message.header.frame_id
+        self.held = message.part
 
     def _take_states(self) -> None:
         from virdas_ros.ros.newest_message import header_stamp

@@ -20,6 +20,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GraspState.msg"
   "msg/LockstepAck.msg"
   "msg/HandSpring.msg"
+  "msg/HandWrench.msg"
   "msg/ConstraintRequest.msg"
   "srv/EditConstraint.srv"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces

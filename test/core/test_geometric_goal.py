@@ -14,12 +14,11 @@ def com_pose(position_m, rotation: Rotation) -> np.ndarray:
     return pose
 
 
-def test_the_goal_is_the_grasp_pose_moved_by_f_over_cf_and_turned_by_tau_over_cs_in_the_com_axes():
+def test_the_goal_is_the_grasp_pose_moved_by_f_over_cf_and_turned_by_tau_over_cs_in_the_scene_frame():
     grasp = com_pose([0.1, 0.2, 0.3], Rotation.from_euler("z", 90, degrees=True))
-    now = com_pose([0.12, 0.2, 0.3], Rotation.from_euler("z", 90, degrees=True))  # moved since the grasp
-    goal_m, goal_rotation = wrench_goal(now, grasp, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.5]), 100.0, 1.0)
-    # 1 N along the COM's x (the world's y after the 90 deg yaw) at 100 N/m: 10 mm from the grasp pose, not from now
-    np.testing.assert_allclose(goal_m, [0.1, 0.21, 0.3], rtol=0, atol=1e-12)
+    goal_m, goal_rotation = wrench_goal(grasp, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.5]), 100.0, 1.0)
+    # 1 N along the scene's x at 100 N/m: 10 mm from the grasp pose (the part's yaw does not turn it)
+    np.testing.assert_allclose(goal_m, [0.11, 0.2, 0.3], rtol=0, atol=1e-12)
     # 0.5 N m about z at 1 N m/rad: the grasp orientation turned 0.5 rad more about z
     expected = Rotation.from_euler("z", 90, degrees=True) * Rotation.from_euler("z", 0.5)
     assert (goal_rotation * expected.inv()).magnitude() == pytest.approx(0.0, abs=1e-12)

@@ -13,8 +13,6 @@ from virdas_ros.core.grasp_selection import (
     is_constrained_by_joints,
     part_motion,
     select_grasp_part,
-    world_to_part,
-    wrench_world_to_part,
 )
 
 ZERO = np.zeros(3)
@@ -72,30 +70,6 @@ def test_bad_selection_input_is_refused(hand, radius, match) -> None:
 
 
 # -- frames -----------------------------------------------------------------------------------
-
-
-def test_world_to_part_inverts_the_part_rotation_for_random_rotations() -> None:
-    rng = np.random.default_rng(7)
-    for _ in range(50):
-        rotation = Rotation.random(random_state=rng)
-        vector_part = rng.normal(size=3)
-        assert np.allclose(world_to_part(rotation.apply(vector_part), rotation.as_quat()), vector_part)
-
-
-def test_a_wrench_goes_into_part_axes_as_each_of_its_vectors_would() -> None:
-    rng = np.random.default_rng(5)
-    for _ in range(20):
-        quat = Rotation.random(random_state=rng).as_quat()
-        force, torque = rng.normal(size=3), rng.normal(size=3)
-        force_part, torque_part = wrench_world_to_part(force, torque, quat)
-        assert np.allclose(force_part, world_to_part(force, quat)) and np.allclose(torque_part, world_to_part(torque, quat))
-    with pytest.raises(InputError):
-        wrench_world_to_part([1, 0, 0], [0, 0, np.nan], [0, 0, 0, 1])
-
-
-def test_world_to_part_rejects_a_non_unit_quaternion() -> None:
-    with pytest.raises(InputError, match="norm 1"):
-        world_to_part([1, 0, 0], [0, 0, 0, 2])
 
 
 def test_constrained_by_any_non_free_joint_as_child_or_parent() -> None:

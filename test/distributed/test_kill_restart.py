@@ -23,10 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
-from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, GraspState, HandWrench, JointSpecArray, PartStateArray
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.grasp import DEFAULT_JOINT_NAMES, SyntheticGlove
 from virdas_ros.session.launch import ProcessGraph
@@ -155,7 +155,7 @@ class Observer:
         self.heard: dict[str, list[Heard]] = {}
         self._subscriptions: dict[str, object] = {}
         for topic, message_type, qos in ((PART_STATES, PartStateArray, STREAM_QOS), (HAND_POSE, PoseStamped, STREAM_QOS),
-                                         (HAND_WRENCH, WrenchStamped, STREAM_QOS), (GLOVE_GRASP, GraspState, STREAM_QOS),
+                                         (HAND_WRENCH, HandWrench, STREAM_QOS), (GLOVE_GRASP, GraspState, STREAM_QOS),
                                          (JOINT_SPECS, JointSpecArray, LATCHED_QOS),
                                          (ASSEMBLY_EVENTS, AssemblyEvent, EVENT_QOS)):
             self.heard[topic] = []
@@ -318,7 +318,7 @@ def test_each_node_killed_and_restarted_in_turn_and_the_session_goes_on(ros_grap
         graph.restart("stiffness_controller")
         observer.wait(lambda: observer.events(AssemblyEvent.KIND_GRASPED, killed_wall_s), "no grasp after the restart")
         assert observer.events(AssemblyEvent.KIND_GRASPED, killed_wall_s)[-1].parts == ["peg"]
-        observer.wait(lambda: any(w.header.frame_id == "peg" for w in observer.stamped_after(HAND_WRENCH, killed_wall_s)),
+        observer.wait(lambda: any(w.part == "peg" for w in observer.stamped_after(HAND_WRENCH, killed_wall_s)),
                       "no wrench on the peg after the restart")
 
         # 4. The tracker driver: the controller lets go while it is silent, and grasps again when poses return.

@@ -222,7 +222,7 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     assert TRACKER_TIMEOUT_S - 0.02 <= delay_s <= TRACKER_TIMEOUT_S + MARGIN_S  # 0.02: one pose may miss one reader
     # At once a zero wrench, and nothing else while the link was down (no stale force).
     cut_wrenches = [w for log, _, w in b["/hand/wrench"] if cut_ns + 50_000_000 < log < restore_ns]
-    assert cut_wrenches and all(w.header.frame_id == "" and [w.wrench.force.x, w.wrench.force.y, w.wrench.force.z]
+    assert cut_wrenches and all(w.part == "" and [w.wrench.force.x, w.wrench.force.y, w.wrench.force.z]
                                 == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) for w in cut_wrenches)
     # A heard nothing from B while the link was down, and the release only once it was back.
     assert not [log for log, _, _ in a["/parts/states"] if cut_ns + 50_000_000 < log < restore_ns]
@@ -263,7 +263,7 @@ def test_a_cut_link_releases_the_held_peg_within_the_tracker_timeout_and_the_ses
     assert a["/glove/grasp"] and all(g.grasping for log, _, g in a["/glove/grasp"] if log > first_grasp_ns)  # closed throughout
     assert [log for log, _, _ in grasped_b if log < restore_ns] == [first_grasp_ns]  # one grasp until the cut
     # The spring pulls again: wrenches on the peg from B after the re-grasp, and they reached A.
-    assert any(w.header.frame_id == "peg" and w.wrench.force.z != 0.0 for log, _, w in a["/hand/wrench"] if log > restore_ns)
+    assert any(w.part == "peg" and w.wrench.force.z != 0.0 for log, _, w in a["/hand/wrench"] if log > restore_ns)
 
     # Figures for the reliability notes (printed with -s).
     fresh_pose_b = min(log for log, pub, _ in b["/hand/pose"] if pub > restore_ns)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, TransformStamped, Vector3, Wrench, WrenchStamped
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, TransformStamped, Vector3, Wrench
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from rclpy.parameter import Parameter
@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from _hostile import COUNTS, fuzz_settings
-from virdas_msgs.msg import GraspState, JointSpec, JointSpecArray, PartState, PartStateArray
+from virdas_msgs.msg import GraspState, HandWrench, JointSpec, JointSpecArray, PartState, PartStateArray
 from virdas_ros.core.geometry import QUATERNION_NORM_TOLERANCE
 from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
 from virdas_ros.nodes.glove_driver import GloveDriver
@@ -293,7 +293,7 @@ def manager(ros_graph):
     specs: list[JointSpecArray] = []
     helper.create_subscription(JointSpecArray, topics.JOINT_SPECS, specs.append, topics.LATCHED_QOS)
     states = helper.create_publisher(PartStateArray, topics.PART_STATES, topics.STREAM_QOS)
-    wrenches = helper.create_publisher(WrenchStamped, topics.HAND_WRENCH, topics.STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, topics.HAND_WRENCH, topics.STREAM_QOS)
     wait_matched(ros_graph, states, wrenches)
     assert ros_graph.spin_until(lambda: specs, 10.0)
     return Bench(graph=ros_graph, node=node, handled=Handled(node), states=states, wrenches=wrenches, specs=specs)
@@ -322,7 +322,7 @@ hostile_part_arrays = st.builds(
     PartStateArray,
     parts=st.lists(st.builds(PartState, name=names, pose=poses, com=points, fixed=st.booleans(),
                              constrained=st.booleans()), max_size=4))
-hostile_wrenches = st.builds(WrenchStamped, wrench=st.builds(Wrench, force=vectors, torque=vectors))
+hostile_wrenches = st.builds(HandWrench, wrench=st.builds(Wrench, force=vectors, torque=vectors))
 
 
 @node_fuzz_settings()
@@ -332,7 +332,7 @@ def test_constraint_manager_rejects_bad_states_and_wrenches_and_keeps_capturing(
         manager, kind, states, wrench, frame_id, part, stamp) -> None:
     graph, node, handled, states_pub, wrench_pub, specs = (
         manager.graph, manager.node, manager.handled, manager.states, manager.wrenches, manager.specs)
-    COUNTS["node: constraint manager (PartStateArray, WrenchStamped)"] += 1
+    COUNTS["node: constraint manager (PartStateArray, HandWrench)"] += 1
     before = manager_state(node)
     if kind == "states":
         states.header.stamp, states.header.frame_id = stamp, frame_id
@@ -342,19 +342,19 @@ def test_constraint_manager_rejects_bad_states_and_wrenches_and_keeps_capturing(
             COUNTS["node: constraint manager, of which must be rejected"] += 1
             assert manager_state(node)[:2] == before[:2]  # joints and poses untouched
     else:
-        wrench.header.stamp, wrench.header.frame_id = stamp, part
+        wrench.header.stamp, wrench.part = stamp, part
         deliver(graph, handled, wrench_pub, wrench)
         if wire(part) in node._known_parts and not (finite(wrench.wrench.force) and finite(wrench.wrench.torque)):
             COUNTS["node: constraint manager, of which must be rejected"] += 1
             assert manager_state(node) == before  # a non-finite wrench changes nothing
     # still working: no force, seat the peg (a joint forms), take it away (the joint goes)
-    deliver(graph, handled, wrench_pub, WrenchStamped())
+    deliver(graph, handled, wrench_pub, HandWrench())
     deliver(graph, handled, states_pub, part_states(100.0, block=(0.0, 0.0, 0.0), peg=PEG_SEATED))
     assert graph.spin_until(lambda: [j.type for j in specs[-1].joints] == ["revolute"], 5.0), specs[-1]
     deliver(graph, handled, states_pub, part_states(101.0, block=(0.0, 0.0, 0.0), peg=PEG_AWAY))
     assert graph.spin_until(lambda: specs[-1].joints == [], 5.0), specs[-1]
-    push = WrenchStamped()
-    push.header.frame_id, push.wrench.force.z = "peg", -0.5  # a gentle push the next hostile input must not erase
+    push = HandWrench()
+    push.part, push.wrench.force.z = "peg", -0.5  # a gentle push the next hostile input must not erase
     deliver(graph, handled, wrench_pub, push)
     assert manager_state(node)[2] == {"peg": [0.0, 0.0, -0.5]}
 
@@ -375,8 +375,8 @@ class StiffnessRig:
         self.glove_pub = helper.create_publisher(GraspState, topics.GLOVE_GRASP, topics.STREAM_QOS)
         self.parts_pub = helper.create_publisher(PartStateArray, topics.PART_STATES, topics.STREAM_QOS)
         self.joints_pub = helper.create_publisher(JointSpecArray, topics.JOINT_SPECS, topics.LATCHED_QOS)
-        self.wrenches: list[WrenchStamped] = []
-        helper.create_subscription(WrenchStamped, topics.HAND_WRENCH, self.wrenches.append, topics.STREAM_QOS)
+        self.wrenches: list[HandWrench] = []
+        helper.create_subscription(HandWrench, topics.HAND_WRENCH, self.wrenches.append, topics.STREAM_QOS)
         wait_matched(graph, self.hand_pub, self.glove_pub, self.parts_pub, self.joints_pub, self.node.wrench_publisher)
         self.handled = Handled(self.node)
         self.t_s = 10.0
@@ -388,7 +388,7 @@ class StiffnessRig:
         message.parts[1].com = Point(x=0.0, y=0.0, z=0.04)
         deliver(self.graph, self.handled, self.parts_pub, message)
 
-    def hand(self, position=HAND_AT_PEG) -> WrenchStamped:
+    def hand(self, position=HAND_AT_PEG) -> HandWrench:
         self.t_s += 0.001
         message = PoseStamped()
         message.header.stamp, message.header.frame_id = _stamp(self.t_s), "world"
@@ -396,7 +396,7 @@ class StiffnessRig:
         message.pose.orientation.w = 1.0
         return self.send_hand(message)
 
-    def send_hand(self, message: PoseStamped) -> WrenchStamped:
+    def send_hand(self, message: PoseStamped) -> HandWrench:
         """Deliver a hand pose and return its one wrench (stamped like it); every earlier output has arrived."""
         stamp = message.header.stamp
         before = len(new_since(self.wrenches, 0, lambda w: w.header.stamp == stamp))
@@ -492,7 +492,7 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
     if rig.node.held is None:
         rig.grasp()
     out = rig.hand((0.0, 0.0, 0.046))
-    assert out.header.frame_id == "peg" and finite(out.wrench.force, out.wrench.torque)
+    assert out.part == "peg" and finite(out.wrench.force, out.wrench.torque)
 
 
 # -- physics --------------------------------------------------------------------------------
@@ -505,7 +505,7 @@ def physics(ros_graph):
     states: list[PartStateArray] = []
     helper.create_subscription(PartStateArray, topics.PART_STATES, states.append, topics.STREAM_QOS)
     clock = helper.create_publisher(Clock, topics.CLOCK, 10)
-    wrenches = helper.create_publisher(WrenchStamped, topics.HAND_WRENCH, topics.STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, topics.HAND_WRENCH, topics.STREAM_QOS)
     specs = helper.create_publisher(JointSpecArray, topics.JOINT_SPECS, topics.LATCHED_QOS)
     wait_matched(ros_graph, clock, wrenches, specs, node.state_publisher)
     return Bench(graph=ros_graph, node=node, handled=Handled(node), clock=clock, wrenches=wrenches, specs=specs,
@@ -526,7 +526,7 @@ def test_physics_rejects_bad_input_and_keeps_stepping(physics, kind, wrench, par
     COUNTS["node: physics (wrench, joint specs, clock)"] += 1
     before = physics_state(node)
     if kind == "wrench":
-        wrench.header.frame_id = part
+        wrench.part = part
         deliver(graph, handled, wrenches, wrench)
         if wire(part) and (wire(part) not in node.engine.part_names or not (finite(wrench.wrench.force)
                                                                 and finite(wrench.wrench.torque))):

@@ -3,10 +3,9 @@
 import math
 
 import pytest
-from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 
-from virdas_msgs.msg import AssemblyEvent, JointSpecArray, PartState, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, HandWrench, JointSpecArray, PartState, PartStateArray
 from virdas_ros.nodes.constraint_manager import ConstraintManagerNode
 from virdas_ros.ros import topics
 
@@ -51,7 +50,7 @@ class Probe:
         self.specs: list[JointSpecArray] = []
         self.events: list[AssemblyEvent] = []
         self.states = self.node.create_publisher(PartStateArray, topics.PART_STATES, topics.STREAM_QOS)
-        self.wrench = self.node.create_publisher(WrenchStamped, topics.HAND_WRENCH, topics.STREAM_QOS)
+        self.wrench = self.node.create_publisher(HandWrench, topics.HAND_WRENCH, topics.STREAM_QOS)
         self.node.create_subscription(JointSpecArray, topics.JOINT_SPECS, self.specs.append, topics.LATCHED_QOS)
         self.node.create_subscription(AssemblyEvent, topics.ASSEMBLY_EVENTS, self.events.append, topics.EVENT_QOS)
         self.stamp_s = 1.0
@@ -154,8 +153,7 @@ def test_a_pull_above_the_release_force_releases_the_relation(ros_graph, slot_sc
     probe.publish_poses(r1=(0, 0, 0), r2=(0.3, 0.3, 0.0))
     assert ros_graph.spin_until(lambda: probe.joint_types() == ["planar"], 10)
     assert ros_graph.spin_until(lambda: probe.wrench.get_subscription_count() > 0, 10)
-    pull = WrenchStamped()
-    pull.header.frame_id = "r2"
+    pull = HandWrench(part="r2")
     pull.wrench.force.z = 10.0  # away from r1's a plane: a separating force
     probe.wrench.publish(pull)
     ros_graph.spin_for(0.2)

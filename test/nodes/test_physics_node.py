@@ -8,11 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rclpy.time import Time
-from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, JointSpec, JointSpecArray, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, HandWrench, JointSpec, JointSpecArray, PartStateArray
 from virdas_ros.core.errors import InputError
 from virdas_ros.nodes.physics import PhysicsNode
 from virdas_ros.physics.checkpoint import scene_digest
@@ -36,9 +35,9 @@ def listen(graph, node, message_type, topic, qos=STREAM_QOS):
     return received
 
 
-def wrench(part: str, fx: float = 0.0, fy: float = 0.0, fz: float = 0.0) -> WrenchStamped:
-    message = WrenchStamped()
-    message.header.frame_id = part
+def wrench(part: str, fx: float = 0.0, fy: float = 0.0, fz: float = 0.0) -> HandWrench:
+    message = HandWrench(part=part)
+    message.header.frame_id = "world"
     message.wrench.force.x, message.wrench.force.y, message.wrench.force.z = fx, fy, fz
     return message
 
@@ -48,7 +47,7 @@ def test_lockstep_steps_to_the_clock_and_a_wrench_moves_the_slider(ros_graph):
     helper = ros_graph.create_node("helper")
     states = listen(ros_graph, helper, PartStateArray, PART_STATES)
     clock = helper.create_publisher(Clock, CLOCK, 10)
-    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
     assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and wrenches.get_subscription_count() > 0)
     x_start = node.engine.com2world("slider")[0, 3]
     for k in range(1, 6):
@@ -69,7 +68,7 @@ def test_bad_wrenches_are_rejected_with_events_and_nothing_else_changes(ros_grap
     node = physics_node(ros_graph, use_clock_lockstep=True)
     helper = ros_graph.create_node("helper")
     events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
-    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
     assert ros_graph.spin_until(
         lambda: wrenches.get_subscription_count() > 0 and node.event_publisher.get_subscription_count() > 0)
     wrenches.publish(wrench("slider", fx=math.nan))
@@ -157,7 +156,7 @@ def test_a_restarted_physics_node_resumes_from_its_checkpoint(ros_graph, tmp_pat
     helper = ros_graph.create_node("helper")
     states = listen(ros_graph, helper, PartStateArray, PART_STATES)
     clock = helper.create_publisher(Clock, CLOCK, 10)
-    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
     assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and wrenches.get_subscription_count() > 0)
     for k in range(1, 11):
         wrenches.publish(wrench("slider", fx=2.0))
@@ -283,7 +282,7 @@ def test_the_hand_spring_is_evaluated_at_every_step_and_lets_go_when_it_is_old(r
     helper = ros_graph.create_node("helper")
     clock = helper.create_publisher(Clock, CLOCK, 10)
     springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
-    wrenches = helper.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
     events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
     assert ros_graph.spin_until(lambda: clock.get_subscription_count() > 0 and springs.get_subscription_count() > 0
                                 and wrenches.get_subscription_count() > 0

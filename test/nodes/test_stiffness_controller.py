@@ -8,12 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3, WrenchStamped
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from scipy.spatial.transform import Rotation
 
-from virdas_msgs.msg import AssemblyEvent, GraspState, HandSpring, JointSpec, JointSpecArray, PartState, PartStateArray
+from virdas_msgs.msg import (
+    AssemblyEvent, GraspState, HandSpring, HandWrench, JointSpec, JointSpecArray, PartState, PartStateArray,
+)
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 from virdas_ros.core.errors import InputError, SceneError
 from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode, main
@@ -43,14 +45,14 @@ def to_time(t_s: float) -> Time:
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
-def force_of(wrench: WrenchStamped) -> np.ndarray:
+def force_of(wrench: HandWrench) -> np.ndarray:
     return np.array([wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z])
 
 
 ZERO_WRENCH_TOLERANCE = 1e-12  # N, N m: a zero wrench is written as zeros; a stale one is millinewtons or more
 
 
-def is_zero(wrench: WrenchStamped) -> bool:
+def is_zero(wrench: HandWrench) -> bool:
     w = wrench.wrench
     return bool(np.allclose([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z], 0.0,
                             rtol=0.0, atol=ZERO_WRENCH_TOLERANCE))
@@ -73,12 +75,12 @@ class Rig:
         self.parts_pub = rig.create_publisher(PartStateArray, PART_STATES, STREAM_QOS)
         self.joints_pub = rig.create_publisher(JointSpecArray, JOINT_SPECS, LATCHED_QOS)
         self.clock_pub = rig.create_publisher(Clock, CLOCK, 10)
-        self.wrenches: list[WrenchStamped] = []
+        self.wrenches: list[HandWrench] = []
         self.states: list[StiffnessStateMsg] = []
         self.events: list[AssemblyEvent] = []
         self.springs: list[HandSpring] = []
         rig.create_subscription(HandSpring, HAND_SPRING, self.springs.append, STREAM_QOS)
-        rig.create_subscription(WrenchStamped, HAND_WRENCH, self.wrenches.append, STREAM_QOS)
+        rig.create_subscription(HandWrench, HAND_WRENCH, self.wrenches.append, STREAM_QOS)
         rig.create_subscription(StiffnessStateMsg, STIFFNESS_STATE, self.states.append, STREAM_QOS)
         rig.create_subscription(AssemblyEvent, ASSEMBLY_EVENTS, self.events.append, STREAM_QOS)
         publishers = (self.hand_pub, self.glove_pub, self.parts_pub, self.joints_pub,
@@ -103,7 +105,7 @@ class Rig:
             self.node.part_states["peg"].quat_xyzw, peg_quat) and np.allclose(
             self.node.part_states["peg"].com_m, peg_position), 5.0)
 
-    def hand(self, position, quat=IDENTITY, dt_s: float = 0.001, frame_id: str = "world") -> WrenchStamped:
+    def hand(self, position, quat=IDENTITY, dt_s: float = 0.001, frame_id: str = "world") -> HandWrench:
         """Send one hand pose; return the one wrench it gives (same stamp)."""
         self.t_s += dt_s
         message = PoseStamped()
@@ -117,7 +119,7 @@ class Rig:
         assert len(self.wrenches) == count + 1, "exactly one wrench per hand pose"
         wrench = self.wrenches[-1]
         assert wrench.header.stamp == message.header.stamp
-        if self.node.spring_in_physics and (wrench.header.frame_id == "" or not is_zero(wrench)):
+        if self.node.spring_in_physics and (wrench.part == "" or not is_zero(wrench)):
             # the spring is published before the wrench: one per hand pose (none for a rejected sample)
             assert len(self.springs) == springs + 1, "exactly one spring per hand pose"
             assert self.springs[-1].header.stamp == message.header.stamp
@@ -140,7 +142,7 @@ class Rig:
 
     def grasp_peg(self, hand_position=(0.0, 0.0, 0.045)) -> None:
         self.parts()
-        assert self.hand(hand_position).header.frame_id == ""
+        assert self.hand(hand_position).part == ""
         self.glove(True)
         assert self.graph.spin_until(lambda: self.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
         assert self.node.held == "peg"
@@ -151,7 +153,7 @@ def rig(ros_graph, tmp_path):
     return Rig(ros_graph, tmp_path / "table" / "experience.json")
 
 
-def test_grasp_picks_the_nearest_movable_part_and_the_force_is_expressed_in_the_part_frame(rig) -> None:
+def test_grasp_picks_the_nearest_movable_part_and_the_force_is_expressed_in_the_scene_frame(rig) -> None:
     rig.parts(peg_quat=QUARTER_TURN_Z)
     rig.hand((0.0, 0.0, 0.02))  # nearer the fixed block's COM (12.5 mm) than the peg's (20 mm)
     rig.glove(True)
@@ -161,10 +163,11 @@ def test_grasp_picks_the_nearest_movable_part_and_the_force_is_expressed_in_the_
     assert grasped.pose.position.z == pytest.approx(0.04)
 
     wrench = rig.hand((0.01, 0.0, 0.02))  # 1 cm along world +x
-    assert wrench.header.frame_id == "peg"
-    force_part = force_of(wrench)
-    # the part frame is turned 90 deg about z, so world +x is part -y
-    assert force_part[1] < 0.0 and abs(force_part[0]) < 1e-9 * abs(force_part[1]) and abs(force_part[2]) < 1e-12
+    assert wrench.part == "peg"
+    force_world = force_of(wrench)
+    # the part frame is turned 90 deg about z (world +x is part -y); the wrench stays in the scene frame
+    assert wrench.header.frame_id == "world"
+    assert force_world[0] > 0.0 and abs(force_world[1]) < 1e-9 * force_world[0] and abs(force_world[2]) < 1e-12
     assert (wrench.wrench.torque.x, wrench.wrench.torque.y, wrench.wrench.torque.z) == pytest.approx((0, 0, 0), abs=1e-12)
 
     assert rig.graph.spin_until(lambda: rig.states[-1].header.stamp == wrench.header.stamp, 5.0)
@@ -177,7 +180,7 @@ def test_grasp_picks_the_nearest_movable_part_and_the_force_is_expressed_in_the_
     assert state.band == StiffnessStateMsg.BAND_BELOW  # commanded 10 mm, the fake part did not move
     assert state.rotation_band == StiffnessStateMsg.BAND_NOT_EVALUATED and math.isnan(state.rotation_ratio)
     assert state.displacement_ratio == pytest.approx(0.0)
-    assert state.force_n == pytest.approx(np.linalg.norm(force_part)) and not state.hard_to_assemble
+    assert state.force_n == pytest.approx(np.linalg.norm(force_world)) and not state.hard_to_assemble
     assert state.header.frame_id == "world"
 
 
@@ -189,12 +192,12 @@ def test_glove_release_zeros_the_wrench_at_once_and_writes_the_table(rig) -> Non
     count = len(rig.wrenches)
     rig.glove(False)
     assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED) and len(rig.wrenches) > count, 5.0)
-    assert is_zero(rig.wrenches[-1]) and rig.wrenches[-1].header.frame_id == ""
+    assert is_zero(rig.wrenches[-1]) and rig.wrenches[-1].part == ""
     assert "glove opened" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message
     assert json.loads(rig.table_path.read_text())["format"] == "virdas-experience-table"
     assert rig.graph.spin_until(lambda: not rig.states[-1].grasped, 5.0)
     after = rig.hand((0.0, 0.02, 0.045))
-    assert is_zero(after) and after.header.frame_id == ""
+    assert is_zero(after) and after.part == ""
 
 
 def test_tracker_silence_beyond_the_timeout_zeros_the_wrench(rig) -> None:
@@ -202,14 +205,14 @@ def test_tracker_silence_beyond_the_timeout_zeros_the_wrench(rig) -> None:
     assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
     count = len(rig.wrenches)
     assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_UNGRASPED), 5.0)  # tracker stopped
-    assert len(rig.wrenches) == count + 1 and is_zero(rig.wrenches[-1]) and rig.wrenches[-1].header.frame_id == ""
+    assert len(rig.wrenches) == count + 1 and is_zero(rig.wrenches[-1]) and rig.wrenches[-1].part == ""
     assert "tracker has been silent" in rig.events_of(AssemblyEvent.KIND_UNGRASPED)[0].message
     assert rig.table_path.exists()
     assert rig.node.held is None and rig.node.grasp_pending  # the glove is still closed: re-armed
     # the tracker comes back with the glove still closed: grasped again at its first pose
     # (spring unstretched, so no force yet), pulled from the next one on
     back = rig.hand((0.02, 0.0, 0.045))
-    assert is_zero(back) and back.header.frame_id == "peg"
+    assert is_zero(back) and back.part == "peg"
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2, 5.0)
     assert rig.node.held == "peg"
     assert force_of(rig.hand((0.03, 0.0, 0.045)))[0] > 0.0
@@ -222,18 +225,18 @@ def test_after_a_tracker_dropout_only_a_closed_glove_grasps_again_and_only_withi
     rig.glove(False)  # opened during the dropout: nothing to resume
     assert not rig.node.grasp_pending
     back = rig.hand((0.0, 0.0, 0.045))
-    assert is_zero(back) and back.header.frame_id == "" and rig.node.held is None
+    assert is_zero(back) and back.part == "" and rig.node.held is None
     rig.glove(True)  # a new onset grasps as always
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2, 5.0)
     rig.hand((0.0, 0.0, 0.046))
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_UNGRASPED)) == 2, 5.0)  # again
     rejected = len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT))
     far = rig.hand((0.3, 0.0, 0.3))  # the tracker returns with the hand out of reach: the re-grasp is refused
-    assert is_zero(far) and far.header.frame_id == "" and rig.node.held is None
+    assert is_zero(far) and far.part == "" and rig.node.held is None
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)) == rejected + 1, 5.0)
     assert "no part within" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[-1].message
     moved = rig.hand((0.0, 0.0, 0.045))  # into reach with the glove still closed: not a grasp, as after any refusal
-    assert is_zero(moved) and moved.header.frame_id == "" and rig.node.held is None
+    assert is_zero(moved) and moved.part == "" and rig.node.held is None
     assert len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 2
 
 
@@ -261,12 +264,12 @@ def test_bad_hand_pose_gives_no_force_and_the_node_keeps_working(rig, position, 
     rig.grasp_peg()
     assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
     bad = rig.hand(position, quat, frame_id=frame_id)
-    assert is_zero(bad) and bad.header.frame_id == "peg"
+    assert is_zero(bad) and bad.part == "peg"
     assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT), 5.0)
     assert reason in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[0].message
     assert rig.node.held == "peg"
     good = rig.hand((0.02, 0.0, 0.045))
-    assert force_of(good)[0] > 0.0 and good.header.frame_id == "peg"
+    assert force_of(good)[0] > 0.0 and good.part == "peg"
 
 
 def test_grasp_with_nothing_in_reach_is_rejected_and_a_later_grasp_works(rig) -> None:
@@ -277,7 +280,7 @@ def test_grasp_with_nothing_in_reach_is_rejected_and_a_later_grasp_works(rig) ->
     message = rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[0].message
     assert "no part within 0.05 m" in message and "'peg'" in message
     moved = rig.hand((0.0, 0.0, 0.05))  # into reach, glove still closed: not a grasp onset
-    assert is_zero(moved) and moved.header.frame_id == "" and rig.node.held is None
+    assert is_zero(moved) and moved.part == "" and rig.node.held is None
     rig.glove(False)
     rig.glove(True)
     assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
@@ -289,7 +292,7 @@ def test_grasp_before_any_hand_pose_waits_for_the_tracker(rig) -> None:
     rig.glove(True)
     assert rig.node.held is None and rig.node.grasp_pending
     first = rig.hand((0.0, 0.0, 0.045))
-    assert first.header.frame_id == "peg" and is_zero(first)  # grasped at this pose: spring unstretched
+    assert first.part == "peg" and is_zero(first)  # grasped at this pose: spring unstretched
     assert force_of(rig.hand((0.0, 0.0, 0.055)))[2] > 0.0
 
 
@@ -301,7 +304,7 @@ def test_a_grasp_heard_before_any_part_state_waits_for_them(rig) -> None:
     assert not rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)  # not refused: nothing was known
     rig.parts()
     grasped = rig.hand((0.0, 0.0, 0.045))
-    assert rig.node.held == "peg" and grasped.header.frame_id == "peg"
+    assert rig.node.held == "peg" and grasped.part == "peg"
     assert force_of(rig.hand((0.0, 0.0, 0.055)))[2] > 0.0
 
 
@@ -382,7 +385,7 @@ def test_non_increasing_stamp_and_unknown_joint_part_are_rejected(rig) -> None:
     rig.grasp_peg()
     assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
     stale = rig.hand((0.02, 0.0, 0.045), dt_s=-0.0005)  # older than the previous sample
-    assert is_zero(stale) and stale.header.frame_id == "peg"
+    assert is_zero(stale) and stale.part == "peg"
     assert rig.graph.spin_until(lambda: len(rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)) == 2, 5.0)
     assert "previous time" in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)[1].message
     assert force_of(rig.hand((0.02, 0.0, 0.045), dt_s=0.002))[0] > 0.0
@@ -411,7 +414,7 @@ def test_a_hand_pose_waiting_behind_a_busy_executor_is_not_a_tracker_dropout(ros
     assert ros_graph.spin_until(lambda: rig.node.hand_poses_received == before + 3 and len(rig.wrenches) == count + 1, 5.0)
     assert rig.node.hand_poses_superseded == 2
     assert rig.node.held == "peg"
-    assert rig.wrenches[-1].header.frame_id == "peg" and force_of(rig.wrenches[-1])[0] > 0.0
+    assert rig.wrenches[-1].part == "peg" and force_of(rig.wrenches[-1])[0] > 0.0
     assert rig.wrenches[-1].header.stamp == to_time(rig.t_s)  # the newest pose's
     assert ros_graph.spin_until(lambda: rig.states and rig.states[-1].header.stamp == rig.wrenches[-1].header.stamp, 5.0)
     assert not rig.events_of(AssemblyEvent.KIND_UNGRASPED) and len(rig.events_of(AssemblyEvent.KIND_GRASPED)) == 1
@@ -484,7 +487,7 @@ def test_a_far_future_stamp_is_rejected_and_does_not_poison_the_poses_after_it(r
     rig.grasp_peg()
     assert not is_zero(rig.hand((0.01, 0.0, 0.045)))
     leap = rig.hand((0.01, 0.0, 0.045), dt_s=1.0e6)
-    assert is_zero(leap) and leap.header.frame_id == "peg"
+    assert is_zero(leap) and leap.part == "peg"
     assert rig.graph.spin_until(lambda: any("leaps" in e.message for e in rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)), 5.0)
     rig.t_s -= 1.0e6  # the tracker goes on with its own clock
     assert force_of(rig.hand((0.02, 0.0, 0.045)))[0] > 0.0
@@ -514,7 +517,7 @@ def test_stamps_going_back_while_nothing_is_held_are_a_looped_recording_not_an_e
     rig.parts()
     rig.hand((0.0, 0.0, 0.045))
     rig.t_s -= 10.0  # the recording starts again
-    assert rig.hand((0.0, 0.0, 0.045)).header.frame_id == ""
+    assert rig.hand((0.0, 0.0, 0.045)).part == ""
     rig.glove(True)
     assert rig.graph.spin_until(lambda: rig.events_of(AssemblyEvent.KIND_GRASPED), 5.0)
     assert not rig.events_of(AssemblyEvent.KIND_REJECTED_INPUT)
@@ -544,8 +547,8 @@ def test_every_hand_pose_gives_the_spring_the_physics_evaluates(rig) -> None:
     assert spring.force_damping_n_s_per_m == pytest.approx(state.force_damping_n_s_per_m)
     assert spring.hand_linear_velocity.x == pytest.approx(1.0)  # 1 cm in 10 ms
     assert [spring.part_com.x, spring.part_com.y, spring.part_com.z] == pytest.approx(PEG_POSITION)
-    # the wrench is what that spring gives on that part state (force in the part frame, turned 90 deg)
+    # the wrench is what that spring gives on that part state (at the COM, in the scene frame)
     expected_world = spring.force_stiffness_n_per_m * 0.01 + spring.force_damping_n_s_per_m * 1.0
-    np.testing.assert_allclose(force_of(wrench), [0.0, -expected_world, 0.0], atol=1e-9)
+    np.testing.assert_allclose(force_of(wrench), [expected_world, 0.0, 0.0], atol=1e-9)
     rig.glove(False)
     assert rig.graph.spin_until(lambda: rig.springs[-1].part == "", 5.0)

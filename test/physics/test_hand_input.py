@@ -33,9 +33,6 @@ class FakeEngine:
     def apply_wrench(self, part, force_n, torque_nm):
         self.calls.append(("wrench", part, np.asarray(force_n), np.asarray(torque_nm)))
 
-    def apply_wrench_com(self, part, force_n, torque_nm):
-        self.calls.append(("wrench_com", part, np.asarray(force_n), np.asarray(torque_nm)))
-
     def command_displacement(self, part, translation_m, rotation_rad):
         self.calls.append(("displace", part, np.asarray(translation_m), np.asarray(rotation_rad)))
 
@@ -57,7 +54,7 @@ def test_a_wrench_is_applied_as_held_until_its_timeout():
     held.take_wrench("peg", np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.1]))
     assert held.holds("peg") and held.apply(0.0) == []
     (kind, part, force_n, torque_nm), = engine.calls
-    assert (kind, part) == ("wrench_com", "peg")
+    assert (kind, part) == ("wrench", "peg")  # at the COM, in the scene frame, as it came
     np.testing.assert_allclose(force_n, [1.0, 0.0, 0.0], rtol=0, atol=0)
     np.testing.assert_allclose(torque_nm, [0.0, 0.0, 0.1], rtol=0, atol=0)
     engine.time = 0.2  # just at the timeout: still held
@@ -151,10 +148,10 @@ def test_the_drag_lines_run_from_the_com_by_the_wrench_s_displacement_or_to_the_
     engine.poses["peg"][:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
     engine.poses["peg"][:3, 3] = [0.1, 0.0, 0.0]
     held = hand(engine)
-    held.take_wrench("peg", np.array([2.0, 0.0, 0.0]), np.zeros(3))  # COM axes: the world's y
+    held.take_wrench("peg", np.array([2.0, 0.0, 0.0]), np.zeros(3))  # scene frame, whatever the part's yaw
     (start_m, end_m), = held.drag_lines_m()
     np.testing.assert_allclose(start_m, [0.1, 0.0, 0.0], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(end_m, [0.1, 0.02, 0.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(end_m, [0.12, 0.0, 0.0], rtol=0, atol=1e-15)
     held.release_all()
     held.take_spring(spring(0.0))
     (start_m, end_m), = held.drag_lines_m()

@@ -7,11 +7,10 @@ import math
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 
-from virdas_msgs.msg import HandSpring, JointSpec, PartStateArray
+from virdas_msgs.msg import HandSpring, HandWrench, JointSpec, PartStateArray
 from virdas_ros.core.errors import InputError, PhysicsError
 from virdas_ros.core.joint_motion import JointDef
 from virdas_ros.core.joint_ranges import declared_joints
@@ -109,14 +108,17 @@ def test_a_spec_whose_range_contradicts_the_scene_keeps_the_joint_the_engine_hol
 
 
 def test_hand_inputs_name_a_known_part_and_are_checked():
-    message = WrenchStamped()
-    message.header.frame_id = "slider"
+    message = HandWrench(part="slider")
     message.wrench.force.x = 2.0
     force_n, torque_nm = wrench_from_msg(message, ("slider",))
     np.testing.assert_array_equal(force_n, [2.0, 0.0, 0.0])
     np.testing.assert_array_equal(torque_nm, [0.0, 0.0, 0.0])
-    with pytest.raises(InputError, match="hand wrench names unknown part 'slider' in header.frame_id"):
+    with pytest.raises(InputError, match="hand wrench names unknown part 'slider'"):
         wrench_from_msg(message, ("peg",))
+    message.header.frame_id = "peg"
+    with pytest.raises(InputError, match="hand wrench on 'slider' is in frame 'peg', expected 'world'"):
+        wrench_from_msg(message, ("slider",))
+    message.header.frame_id = "world"
     message.wrench.force.y = math.inf
     with pytest.raises(InputError, match="non-finite"):
         wrench_from_msg(message, ("slider",))

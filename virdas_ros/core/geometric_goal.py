@@ -16,13 +16,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 
-def wrench_goal(com2world: np.ndarray, grasp_com2world: np.ndarray, force_n: np.ndarray, torque_nm: np.ndarray,
+def wrench_goal(grasp_com2world: np.ndarray, force_n: np.ndarray, torque_nm: np.ndarray,
                 force_stiffness_n_per_m: float, torque_stiffness_nm_per_rad: float) -> tuple[np.ndarray, Rotation]:
     """The goal pose a hand wrench asks for: the COM pose at the grasp ``grasp_com2world`` moved by
-    ``F / Cf`` and turned by ``tau / Cs``; ``force_n`` and ``torque_nm`` are in the COM axes of ``com2world`` (now)."""
-    rotation = com2world[:3, :3]
-    goal_m = grasp_com2world[:3, 3] + rotation @ force_n / force_stiffness_n_per_m
-    goal_rotation = Rotation.from_rotvec(rotation @ torque_nm / torque_stiffness_nm_per_rad) \
+    ``F / Cf`` and turned by ``tau / Cs``; ``force_n`` and ``torque_nm`` at the COM, in the scene frame."""
+    goal_m = grasp_com2world[:3, 3] + force_n / force_stiffness_n_per_m
+    goal_rotation = Rotation.from_rotvec(torque_nm / torque_stiffness_nm_per_rad) \
         * Rotation.from_matrix(grasp_com2world[:3, :3])
     return goal_m, goal_rotation
 

@@ -1,4 +1,4 @@
-"""What the hand grasps and how the grasped part may move: nearest part in reach, joint free motion at the COM, frames."""
+"""What the hand grasps and how the grasped part may move: nearest part in reach and joint free motion at the COM."""
 
 from __future__ import annotations
 
@@ -82,25 +82,6 @@ def select_grasp_part(hand_position_m: object, candidates: Iterable[GraspCandida
     if distance <= radius:
         return GraspChoice(name, distance, name, distance)
     return GraspChoice(None, math.nan, name, distance)
-
-
-# -- frames -----------------------------------------------------------------------------------
-
-
-def world_to_part(vector_world: object, part_quat_xyzw: object) -> np.ndarray:
-    """A free vector (3,) (force N, torque N m, ...) from world axes into a part's axes (unit quaternion xyzw, part to world)."""
-    return _world_to_part_rotation(part_quat_xyzw).apply(as_vector3(vector_world, "vector_world"))
-
-
-def wrench_world_to_part(force_world_n: object, torque_world_nm: object, part_quat_xyzw: object) -> tuple[np.ndarray, np.ndarray]:
-    """``world_to_part`` of a force (3,) N and a torque (3,) N m with one rotation (the node's hot path)."""
-    vectors = np.stack([as_vector3(force_world_n, "force_world_n"), as_vector3(torque_world_nm, "torque_world_nm")])
-    force_part, torque_part = _world_to_part_rotation(part_quat_xyzw).apply(vectors)
-    return force_part, torque_part
-
-
-def _world_to_part_rotation(part_quat_xyzw: object) -> Rotation:
-    return Rotation.from_quat(as_unit_quaternion(part_quat_xyzw, "part")).inv()
 
 
 # -- joints and free motion -------------------------------------------------------------------

@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.time import Time
-from scipy.spatial.transform import Rotation
 
-from virdas_msgs.msg import AssemblyConstraint, AssemblyEvent, ConstraintRequest, JointSpec, JointSpecArray, PartStateArray
+from virdas_msgs.msg import (
+    AssemblyConstraint, AssemblyEvent, ConstraintRequest, HandWrench, JointSpec, JointSpecArray, PartStateArray,
+)
 from virdas_msgs.srv import EditConstraint
 from virdas_ros.core.capture import EVENT_KINDS as CAPTURE_EVENT_KINDS
 from virdas_ros.core.capture import CaptureEvent, CaptureSettings
@@ -79,7 +79,6 @@ class ConstraintManagerNode(Node):
             self._publish_event(AssemblyEvent.KIND_REJECTED_INPUT, message=line)
         # Only parts that carry features take part in capture; the others are not this node's.
         self._known_parts = self._live.parts
-        self._part_quaternions: dict[str, np.ndarray] = {}
         self._force_world_n: dict[str, np.ndarray] = {}
         self._last_update_ns: int | None = None
         self.get_logger().info(
@@ -98,14 +97,14 @@ class ConstraintManagerNode(Node):
             states = self.create_subscription(PartStateArray, topics.PART_STATES, self._on_part_states,
                                               topics.STREAM_QOS, raw=True)
             self._wrench_subscription = self.create_subscription(
-                WrenchStamped, topics.HAND_WRENCH, self._on_wrench, topics.STREAM_QOS)
+                HandWrench, topics.HAND_WRENCH, self._on_wrench, topics.STREAM_QOS)
             if self.get_parameter("use_sim_time").value:  # the player waits until the states are acted on
                 self._lockstep = LockstepAcknowledger(self, [states.topic_name])
         else:
             # Live: the newest states and wrench, taken at update_rate_hz; no executor wake-up per message.
             self._polled = PolledStreams(self)
             states = self._polled.subscribe(PartStateArray, topics.PART_STATES, raw=True)
-            self._wrench_subscription = self._polled.subscribe(WrenchStamped, topics.HAND_WRENCH)
+            self._wrench_subscription = self._polled.subscribe(HandWrench, topics.HAND_WRENCH)
             self.create_timer(1.0 / update_rate_hz, self._on_update_timer)
         self._states_subscription, self._part_states_topic = states, states.topic_name
 
@@ -156,8 +155,6 @@ class ConstraintManagerNode(Node):
             except InputError as error:
                 self._reject(f"part states rejected: {error}")
                 return
-        for name, (_, quaternion_xyzw) in poses.items():
-            self._part_quaternions[name] = quaternion_xyzw  # for the wrenches until the next analysis
         self._last_update_ns = stamp_ns
         try:
             events = self._live.capture.update(poses, self._force_world_n)
@@ -166,19 +163,15 @@ class ConstraintManagerNode(Node):
             return
         self._handle(events, Time.from_msg(TimeMsg(sec=sec, nanosec=nanosec)))
 
-    def _on_wrench(self, message: WrenchStamped) -> None:
-        part = message.header.frame_id
+    def _on_wrench(self, message: HandWrench) -> None:
+        part = message.part
         if part in self._known_parts:
             try:
-                force_part_n, _ = wrench_to_arrays(message.wrench, f"wrench on {part!r}")
+                force_world_n, _ = wrench_to_arrays(message.wrench, f"wrench on {part!r}")
             except InputError as error:  # rejected: the last valid force stays
                 self._reject(str(error))
                 return
-        self._force_world_n = {}
-        if not part or part not in self._known_parts:
-            return
-        quaternion_xyzw = self._part_quaternions.get(part, np.array([0.0, 0.0, 0.0, 1.0]))
-        self._force_world_n = {part: Rotation.from_quat(quaternion_xyzw).apply(force_part_n)}
+        self._force_world_n = {part: force_world_n} if part and part in self._known_parts else {}
 
     def _on_edit(self, request: EditConstraint.Request, response: EditConstraint.Response) -> EditConstraint.Response:
         edit = edit_request(request)

@@ -13,13 +13,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
-from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, HandSpring, JointSpecArray, PartStateArray, StiffnessState
+from virdas_msgs.msg import (
+    AssemblyEvent, ContactConstraintArray, HandSpring, HandWrench, JointSpecArray, PartStateArray, StiffnessState,
+)
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.core.pace import PaceMonitor, PaceReport
@@ -92,7 +93,7 @@ class PhysicsNode(Node):
         # hand of seconds ago. (Handlers looked up at each call: tests wrap them.)
         inputs: list[tuple[type, str, str, QoSProfile]] = [] if p.replay_inputs else [
             (JointSpecArray, JOINT_SPECS, "on_joint_specs", LATCHED_QOS), (HandSpring, HAND_SPRING, "handle_spring", STREAM_QOS),
-            (WrenchStamped, HAND_WRENCH, "handle_wrench", STREAM_QOS)]
+            (HandWrench, HAND_WRENCH, "handle_wrench", STREAM_QOS)]
         # Geometric mode turns the wrench back into the displacement the stiffness controller's
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
         inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state", STREAM_QOS))
@@ -169,11 +170,11 @@ class PhysicsNode(Node):
                 self.get_logger().error(f"cannot write checkpoint {self.checkpoints.path}: {error}")
 
     # --- inputs ------------------------------------------------------------------------------
-    def handle_wrench(self, message: WrenchStamped) -> None:
+    def handle_wrench(self, message: HandWrench) -> None:
         self.end_resume_hold("the hand wrench is back")
         if self.hand.spring_seen:  # the spring is the input; this wrench is the copy for viewers
             return
-        part = message.header.frame_id
+        part = message.part
         if not part:  # the stiffness controller holds nothing: no hand force on any part
             self.hand.release_wrenches()
             return

@@ -12,7 +12,7 @@ from rclpy.node import Node
 from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
 from virdas_ros.core.errors import InputError, StiffnessError, VirdasError
 from virdas_ros.core.experience import ExperienceTable
-from virdas_ros.core.grasp_selection import PartSample, nearest_part, sampled_part_motion, wrench_world_to_part
+from virdas_ros.core.grasp_selection import PartSample, nearest_part, sampled_part_motion
 from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.hand_loop import GraspIntent, HandStampGate, LoopDelayEstimate
 from virdas_ros.core.stiffness import (
@@ -249,8 +249,7 @@ class StiffnessControllerNode(Node):
             self.out.zero_wrench(stamp, self.held)
             return
         self.out.spring(stamp, name, command, self.carried_n[name], sample)
-        self.out.wrench(stamp, name, *wrench_world_to_part(command.force_world_n + self.carried_n[name],
-                                                           command.torque_world_nm, sample.quat_xyzw))
+        self.out.wrench(stamp, name, command.force_world_n + self.carried_n[name], command.torque_world_nm)
         self.out.state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:  # one logger call per severity: rclpy's logger keys its call sites by line
             if isinstance(event, ExperienceUpdated):

@@ -9,12 +9,14 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, GraspState, JointSpecArray, PartStateArray, StiffnessState
+from virdas_msgs.msg import (
+    AssemblyEvent, ContactConstraintArray, GraspState, HandWrench, JointSpecArray, PartStateArray, StiffnessState,
+)
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.grasp import DEFAULT_JOINT_NAMES, GraspDetector
 from virdas_ros.ros.conversions import array_to_point, array_to_quaternion, point_to_array, pose_matrix, quaternion_to_array
@@ -56,7 +58,7 @@ STREAMS = {  # topic: (type, slot name)
     PART_STATES: (PartStateArray, "parts"),
     PART_CONTACTS: (ContactConstraintArray, "contacts"),
     HAND_POSE: (PoseStamped, "hand"),
-    HAND_WRENCH: (WrenchStamped, "wrench"),
+    HAND_WRENCH: (HandWrench, "wrench"),
     STIFFNESS_STATE: (StiffnessState, "stiffness"),
 }
 
@@ -235,7 +237,7 @@ class WebViewNode(Node):
             frame.hand = (point_to_array(hand.pose.position), quaternion_to_array(hand.pose.orientation))
         wrench = self._take("wrench")
         if wrench is not None:
-            frame.held_part = wrench.header.frame_id
+            frame.held_part = wrench.part
         contacts = self._take("contacts")
         if contacts is not None:
             frame.contacts = (np.array([point_to_array(c.position) for c in contacts.contacts]).reshape(-1, 3),

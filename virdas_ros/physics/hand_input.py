@@ -3,7 +3,7 @@ and geometric mode's goal poses (no rclpy; docs/stiffness.md, the loop).
 
 The stiffness controller sends two inputs, of which the spring wins:
 
-- a hand wrench (/hand/wrench, in the part's COM axes), held as it is until ``wrench_timeout_s``
+- a hand wrench (/hand/wrench, at the part's COM in the scene frame), held as it is until ``wrench_timeout_s``
   after it arrived;
 - a hand spring (/hand/spring), evaluated on the part's state at every step (``core/coupling.py``)
   and held until ``spring_timeout_s`` after it arrived (a silent controller lets go). One part is
@@ -43,7 +43,7 @@ def usable_stiffness(force_n_per_m: float, torque_nm_per_rad: float) -> bool:
 class HandInput:
     """What the hand holds on the engine's parts, applied by :meth:`apply` before every step.
 
-    ``wrenches``: part -> (force [N], torque [N m] in COM axes, engine time received [s]);
+    ``wrenches``: part -> (force [N], torque [N m] at the COM, scene frame, engine time received [s]);
     ``springs``: part -> (spring, engine time received [s]); ``spring_seen``: a spring has come
     (wrenches are then ignored); ``targets``: part -> (position [m], Rotation) the hand asks the held
     part to be at (geometric mode). ``geometric_stiffness`` (Cf [N/m], Cs [N m/rad]) turns a wrench back
@@ -77,11 +77,9 @@ class HandInput:
         engine = self.engine
         self.wrenches[part] = (force_n, torque_nm, engine.time)
         if engine.mode == "geometric":
-            com2world = engine.com2world(part)
             if part not in self.grasp_poses:
-                self.grasp_poses = {part: com2world.copy()}
-            self.goals[part] = wrench_goal(com2world, self.grasp_poses[part], force_n, torque_nm,
-                                           *self.geometric_stiffness)
+                self.grasp_poses = {part: engine.com2world(part).copy()}
+            self.goals[part] = wrench_goal(self.grasp_poses[part], force_n, torque_nm, *self.geometric_stiffness)
 
     def release_wrenches(self) -> None:
         """The controller holds nothing: no wrench, no goal, and the next wrench starts a new grasp."""
@@ -114,8 +112,8 @@ class HandInput:
         com2world = self.engine.com2world
         lines = []
         for part, (force_n, _, _) in self.wrenches.items():
-            pose = com2world(part)
-            lines.append((pose[:3, 3], pose[:3, 3] + pose[:3, :3] @ force_n / self.geometric_stiffness[0]))
+            com_m = com2world(part)[:3, 3]
+            lines.append((com_m, com_m + force_n / self.geometric_stiffness[0]))
         for part, (spring, _) in self.springs.items():
             lines.append((com2world(part)[:3, 3], spring.target_position_m))
         return lines
@@ -165,7 +163,7 @@ class HandInput:
                 self.targets = {part: goal}
                 self._step_toward(part, *goal)
             else:
-                engine.apply_wrench_com(part, force_n, torque_nm)
+                engine.apply_wrench(part, force_n, torque_nm)
 
     def _step_toward(self, part: str, goal_m: np.ndarray, goal_rotation: Rotation) -> None:
         engine = self.engine

@@ -10,7 +10,7 @@ GLOVE_GRASP = "/glove/grasp"              # virdas_msgs/GraspState, glove driver
 JOINT_SPECS = "/assembly/joint_specs"     # virdas_msgs/JointSpecArray, latched, constraint manager
 ASSEMBLY_EVENTS = "/assembly/events"      # virdas_msgs/AssemblyEvent, every node that raises events
 STIFFNESS_STATE = "/assembly/stiffness"   # virdas_msgs/StiffnessState, stiffness controller
-HAND_WRENCH = "/hand/wrench"              # geometry_msgs/WrenchStamped, frame_id = held part (its COM frame)
+HAND_WRENCH = "/hand/wrench"              # virdas_msgs/HandWrench: on the held part, at its COM, scene frame
 HAND_SPRING = "/hand/spring"              # virdas_msgs/HandSpring, stiffness controller: the spring the physics evaluates
 PART_STATES = "/parts/states"             # virdas_msgs/PartStateArray, physics
 PART_CONTACTS = "/parts/contacts"         # virdas_msgs/ContactConstraintArray, physics

@@ -10,10 +10,9 @@ from collections.abc import Callable, Collection, Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import WrenchStamped
 from std_msgs.msg import ColorRGBA
 from virdas_msgs.msg import (
-    AssemblyEvent, ContactConstraint, ContactConstraintArray, HandSpring, JointSpecArray,
+    AssemblyEvent, ContactConstraint, ContactConstraintArray, HandSpring, HandWrench, JointSpecArray,
 )
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -37,7 +36,7 @@ def load_replay_inputs(path: str) -> list[tuple[float, object]]:
 
     from virdas_ros.bag.reader import BagReader
 
-    types = {HAND_WRENCH: WrenchStamped, HAND_SPRING: HandSpring, JOINT_SPECS: JointSpecArray}
+    types = {HAND_WRENCH: HandWrench, HAND_SPRING: HandSpring, JOINT_SPECS: JointSpecArray}
     inputs = sorted(((m.log_time_ns * 1e-9, deserialize_message(m.data, types[m.topic]))
                      for m in BagReader(path).messages(topics=list(types))), key=lambda item: item[0])
     if not inputs:
@@ -107,12 +106,14 @@ def joints_from_specs(specs: Iterable, engine: PhysicsEngine, declared: Mapping[
     return joints, rejections
 
 
-def wrench_from_msg(message: WrenchStamped, part_names: Collection[str]) -> tuple[np.ndarray, np.ndarray]:
-    """A hand wrench on the part ``header.frame_id`` of ``part_names``: (force [N], torque [N m]) in its COM axes;
-    InputError for an unknown part or a non-finite wrench."""
-    part = message.header.frame_id
+def wrench_from_msg(message: HandWrench, part_names: Collection[str]) -> tuple[np.ndarray, np.ndarray]:
+    """A hand wrench on the part ``part`` of ``part_names``: (force [N], torque [N m]) at its COM, scene frame;
+    InputError for an unknown part, a frame other than the scene's or a non-finite wrench."""
+    part = message.part
     if part not in part_names:
-        raise InputError(f"hand wrench names unknown part {part!r} in header.frame_id")
+        raise InputError(f"hand wrench names unknown part {part!r}")
+    if message.header.frame_id not in ("", SCENE_FRAME):
+        raise InputError(f"hand wrench on {part!r} is in frame {message.header.frame_id!r}, expected {SCENE_FRAME!r}")
     return wrench_to_arrays(message.wrench, f"hand wrench on {part!r}")
 
 

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from virdas_msgs.msg import AssemblyEvent, HandSpring, JointSpecArray
+from virdas_msgs.msg import AssemblyEvent, HandSpring, HandWrench, JointSpecArray
 from virdas_msgs.msg import PartState as PartStateMsg
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 
@@ -115,10 +115,10 @@ def spring_message(stamp: Time, frame_id: str, part: str, command: WrenchCommand
     return spring
 
 
-def wrench_message(stamp: Time, part: str, force_n: np.ndarray, torque_nm: np.ndarray) -> WrenchStamped:
-    """The wrench on ``part`` ("" for none) in the part's own axes, at its centre of mass."""
-    wrench = WrenchStamped(wrench=arrays_to_wrench(force_n, torque_nm))
-    wrench.header.stamp, wrench.header.frame_id = stamp, part
+def wrench_message(stamp: Time, frame_id: str, part: str, force_n: np.ndarray, torque_nm: np.ndarray) -> HandWrench:
+    """The wrench on ``part`` ("" for none) at its centre of mass, in the scene frame ``frame_id``."""
+    wrench = HandWrench(part=part, wrench=arrays_to_wrench(force_n, torque_nm))
+    wrench.header.stamp, wrench.header.frame_id = stamp, frame_id
     return wrench
 
 
@@ -171,7 +171,7 @@ class StiffnessOutputs:
 
     def __init__(self, node: Node, frame_id: str, spring_in_physics: bool, geometric: bool) -> None:
         self._node, self.frame_id, self.spring_in_physics, self.geometric = node, frame_id, spring_in_physics, geometric
-        self.wrench_publisher = node.create_publisher(WrenchStamped, HAND_WRENCH, STREAM_QOS)
+        self.wrench_publisher = node.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
         self.spring_publisher = node.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
         self.state_publisher = node.create_publisher(StiffnessStateMsg, STIFFNESS_STATE, STREAM_QOS)
         # Events as every events publisher should offer them (transient local, deep): a recorder that met
@@ -186,8 +186,8 @@ class StiffnessOutputs:
             self.spring_publisher.publish(spring_message(stamp, self.frame_id, part, command, carried_n, self.geometric,
                                                          sample))
 
-    def wrench(self, stamp: Time, part: str, force_part_n: np.ndarray, torque_part_nm: np.ndarray) -> None:
-        self.wrench_publisher.publish(wrench_message(stamp, part, force_part_n, torque_part_nm))
+    def wrench(self, stamp: Time, part: str, force_world_n: np.ndarray, torque_world_nm: np.ndarray) -> None:
+        self.wrench_publisher.publish(wrench_message(stamp, self.frame_id, part, force_world_n, torque_world_nm))
 
     def zero_wrench(self, stamp: Time, held: str | None) -> None:
         """No force: on the held part, or (nothing held) on none, the physics' spring emptied too."""
