@@ -117,6 +117,20 @@ class Handled:
         return counted
 
 
+def deliver_part_states(graph, node, publisher, message, attempts: int = 4) -> None:
+    """Publish part states until the stiffness controller has taken one more array (it polls them when it reads them)."""
+    before = node.states.received
+
+    def taken() -> bool:
+        node.part_states  # noqa: B018 -- a read takes what is waiting
+        return node.states.received > before
+    for _ in range(attempts):
+        publisher.publish(message)
+        if graph.spin_until(taken, 2.0):
+            return
+    raise AssertionError(f"{publisher.topic_name}: the node did not take the message")
+
+
 def deliver(graph, handled: Handled, publisher, message, attempts: int = 4) -> None:
     """Publish ``message`` until the node has handled one more message on that topic."""
     topic = publisher.topic_name
@@ -386,7 +400,7 @@ class StiffnessRig:
         message.parts[0].fixed = True
         message.parts[0].com = Point(x=0.0, y=0.0, z=0.0075)
         message.parts[1].com = Point(x=0.0, y=0.0, z=0.04)
-        deliver(self.graph, self.handled, self.parts_pub, message)
+        deliver_part_states(self.graph, self.node, self.parts_pub, message)
 
     def hand(self, position=HAND_AT_PEG) -> HandWrench:
         self.t_s += 0.001
@@ -466,7 +480,7 @@ def test_stiffness_controller_rejects_bad_input_and_still_answers_every_hand_pos
             assert rig.state()[:2] == (hand, held)
     elif kind == "parts":
         states.header.stamp = stamp
-        deliver(rig.graph, rig.handled, rig.parts_pub, states)
+        deliver_part_states(rig.graph, rig.node, rig.parts_pub, states)
         for state in states.parts:
             bad = (wire(state.name) not in rig.node.parts
                    or pose_is_valid(state.pose, QUATERNION_NORM_TOLERANCE) is False) or not finite(

@@ -9,10 +9,10 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
-from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray, PartStateArray
+from virdas_msgs.msg import AssemblyEvent, GraspState, JointSpecArray
 from virdas_ros.core.errors import InputError, StiffnessError, VirdasError
 from virdas_ros.core.experience import ExperienceTable
-from virdas_ros.core.grasp_selection import PartSample, nearest_part, sampled_part_motion
+from virdas_ros.core.grasp_selection import nearest_part, sampled_part_motion
 from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.hand_loop import GraspIntent, HandStampGate, LoopDelayEstimate
 from virdas_ros.core.stiffness import (
@@ -22,12 +22,12 @@ from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import time_to_seconds
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.log_gate import log_due
-from virdas_ros.ros.newest_message import NewestMessage
+from virdas_ros.ros.part_state_intake import PartStateIntake
 from virdas_ros.ros.node_main import run_node
-from virdas_ros.ros.stiffness_messages import StiffnessOutputs, hand_pose_arrays, joint_geometries, read_part_samples
+from virdas_ros.ros.stiffness_messages import StiffnessOutputs, hand_pose_arrays, joint_geometries
 from virdas_ros.ros.stiffness_parameters import declare_scene_path, declare_stiffness_parameters
 from virdas_ros.ros.subscriptions import MAX_TAKEN, message_waiting, take_waiting
-from virdas_ros.ros.topics import GLOVE_GRASP, HAND_POSE, JOINT_SPECS, LATCHED_QOS, PART_STATES, STREAM_QOS
+from virdas_ros.ros.topics import GLOVE_GRASP, HAND_POSE, JOINT_SPECS, LATCHED_QOS, STREAM_QOS
 
 EVENT_KINDS = {HardToAssemble: AssemblyEvent.KIND_HARD_TO_ASSEMBLE, WrongDirection: AssemblyEvent.KIND_WRONG_DIRECTION,
                ExperienceUpdated: AssemblyEvent.KIND_EXPERIENCE_UPDATED}
@@ -55,8 +55,6 @@ class StiffnessControllerNode(Node):
         self.stamps = HandStampGate(self.tracker_timeout_s, params.max_stamp_jump_s)
         self.intent = GraspIntent()
         self.hand_poses_received = self.hand_poses_superseded = 0  # superseded: a newer pose was waiting, no update
-        self._part_samples: dict[str, PartSample] = {}
-        self._newest_states = NewestMessage(bytes)  # read when needed: states come at 1 kHz
         self.joints: list[JointGeometry] = []
         self.hand: tuple[np.ndarray, np.ndarray] | None = None
         self._destroyed = False
@@ -65,18 +63,20 @@ class StiffnessControllerNode(Node):
         self.event_publisher = out.event_publisher
         self._hand_subscription = self.create_subscription(PoseStamped, HAND_POSE, self._on_hand_pose, STREAM_QOS)
         self._grasp_subscription = self.create_subscription(GraspState, GLOVE_GRASP, self._on_grasp, STREAM_QOS)
+        sim_time = self.get_parameter("use_sim_time").value
+        self.states = PartStateIntake(self, self.delay, self.parts, out, polled=not sim_time)
         # Taken before each hand pose and glove sample on simulated time (docs/simulated-time.md).
-        self._state_subscriptions = (
-            self.create_subscription(PartStateArray, PART_STATES, self._on_part_states, STREAM_QOS, raw=True),
-            self.create_subscription(JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS))
+        self._state_subscriptions = (self.states.subscription, self.create_subscription(
+            JointSpecArray, JOINT_SPECS, self._on_joint_specs, LATCHED_QOS))
         self._lockstep = (LockstepAcknowledger(self, [self._hand_subscription.topic_name, self._grasp_subscription.topic_name])
-                          if self.get_parameter("use_sim_time").value else None)
+                          if sim_time else None)
         self.create_timer(self.tracker_timeout_s / 4.0, self._on_timer)
         self.get_logger().info(f"scene {scene.spec.name!r} ({len(self.parts)} parts), step {params.timestep_s:g} s, "
                                f"table {self.table_path}")
 
     # The grasp state is the core's; these name it for logs and tests.
     held = property(lambda self: self.controller.grasped_part)
+    part_states = property(lambda self: self.states.samples())  # each part's newest valid state, read now
     glove_grasping = property(lambda self: self.intent.glove_closed)
     grasp_pending = property(lambda self: self.intent.pending)
     physics_silent = property(lambda self: self.delay.silent)
@@ -153,20 +153,6 @@ class StiffnessControllerNode(Node):
                 self._release("the glove opened", self.out.stamp_or_now(message.header.stamp))
         finally:
             self._ack(self._grasp_subscription, message.header.stamp)
-
-    def _on_part_states(self, data: bytes) -> None:
-        if self.delay.part_states_came(self._now_ns() * 1e-9):
-            self.get_logger().info("part states are back: stiffness tuning and the delay estimate resume")
-        self._newest_states.put(data)
-
-    @property
-    def part_states(self) -> dict[str, PartSample]:
-        """Each part's newest valid state: the newest array received is checked and read here, when it is needed."""
-        data = self._newest_states.take()
-        stamp, rejected = read_part_samples(data, self.parts, self._part_samples) if data is not None else (None, [])
-        for text, key in rejected:
-            self.out.reject(text, stamp, once=key)
-        return self._part_samples
 
     def _on_joint_specs(self, message: JointSpecArray) -> None:
         self.joints, rejected = joint_geometries(message, self.parts)
@@ -287,6 +273,7 @@ class StiffnessControllerNode(Node):
             if self.held is not None:
                 self.controller.release()
             self._save_table()
+            self.states.destroy()
         super().destroy_node()
 
 
