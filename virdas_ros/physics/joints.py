@@ -197,12 +197,17 @@ class _Plan:
     parent_offset: np.ndarray = field(init=False)  # (J, 3)
     child_rotation: np.ndarray = field(init=False)
     child_offset: np.ndarray = field(init=False)
+    kernel_rows: tuple = field(init=False)  # the row arguments of projection_kernel.rows and .project, in order
 
     def __post_init__(self) -> None:
         self.parent_rotation = np.ascontiguousarray(self.anchor2parent[:, :3, :3]).reshape(-1, 3, 3)
         self.parent_offset = np.ascontiguousarray(self.anchor2parent[:, :3, 3]).reshape(-1, 3)
         self.child_rotation = np.ascontiguousarray(self.anchor2child[:, :3, :3]).reshape(-1, 3, 3)
         self.child_offset = np.ascontiguousarray(self.anchor2child[:, :3, 3]).reshape(-1, 3)
+        self.kernel_rows = (self.parent, self.child, self.parent_rotation, self.parent_offset, self.child_rotation,
+                            self.child_offset, self.row_joint, self.row_direction, self.row_measure, self.row_special,
+                            self.is_rotation, self.limit_joint, self.limit_quantity, self.limit_bound, self.limit_sign,
+                            self.limit_cylinder_plane, self.column_of)
 
 
 class ProjectionSolver:
@@ -299,15 +304,12 @@ class ProjectionSolver:
 
     def _rows(self, plan: _Plan, states: BodyStates) -> ProjectionRows:
         """Errors and Jacobian of the equality rows and of the limit rows within the margin."""
-        rotations = np.concatenate([states.rotations, np.eye(3)[None]])
-        positions = np.concatenate([states.positions, np.zeros((1, 3))])
         if self._uses_kernel(plan):
             errors, jacobian, is_limit, is_rotation = projection_kernel.rows(
-                rotations, positions, plan.parent, plan.child, plan.parent_rotation, plan.parent_offset,
-                plan.child_rotation, plan.child_offset, plan.row_joint, plan.row_direction, plan.row_measure,
-                plan.row_special, plan.is_rotation, plan.limit_joint, plan.limit_quantity, plan.limit_bound,
-                plan.limit_sign, plan.limit_cylinder_plane, plan.column_of, len(plan.columns), self.limit_margin_m)
+                states.rotations, states.positions, *plan.kernel_rows, len(plan.columns), self.limit_margin_m)
             return ProjectionRows(errors, jacobian, is_limit, is_rotation, plan.columns)
+        rotations = np.concatenate([states.rotations, np.eye(3)[None]])
+        positions = np.concatenate([states.positions, np.zeros((1, 3))])
         rotation_p = rotations[plan.parent] @ plan.anchor2parent[:, :3, :3]  # (J, 3, 3) parent anchor axes
         rotation_c = rotations[plan.child] @ plan.anchor2child[:, :3, :3]
         origin_p = np.einsum("jab,jb->ja", rotations[plan.parent], plan.anchor2parent[:, :3, 3]) + positions[plan.parent]
@@ -416,6 +418,21 @@ class ProjectionSolver:
         if not records:
             return report
         plan = self._plan(records, bodies, len(states.positions), mobile)
+        if self._uses_kernel(plan):
+            try:
+                done, report.before_m, report.before_rad = projection_kernel.project(
+                    states.rotations, states.positions, states.linear, states.angular, *plan.kernel_rows, plan.order,
+                    plan.inverse_mass, plan.inverse_inertia_principal, self.limit_margin_m, float(timestep_s),
+                    bool(velocities), self.regularization)
+            except np.linalg.LinAlgError:
+                done = projection_kernel.NOT_FINITE
+            if done == projection_kernel.PROJECTED:
+                return self._measured(report, plan, states, measure)
+            if done != projection_kernel.NOT_FINITE:
+                return report
+            # Not finite (a diverging step) or singular: the numpy path, which carries NaN on to the
+            # engine's guard (a rollback) and solves a singular system by least squares.
+            report = ProjectionReport()
         rows = self._rows(plan, states)
         if rows.errors.size == 0:
             return report
@@ -425,17 +442,6 @@ class ProjectionSolver:
         if not plan.columns:
             return report
         order = plan.order
-        if self._uses_kernel(plan):
-            try:
-                if projection_kernel.project(rows.errors, rows.jacobian, rows.is_limit, order, states.rotations,
-                                             states.positions, states.linear, states.angular, plan.inverse_mass,
-                                             plan.inverse_inertia_principal, float(timestep_s), bool(velocities),
-                                             self.regularization):
-                    return self._measured(report, plan, states, measure)
-            except np.linalg.LinAlgError:
-                pass
-            # Not finite (a diverging step) or singular: the numpy path, which carries NaN on to the
-            # engine's guard (a rollback) and solves a singular system by least squares.
         # M^-1 J^T and J M^-1 J^T of all rows once (the velocity step does not move the bodies): subsets index them
         if len(rows.errors) > SPARSE_ROWS:
             weighted_all, jac_sparse = self._sparse_weighted(plan, states, rows.jacobian)

@@ -3,13 +3,18 @@
 
 The numpy path evaluates all joints at once, but on a scene like the mechanism (8 joints, about
 30 rows) its ~150 array operations on tiny arrays cost half a physics step in call overhead alone
-(bench/report.md, "Profile of a projection-design step"). Here the same arithmetic runs as one
-compiled function per evaluation. Compiled once per machine (``cache=True`` keeps the machine
-code next to this file, or in numba's user cache when that is read-only).
+(bench/report.md, "Profile of a projection-design step"). Here the same arithmetic runs in one
+compiled call per projection (``project``: rows, both solves and the write-back). The 3x3
+products are written out as loops: numba's ``@`` on arrays this small costs a BLAS call each, more
+than the arithmetic. A row touches two bodies (child and parent), so the rows are kept as two
+6-column blocks each and the mass-weighted products use only those blocks, not the dense
+Jacobian. Compiled once per machine (``cache=True`` keeps the machine code next to this file, or
+in numba's user cache when that is read-only).
 
 Arguments are the arrays of ``joints._Plan`` and ``joints.BodyStates``; see there for their
-meaning. Rotations and positions come padded with one extra body, the world (identity, origin),
-that joints to the world or to a fixed part use as parent.
+meaning. A body index equal to the number of bodies (``rotations.shape[0]``) is the world
+(identity, origin), which joints to the world or to a fixed part use as parent; arrays padded
+with that body (``rows``' callers on the numpy path) give the same results.
 """
 
 from __future__ import annotations
@@ -18,6 +23,9 @@ import numpy as np
 from numba import njit
 
 AXIAL, PLANE, ANGLE = 0, 1, 2  # the quantity a limit bounds (joints._AXIAL, ... are these)
+# What ``project`` did: projected the states; found no rows; found rows but no body to move;
+# found a non-finite input and changed nothing (ProjectionSolver then takes its numpy path).
+PROJECTED, NO_ROWS, NO_MOBILE, NOT_FINITE = 0, 1, 2, 3
 
 
 @njit(cache=True)
@@ -50,80 +58,136 @@ def _rotation_vector(relative):
 @njit(cache=True)
 def _rotation_matrix(vector):
     """As ``joints._batched_rotation_matrices`` for one vector (Rodrigues)."""
+    result = np.zeros((3, 3))
+    for a in range(3):
+        result[a, a] = 1.0
     angle = np.sqrt(vector[0] ** 2 + vector[1] ** 2 + vector[2] ** 2)
-    result = np.eye(3)
     if angle < 1e-12:
         return result
     x, y, z = vector[0] / angle, vector[1] / angle, vector[2] / angle
     skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return result + np.sin(angle) * skew + (1.0 - np.cos(angle)) * (skew @ skew)
+    sine, versine = np.sin(angle), 1.0 - np.cos(angle)
+    for a in range(3):
+        for b in range(3):
+            square = skew[a, 0] * skew[0, b] + skew[a, 1] * skew[1, b] + skew[a, 2] * skew[2, b]
+            result[a, b] += sine * skew[a, b] + versine * square
+    return result
 
 
 @njit(cache=True)
-def rows(rotations, positions, parent, child, parent_rotation, parent_offset, child_rotation, child_offset, row_joint,
-         row_direction, row_measure, row_special, is_rotation, limit_joint, limit_quantity, limit_bound, limit_sign,
-         limit_cylinder_plane, column_of, k, limit_margin_m):
-    """Errors (m,), Jacobian (m, 6k), is_limit (m,), is_rotation (m,) of the equality rows and of
-    the limit rows within ``limit_margin_m``, as ``ProjectionSolver._rows`` computes them."""
+def _frame(rotations, positions, body, local_rotation, local_offset, rotation_out, origin_out):
+    """A frame fixed to ``body`` (the world when ``body`` is past the last body) in the scene frame:
+    ``rotation_out = R_body @ local_rotation``, ``origin_out = R_body @ local_offset + x_body``."""
+    if body >= rotations.shape[0]:
+        for a in range(3):
+            origin_out[a] = local_offset[a]
+            for b in range(3):
+                rotation_out[a, b] = local_rotation[a, b]
+        return
+    for a in range(3):
+        origin_out[a] = (rotations[body, a, 0] * local_offset[0] + rotations[body, a, 1] * local_offset[1]
+                         + rotations[body, a, 2] * local_offset[2]) + positions[body, a]
+        for b in range(3):
+            rotation_out[a, b] = (rotations[body, a, 0] * local_rotation[0, b] + rotations[body, a, 1] * local_rotation[1, b]
+                                  + rotations[body, a, 2] * local_rotation[2, b])
+
+
+@njit(cache=True)
+def _block_rows(rotations, positions, parent, child, parent_rotation, parent_offset, child_rotation, child_offset, row_joint,
+                row_direction, row_measure, row_special, is_rotation, limit_joint, limit_quantity, limit_bound, limit_sign,
+                limit_cylinder_plane, column_of, k, limit_margin_m):
+    """The rows of ``rows`` with each row's Jacobian as its two body blocks: errors (m,), blocks
+    (m, 2, 6) of the child (0) and the parent (1) in twist order (omega, v), their columns (m, 2)
+    (-1: not a moving body of the solve), is_limit (m,), is_rotation (m,)."""
     joints = parent.shape[0]
     e = row_direction.shape[0]
     candidates = row_joint.shape[0]
     vectors = np.zeros((joints, 7, 3))  # scene axes, parent anchor axes, x_c x z_p
-    measures = np.zeros((joints, 3, 3))  # relative rotation vector, z_p x z_c, anchor offset
-    origin_c = np.zeros((joints, 3))
-    axes_c = np.zeros((joints, 3, 3))
+    measures = np.empty((joints, 3, 3))  # relative rotation vector, z_p x z_c, anchor offset
+    origin_c = np.empty((joints, 3))
+    axes_c = np.empty((joints, 3, 3))
+    rotation_p = np.empty((3, 3))
+    rotation_c = np.empty((3, 3))
+    origin_p = np.empty(3)
+    relative = np.empty((3, 3))
     for j in range(joints):
-        rotation_p = rotations[parent[j]] @ parent_rotation[j]
-        rotation_c = rotations[child[j]] @ child_rotation[j]
-        origin_p = rotations[parent[j]] @ parent_offset[j] + positions[parent[j]]
-        origin_c[j] = rotations[child[j]] @ child_offset[j] + positions[child[j]]
+        _frame(rotations, positions, parent[j], parent_rotation[j], parent_offset[j], rotation_p, origin_p)
+        _frame(rotations, positions, child[j], child_rotation[j], child_offset[j], rotation_c, origin_c[j])
         for a in range(3):
             vectors[j, a, a] = 1.0
-            vectors[j, 3 + a] = rotation_p[:, a]
-            axes_c[j, a] = rotation_c[:, a]
-        vectors[j, 6] = _cross(axes_c[j, 0], vectors[j, 5])
-        measures[j, 0] = _rotation_vector(rotation_c @ np.ascontiguousarray(rotation_p.T))
-        measures[j, 1] = _cross(vectors[j, 5], axes_c[j, 2])
-        measures[j, 2] = origin_c[j] - origin_p
+            for b in range(3):
+                vectors[j, 3 + a, b] = rotation_p[b, a]
+                axes_c[j, a, b] = rotation_c[b, a]
+        x_c, z_p, z_c = axes_c[j, 0], vectors[j, 5], axes_c[j, 2]
+        vectors[j, 6, 0] = x_c[1] * z_p[2] - x_c[2] * z_p[1]
+        vectors[j, 6, 1] = x_c[2] * z_p[0] - x_c[0] * z_p[2]
+        vectors[j, 6, 2] = x_c[0] * z_p[1] - x_c[1] * z_p[0]
+        for a in range(3):
+            for b in range(3):  # rotation_c @ rotation_p.T
+                relative[a, b] = rotation_c[a, 0] * rotation_p[b, 0] + rotation_c[a, 1] * rotation_p[b, 1] \
+                    + rotation_c[a, 2] * rotation_p[b, 2]
+        measures[j, 0] = _rotation_vector(relative)
+        measures[j, 1, 0] = z_p[1] * z_c[2] - z_p[2] * z_c[1]
+        measures[j, 1, 1] = z_p[2] * z_c[0] - z_p[0] * z_c[2]
+        measures[j, 1, 2] = z_p[0] * z_c[1] - z_p[1] * z_c[0]
+        for a in range(3):
+            measures[j, 2, a] = origin_c[j, a] - origin_p[a]
     errors = np.empty(candidates)
     directions = np.empty((candidates, 3))
     keep = np.ones(candidates, dtype=np.bool_)
     for i in range(e):
         j = row_joint[i]
-        directions[i] = vectors[j, row_direction[i]]
+        d = vectors[j, row_direction[i]]
+        for a in range(3):
+            directions[i, a] = d[a]
         if row_special[i]:
-            errors[i] = axes_c[j, 0] @ vectors[j, 5]
+            x_c, z_p = axes_c[j, 0], vectors[j, 5]
+            errors[i] = x_c[0] * z_p[0] + x_c[1] * z_p[1] + x_c[2] * z_p[2]
         else:
-            errors[i] = directions[i] @ measures[j, row_measure[i]]
+            measure = measures[j, row_measure[i]]
+            errors[i] = d[0] * measure[0] + d[1] * measure[1] + d[2] * measure[2]
+    in_plane = np.empty(3)
     for n in range(candidates - e):
         j = limit_joint[n]
         z_p, offset = vectors[j, 5], measures[j, 2]
-        axial = z_p @ offset
-        in_plane = offset - axial * z_p
-        radius = np.sqrt(in_plane @ in_plane)
+        axial = z_p[0] * offset[0] + z_p[1] * offset[1] + z_p[2] * offset[2]
+        for a in range(3):
+            in_plane[a] = offset[a] - axial * z_p[a]
+        radius = np.sqrt(in_plane[0] * in_plane[0] + in_plane[1] * in_plane[1] + in_plane[2] * in_plane[2])
         x_c, y_c, z_c = axes_c[j, 0], axes_c[j, 1], axes_c[j, 2]
         if limit_cylinder_plane[n]:
-            angle = np.arctan2(y_c @ z_p, z_c @ z_p)
+            angle = np.arctan2(y_c[0] * z_p[0] + y_c[1] * z_p[1] + y_c[2] * z_p[2],
+                               z_c[0] * z_p[0] + z_c[1] * z_p[1] + z_c[2] * z_p[2])
             axis = x_c
         else:
-            angle = np.arctan2(vectors[j, 4] @ x_c, vectors[j, 3] @ x_c)
+            x_p, y_p = vectors[j, 3], vectors[j, 4]
+            angle = np.arctan2(y_p[0] * x_c[0] + y_p[1] * x_c[1] + y_p[2] * x_c[2],
+                               x_p[0] * x_c[0] + x_p[1] * x_c[1] + x_p[2] * x_c[2])
             axis = z_p
         quantity = limit_quantity[n]
+        sign = limit_sign[n]
         if quantity == AXIAL:
-            value, direction = axial, z_p
+            value = axial
+            for a in range(3):
+                directions[e + n, a] = sign * z_p[a]
         elif quantity == PLANE:
-            value, direction = radius, in_plane / (radius if radius > 1e-12 else 1.0)
+            value = radius
+            scale = radius if radius > 1e-12 else 1.0
+            for a in range(3):
+                directions[e + n, a] = sign * (in_plane[a] / scale)
         else:
-            value, direction = angle, axis
-        errors[e + n] = limit_sign[n] * (value - limit_bound[n])
-        directions[e + n] = limit_sign[n] * direction
+            value = angle
+            for a in range(3):
+                directions[e + n, a] = sign * axis[a]
+        errors[e + n] = sign * (value - limit_bound[n])
         keep[e + n] = errors[e + n] <= limit_margin_m and (quantity != PLANE or radius > 1e-12)
     m = 0
     for i in range(candidates):
         if keep[i]:
             m += 1
     out_errors = np.empty(m)
-    jacobian = np.zeros((m, 6 * k))
+    blocks = np.zeros((m, 2, 6))
+    columns = np.full((m, 2), -1, dtype=np.int64)
     out_limit = np.empty(m, dtype=np.bool_)
     out_rotation = np.empty(m, dtype=np.bool_)
     r = 0
@@ -135,33 +199,108 @@ def rows(rotations, positions, parent, child, parent_rotation, parent_offset, ch
         out_errors[r] = errors[i]
         out_limit[r] = i >= e
         out_rotation[r] = is_rotation[i]
-        for body, sign in ((child[j], 1.0), (parent[j], -1.0)):
+        for side in range(2):
+            body = child[j] if side == 0 else parent[j]
+            sign = 1.0 if side == 0 else -1.0
             column = column_of[body]
             if column >= k:  # the world, a fixed part, or a part held still
                 continue
+            columns[r, side] = column
             if is_rotation[i]:
-                jacobian[r, 6 * column:6 * column + 3] = sign * d
+                for a in range(3):
+                    blocks[r, side, a] = sign * d[a]
             else:
-                jacobian[r, 6 * column:6 * column + 3] = sign * _cross(origin_c[j] - positions[body], d)
-                jacobian[r, 6 * column + 3:6 * column + 6] = sign * d
+                lx = origin_c[j, 0] - positions[body, 0]
+                ly = origin_c[j, 1] - positions[body, 1]
+                lz = origin_c[j, 2] - positions[body, 2]
+                blocks[r, side, 0] = sign * (ly * d[2] - lz * d[1])
+                blocks[r, side, 1] = sign * (lz * d[0] - lx * d[2])
+                blocks[r, side, 2] = sign * (lx * d[1] - ly * d[0])
+                for a in range(3):
+                    blocks[r, side, 3 + a] = sign * d[a]
         r += 1
-    return out_errors, jacobian, out_limit, out_rotation
+    return out_errors, blocks, columns, out_limit, out_rotation
 
 
 @njit(cache=True)
-def _solve(matrix, rhs, regularization):
-    """As ``ProjectionSolver._solve`` (dense): Tikhonov-regularized relative to the mean diagonal."""
-    n = rhs.shape[0]
+def rows(rotations, positions, parent, child, parent_rotation, parent_offset, child_rotation, child_offset, row_joint,
+         row_direction, row_measure, row_special, is_rotation, limit_joint, limit_quantity, limit_bound, limit_sign,
+         limit_cylinder_plane, column_of, k, limit_margin_m):
+    """Errors (m,), Jacobian (m, 6k), is_limit (m,), is_rotation (m,) of the equality rows and of
+    the limit rows within ``limit_margin_m``, as ``ProjectionSolver._rows`` computes them."""
+    errors, blocks, columns, is_limit, out_rotation = _block_rows(
+        rotations, positions, parent, child, parent_rotation, parent_offset, child_rotation, child_offset, row_joint,
+        row_direction, row_measure, row_special, is_rotation, limit_joint, limit_quantity, limit_bound, limit_sign,
+        limit_cylinder_plane, column_of, k, limit_margin_m)
+    jacobian = np.zeros((errors.shape[0], 6 * k))
+    for r in range(errors.shape[0]):
+        for side in range(2):
+            column = columns[r, side]
+            if column >= 0:
+                for a in range(6):
+                    jacobian[r, 6 * column + a] = blocks[r, side, a]
+    return errors, jacobian, is_limit, out_rotation
+
+
+@njit(cache=True)
+def _regularized(matrix, index, regularization):
+    """``matrix[index][:, index]`` Tikhonov-regularized relative to its mean diagonal, as
+    ``ProjectionSolver._solve`` (dense) regularizes it."""
+    n = index.shape[0]
+    out = _subset(matrix, index)
     scale = 0.0
     for i in range(n):
-        scale += matrix[i, i]
+        scale += out[i, i]
     scale = max(scale / n, 1e-30)
-    regularized = matrix.copy()
     for i in range(n):
-        regularized[i, i] += regularization * scale
-    # Singular despite the regularization, or not finite (an overflow): numba raises
-    # np.linalg.LinAlgError, and ProjectionSolver falls back to its numpy path.
-    return np.linalg.solve(regularized, rhs)
+        out[i, i] += regularization * scale
+    return out
+
+
+@njit(cache=True)
+def _cholesky(matrix):
+    """The lower Cholesky factor of a symmetric matrix, in a new array; its first element NaN when
+    the matrix is not numerically positive definite."""
+    n = matrix.shape[0]
+    lower = np.zeros((n, n))
+    for j in range(n):
+        total = matrix[j, j]
+        for s in range(j):
+            total -= lower[j, s] * lower[j, s]
+        if not total > 0.0:  # also NaN
+            lower[0, 0] = np.nan
+            return lower
+        pivot = np.sqrt(total)
+        lower[j, j] = pivot
+        for i in range(j + 1, n):
+            total = matrix[i, j]
+            for s in range(j):
+                total -= lower[i, s] * lower[j, s]
+            lower[i, j] = total / pivot
+    return lower
+
+
+@njit(cache=True)
+def _solve(regularized, lower, rhs):
+    """The solution of ``regularized @ x = rhs``: with its Cholesky factor ``lower`` (J M^-1 J^T and
+    the regularization make it positive definite), else (a factor that failed, NaN) LU's."""
+    n = rhs.shape[0]
+    if n == 0 or np.isnan(lower[0, 0]):
+        # Singular despite the regularization, or not finite (an overflow): numba raises
+        # np.linalg.LinAlgError, and ProjectionSolver falls back to its numpy path.
+        return np.linalg.solve(regularized, rhs)
+    x = np.empty(n)
+    for i in range(n):
+        total = rhs[i]
+        for s in range(i):
+            total -= lower[i, s] * x[s]
+        x[i] = total / lower[i, i]
+    for i in range(n - 1, -1, -1):
+        total = x[i]
+        for s in range(i + 1, n):
+            total -= lower[s, i] * x[s]
+        x[i] = total / lower[i, i]
+    return x
 
 
 @njit(cache=True)
@@ -174,53 +313,139 @@ def _subset(matrix, index):
 
 
 @njit(cache=True)
-def project(errors, jacobian, is_limit, order, rotations, positions, linear, angular, inverse_mass,
-            inverse_inertia_principal, timestep_s, velocities, regularization):
+def _same(a, b):
+    if a.shape[0] != b.shape[0]:
+        return False
+    for i in range(a.shape[0]):
+        if a[i] != b[i]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _apply(weighted, columns, index, multipliers, k):
+    """sum over the rows ``index`` of their weighted blocks times ``multipliers``: (k, 6), M^-1 J^T lambda."""
+    out = np.zeros((k, 6))
+    for a in range(index.shape[0]):
+        r = index[a]
+        for side in range(2):
+            column = columns[r, side]
+            if column >= 0:
+                for b in range(6):
+                    out[column, b] += weighted[r, side, b] * multipliers[a]
+    return out
+
+
+@njit(cache=True)
+def project(rotations, positions, linear, angular, parent, child, parent_rotation, parent_offset, child_rotation,
+            child_offset, row_joint, row_direction, row_measure, row_special, is_rotation, limit_joint, limit_quantity,
+            limit_bound, limit_sign, limit_cylinder_plane, column_of, order, inverse_mass, inverse_inertia_principal,
+            limit_margin_m, timestep_s, velocities, regularization):
     """Project the bodies ``order`` (rotations, positions, velocities: modified in place) onto the
-    rows: the velocity impulse with one-sided limit rows (two active-set passes), then one
+    joints' rows: the velocity impulse with one-sided limit rows (two active-set passes), then one
     Gauss-Newton position step on the violated rows, as ``ProjectionSolver.project``.
 
-    Returns False, and changes nothing, when an input is not finite (a diverging step: the
-    numpy path carries the NaN on to the engine's guard). Nothing is written either when a solve
-    raises; the states are written only once both solves are done."""
-    m = errors.shape[0]
+    Returns (what it did: PROJECTED, NO_ROWS, NO_MOBILE or NOT_FINITE; the largest translation [m]
+    and rotation [rad] error of the equality rows before). NOT_FINITE (an input not finite: a
+    diverging step, which the numpy path carries on to the engine's guard) changes nothing;
+    nothing is written either when a solve raises: the states are written only once both solves
+    are done."""
     k = order.shape[0]
-    if not (np.isfinite(errors).all() and np.isfinite(jacobian).all()):
-        return False
+    errors, blocks, columns, is_limit, row_rotation = _block_rows(
+        rotations, positions, parent, child, parent_rotation, parent_offset, child_rotation, child_offset, row_joint,
+        row_direction, row_measure, row_special, is_rotation, limit_joint, limit_quantity, limit_bound, limit_sign,
+        limit_cylinder_plane, column_of, k, limit_margin_m)
+    m = errors.shape[0]
+    if m == 0:
+        return NO_ROWS, 0.0, 0.0
+    before_m, before_rad = 0.0, 0.0
+    for r in range(m):
+        if not np.isfinite(errors[r]):
+            return NOT_FINITE, before_m, before_rad
+        if not is_limit[r]:
+            if row_rotation[r]:
+                before_rad = max(before_rad, abs(errors[r]))
+            else:
+                before_m = max(before_m, abs(errors[r]))
+    if k == 0:
+        return NO_MOBILE, before_m, before_rad
+    if not np.isfinite(blocks).all():
+        return NOT_FINITE, before_m, before_rad
     for c in range(k):
         body = order[c]
         if not (np.isfinite(rotations[body]).all() and np.isfinite(linear[body]).all()
                 and np.isfinite(angular[body]).all()):
-            return False
-    weighted = np.empty((6 * k, m))  # M^-1 J^T, block by block
+            return NOT_FINITE, before_m, before_rad
+    inverse_inertia = np.empty((k, 3, 3))  # R diag(I^-1) R^T of each moving body
     for c in range(k):
         rotation = rotations[order[c]]
-        inverse_inertia = (rotation * inverse_inertia_principal[c]) @ rotation.T
-        weighted[6 * c:6 * c + 3] = inverse_inertia @ np.ascontiguousarray(jacobian[:, 6 * c:6 * c + 3].T)
-        weighted[6 * c + 3:6 * c + 6] = inverse_mass[c] * jacobian[:, 6 * c + 3:6 * c + 6].T
-    matrix = jacobian @ weighted
-    equality = ~is_limit
-    twist = np.empty(6 * k)
-    correction = np.zeros(6 * k)
+        for a in range(3):
+            for b in range(3):
+                inverse_inertia[c, a, b] = (rotation[a, 0] * inverse_inertia_principal[c, 0] * rotation[b, 0]
+                                            + rotation[a, 1] * inverse_inertia_principal[c, 1] * rotation[b, 1]
+                                            + rotation[a, 2] * inverse_inertia_principal[c, 2] * rotation[b, 2])
+    weighted = np.zeros((m, 2, 6))  # M^-1 J^T, by row and block
+    for r in range(m):
+        for side in range(2):
+            column = columns[r, side]
+            if column < 0:
+                continue
+            for a in range(3):
+                weighted[r, side, a] = (inverse_inertia[column, a, 0] * blocks[r, side, 0]
+                                        + inverse_inertia[column, a, 1] * blocks[r, side, 1]
+                                        + inverse_inertia[column, a, 2] * blocks[r, side, 2])
+                weighted[r, side, 3 + a] = inverse_mass[column] * blocks[r, side, 3 + a]
+    matrix = np.zeros((m, m))  # J M^-1 J^T: rows meet only in the bodies they share
+    for a in range(m):
+        for b in range(a, m):
+            total = 0.0
+            for s in range(2):
+                column = columns[a, s]
+                if column < 0:
+                    continue
+                for t in range(2):
+                    if columns[b, t] == column:
+                        for c in range(6):
+                            total += blocks[a, s, c] * weighted[b, t, c]
+            matrix[a, b] = total
+            matrix[b, a] = total
+    twist = np.empty((k, 6))
+    correction = np.zeros((k, 6))
+    factored = np.empty(0, dtype=np.int64)  # the rows of the factor below (none yet)
+    regularized = np.empty((0, 0))
+    lower = np.empty((0, 0))
     if velocities:
         for c in range(k):
-            twist[6 * c:6 * c + 3] = angular[order[c]]
-            twist[6 * c + 3:6 * c + 6] = linear[order[c]]
-        relative = jacobian @ twist
+            for a in range(3):
+                twist[c, a] = angular[order[c], a]
+                twist[c, 3 + a] = linear[order[c], a]
+        relative = np.zeros(m)
+        for r in range(m):
+            total = 0.0
+            for side in range(2):
+                column = columns[r, side]
+                if column >= 0:
+                    for a in range(6):
+                        total += blocks[r, side, a] * twist[column, a]
+            relative[r] = total
         active = np.empty(m, dtype=np.bool_)
         target = np.zeros(m)
         for i in range(m):
             positive_error = max(errors[i], 0.0)
             # one-sided limit rows: act only when the coordinate would leave the range this step
-            active[i] = equality[i] or relative[i] * timestep_s + positive_error < 0.0
+            active[i] = (not is_limit[i]) or relative[i] * timestep_s + positive_error < 0.0
             if is_limit[i]:
                 target[i] = -positive_error / timestep_s
         for _ in range(2):
             index = np.flatnonzero(active)
             if index.shape[0] == 0:
                 break
-            impulse = _solve(_subset(matrix, index), target[index] - relative[index], regularization)
-            correction = np.ascontiguousarray(weighted[:, index]) @ impulse
+            if not _same(index, factored):
+                factored = index
+                regularized = _regularized(matrix, index, regularization)
+                lower = _cholesky(regularized)
+            impulse = _solve(regularized, lower, target[index] - relative[index])
+            correction = _apply(weighted, columns, index, impulse, k)
             pulling = False
             for a in range(index.shape[0]):
                 if is_limit[index[a]] and impulse[a] < 0.0:
@@ -228,17 +453,28 @@ def project(errors, jacobian, is_limit, order, rotations, positions, linear, ang
                     pulling = True
             if not pulling:
                 break
-    violated = np.flatnonzero(equality | (errors < 0.0))
-    multipliers = _solve(_subset(matrix, violated), -errors[violated], regularization)
-    displacement = np.ascontiguousarray(weighted[:, violated]) @ multipliers
+    violated = np.flatnonzero(~is_limit | (errors < 0.0))
+    if not _same(violated, factored):  # usually the velocity step's rows: its factor serves again
+        regularized = _regularized(matrix, violated, regularization)
+        lower = _cholesky(regularized)
+    multipliers = _solve(regularized, lower, -errors[violated])
+    displacement = _apply(weighted, columns, violated, multipliers, k)
+    turned = np.empty((3, 3))
     for c in range(k):
         body = order[c]
         if velocities:
-            angular[body] = twist[6 * c:6 * c + 3] + correction[6 * c:6 * c + 3]
-            linear[body] = twist[6 * c + 3:6 * c + 6] + correction[6 * c + 3:6 * c + 6]
-        rotations[body] = _rotation_matrix(displacement[6 * c:6 * c + 3]) @ rotations[body]
-        positions[body] = positions[body] + displacement[6 * c + 3:6 * c + 6]
-    return True
+            for a in range(3):
+                angular[body, a] = twist[c, a] + correction[c, a]
+                linear[body, a] = twist[c, 3 + a] + correction[c, 3 + a]
+        turn = _rotation_matrix(displacement[c, :3])
+        for a in range(3):
+            for b in range(3):
+                turned[a, b] = turn[a, 0] * rotations[body, 0, b] + turn[a, 1] * rotations[body, 1, b] \
+                    + turn[a, 2] * rotations[body, 2, b]
+        rotations[body] = turned
+        for a in range(3):
+            positions[body, a] = positions[body, a] + displacement[c, 3 + a]
+    return PROJECTED, before_m, before_rad
 
 
 _warm = False
@@ -253,19 +489,19 @@ def warm_up() -> None:
     global _warm
     if _warm:
         return
-    rotations = np.concatenate([np.eye(3)[None], np.eye(3)[None]])  # one body and the world
-    positions = np.zeros((2, 3))
+    rotations = np.eye(3)[None].copy()  # one body; index 1 is the world
+    positions = np.zeros((1, 3))
     index = lambda values: np.array(values, int)  # noqa: E731 (as joints._plan builds them)
     flags = lambda values: np.array(values, bool)  # noqa: E731
     anchors = np.array([np.eye(4)])
     rotation, offset = np.ascontiguousarray(anchors[:, :3, :3]), np.ascontiguousarray(anchors[:, :3, 3])
-    errors, jacobian, is_limit, _ = rows(
-        rotations, positions, index([1]), index([0]), rotation, offset, rotation, offset, index([0] * 7),
-        index([3, 4, 0, 1, 2]), index([1, 1, 2, 2, 2]), flags([False] * 5), flags([True] * 2 + [False] * 3 + [True] * 2),
-        index([0, 0]), index([ANGLE, ANGLE]), np.array([-1.0, 1.0]), np.array([1.0, -1.0]), flags([False, False]),
-        index([0, 1]), 1, 1e-4)
-    project(errors, jacobian, is_limit, index([0]), rotations[:1].copy(), positions[:1].copy(), np.zeros((1, 3)),
-            np.zeros((1, 3)), np.array([1.0]), np.ones((1, 3)), 1e-3, True, 1e-10)
+    plan = (index([1]), index([0]), rotation, offset, rotation, offset, index([0] * 7),
+            index([3, 4, 0, 1, 2]), index([1, 1, 2, 2, 2]), flags([False] * 5), flags([True] * 2 + [False] * 3 + [True] * 2),
+            index([0, 0]), index([ANGLE, ANGLE]), np.array([-1.0, 1.0]), np.array([1.0, -1.0]), flags([False, False]),
+            index([0, 1]))
+    rows(rotations, positions, *plan, 1, 1e-4)
+    project(rotations, positions, np.zeros((1, 3)), np.zeros((1, 3)), *plan, index([0]), np.array([1.0]), np.ones((1, 3)),
+            1e-4, 1e-3, True, 1e-10)
     _warm = True
 
 
