@@ -65,6 +65,10 @@ REACH_MARGIN_M = 1e-3
 REACH_JOINTS = frozenset({"fixed", "prismatic", "revolute", "cylindrical", "spherical"})
 
 
+# The report of a step without a projection (no joints, or the chain design); never modified.
+_NOT_PROJECTED = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+
+
 def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
     """Same ranges measured from the same configuration."""
     if (a.translation_range_m, a.rotation_range_rad) != (b.translation_range_m, b.rotation_range_rad):
@@ -139,6 +143,7 @@ class BulletEngine(EngineBase):
                                     restitution=scene.spec.ground.restitution, physicsClientId=client)
         self.bodies: list[Body] = [create_body(client, part, collision_override) for part in scene.parts]
         self._index = {body.name: i for i, body in enumerate(self.bodies)}
+        self._body_ids = [body.body_id for body in self.bodies]
         self._by_id = {body.body_id: body.name for body in self.bodies}
         self._dynamic = [i for i, body in enumerate(self.bodies) if not body.fixed]
         self._dynamic_indices = np.array(self._dynamic, dtype=np.int64)
@@ -147,6 +152,7 @@ class BulletEngine(EngineBase):
         self._names = tuple(body.name for body in self.bodies)
         self._fixed = tuple(body.fixed for body in self.bodies)
         self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
+        self._records: list[JointRecord] | None = None  # the joints' records in order; None: to be listed
         self._surface = {part.name: (part.spec.friction_model, part.spec.friction, part.spec.restitution) for part in scene.parts}
         self._features: dict[str, MeshFeatures] = {}
         self._states = self._read_all()
@@ -214,32 +220,40 @@ class BulletEngine(EngineBase):
         self._read(states, list(range(n)))
         return states
 
+    # The per-body PyBullet calls of every step take the client id positionally: keyword parsing
+    # costs a sixth of each call.
     def _read(self, states: BodyStates, indices: list[int] | np.ndarray) -> None:
         """Read the bodies ``indices`` from PyBullet into ``states`` (one compiled unpacking of every body)."""
         if len(indices) == 0:
             return
         client = self.client
-        bodies = self.bodies
-        rows = []
-        for i in indices:
-            body_id = bodies[i].body_id
-            position, quaternion = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
-            linear, angular = pybullet.getBaseVelocity(body_id, physicsClientId=client)
-            rows.append(position + quaternion + linear + angular)
-        unpack_rows(np.array(rows), np.asarray(indices, dtype=np.int64), states.positions, states.rotations,
-                    states.linear, states.angular)
+        ids = self._body_ids
+        get_pose, get_velocity = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
+        values: list[float] = []
+        extend = values.extend
+        indices = np.asarray(indices, dtype=np.int64)
+        for i in indices.tolist():
+            position, quaternion = get_pose(ids[i], client)
+            linear, angular = get_velocity(ids[i], client)
+            extend(position)
+            extend(quaternion)
+            extend(linear)
+            extend(angular)
+        unpack_rows(np.array(values).reshape(-1, 13), indices, states.positions, states.rotations, states.linear,
+                    states.angular)
 
     def _write(self, indices: list[int] | np.ndarray, states: BodyStates | None = None) -> None:
         states = self._states if states is None else states
         if len(indices) == 0:
             return
         client = self.client
+        ids = self._body_ids
+        reset_pose, reset_velocity = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         indices = np.asarray(indices, dtype=np.int64)
         rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular).tolist()
         for i, row in zip(indices.tolist(), rows):
-            body_id = self.bodies[i].body_id
-            pybullet.resetBasePositionAndOrientation(body_id, row[0:3], row[3:7], physicsClientId=client)
-            pybullet.resetBaseVelocity(body_id, row[7:10], row[10:13], physicsClientId=client)
+            reset_pose(ids[i], row[0:3], row[3:7], client)
+            reset_velocity(ids[i], row[7:10], row[10:13], client)
 
     def _com2world(self, i: int, states: BodyStates | None = None) -> tuple[np.ndarray, np.ndarray]:
         states = self._states if states is None else states
@@ -413,6 +427,7 @@ class BulletEngine(EngineBase):
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
         self._jointed_indices = None
+        self._records = None
         self._awake_records = None
         self._joint_partners = None
         if joint.type in CONTACT_FREE_JOINTS:
@@ -472,6 +487,7 @@ class BulletEngine(EngineBase):
             raise PhysicsError(f"remove_joint: no joint named {name!r}")
         self._wake_joint(record)
         self._jointed_indices = None
+        self._records = None
         self._awake_records = None
         self._joint_partners = None
         if record.chain is not None:
@@ -546,13 +562,15 @@ class BulletEngine(EngineBase):
         if self._pair_targets:
             self._apply_pair_surfaces()
         for i, (force, torque) in self._wrenches.items():
-            body_id = self.bodies[i].body_id
+            body_id = self._body_ids[i]
             pybullet.applyExternalForce(body_id, -1, force.tolist(), self._states.positions[i].tolist(),
-                                        pybullet.WORLD_FRAME, physicsClientId=client)
-            pybullet.applyExternalTorque(body_id, -1, torque.tolist(), pybullet.WORLD_FRAME, physicsClientId=client)
+                                        pybullet.WORLD_FRAME, client)
+            x, y, z = torque.tolist()
+            if x or y or z:  # a zero torque adds nothing to Bullet's (and wakes nothing)
+                pybullet.applyExternalTorque(body_id, -1, [x, y, z], pybullet.WORLD_FRAME, client)
         self._wrenches.clear()
         self._displacements.clear()
-        pybullet.stepSimulation(physicsClientId=client)
+        pybullet.stepSimulation(client)
         if sleeping:
             self._read(self._states, self._awake_dynamic)
             if self.joint_design == "projection" and self._joints:
@@ -560,12 +578,14 @@ class BulletEngine(EngineBase):
                 self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
                 self._write(jointed)
             else:
-                self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+                self._last_report = _NOT_PROJECTED
             self._update_sleep(pushed)
             return
         self._read(self._states, self._dynamic_indices)
         if self.joint_design == "projection" and self._joints:
-            records = list(self._joints.values())
+            records = self._records
+            if records is None:
+                records = self._records = list(self._joints.values())
             self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
             if self._jointed_indices is None:
                 moving = {i for r in records for i in (r.parent_index, r.child_index)
@@ -573,7 +593,7 @@ class BulletEngine(EngineBase):
                 self._jointed_indices = np.array(sorted(moving), dtype=np.int64)
             self._write(self._jointed_indices)
         else:
-            self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+            self._last_report = _NOT_PROJECTED
 
     def _step_geometric(self) -> None:
         """Move commanded parts within their joints' free motion, stopped at contact; no dynamics."""

@@ -11,6 +11,7 @@ JOINT_FIXED user constraints (to the parent and to the child), so PyBullet's own
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -136,6 +137,7 @@ _AXIAL, _PLANE, _ANGLE = projection_kernel.AXIAL, projection_kernel.PLANE, proje
 # Above this many rows the projection works on sparse matrices (many independent joints: large scenes).
 SPARSE_ROWS = 96
 _EYE3_ROWS = np.eye(3)
+_JOINT_OF = operator.attrgetter("joint")
 
 
 def _batched_rotation_vectors(relative: np.ndarray) -> np.ndarray:
@@ -237,8 +239,8 @@ class ProjectionSolver:
         frozen = None if mobile is None else frozenset(mobile)
         for plan in self._plans:
             if (plan.mobile == frozen and len(plan.records) == len(records)
-                    and all(a is b for a, b in zip(plan.records, records))
-                    and all(a is r.joint for a, r in zip(plan.joints, records))):
+                    and all(map(operator.is_, plan.records, records))
+                    and all(map(operator.is_, plan.joints, map(_JOINT_OF, records)))):
                 return plan
         columns: dict[int, int] = {}
         for record in records:
