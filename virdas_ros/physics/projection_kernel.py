@@ -259,47 +259,54 @@ def _regularized(matrix, index, regularization):
 
 @njit(cache=True)
 def _cholesky(matrix):
-    """The lower Cholesky factor of a symmetric matrix, in a new array; its first element NaN when
-    the matrix is not numerically positive definite."""
+    """The upper Cholesky factor U (``matrix = U.T @ U``) of a symmetric matrix, in a new array; its
+    first element NaN when the matrix is not numerically positive definite.
+
+    Row by row with contiguous updates (no chain of dependent sums), skipping the zeros of the rows
+    of joints that share no body."""
     n = matrix.shape[0]
-    lower = np.zeros((n, n))
-    for j in range(n):
-        total = matrix[j, j]
-        for s in range(j):
-            total -= lower[j, s] * lower[j, s]
-        if not total > 0.0:  # also NaN
-            lower[0, 0] = np.nan
-            return lower
-        pivot = np.sqrt(total)
-        lower[j, j] = pivot
-        for i in range(j + 1, n):
-            total = matrix[i, j]
-            for s in range(j):
-                total -= lower[i, s] * lower[j, s]
-            lower[i, j] = total / pivot
-    return lower
+    upper = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            upper[i, j] = matrix[i, j]
+    for k in range(n):
+        pivot = upper[k, k]
+        if not pivot > 0.0:  # also NaN
+            upper[0, 0] = np.nan
+            return upper
+        pivot = np.sqrt(pivot)
+        upper[k, k] = pivot
+        for i in range(k + 1, n):
+            upper[k, i] /= pivot
+        for j in range(k + 1, n):
+            factor = upper[k, j]
+            if factor != 0.0:
+                for i in range(j, n):
+                    upper[j, i] -= factor * upper[k, i]
+    return upper
 
 
 @njit(cache=True)
-def _solve(regularized, lower, rhs):
-    """The solution of ``regularized @ x = rhs``: with its Cholesky factor ``lower`` (J M^-1 J^T and
+def _solve(regularized, upper, rhs):
+    """The solution of ``regularized @ x = rhs``: with its Cholesky factor ``upper`` (J M^-1 J^T and
     the regularization make it positive definite), else (a factor that failed, NaN) LU's."""
     n = rhs.shape[0]
-    if n == 0 or np.isnan(lower[0, 0]):
+    if n == 0 or np.isnan(upper[0, 0]):
         # Singular despite the regularization, or not finite (an overflow): numba raises
         # np.linalg.LinAlgError, and ProjectionSolver falls back to its numpy path.
         return np.linalg.solve(regularized, rhs)
-    x = np.empty(n)
-    for i in range(n):
-        total = rhs[i]
-        for s in range(i):
-            total -= lower[i, s] * x[s]
-        x[i] = total / lower[i, i]
-    for i in range(n - 1, -1, -1):
+    x = rhs.copy()
+    for k in range(n):  # U.T y = rhs
+        x[k] /= upper[k, k]
+        value = x[k]
+        if value != 0.0:
+            for i in range(k + 1, n):
+                x[i] -= upper[k, i] * value
+    for i in range(n - 1, -1, -1):  # U x = y
         total = x[i]
         for s in range(i + 1, n):
-            total -= lower[s, i] * x[s]
-        x[i] = total / lower[i, i]
+            total -= upper[i, s] * x[s]
+        x[i] = total / upper[i, i]
     return x
 
 
@@ -310,6 +317,15 @@ def _subset(matrix, index):
         for b in range(index.shape[0]):
             out[a, b] = matrix[index[a], index[b]]
     return out
+
+
+@njit(cache=True)
+def _finite(values):
+    """Whether every element of a 1-D array is finite (without np.isfinite's temporary array)."""
+    total = 0.0
+    for value in values:
+        total += value * 0.0  # 0 for a finite value, NaN for NaN and infinities
+    return total == 0.0
 
 
 @njit(cache=True)
@@ -369,12 +385,11 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
                 before_m = max(before_m, abs(errors[r]))
     if k == 0:
         return NO_MOBILE, before_m, before_rad
-    if not np.isfinite(blocks).all():
+    if not _finite(blocks.reshape(blocks.size)):
         return NOT_FINITE, before_m, before_rad
     for c in range(k):
         body = order[c]
-        if not (np.isfinite(rotations[body]).all() and np.isfinite(linear[body]).all()
-                and np.isfinite(angular[body]).all()):
+        if not (_finite(rotations[body].reshape(9)) and _finite(linear[body]) and _finite(angular[body])):
             return NOT_FINITE, before_m, before_rad
     inverse_inertia = np.empty((k, 3, 3))  # R diag(I^-1) R^T of each moving body
     for c in range(k):
@@ -413,7 +428,7 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
     correction = np.zeros((k, 6))
     factored = np.empty(0, dtype=np.int64)  # the rows of the factor below (none yet)
     regularized = np.empty((0, 0))
-    lower = np.empty((0, 0))
+    upper = np.empty((0, 0))
     if velocities:
         for c in range(k):
             for a in range(3):
@@ -443,8 +458,8 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
             if not _same(index, factored):
                 factored = index
                 regularized = _regularized(matrix, index, regularization)
-                lower = _cholesky(regularized)
-            impulse = _solve(regularized, lower, target[index] - relative[index])
+                upper = _cholesky(regularized)
+            impulse = _solve(regularized, upper, target[index] - relative[index])
             correction = _apply(weighted, columns, index, impulse, k)
             pulling = False
             for a in range(index.shape[0]):
@@ -456,8 +471,8 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
     violated = np.flatnonzero(~is_limit | (errors < 0.0))
     if not _same(violated, factored):  # usually the velocity step's rows: its factor serves again
         regularized = _regularized(matrix, violated, regularization)
-        lower = _cholesky(regularized)
-    multipliers = _solve(regularized, lower, -errors[violated])
+        upper = _cholesky(regularized)
+    multipliers = _solve(regularized, upper, -errors[violated])
     displacement = _apply(weighted, columns, violated, multipliers, k)
     turned = np.empty((3, 3))
     for c in range(k):
