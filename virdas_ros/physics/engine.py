@@ -37,7 +37,9 @@ from virdas_ros.physics.interface import (
 )
 from virdas_ros.physics.scene_loader import LoadedScene
 from virdas_ros.physics import state_kernel
-from virdas_ros.physics.state_kernel import copy_states, frames, guard_ok, matrices_to_quaternions, pack_rows, unpack_rows
+from virdas_ros.physics.state_kernel import (
+    copy_states, frames, guard_ok, keep_if_good, matrices_to_quaternions, pack_rows, unpack_rows,
+)
 
 # Joints whose mated faces are the only ones the pair can bring together: the pair's contacts
 # are switched off. Joints that slide along an axis (prismatic, cylindrical: T2) keep them,
@@ -350,7 +352,7 @@ class BulletEngine(EngineBase):
     def _add_wrench(self, i: int, part: str, force_world_n, torque_world_nm) -> None:
         force = checked_vector(force_world_n, "apply_wrench", part, "force")
         torque = checked_vector(torque_world_nm, "apply_wrench", part, "torque")
-        if self._asleep[i]:
+        if self._sleep.enabled and self._asleep[i]:
             self._wake_indices([i])
         previous = self._wrenches.get(i)
         self._wrenches[i] = (force.copy(), torque.copy()) if previous is None else (previous[0] + force, previous[1] + torque)
@@ -535,15 +537,19 @@ class BulletEngine(EngineBase):
                 self._step_geometric()
             else:
                 self._step_physical()
-            bad = self._check_guard()
-            if bad is not None:
-                message, parts = bad
-                self._rollback(parts)
-                return StepResult(False, self._time, done, True, message, parts)
-            self._time += self._timestep
+            # Every step: one compiled pass tests the moving bodies and keeps the state as the last
+            # good one; the diagnosis (_check_guard) only on a failure.
             states, good = self._states, self._last_good
-            copy_states(states.positions, states.rotations, states.linear, states.angular,
-                        good.positions, good.rotations, good.linear, good.angular)
+            if not keep_if_good(self._dynamic_indices, states.positions, states.rotations, states.linear, states.angular,
+                                good.positions, good.rotations, good.linear, good.angular, *self._guard_squares()):
+                bad = self._check_guard()
+                if bad is not None:
+                    message, parts = bad
+                    self._rollback(parts)
+                    return StepResult(False, self._time, done, True, message, parts)
+                copy_states(states.positions, states.rotations, states.linear, states.angular,
+                            good.positions, good.rotations, good.linear, good.angular)
+            self._time += self._timestep
             self._consecutive_rollbacks = 0
         return StepResult(True, self._time, steps, joint_error_m=self._last_report.after_m,
                           joint_error_rad=self._last_report.after_rad)
@@ -765,15 +771,24 @@ class BulletEngine(EngineBase):
         self._write([i])
         return depths
 
+    _squared_guard: tuple[GuardLimits, tuple[float, float, float]] | None = None
+
+    def _guard_squares(self) -> tuple[float, float, float]:
+        """The guard's bounds squared (speed, spin, distance), as the compiled test takes them."""
+        cached = self._squared_guard
+        if cached is None or cached[0] is not self.guard:
+            guard = self.guard
+            cached = self._squared_guard = (guard, (float(guard.max_speed_m_s) ** 2, float(guard.max_spin_rad_s) ** 2,
+                                                    float(guard.max_distance_m) ** 2))
+        return cached[1]
+
     def _check_guard(self) -> tuple[str, tuple[str, ...]] | None:
         states = self._states
         dynamic = self._dynamic
         if not dynamic:
             return None
-        # Every step: one compiled pass over the moving bodies; the diagnosis below only on a failure.
-        guard = self.guard
         if guard_ok(self._dynamic_indices, states.positions, states.rotations, states.linear, states.angular,
-                    guard.max_speed_m_s ** 2, guard.max_spin_rad_s ** 2, guard.max_distance_m ** 2):
+                    *self._guard_squares()):
             return None
         finite = (np.isfinite(states.positions[dynamic]).all(axis=1) & np.isfinite(states.linear[dynamic]).all(axis=1)
                   & np.isfinite(states.angular[dynamic]).all(axis=1) & np.isfinite(states.rotations[dynamic]).all(axis=(1, 2)))

@@ -151,6 +151,16 @@ def copy_states(positions, rotations, linear, angular, to_positions, to_rotation
     to_angular[:] = angular
 
 
+@njit(cache=True)
+def keep_if_good(indices, positions, rotations, linear, angular, to_positions, to_rotations, to_linear, to_angular,
+                 max_speed2, max_spin2, max_distance2):
+    """``guard_ok``, and when it holds ``copy_states`` into the ``to_`` arrays (the last good state), in one call."""
+    if not guard_ok(indices, positions, rotations, linear, angular, max_speed2, max_spin2, max_distance2):
+        return False
+    copy_states(positions, rotations, linear, angular, to_positions, to_rotations, to_linear, to_angular)
+    return True
+
+
 _warm = False
 
 
@@ -172,10 +182,12 @@ def warm_up() -> None:
     frames(positions, rotations, positions, rotations)
     guard_ok(indices, positions, rotations, linear, angular, 1.0, 1.0, 1.0)
     copy_states(positions, rotations, linear, angular, positions.copy(), rotations.copy(), linear.copy(), angular.copy())
+    keep_if_good(indices, positions, rotations, linear, angular, positions.copy(), rotations.copy(), linear.copy(),
+                 angular.copy(), 1.0, 1.0, 1.0)
     _warm = True
 
 
-KERNELS = (unpack_rows, pack_rows, matrices_to_quaternions, frames, guard_ok, copy_states)
+KERNELS = (unpack_rows, pack_rows, matrices_to_quaternions, frames, guard_ok, copy_states, keep_if_good)
 
 
 if __name__ == "__main__":
