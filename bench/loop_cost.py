@@ -15,6 +15,12 @@ from the same Bullet state (``saveState`` before, ``restoreState`` after the bar
 the machine hits both alike; the table gives medians per step and their ratio. One part is held: a force that carries its
 weight and swings it sideways, as a hand does.
 
+- **PyBullet calls**: with the bare sample, the per-body calls an engine step cannot do without, alone: the state
+  read of every moving part (``getBasePositionAndOrientation``, ``getBaseVelocity``), the write-back of every
+  jointed one (``resetBasePositionAndOrientation``, ``resetBaseVelocity``, of the values just read) and the held
+  part's ``applyExternalForce`` (a zero force). ``calls floor over bare`` (bare + calls over bare) is the ratio
+  an engine step with no work of its own would reach.
+
 Run: ``.venv/bin/python bench/loop_cost.py [--quick]`` (prints the table, writes bench/loop_cost.md and
 bench/loop_cost.json); ``make bench`` runs it as the ``loop_cost`` case of bench/run_all.py.
 """
@@ -95,15 +101,43 @@ def bare_step_s(engine: BulletEngine, steps: int = 1) -> float:
     return elapsed
 
 
-def engine_samples(scene_path: Path, part: str, blocks: int) -> tuple[list[float], list[float]]:
-    """Per-step wall times [s] of the bare step and of ``BulletEngine.step(1)``, paired, each the mean of a
-    block of STEPS_PER_TICK steps (the first step after ``restoreState`` costs Bullet more than the others)."""
+def calls_s(engine: BulletEngine, part: str, steps: int = 1) -> float:
+    """Wall time of ``steps`` rounds of the per-body PyBullet calls of an engine step (see the module's
+    docstring), on the engine's world, which is then put back as it was."""
+    client = engine.client
+    moving = [engine.bodies[i].body_id for i in engine._dynamic]
+    jointed = [engine.bodies[i].body_id for i in sorted({i for r in engine._joints.values()
+                                                          for i in (r.parent_index, r.child_index)
+                                                          if i is not None and not engine.bodies[i].fixed})]
+    held = engine.bodies[engine.index_of(part)].body_id
+    saved = pybullet.saveState(physicsClientId=client)
+    start = time.perf_counter()
+    for _ in range(steps):
+        pybullet.applyExternalForce(held, -1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], pybullet.WORLD_FRAME, client)
+        states = {}
+        for body_id in moving:
+            states[body_id] = (pybullet.getBasePositionAndOrientation(body_id, client), pybullet.getBaseVelocity(body_id, client))
+        for body_id in jointed:
+            (position, quaternion), (linear, angular) = states[body_id]
+            pybullet.resetBasePositionAndOrientation(body_id, position, quaternion, client)
+            pybullet.resetBaseVelocity(body_id, linear, angular, client)
+    elapsed = time.perf_counter() - start
+    pybullet.restoreState(saved, physicsClientId=client)
+    pybullet.removeState(saved, physicsClientId=client)
+    return elapsed
+
+
+def engine_samples(scene_path: Path, part: str, blocks: int) -> tuple[list[float], list[float], list[float]]:
+    """Per-step wall times [s] of the bare step, of ``BulletEngine.step(1)`` and of the PyBullet calls alone
+    (``calls_s``), paired, each the mean of a block of STEPS_PER_TICK steps (the first step after
+    ``restoreState`` costs Bullet more than the others)."""
     engine = BulletEngine(load_scene(scene_path), timestep_s=1.0 / RATE_HZ)
-    bare, stepped = [], []
+    bare, stepped, calls = [], [], []
     force_n = held_force_n(engine, part, 0.0)
     try:
         for k in range(blocks + 5):
             bare_s = bare_step_s(engine, STEPS_PER_TICK)
+            calls_block_s = calls_s(engine, part, STEPS_PER_TICK)
             step_s = 0.0
             for _ in range(STEPS_PER_TICK):
                 engine.apply_wrench(part, force_n, np.zeros(3))
@@ -114,9 +148,10 @@ def engine_samples(scene_path: Path, part: str, blocks: int) -> tuple[list[float
             if k >= 5:  # the first steps settle the contacts
                 bare.append(bare_s / STEPS_PER_TICK)
                 stepped.append(step_s / STEPS_PER_TICK)
+                calls.append(calls_block_s / STEPS_PER_TICK)
     finally:
         engine.close()
-    return bare, stepped
+    return bare, stepped, calls
 
 
 def tick_samples(scene_path: Path, part: str, ticks: int) -> tuple[list[float], list[float]]:
@@ -155,7 +190,7 @@ def measure(quick: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for name, path in scene_paths(Path(tmp)).items():
             part = HELD[name]
-            bare, stepped = engine_samples(path, part, samples)
+            bare, stepped, calls = engine_samples(path, part, samples)
             tick_bare, ticked = tick_samples(path, part, ticks)
             engine_ratio = statistics.median(stepped) / statistics.median(bare)
             tick_ratio = statistics.median(ticked) / statistics.median(tick_bare)
@@ -165,6 +200,8 @@ def measure(quick: bool = False) -> dict:
                 "bare_step_us": 1e6 * statistics.median(bare), "engine_step_us": 1e6 * statistics.median(stepped),
                 "engine_over_bare": engine_ratio, "target": target,
                 "engine_within_target": None if target is None else engine_ratio <= target,
+                "pybullet_calls_us": 1e6 * statistics.median(calls),
+                "calls_floor_over_bare": (statistics.median(bare) + statistics.median(calls)) / statistics.median(bare),
                 "tick_bare_step_us": 1e6 * statistics.median(tick_bare), "node_tick_us_per_step": 1e6 * statistics.median(ticked),
                 "tick_over_bare": tick_ratio,
                 # the share of each simulated millisecond the node's tick needs: above 1 it cannot keep real time
@@ -175,6 +212,7 @@ def measure(quick: bool = False) -> dict:
 
 
 COLUMNS = ["scene", "parts", "bare_step_us", "engine_step_us", "engine_over_bare", "target", "engine_within_target",
+           "pybullet_calls_us", "calls_floor_over_bare",
            "tick_bare_step_us", "node_tick_us_per_step", "tick_over_bare", "tick_real_time_load"]
 
 
@@ -193,6 +231,9 @@ def markdown(case: dict, command: str) -> str:
              f"Produced by `{command}` ({case['samples']} blocks of 10 engine steps and {case['ticks']} "
              f"ticks of 10 steps per scene; load average {case['load_average_1min']:.2f} on {os.cpu_count()} CPUs at "
              "the end). Targets: the engine step at most 3x Bullet's own step on the peg scene, 1.5x on the mechanism. "
+             "`pybullet calls us`: the per-body PyBullet calls of an engine step alone (state reads of the moving "
+             "parts, write-backs of the jointed ones, the held part's force); `calls floor over bare`: bare plus "
+             "those calls over bare, what an engine step with no work of its own would reach. "
              "`tick real time load`: node tick per step over the 1 ms it simulates (above 1, the node cannot keep real "
              "time).", "",
              "| " + " | ".join(c.replace("_", " ") for c in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
