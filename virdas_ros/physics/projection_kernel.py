@@ -243,27 +243,11 @@ def rows(rotations, positions, parent, child, parent_rotation, parent_offset, ch
 
 
 @njit(cache=True)
-def _regularized(matrix, index, regularization):
-    """``matrix[index][:, index]`` Tikhonov-regularized relative to its mean diagonal, as
-    ``ProjectionSolver._solve`` (dense) regularizes it."""
-    n = index.shape[0]
-    out = _subset(matrix, index)
-    scale = 0.0
-    for i in range(n):
-        scale += out[i, i]
-    scale = max(scale / n, 1e-30)
-    for i in range(n):
-        out[i, i] += regularization * scale
-    return out
-
-
-@njit(cache=True)
 def _cholesky(matrix):
     """The upper Cholesky factor U (``matrix = U.T @ U``) of a symmetric matrix, in a new array; its
     first element NaN when the matrix is not numerically positive definite.
 
-    Row by row with contiguous updates (no chain of dependent sums), skipping the zeros of the rows
-    of joints that share no body."""
+    Row by row with contiguous updates (no chain of dependent sums), skipping zeros."""
     n = matrix.shape[0]
     upper = np.zeros((n, n))
     for i in range(n):
@@ -287,15 +271,9 @@ def _cholesky(matrix):
 
 
 @njit(cache=True)
-def _solve(regularized, upper, rhs):
-    """The solution of ``regularized @ x = rhs``: with its Cholesky factor ``upper`` (J M^-1 J^T and
-    the regularization make it positive definite), else (a factor that failed, NaN) LU's."""
-    n = rhs.shape[0]
-    if n == 0 or np.isnan(upper[0, 0]):
-        # Singular despite the regularization, or not finite (an overflow): numba raises
-        # np.linalg.LinAlgError, and ProjectionSolver falls back to its numpy path.
-        return np.linalg.solve(regularized, rhs)
-    x = rhs.copy()
+def _solve(upper, x):
+    """``x`` overwritten with the solution of ``upper.T @ upper @ solution = x`` (``upper``: a Cholesky factor)."""
+    n = x.shape[0]
     for k in range(n):  # U.T y = rhs
         x[k] /= upper[k, k]
         value = x[k]
@@ -307,16 +285,129 @@ def _solve(regularized, upper, rhs):
         for s in range(i + 1, n):
             total -= upper[i, s] * x[s]
         x[i] = total / upper[i, i]
-    return x
 
 
 @njit(cache=True)
-def _subset(matrix, index):
-    out = np.empty((index.shape[0], index.shape[0]))
-    for a in range(index.shape[0]):
-        for b in range(index.shape[0]):
-            out[a, b] = matrix[index[a], index[b]]
-    return out
+def _root(link, column):
+    while link[column] != column:
+        column = link[column]
+    return column
+
+
+@njit(cache=True)
+def _row_groups(columns, k):
+    """Each row's group (m,): the rows of a group share bodies (through one another), rows of two groups none,
+    so that J M^-1 J^T is block diagonal in the groups. A group is named by its smallest column (k + the row for
+    a row that moves no body)."""
+    link = np.arange(k)
+    m = columns.shape[0]
+    for r in range(m):
+        a, b = columns[r, 0], columns[r, 1]
+        if a >= 0 and b >= 0:
+            root_a, root_b = _root(link, a), _root(link, b)
+            if root_a != root_b:
+                link[max(root_a, root_b)] = min(root_a, root_b)
+    group = np.empty(m, dtype=np.int64)
+    for r in range(m):
+        column = columns[r, 0] if columns[r, 0] >= 0 else columns[r, 1]
+        group[r] = _root(link, column) if column >= 0 else k + r
+    return group
+
+
+@njit(cache=True, inline="always")
+def _entry(blocks, weighted, columns, a, b):
+    """(J M^-1 J^T)[a, b]: the rows meet only in the bodies they share."""
+    total = 0.0
+    for s in range(2):
+        column = columns[a, s]
+        if column < 0:
+            continue
+        for t in range(2):
+            if columns[b, t] == column:
+                for c in range(6):
+                    total += blocks[a, s, c] * weighted[b, t, c]
+    return total
+
+
+@njit(cache=True)
+def _factor(blocks, weighted, columns, group, index, regularization):
+    """J M^-1 J^T of the rows ``index`` (ascending), Tikhonov-regularized relative to its mean diagonal (as
+    ``ProjectionSolver._solve``), factored block by block: its groups' rows never meet, so each diagonal block
+    has its own Cholesky factor. Returns (the positions in ``index`` ordered by group, each group's start in
+    that order, the factors (each group's upper factor on the diagonal of an (n, n) array in that order),
+    whether every block was positive definite, the regularization added to the diagonal)."""
+    n = index.shape[0]
+    scale = 0.0
+    for a in range(n):
+        scale += _entry(blocks, weighted, columns, index[a], index[a])
+    shift = regularization * max(scale / max(n, 1), 1e-30)
+    # a counting sort of the positions by group, stable: each group's rows in their order
+    largest = 0
+    for r in range(group.shape[0]):
+        largest = max(largest, group[r])
+    counts = np.zeros(largest + 2, dtype=np.int64)
+    for a in range(n):
+        counts[group[index[a]] + 1] += 1
+    starts = np.empty(n + 1, dtype=np.int64)
+    groups = 0
+    starts[0] = 0
+    for name in range(1, counts.shape[0]):
+        if counts[name] > 0:
+            groups += 1
+            starts[groups] = starts[groups - 1] + counts[name]
+        counts[name] += counts[name - 1]
+    positions = np.empty(n, dtype=np.int64)
+    for a in range(n):
+        name = group[index[a]]
+        positions[counts[name]] = a
+        counts[name] += 1
+    starts = starts[:groups + 1]
+    factors = np.empty((n, n))  # in the group order; only the diagonal blocks are set
+    positive = True
+    for g in range(groups):
+        first, count = starts[g], starts[g + 1] - starts[g]
+        block = np.empty((count, count))
+        for i in range(count):
+            ri = index[positions[first + i]]
+            block[i, i] = _entry(blocks, weighted, columns, ri, ri) + shift
+            for j in range(i + 1, count):
+                value = _entry(blocks, weighted, columns, ri, index[positions[first + j]])
+                block[i, j] = value
+                block[j, i] = value
+        upper = _cholesky(block)
+        if np.isnan(upper[0, 0]):
+            positive = False
+        factors[first:first + count, first:first + count] = upper
+    return positions, starts, factors, positive, shift
+
+
+@njit(cache=True)
+def _solve_factored(blocks, weighted, columns, index, factor, rhs):
+    """The solution of (J M^-1 J^T of the rows ``index``, regularized) x = rhs with ``_factor``'s factors, or,
+    when a block was not positive definite, LU's on the whole matrix."""
+    positions, starts, factors, positive, shift = factor
+    n = index.shape[0]
+    if not positive:
+        # Singular despite the regularization, or not finite (an overflow): numba raises
+        # np.linalg.LinAlgError, and ProjectionSolver falls back to its numpy path.
+        matrix = np.empty((n, n))
+        for a in range(n):
+            for b in range(a, n):
+                value = _entry(blocks, weighted, columns, index[a], index[b])
+                matrix[a, b] = value
+                matrix[b, a] = value
+            matrix[a, a] += shift
+        return np.linalg.solve(matrix, rhs)
+    ordered = np.empty(n)  # rhs in the group order, solved block by block in place
+    for a in range(n):
+        ordered[a] = rhs[positions[a]]
+    for g in range(starts.shape[0] - 1):
+        first, end = starts[g], starts[g + 1]
+        _solve(factors[first:end, first:end], ordered[first:end])
+    x = np.empty(n)
+    for a in range(n):
+        x[positions[a]] = ordered[a]
+    return x
 
 
 @njit(cache=True)
@@ -410,25 +501,11 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
                                         + inverse_inertia[column, a, 1] * blocks[r, side, 1]
                                         + inverse_inertia[column, a, 2] * blocks[r, side, 2])
                 weighted[r, side, 3 + a] = inverse_mass[column] * blocks[r, side, 3 + a]
-    matrix = np.zeros((m, m))  # J M^-1 J^T: rows meet only in the bodies they share
-    for a in range(m):
-        for b in range(a, m):
-            total = 0.0
-            for s in range(2):
-                column = columns[a, s]
-                if column < 0:
-                    continue
-                for t in range(2):
-                    if columns[b, t] == column:
-                        for c in range(6):
-                            total += blocks[a, s, c] * weighted[b, t, c]
-            matrix[a, b] = total
-            matrix[b, a] = total
+    group = _row_groups(columns, k)
     twist = np.empty((k, 6))
     correction = np.zeros((k, 6))
     factored = np.empty(0, dtype=np.int64)  # the rows of the factor below (none yet)
-    regularized = np.empty((0, 0))
-    upper = np.empty((0, 0))
+    factor = _factor(blocks, weighted, columns, group, factored, regularization)
     if velocities:
         for c in range(k):
             for a in range(3):
@@ -457,9 +534,8 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
                 break
             if not _same(index, factored):
                 factored = index
-                regularized = _regularized(matrix, index, regularization)
-                upper = _cholesky(regularized)
-            impulse = _solve(regularized, upper, target[index] - relative[index])
+                factor = _factor(blocks, weighted, columns, group, index, regularization)
+            impulse = _solve_factored(blocks, weighted, columns, index, factor, target[index] - relative[index])
             correction = _apply(weighted, columns, index, impulse, k)
             pulling = False
             for a in range(index.shape[0]):
@@ -470,9 +546,8 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
                 break
     violated = np.flatnonzero(~is_limit | (errors < 0.0))
     if not _same(violated, factored):  # usually the velocity step's rows: its factor serves again
-        regularized = _regularized(matrix, violated, regularization)
-        upper = _cholesky(regularized)
-    multipliers = _solve(regularized, upper, -errors[violated])
+        factor = _factor(blocks, weighted, columns, group, violated, regularization)
+    multipliers = _solve_factored(blocks, weighted, columns, violated, factor, -errors[violated])
     displacement = _apply(weighted, columns, violated, multipliers, k)
     turned = np.empty((3, 3))
     for c in range(k):
