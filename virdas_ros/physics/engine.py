@@ -38,7 +38,7 @@ from virdas_ros.physics.interface import (
 from virdas_ros.physics.scene_loader import LoadedScene
 from virdas_ros.physics import state_kernel
 from virdas_ros.physics.state_kernel import (
-    copy_states, frames, guard_ok, keep_if_good, matrices_to_quaternions, pack_rows, unpack_rows,
+    com_wrench_to_world, copy_states, frames, guard_ok, keep_if_good, matrices_to_quaternions, pack_rows, unpack_rows,
 )
 
 # Joints whose mated faces are the only ones the pair can bring together: the pair's contacts
@@ -151,6 +151,7 @@ class BulletEngine(EngineBase):
         self._dynamic_indices = np.array(self._dynamic, dtype=np.int64)
         self._part2principal_m = np.array([body.part2principal[:3, 3] for body in self.bodies]).reshape(-1, 3)
         self._part2principal_rotations = np.array([body.part2principal[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
+        self._principal2part_rotations = np.array([body.principal2part[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
         self._names = tuple(body.name for body in self.bodies)
         self._fixed = tuple(body.fixed for body in self.bodies)
         self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
@@ -360,9 +361,12 @@ class BulletEngine(EngineBase):
     def apply_wrench_com(self, part: str, force_com_n, torque_com_nm) -> None:
         """``apply_wrench`` with force and torque given in the part's COM frame (the hand-wrench convention)."""
         i = self.index_of(part, "apply_wrench")
-        rotation = self._states.rotations[i] @ self.bodies[i].principal2part[:3, :3].T  # the COM frame's axes
-        self._add_wrench(i, part, rotation @ checked_vector(force_com_n, "apply_wrench", part, "force"),
-                         rotation @ checked_vector(torque_com_nm, "apply_wrench", part, "torque"))
+        fx, fy, fz = checked_vector(force_com_n, "apply_wrench", part, "force").tolist()
+        tx, ty, tz = checked_vector(torque_com_nm, "apply_wrench", part, "torque").tolist()
+        # turned by the COM frame's axes (the state rotation times principal2part's transposed), compiled: two
+        # numpy products of 3x3 arrays cost more than the rest of the call
+        world = com_wrench_to_world(self._states.rotations, self._principal2part_rotations, i, fx, fy, fz, tx, ty, tz)
+        self._add_wrench(i, part, world[0], world[1])
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, rotation about its COM) at the next

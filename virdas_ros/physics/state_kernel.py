@@ -152,6 +152,22 @@ def copy_states(positions, rotations, linear, angular, to_positions, to_rotation
 
 
 @njit(cache=True)
+def com_wrench_to_world(rotations, turns, i, fx, fy, fz, tx, ty, tz):
+    """A force and a torque given in axes fixed to body i, ``rotations[i] @ turns[i].T`` (the part's COM frame
+    from the principal frame's state: ``turns`` the principal2part rotations), in the scene frame: (2, 3)."""
+    axes = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            axes[a, b] = rotations[i, a, 0] * turns[i, b, 0] + rotations[i, a, 1] * turns[i, b, 1] \
+                + rotations[i, a, 2] * turns[i, b, 2]
+    out = np.empty((2, 3))
+    for a in range(3):
+        out[0, a] = axes[a, 0] * fx + axes[a, 1] * fy + axes[a, 2] * fz
+        out[1, a] = axes[a, 0] * tx + axes[a, 1] * ty + axes[a, 2] * tz
+    return out
+
+
+@njit(cache=True)
 def keep_if_good(indices, positions, rotations, linear, angular, to_positions, to_rotations, to_linear, to_angular,
                  max_speed2, max_spin2, max_distance2):
     """``guard_ok``, and when it holds ``copy_states`` into the ``to_`` arrays (the last good state), in one call."""
@@ -184,10 +200,12 @@ def warm_up() -> None:
     copy_states(positions, rotations, linear, angular, positions.copy(), rotations.copy(), linear.copy(), angular.copy())
     keep_if_good(indices, positions, rotations, linear, angular, positions.copy(), rotations.copy(), linear.copy(),
                  angular.copy(), 1.0, 1.0, 1.0)
+    com_wrench_to_world(rotations, rotations, 1, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     _warm = True
 
 
-KERNELS = (unpack_rows, pack_rows, matrices_to_quaternions, frames, guard_ok, copy_states, keep_if_good)
+KERNELS = (unpack_rows, pack_rows, matrices_to_quaternions, frames, guard_ok, copy_states, keep_if_good,
+           com_wrench_to_world)
 
 
 if __name__ == "__main__":
