@@ -11,6 +11,7 @@ owner is the master, the normal is the face's outward normal) or two edges cross
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -158,20 +159,22 @@ def _face_normal_at(features: MeshFeatures, point: np.ndarray, tolerance_m: floa
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
-    norm = float(np.linalg.norm(vector))
+    norm = math.sqrt(float(vector @ vector))  # np.linalg.norm's own formula for a vector, without its overhead
     return vector / norm if norm > 1e-15 else np.zeros(3)
 
 
 def _check_vector(value, what: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
+    # three scalar tests: a numpy reduction costs more than the rest of the check
+    if array.shape != (3,) or not all(math.isfinite(x) for x in array.tolist()):
         raise InputError(f"{what}: expected 3 finite numbers, got {np.asarray(value).tolist()!r}")
     return array
 
 
 def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, features_a: MeshFeatures,
                      a2world: np.ndarray, features_b: MeshFeatures, b2world: np.ndarray,
-                     tolerance_m: float) -> ContactClass:
+                     tolerance_m: float, world2a: np.ndarray | None = None,
+                     world2b: np.ndarray | None = None) -> ContactClass:
     """Classify one contact between meshes A and B (module docstring).
 
     Args:
@@ -179,11 +182,14 @@ def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, 
         normal_on_b_world: (3,) unit, the detector's normal, from B towards A.
         a2world, b2world: (4, 4) part frames in the scene frame.
         tolerance_m: distance [m] within which a point is "at" a corner or on an edge or a face.
+        world2a, world2b: ``np.linalg.inv`` of a2world and b2world, when the caller has them already
+            (several contacts of the same parts).
     """
     point_a = _check_vector(point_on_a_world_m, "contact point on A")
     point_b = _check_vector(point_on_b_world_m, "contact point on B")
     normal_b = _unit(_check_vector(normal_on_b_world, "contact normal"))
-    world2a, world2b = np.linalg.inv(a2world), np.linalg.inv(b2world)
+    world2a = np.linalg.inv(a2world) if world2a is None else world2a
+    world2b = np.linalg.inv(b2world) if world2b is None else world2b
     local_a = _transform(point_a[None], world2a)[0]
     local_b = _transform(point_b[None], world2b)[0]
     corner_a, distance_a = _nearest_corner(features_a, local_a)
@@ -195,21 +201,23 @@ def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, 
             (features_a, a2world, corner_a) if a_is_master else (features_b, b2world, corner_b))
         slave_features, slave2world = (features_b, b2world) if a_is_master else (features_a, a2world)
         vertex_world = _transform(master_features.corners[corner][None], master2world)[0]
-        vertex_in_slave = _transform(vertex_world[None], np.linalg.inv(slave2world))[0]
+        vertex_in_slave = _transform(vertex_world[None], world2b if a_is_master else world2a)[0]
         face_normal = _face_normal_at(slave_features, vertex_in_slave, tolerance_m)
         fallback = normal_b if a_is_master else -normal_b
         normal = slave2world[:3, :3] @ face_normal if face_normal is not None else fallback
         return ContactClass(TYPE_VERTEX_FACE, "a" if a_is_master else "b", vertex_world, zero, zero, normal,
                             int(master_features.corner_ids[corner]), -1, True)
     edge_a, edge_distance_a = _nearest_edge(features_a, local_a)
-    edge_b, edge_distance_b = _nearest_edge(features_b, local_b)
+    # B's nearest edge matters only when A's point is on an edge (the meshes' edges are the costly test)
+    edge_b, edge_distance_b = _nearest_edge(features_b, local_b) if edge_distance_a <= tolerance_m else (-1, np.inf)
     if edge_distance_a <= tolerance_m and edge_distance_b <= tolerance_m:
         segment_a = _transform(features_a.edges[edge_a], a2world)
         segment_b = _transform(features_b.edges[edge_b], b2world)
         e_m = _unit(segment_a[1] - segment_a[0])
         e_s = _unit(segment_b[1] - segment_b[0])
-        cross = np.cross(e_m, e_s)
-        if np.linalg.norm(cross) > PARALLEL_SINE:
+        cross = np.array([e_m[1] * e_s[2] - e_m[2] * e_s[1], e_m[2] * e_s[0] - e_m[0] * e_s[2],
+                          e_m[0] * e_s[1] - e_m[1] * e_s[0]])  # np.cross's products, without its overhead
+        if math.sqrt(float(cross @ cross)) > PARALLEL_SINE:
             if cross @ normal_b < 0:  # orient n = e_m x e_s from the slave (B) towards the master (A)
                 e_s = -e_s
                 cross = -cross

@@ -1170,16 +1170,23 @@ class BulletEngine(EngineBase):
             pybullet.performCollisionDetection(physicsClientId=self.client)
         found, keys = [], []
         parts_in_contact = set()
+        frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # each part's frame and its inverse, once per call
+
+        def frame(name: str) -> tuple[np.ndarray, np.ndarray]:
+            if name not in frames:
+                pose = np.eye(4) if name == WORLD else self.part2world(name)
+                frames[name] = (pose, np.linalg.inv(pose))
+            return frames[name]
+
         for point in pybullet.getContactPoints(physicsClientId=self.client):
             name_a, name_b = self._name_of(point[1]), self._name_of(point[2])
             distance = point[8]
             if name_a is None or name_b is None or distance > self.contact_tolerance_m:
                 continue
-            a2world = np.eye(4) if name_a == WORLD else self.part2world(name_a)
-            b2world = np.eye(4) if name_b == WORLD else self.part2world(name_b)
+            (a2world, world2a), (b2world, world2b) = frame(name_a), frame(name_b)
             tolerance = self._classification_tolerance(name_a, name_b)
             result = classify_contact(point[5], point[6], point[7], self._mesh_features(name_a), a2world,
-                                      self._mesh_features(name_b), b2world, tolerance)
+                                      self._mesh_features(name_b), b2world, tolerance, world2a, world2b)
             master, slave = (name_a, name_b) if result.master == "a" else (name_b, name_a)
             key = (master, slave, result.type, result.master_feature, result.slave_feature, result.exact)
             found.append((result, master, slave, distance, point[9]))
