@@ -242,8 +242,8 @@ class BulletEngine(EngineBase):
             extend(quaternion)
             extend(linear)
             extend(angular)
-        unpack_rows(np.array(values).reshape(-1, 13), indices, states.positions, states.rotations, states.linear,
-                    states.angular)
+        unpack_rows(np.fromiter(values, np.float64, len(values)).reshape(-1, 13), indices, states.positions,
+                    states.rotations, states.linear, states.angular)
 
     def _write(self, indices: list[int] | np.ndarray, states: BodyStates | None = None) -> None:
         states = self._states if states is None else states
@@ -253,10 +253,12 @@ class BulletEngine(EngineBase):
         ids = self._body_ids
         reset_pose, reset_velocity = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         indices = np.asarray(indices, dtype=np.int64)
-        rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular).tolist()
-        for i, row in zip(indices.tolist(), rows):
-            reset_pose(ids[i], row[0:3], row[3:7], client)
-            reset_velocity(ids[i], row[7:10], row[10:13], client)
+        rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular)
+        # one list per quantity and body (four conversions, no slicing of each body's row)
+        for i, position, quaternion, linear, angular in zip(indices.tolist(), rows[:, 0:3].tolist(), rows[:, 3:7].tolist(),
+                                                            rows[:, 7:10].tolist(), rows[:, 10:13].tolist()):
+            reset_pose(ids[i], position, quaternion, client)
+            reset_velocity(ids[i], linear, angular, client)
 
     def _com2world(self, i: int, states: BodyStates | None = None) -> tuple[np.ndarray, np.ndarray]:
         states = self._states if states is None else states
