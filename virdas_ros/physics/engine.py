@@ -595,12 +595,12 @@ class BulletEngine(EngineBase):
             return
         self._read(self._states, self._dynamic_indices)
         if self.joint_design == "projection" and self._joints:
-            records = self._records
-            if records is None:
-                records = self._records = list(self._joints.values())
-            self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
+            if self._records is None:
+                self._records = list(self._joints.values())
+            all_records = self._records
+            self._last_report = self._projection.project(all_records, self._states, self.bodies, self._timestep)
             if self._jointed_indices is None:
-                moving = {i for r in records for i in (r.parent_index, r.child_index)
+                moving = {i for r in all_records for i in (r.parent_index, r.child_index)
                           if i is not None and not self.bodies[i].fixed}
                 self._jointed_indices = np.array(sorted(moving), dtype=np.int64)
             self._write(self._jointed_indices)
