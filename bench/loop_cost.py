@@ -18,8 +18,9 @@ weight and swings it sideways, as a hand does.
 - **PyBullet calls**: with the bare sample, the per-body calls an engine step cannot do without, alone: the state
   read of every moving part (``getBasePositionAndOrientation``, ``getBaseVelocity``), the write-back of every
   jointed one (``resetBasePositionAndOrientation``, ``resetBaseVelocity``, of the values just read) and the held
-  part's ``applyExternalForce`` (a zero force). ``calls floor over bare`` (bare + calls over bare) is the ratio
-  an engine step with no work of its own would reach.
+  part's ``applyExternalForce`` (a zero force), each round timed after a Bullet step of its own (untimed: the
+  calls meet the caches as an engine step leaves them). ``calls floor over bare`` (bare + calls over bare) is
+  the ratio an engine step with no work of its own would reach.
 
 Run: ``.venv/bin/python bench/loop_cost.py [--quick]`` (prints the table, writes bench/loop_cost.md and
 bench/loop_cost.json); ``make bench`` runs it as the ``loop_cost`` case of bench/run_all.py.
@@ -103,7 +104,7 @@ def bare_step_s(engine: BulletEngine, steps: int = 1) -> float:
 
 def calls_s(engine: BulletEngine, part: str, steps: int = 1) -> float:
     """Wall time of ``steps`` rounds of the per-body PyBullet calls of an engine step (see the module's
-    docstring), on the engine's world, which is then put back as it was."""
+    docstring), each after an untimed Bullet step, on the engine's world, which is then put back as it was."""
     client = engine.client
     moving = [engine.bodies[i].body_id for i in engine._dynamic]
     jointed = [engine.bodies[i].body_id for i in sorted({i for r in engine._joints.values()
@@ -111,8 +112,10 @@ def calls_s(engine: BulletEngine, part: str, steps: int = 1) -> float:
                                                           if i is not None and not engine.bodies[i].fixed})]
     held = engine.bodies[engine.index_of(part)].body_id
     saved = pybullet.saveState(physicsClientId=client)
-    start = time.perf_counter()
+    elapsed = 0.0
     for _ in range(steps):
+        pybullet.stepSimulation(client)
+        start = time.perf_counter()
         pybullet.applyExternalForce(held, -1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], pybullet.WORLD_FRAME, client)
         states = {}
         for body_id in moving:
@@ -121,7 +124,7 @@ def calls_s(engine: BulletEngine, part: str, steps: int = 1) -> float:
             (position, quaternion), (linear, angular) = states[body_id]
             pybullet.resetBasePositionAndOrientation(body_id, position, quaternion, client)
             pybullet.resetBaseVelocity(body_id, linear, angular, client)
-    elapsed = time.perf_counter() - start
+        elapsed += time.perf_counter() - start
     pybullet.restoreState(saved, physicsClientId=client)
     pybullet.removeState(saved, physicsClientId=client)
     return elapsed
