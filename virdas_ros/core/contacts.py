@@ -40,6 +40,28 @@ class MeshFeatures:
     edge_ids: np.ndarray
     triangles: np.ndarray
     normals: np.ndarray
+    # What every classification would recompute from the above: each edge's direction and squared length,
+    # each triangle's edge vectors from its first corner, their dot products and its size.
+    edge_directions: np.ndarray = field(init=False, repr=False, compare=False)
+    edge_length2: np.ndarray = field(init=False, repr=False, compare=False)
+    triangle_v0: np.ndarray = field(init=False, repr=False, compare=False)
+    triangle_v1: np.ndarray = field(init=False, repr=False, compare=False)
+    triangle_dots: tuple = field(init=False, repr=False, compare=False)  # d00, d01, d11, denominator, size
+
+    def __post_init__(self) -> None:
+        start, end = self.edges[:, 0], self.edges[:, 1]
+        direction = end - start
+        object.__setattr__(self, "edge_directions", direction)
+        object.__setattr__(self, "edge_length2", np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-30))
+        a, b, c = self.triangles[:, 0], self.triangles[:, 1], self.triangles[:, 2]
+        v0, v1 = b - a, c - a
+        d00 = np.einsum("ij,ij->i", v0, v0)
+        d01 = np.einsum("ij,ij->i", v0, v1)
+        d11 = np.einsum("ij,ij->i", v1, v1)
+        object.__setattr__(self, "triangle_v0", v0)
+        object.__setattr__(self, "triangle_v1", v1)
+        object.__setattr__(self, "triangle_dots", (d00, d01, d11, np.maximum(d00 * d11 - d01 * d01, 1e-30),
+                                                   np.sqrt(np.maximum(np.maximum(d00, d11), 1e-30))))
 
     @staticmethod
     def from_mesh(vertices: np.ndarray, faces: np.ndarray, sharp_angle_rad: float = SHARP_EDGE_ANGLE_RAD) -> MeshFeatures:
@@ -116,11 +138,9 @@ def _nearest_corner(features: MeshFeatures, point: np.ndarray) -> tuple[int, flo
     return index, float(distances[index])
 
 
-def _segment_distances(edges: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    start, end = edges[:, 0], edges[:, 1]
-    direction = end - start
-    length2 = np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-30)
-    t = np.clip(np.einsum("ij,ij->i", point - start, direction) / length2, 0.0, 1.0)
+def _segment_distances(features: MeshFeatures, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    start, direction = features.edges[:, 0], features.edge_directions
+    t = np.clip(np.einsum("ij,ij->i", point - start, direction) / features.edge_length2, 0.0, 1.0)
     closest = start + t[:, None] * direction
     return np.linalg.norm(closest - point, axis=1), t
 
@@ -128,28 +148,25 @@ def _segment_distances(edges: np.ndarray, point: np.ndarray) -> tuple[np.ndarray
 def _nearest_edge(features: MeshFeatures, point: np.ndarray) -> tuple[int, float]:
     if len(features.edges) == 0:
         return -1, np.inf
-    distances, _ = _segment_distances(features.edges, point)
+    distances, _ = _segment_distances(features, point)
     index = int(np.argmin(distances))
     return index, float(distances[index])
 
 
 def _face_normal_at(features: MeshFeatures, point: np.ndarray, tolerance_m: float) -> np.ndarray | None:
     """Outward normal (part frame) of the triangle nearest to ``point`` within ``tolerance_m``."""
-    a, b, c = features.triangles[:, 0], features.triangles[:, 1], features.triangles[:, 2]
+    a = features.triangles[:, 0]
     plane_distance = np.einsum("ij,ij->i", point - a, features.normals)
     projected = point - plane_distance[:, None] * features.normals
     # barycentric inside test with a tolerance proportional to the triangle size
-    v0, v1, v2 = b - a, c - a, projected - a
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
+    v0, v1, v2 = features.triangle_v0, features.triangle_v1, projected - a
+    d00, d01, d11, denominator, size = features.triangle_dots
     d20 = np.einsum("ij,ij->i", v2, v0)
     d21 = np.einsum("ij,ij->i", v2, v1)
-    denominator = np.maximum(d00 * d11 - d01 * d01, 1e-30)
     v = (d11 * d20 - d01 * d21) / denominator
     w = (d00 * d21 - d01 * d20) / denominator
     u = 1.0 - v - w
-    slack = tolerance_m / np.sqrt(np.maximum(np.maximum(d00, d11), 1e-30))
+    slack = tolerance_m / size
     inside = (u >= -slack) & (v >= -slack) & (w >= -slack)
     candidates = np.flatnonzero(inside & (np.abs(plane_distance) <= tolerance_m))
     if candidates.size == 0:
