@@ -1,5 +1,5 @@
 """The engine's per-step state work compiled with numba: quaternion and matrix conversions, the
-divergence guard's test, and the copy of the last good state.
+divergence guard's test, the copy of the last good state, and the hand wrench's turn to the scene frame.
 
 A physics step of a small scene (one moving peg) costs Bullet about 16 us; converting its state
 with scipy (``Rotation.from_quat`` / ``from_matrix``, about 10 us a call on any batch size) and
