@@ -11,6 +11,7 @@ owner is the master, the normal is the face's outward normal) or two edges cross
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -39,6 +40,28 @@ class MeshFeatures:
     edge_ids: np.ndarray
     triangles: np.ndarray
     normals: np.ndarray
+    # What every classification would recompute from the above: each edge's direction and squared length,
+    # each triangle's edge vectors from its first corner, their dot products and its size.
+    edge_directions: np.ndarray = field(init=False, repr=False, compare=False)
+    edge_length2: np.ndarray = field(init=False, repr=False, compare=False)
+    triangle_v0: np.ndarray = field(init=False, repr=False, compare=False)
+    triangle_v1: np.ndarray = field(init=False, repr=False, compare=False)
+    triangle_dots: tuple = field(init=False, repr=False, compare=False)  # d00, d01, d11, denominator, size
+
+    def __post_init__(self) -> None:
+        start, end = self.edges[:, 0], self.edges[:, 1]
+        direction = end - start
+        object.__setattr__(self, "edge_directions", direction)
+        object.__setattr__(self, "edge_length2", np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-30))
+        a, b, c = self.triangles[:, 0], self.triangles[:, 1], self.triangles[:, 2]
+        v0, v1 = b - a, c - a
+        d00 = np.einsum("ij,ij->i", v0, v0)
+        d01 = np.einsum("ij,ij->i", v0, v1)
+        d11 = np.einsum("ij,ij->i", v1, v1)
+        object.__setattr__(self, "triangle_v0", v0)
+        object.__setattr__(self, "triangle_v1", v1)
+        object.__setattr__(self, "triangle_dots", (d00, d01, d11, np.maximum(d00 * d11 - d01 * d01, 1e-30),
+                                                   np.sqrt(np.maximum(np.maximum(d00, d11), 1e-30))))
 
     @staticmethod
     def from_mesh(vertices: np.ndarray, faces: np.ndarray, sharp_angle_rad: float = SHARP_EDGE_ANGLE_RAD) -> MeshFeatures:
@@ -115,11 +138,9 @@ def _nearest_corner(features: MeshFeatures, point: np.ndarray) -> tuple[int, flo
     return index, float(distances[index])
 
 
-def _segment_distances(edges: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    start, end = edges[:, 0], edges[:, 1]
-    direction = end - start
-    length2 = np.maximum(np.einsum("ij,ij->i", direction, direction), 1e-30)
-    t = np.clip(np.einsum("ij,ij->i", point - start, direction) / length2, 0.0, 1.0)
+def _segment_distances(features: MeshFeatures, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    start, direction = features.edges[:, 0], features.edge_directions
+    t = np.clip(np.einsum("ij,ij->i", point - start, direction) / features.edge_length2, 0.0, 1.0)
     closest = start + t[:, None] * direction
     return np.linalg.norm(closest - point, axis=1), t
 
@@ -127,28 +148,25 @@ def _segment_distances(edges: np.ndarray, point: np.ndarray) -> tuple[np.ndarray
 def _nearest_edge(features: MeshFeatures, point: np.ndarray) -> tuple[int, float]:
     if len(features.edges) == 0:
         return -1, np.inf
-    distances, _ = _segment_distances(features.edges, point)
+    distances, _ = _segment_distances(features, point)
     index = int(np.argmin(distances))
     return index, float(distances[index])
 
 
 def _face_normal_at(features: MeshFeatures, point: np.ndarray, tolerance_m: float) -> np.ndarray | None:
     """Outward normal (part frame) of the triangle nearest to ``point`` within ``tolerance_m``."""
-    a, b, c = features.triangles[:, 0], features.triangles[:, 1], features.triangles[:, 2]
+    a = features.triangles[:, 0]
     plane_distance = np.einsum("ij,ij->i", point - a, features.normals)
     projected = point - plane_distance[:, None] * features.normals
     # barycentric inside test with a tolerance proportional to the triangle size
-    v0, v1, v2 = b - a, c - a, projected - a
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
+    v0, v1, v2 = features.triangle_v0, features.triangle_v1, projected - a
+    d00, d01, d11, denominator, size = features.triangle_dots
     d20 = np.einsum("ij,ij->i", v2, v0)
     d21 = np.einsum("ij,ij->i", v2, v1)
-    denominator = np.maximum(d00 * d11 - d01 * d01, 1e-30)
     v = (d11 * d20 - d01 * d21) / denominator
     w = (d00 * d21 - d01 * d20) / denominator
     u = 1.0 - v - w
-    slack = tolerance_m / np.sqrt(np.maximum(np.maximum(d00, d11), 1e-30))
+    slack = tolerance_m / size
     inside = (u >= -slack) & (v >= -slack) & (w >= -slack)
     candidates = np.flatnonzero(inside & (np.abs(plane_distance) <= tolerance_m))
     if candidates.size == 0:
@@ -158,20 +176,22 @@ def _face_normal_at(features: MeshFeatures, point: np.ndarray, tolerance_m: floa
 
 
 def _unit(vector: np.ndarray) -> np.ndarray:
-    norm = float(np.linalg.norm(vector))
+    norm = math.sqrt(float(vector @ vector))  # np.linalg.norm's own formula for a vector, without its overhead
     return vector / norm if norm > 1e-15 else np.zeros(3)
 
 
 def _check_vector(value, what: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
+    # three scalar tests: a numpy reduction costs more than the rest of the check
+    if array.shape != (3,) or not all(math.isfinite(x) for x in array.tolist()):
         raise InputError(f"{what}: expected 3 finite numbers, got {np.asarray(value).tolist()!r}")
     return array
 
 
 def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, features_a: MeshFeatures,
                      a2world: np.ndarray, features_b: MeshFeatures, b2world: np.ndarray,
-                     tolerance_m: float) -> ContactClass:
+                     tolerance_m: float, world2a: np.ndarray | None = None,
+                     world2b: np.ndarray | None = None) -> ContactClass:
     """Classify one contact between meshes A and B (module docstring).
 
     Args:
@@ -179,11 +199,14 @@ def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, 
         normal_on_b_world: (3,) unit, the detector's normal, from B towards A.
         a2world, b2world: (4, 4) part frames in the scene frame.
         tolerance_m: distance [m] within which a point is "at" a corner or on an edge or a face.
+        world2a, world2b: ``np.linalg.inv`` of a2world and b2world, when the caller has them already
+            (several contacts of the same parts).
     """
     point_a = _check_vector(point_on_a_world_m, "contact point on A")
     point_b = _check_vector(point_on_b_world_m, "contact point on B")
     normal_b = _unit(_check_vector(normal_on_b_world, "contact normal"))
-    world2a, world2b = np.linalg.inv(a2world), np.linalg.inv(b2world)
+    world2a = np.linalg.inv(a2world) if world2a is None else world2a
+    world2b = np.linalg.inv(b2world) if world2b is None else world2b
     local_a = _transform(point_a[None], world2a)[0]
     local_b = _transform(point_b[None], world2b)[0]
     corner_a, distance_a = _nearest_corner(features_a, local_a)
@@ -195,21 +218,23 @@ def classify_contact(point_on_a_world_m, point_on_b_world_m, normal_on_b_world, 
             (features_a, a2world, corner_a) if a_is_master else (features_b, b2world, corner_b))
         slave_features, slave2world = (features_b, b2world) if a_is_master else (features_a, a2world)
         vertex_world = _transform(master_features.corners[corner][None], master2world)[0]
-        vertex_in_slave = _transform(vertex_world[None], np.linalg.inv(slave2world))[0]
+        vertex_in_slave = _transform(vertex_world[None], world2b if a_is_master else world2a)[0]
         face_normal = _face_normal_at(slave_features, vertex_in_slave, tolerance_m)
         fallback = normal_b if a_is_master else -normal_b
         normal = slave2world[:3, :3] @ face_normal if face_normal is not None else fallback
         return ContactClass(TYPE_VERTEX_FACE, "a" if a_is_master else "b", vertex_world, zero, zero, normal,
                             int(master_features.corner_ids[corner]), -1, True)
     edge_a, edge_distance_a = _nearest_edge(features_a, local_a)
-    edge_b, edge_distance_b = _nearest_edge(features_b, local_b)
+    # B's nearest edge matters only when A's point is on an edge (the meshes' edges are the costly test)
+    edge_b, edge_distance_b = _nearest_edge(features_b, local_b) if edge_distance_a <= tolerance_m else (-1, np.inf)
     if edge_distance_a <= tolerance_m and edge_distance_b <= tolerance_m:
         segment_a = _transform(features_a.edges[edge_a], a2world)
         segment_b = _transform(features_b.edges[edge_b], b2world)
         e_m = _unit(segment_a[1] - segment_a[0])
         e_s = _unit(segment_b[1] - segment_b[0])
-        cross = np.cross(e_m, e_s)
-        if np.linalg.norm(cross) > PARALLEL_SINE:
+        cross = np.array([e_m[1] * e_s[2] - e_m[2] * e_s[1], e_m[2] * e_s[0] - e_m[0] * e_s[2],
+                          e_m[0] * e_s[1] - e_m[1] * e_s[0]])  # np.cross's products, without its overhead
+        if math.sqrt(float(cross @ cross)) > PARALLEL_SINE:
             if cross @ normal_b < 0:  # orient n = e_m x e_s from the slave (B) towards the master (A)
                 e_s = -e_s
                 cross = -cross

@@ -37,7 +37,9 @@ from virdas_ros.physics.interface import (
 )
 from virdas_ros.physics.scene_loader import LoadedScene
 from virdas_ros.physics import state_kernel
-from virdas_ros.physics.state_kernel import copy_states, frames, guard_ok, matrices_to_quaternions, pack_rows, unpack_rows
+from virdas_ros.physics.state_kernel import (
+    com_wrench_to_world, copy_states, frames, guard_ok, keep_if_good, matrices_to_quaternions, pack_rows, unpack_rows,
+)
 
 # Joints whose mated faces are the only ones the pair can bring together: the pair's contacts
 # are switched off. Joints that slide along an axis (prismatic, cylindrical: T2) keep them,
@@ -63,6 +65,10 @@ SLEEP_CHECK_PERIOD_S = 0.02
 REACH_MARGIN_M = 1e-3
 # Joints whose moving part's reach is bounded when their parent does not move (world or a fixed part).
 REACH_JOINTS = frozenset({"fixed", "prismatic", "revolute", "cylindrical", "spherical"})
+
+
+# The report of a step without a projection (no joints, or the chain design); never modified.
+_NOT_PROJECTED = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
 
 
 def _same_ranges(a: JointDef, b: JointDef, tolerance: float = 1e-12) -> bool:
@@ -139,14 +145,17 @@ class BulletEngine(EngineBase):
                                     restitution=scene.spec.ground.restitution, physicsClientId=client)
         self.bodies: list[Body] = [create_body(client, part, collision_override) for part in scene.parts]
         self._index = {body.name: i for i, body in enumerate(self.bodies)}
+        self._body_ids = [body.body_id for body in self.bodies]
         self._by_id = {body.body_id: body.name for body in self.bodies}
         self._dynamic = [i for i, body in enumerate(self.bodies) if not body.fixed]
         self._dynamic_indices = np.array(self._dynamic, dtype=np.int64)
         self._part2principal_m = np.array([body.part2principal[:3, 3] for body in self.bodies]).reshape(-1, 3)
         self._part2principal_rotations = np.array([body.part2principal[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
+        self._principal2part_rotations = np.array([body.principal2part[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
         self._names = tuple(body.name for body in self.bodies)
         self._fixed = tuple(body.fixed for body in self.bodies)
         self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
+        self._records: list[JointRecord] | None = None  # the joints' records in order; None: to be listed
         self._surface = {part.name: (part.spec.friction_model, part.spec.friction, part.spec.restitution) for part in scene.parts}
         self._features: dict[str, MeshFeatures] = {}
         self._states = self._read_all()
@@ -214,32 +223,42 @@ class BulletEngine(EngineBase):
         self._read(states, list(range(n)))
         return states
 
+    # The per-body PyBullet calls of every step take the client id positionally: keyword parsing
+    # costs a sixth of each call.
     def _read(self, states: BodyStates, indices: list[int] | np.ndarray) -> None:
         """Read the bodies ``indices`` from PyBullet into ``states`` (one compiled unpacking of every body)."""
         if len(indices) == 0:
             return
         client = self.client
-        bodies = self.bodies
-        rows = []
-        for i in indices:
-            body_id = bodies[i].body_id
-            position, quaternion = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
-            linear, angular = pybullet.getBaseVelocity(body_id, physicsClientId=client)
-            rows.append(position + quaternion + linear + angular)
-        unpack_rows(np.array(rows), np.asarray(indices, dtype=np.int64), states.positions, states.rotations,
-                    states.linear, states.angular)
+        ids = self._body_ids
+        get_pose, get_velocity = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
+        values: list[float] = []
+        extend = values.extend
+        indices = np.asarray(indices, dtype=np.int64)
+        for i in indices.tolist():
+            position, quaternion = get_pose(ids[i], client)
+            linear, angular = get_velocity(ids[i], client)
+            extend(position)
+            extend(quaternion)
+            extend(linear)
+            extend(angular)
+        unpack_rows(np.fromiter(values, np.float64, len(values)).reshape(-1, 13), indices, states.positions,
+                    states.rotations, states.linear, states.angular)
 
     def _write(self, indices: list[int] | np.ndarray, states: BodyStates | None = None) -> None:
         states = self._states if states is None else states
         if len(indices) == 0:
             return
         client = self.client
+        ids = self._body_ids
+        reset_pose, reset_velocity = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         indices = np.asarray(indices, dtype=np.int64)
-        rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular).tolist()
-        for i, row in zip(indices.tolist(), rows):
-            body_id = self.bodies[i].body_id
-            pybullet.resetBasePositionAndOrientation(body_id, row[0:3], row[3:7], physicsClientId=client)
-            pybullet.resetBaseVelocity(body_id, row[7:10], row[10:13], physicsClientId=client)
+        rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular)
+        # one list per quantity and body (four conversions, no slicing of each body's row)
+        for i, position, quaternion, linear, angular in zip(indices.tolist(), rows[:, 0:3].tolist(), rows[:, 3:7].tolist(),
+                                                            rows[:, 7:10].tolist(), rows[:, 10:13].tolist()):
+            reset_pose(ids[i], position, quaternion, client)
+            reset_velocity(ids[i], linear, angular, client)
 
     def _com2world(self, i: int, states: BodyStates | None = None) -> tuple[np.ndarray, np.ndarray]:
         states = self._states if states is None else states
@@ -336,7 +355,7 @@ class BulletEngine(EngineBase):
     def _add_wrench(self, i: int, part: str, force_world_n, torque_world_nm) -> None:
         force = checked_vector(force_world_n, "apply_wrench", part, "force")
         torque = checked_vector(torque_world_nm, "apply_wrench", part, "torque")
-        if self._asleep[i]:
+        if self._sleep.enabled and self._asleep[i]:
             self._wake_indices([i])
         previous = self._wrenches.get(i)
         self._wrenches[i] = (force.copy(), torque.copy()) if previous is None else (previous[0] + force, previous[1] + torque)
@@ -344,9 +363,12 @@ class BulletEngine(EngineBase):
     def apply_wrench_com(self, part: str, force_com_n, torque_com_nm) -> None:
         """``apply_wrench`` with force and torque given in the part's COM frame (the hand-wrench convention)."""
         i = self.index_of(part, "apply_wrench")
-        rotation = self._states.rotations[i] @ self.bodies[i].principal2part[:3, :3].T  # the COM frame's axes
-        self._add_wrench(i, part, rotation @ checked_vector(force_com_n, "apply_wrench", part, "force"),
-                         rotation @ checked_vector(torque_com_nm, "apply_wrench", part, "torque"))
+        fx, fy, fz = checked_vector(force_com_n, "apply_wrench", part, "force").tolist()
+        tx, ty, tz = checked_vector(torque_com_nm, "apply_wrench", part, "torque").tolist()
+        # turned by the COM frame's axes (the state rotation times principal2part's transposed), compiled: two
+        # numpy products of 3x3 arrays cost more than the rest of the call
+        world = com_wrench_to_world(self._states.rotations, self._principal2part_rotations, i, fx, fy, fz, tx, ty, tz)
+        self._add_wrench(i, part, world[0], world[1])
 
     def command_displacement(self, part: str, translation_world_m, rotation_world_rad) -> None:
         """Geometric mode: move the part by this much (scene frame, rotation about its COM) at the next
@@ -413,6 +435,7 @@ class BulletEngine(EngineBase):
             record.chain = self._chains.build(record, self._states, self.bodies)
         self._joints[joint.name] = record
         self._jointed_indices = None
+        self._records = None
         self._awake_records = None
         self._joint_partners = None
         if joint.type in CONTACT_FREE_JOINTS:
@@ -472,6 +495,7 @@ class BulletEngine(EngineBase):
             raise PhysicsError(f"remove_joint: no joint named {name!r}")
         self._wake_joint(record)
         self._jointed_indices = None
+        self._records = None
         self._awake_records = None
         self._joint_partners = None
         if record.chain is not None:
@@ -519,15 +543,19 @@ class BulletEngine(EngineBase):
                 self._step_geometric()
             else:
                 self._step_physical()
-            bad = self._check_guard()
-            if bad is not None:
-                message, parts = bad
-                self._rollback(parts)
-                return StepResult(False, self._time, done, True, message, parts)
-            self._time += self._timestep
+            # Every step: one compiled pass tests the moving bodies and keeps the state as the last
+            # good one; the diagnosis (_check_guard) only on a failure.
             states, good = self._states, self._last_good
-            copy_states(states.positions, states.rotations, states.linear, states.angular,
-                        good.positions, good.rotations, good.linear, good.angular)
+            if not keep_if_good(self._dynamic_indices, states.positions, states.rotations, states.linear, states.angular,
+                                good.positions, good.rotations, good.linear, good.angular, *self._guard_squares()):
+                bad = self._check_guard()
+                if bad is not None:
+                    message, parts = bad
+                    self._rollback(parts)
+                    return StepResult(False, self._time, done, True, message, parts)
+                copy_states(states.positions, states.rotations, states.linear, states.angular,
+                            good.positions, good.rotations, good.linear, good.angular)
+            self._time += self._timestep
             self._consecutive_rollbacks = 0
         return StepResult(True, self._time, steps, joint_error_m=self._last_report.after_m,
                           joint_error_rad=self._last_report.after_rad)
@@ -546,13 +574,15 @@ class BulletEngine(EngineBase):
         if self._pair_targets:
             self._apply_pair_surfaces()
         for i, (force, torque) in self._wrenches.items():
-            body_id = self.bodies[i].body_id
+            body_id = self._body_ids[i]
             pybullet.applyExternalForce(body_id, -1, force.tolist(), self._states.positions[i].tolist(),
-                                        pybullet.WORLD_FRAME, physicsClientId=client)
-            pybullet.applyExternalTorque(body_id, -1, torque.tolist(), pybullet.WORLD_FRAME, physicsClientId=client)
+                                        pybullet.WORLD_FRAME, client)
+            x, y, z = torque.tolist()
+            if x or y or z:  # a zero torque adds nothing to Bullet's (and wakes nothing)
+                pybullet.applyExternalTorque(body_id, -1, [x, y, z], pybullet.WORLD_FRAME, client)
         self._wrenches.clear()
         self._displacements.clear()
-        pybullet.stepSimulation(physicsClientId=client)
+        pybullet.stepSimulation(client)
         if sleeping:
             self._read(self._states, self._awake_dynamic)
             if self.joint_design == "projection" and self._joints:
@@ -560,20 +590,22 @@ class BulletEngine(EngineBase):
                 self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
                 self._write(jointed)
             else:
-                self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+                self._last_report = _NOT_PROJECTED
             self._update_sleep(pushed)
             return
         self._read(self._states, self._dynamic_indices)
         if self.joint_design == "projection" and self._joints:
-            records = list(self._joints.values())
-            self._last_report = self._projection.project(records, self._states, self.bodies, self._timestep)
+            if self._records is None:
+                self._records = list(self._joints.values())
+            all_records = self._records
+            self._last_report = self._projection.project(all_records, self._states, self.bodies, self._timestep)
             if self._jointed_indices is None:
-                moving = {i for r in records for i in (r.parent_index, r.child_index)
+                moving = {i for r in all_records for i in (r.parent_index, r.child_index)
                           if i is not None and not self.bodies[i].fixed}
                 self._jointed_indices = np.array(sorted(moving), dtype=np.int64)
             self._write(self._jointed_indices)
         else:
-            self._last_report = ProjectionReport(after_m=float("nan"), after_rad=float("nan"))
+            self._last_report = _NOT_PROJECTED
 
     def _step_geometric(self) -> None:
         """Move commanded parts within their joints' free motion, stopped at contact; no dynamics."""
@@ -745,15 +777,24 @@ class BulletEngine(EngineBase):
         self._write([i])
         return depths
 
+    _squared_guard: tuple[GuardLimits, tuple[float, float, float]] | None = None
+
+    def _guard_squares(self) -> tuple[float, float, float]:
+        """The guard's bounds squared (speed, spin, distance), as the compiled test takes them."""
+        cached = self._squared_guard
+        if cached is None or cached[0] is not self.guard:
+            guard = self.guard
+            cached = self._squared_guard = (guard, (float(guard.max_speed_m_s) ** 2, float(guard.max_spin_rad_s) ** 2,
+                                                    float(guard.max_distance_m) ** 2))
+        return cached[1]
+
     def _check_guard(self) -> tuple[str, tuple[str, ...]] | None:
         states = self._states
         dynamic = self._dynamic
         if not dynamic:
             return None
-        # Every step: one compiled pass over the moving bodies; the diagnosis below only on a failure.
-        guard = self.guard
         if guard_ok(self._dynamic_indices, states.positions, states.rotations, states.linear, states.angular,
-                    guard.max_speed_m_s ** 2, guard.max_spin_rad_s ** 2, guard.max_distance_m ** 2):
+                    *self._guard_squares()):
             return None
         finite = (np.isfinite(states.positions[dynamic]).all(axis=1) & np.isfinite(states.linear[dynamic]).all(axis=1)
                   & np.isfinite(states.angular[dynamic]).all(axis=1) & np.isfinite(states.rotations[dynamic]).all(axis=(1, 2)))
@@ -1131,16 +1172,23 @@ class BulletEngine(EngineBase):
             pybullet.performCollisionDetection(physicsClientId=self.client)
         found, keys = [], []
         parts_in_contact = set()
+        frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # each part's frame and its inverse, once per call
+
+        def frame(name: str) -> tuple[np.ndarray, np.ndarray]:
+            if name not in frames:
+                pose = np.eye(4) if name == WORLD else self.part2world(name)
+                frames[name] = (pose, np.linalg.inv(pose))
+            return frames[name]
+
         for point in pybullet.getContactPoints(physicsClientId=self.client):
             name_a, name_b = self._name_of(point[1]), self._name_of(point[2])
             distance = point[8]
             if name_a is None or name_b is None or distance > self.contact_tolerance_m:
                 continue
-            a2world = np.eye(4) if name_a == WORLD else self.part2world(name_a)
-            b2world = np.eye(4) if name_b == WORLD else self.part2world(name_b)
+            (a2world, world2a), (b2world, world2b) = frame(name_a), frame(name_b)
             tolerance = self._classification_tolerance(name_a, name_b)
             result = classify_contact(point[5], point[6], point[7], self._mesh_features(name_a), a2world,
-                                      self._mesh_features(name_b), b2world, tolerance)
+                                      self._mesh_features(name_b), b2world, tolerance, world2a, world2b)
             master, slave = (name_a, name_b) if result.master == "a" else (name_b, name_a)
             key = (master, slave, result.type, result.master_feature, result.slave_feature, result.exact)
             found.append((result, master, slave, distance, point[9]))
