@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.core.joint_motion import rotation_matrix, rotation_vector
 from virdas_ros.physics import projection_kernel
 from virdas_ros.physics.engine import BulletEngine
-from virdas_ros.physics.joints import ProjectionSolver
+from virdas_ros.physics.projection import ProjectionSolver
 from virdas_ros.physics.scene_loader import load_scene
 
 MECHANISM = Path(__file__).resolve().parents[2] / "scenes" / "mechanism.yaml"  # all eight joint types

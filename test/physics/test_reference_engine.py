@@ -214,12 +214,12 @@ def test_the_batched_projection_equals_the_joint_by_joint_specification(rng, mon
     types: its numba kernel (the default), its dense numpy path and its sparse numpy path."""
     from scipy.spatial.transform import Rotation
 
-    from virdas_ros.physics import joints
-    from virdas_ros.physics.joints import ProjectionSolver
+    from virdas_ros.physics import projection
+    from virdas_ros.physics.projection import ProjectionSolver
     from virdas_ros.testing.projection_oracle import LoopProjectionSolver
 
     if path == "sparse":
-        monkeypatch.setattr(joints, "SPARSE_ROWS", 0)
+        monkeypatch.setattr(projection, "SPARSE_ROWS", 0)
 
     engine = BulletEngine(load_scene(SCENES_DIR / "mechanism.yaml"), joint_design="projection")
     records = list(engine._joints.values())

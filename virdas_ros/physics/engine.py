@@ -1,7 +1,8 @@
 """The PyBullet implementation of the physics engine interface (joints, contacts, guard, modes).
 
 The interface, its data types and its frames are in ``virdas_ros.physics.interface``; this module
-realizes them with PyBullet (DIRECT) and the joint designs of ``virdas_ros.physics.joints``.
+realizes them with PyBullet (DIRECT) and the joint designs of ``virdas_ros.physics.projection`` and
+``virdas_ros.physics.chain_design``.
 """
 
 from __future__ import annotations
@@ -27,10 +28,11 @@ from virdas_ros.core.joint_motion import (
     WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, rotation_matrix, shift_rows,
 )
 from virdas_ros.physics.bodies import INFINITE_FRICTION, Body, create_body
+from virdas_ros.physics.chain_design import ChainBuilder
 from virdas_ros.physics.joints import (
-    DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, ChainBuilder, JointRecord, ProjectionReport, ProjectionSolver,
-    joint_anchor_poses, joint_errors,
+    DEFAULT_JOINT_DESIGN, JOINT_DESIGNS, BodyStates, JointRecord, ProjectionReport, joint_anchor_poses, joint_errors,
 )
+from virdas_ros.physics.projection import ProjectionSolver
 from virdas_ros.physics.interface import (
     DEFAULT_TIMESTEP_S, ContactRecord, ContactSet, EngineBase, EngineState, GuardLimits, JointChanges, PartOutputs, PartState,
     StepResult, checked_vector, same_joint_geometry,
@@ -88,7 +90,7 @@ class BulletEngine(EngineBase):
         scene: the loaded scene.
         timestep_s: the physics step [s]; default the scene's, else 1 ms.
         joint_design: "projection" (design B, the default: ~1e-7 m drift, batched numpy) or "chain"
-            (design A: faster, but millimetres of drift), see virdas_ros.physics.joints, bench/report.md
+            (design A: faster, but millimetres of drift), see virdas_ros.physics.projection and .chain_design, bench/report.md
             and docs/benchmarks.md for the numbers behind the choice.
         mode: "physical" (forces, dynamics) or "geometric" (parts follow commanded displacements
             within their joints' free motion, no dynamics).

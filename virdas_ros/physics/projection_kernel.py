@@ -11,7 +11,7 @@ than the arithmetic. A row touches two bodies (child and parent), so the rows ar
 Jacobian. Compiled once per machine (``cache=True`` keeps the machine code next to this file, or
 in numba's user cache when that is read-only).
 
-Arguments are the arrays of ``joints._Plan`` and ``joints.BodyStates``; see there for their
+Arguments are the arrays of ``projection._Plan`` and ``joints.BodyStates``; see there for their
 meaning. A body index equal to the number of bodies (``rotations.shape[0]``) is the world
 (identity, origin), which joints to the world or to a fixed part use as parent; arrays padded
 with that body (``rows``' callers on the numpy path) give the same results.
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-AXIAL, PLANE, ANGLE = 0, 1, 2  # the quantity a limit bounds (joints._AXIAL, ... are these)
+AXIAL, PLANE, ANGLE = 0, 1, 2  # the quantity a limit bounds (projection._AXIAL, ... are these)
 # What ``project`` did: projected the states; found no rows; found rows but no body to move;
 # found a non-finite input and changed nothing (ProjectionSolver then takes its numpy path).
 PROJECTED, NO_ROWS, NO_MOBILE, NOT_FINITE = 0, 1, 2, 3
@@ -35,7 +35,7 @@ def _cross(a, b):
 
 @njit(cache=True)
 def _rotation_vector(relative):
-    """As ``joint_motion.rotation_vector`` (and ``joints._batched_rotation_vectors``)."""
+    """As ``joint_motion.rotation_vector`` (and ``projection._batched_rotation_vectors``)."""
     trace = relative[0, 0] + relative[1, 1] + relative[2, 2]
     angle = np.arccos(min(max((trace - 1.0) * 0.5, -1.0), 1.0))
     skew = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1]])
@@ -57,7 +57,7 @@ def _rotation_vector(relative):
 
 @njit(cache=True)
 def _rotation_matrix(vector):
-    """As ``joints._batched_rotation_matrices`` for one vector (Rodrigues)."""
+    """As ``projection._batched_rotation_matrices`` for one vector (Rodrigues)."""
     result = np.zeros((3, 3))
     for a in range(3):
         result[a, a] = 1.0
@@ -581,7 +581,7 @@ def warm_up() -> None:
         return
     rotations = np.eye(3)[None].copy()  # one body; index 1 is the world
     positions = np.zeros((1, 3))
-    index = lambda values: np.array(values, int)  # noqa: E731 (as joints._plan builds them)
+    index = lambda values: np.array(values, int)  # noqa: E731 (as projection._Plan builds them)
     flags = lambda values: np.array(values, bool)  # noqa: E731
     anchors = np.array([np.eye(4)])
     rotation, offset = np.ascontiguousarray(anchors[:, :3, :3]), np.ascontiguousarray(anchors[:, :3, 3])

@@ -1,6 +1,6 @@
 """The test oracle of design B's projection: ``LoopProjectionSolver``, joint by joint in Python.
 
-``virdas_ros.physics.joints.ProjectionSolver`` computes the same rows batched (and compiled);
+``virdas_ros.physics.projection.ProjectionSolver`` computes the same rows batched (and compiled);
 test/physics/test_reference_engine.py holds the two to the same results on all eight joint types.
 """
 
