@@ -10,7 +10,8 @@ from virdas_ros.ros.physics_parameters import PhysicsParameters
 
 DEFAULTS = PhysicsParameters(
     scene="scene.yaml", rate_hz=1000.0, mode="physical", joint_design="chain", engine="bullet", use_clock_lockstep=False,
-    replay_inputs="", publish_clock=False, publish_rate_hz=100.0, markers_rate_hz=10.0, wrench_timeout_s=0.2,
+    replay_inputs="", publish_clock=False, publish_rate_hz=100.0, markers_rate_hz=10.0, contacts_rate_hz=100.0,
+    wrench_timeout_s=0.2,
     spring_timeout_s=1.0, spring_extrapolate=True, geometric_stiffness_n_per_m=100.0, geometric_stiffness_nm_per_rad=1.0,
     geometric_time_constant_s=0.05, interference=True, interference_tolerance_m=1e-4, interference_episode_gap_s=0.1,
     max_steps_per_tick=100, checkpoint_file="", checkpoint_period_s=0.1, checkpoint_max_age_s=60.0, resume_wait_s=20.0,
@@ -20,6 +21,13 @@ DEFAULTS = PhysicsParameters(
 def test_steps_per_publish_and_the_marker_period_follow_from_the_rates():
     assert DEFAULTS.timestep_s == pytest.approx(1e-3) and DEFAULTS.steps_per_publish == 10
     assert DEFAULTS.markers_period_s == pytest.approx(0.1)
+
+
+def test_the_contacts_are_classified_at_every_publish_up_to_their_rate():
+    assert DEFAULTS.publishes_per_contacts == 1  # states at 100 Hz, contacts up to 100 Hz
+    assert dataclasses.replace(DEFAULTS, publish_rate_hz=1000.0).publishes_per_contacts == 10
+    assert dataclasses.replace(DEFAULTS, publish_rate_hz=1000.0, contacts_rate_hz=0.0).publishes_per_contacts == 1
+    assert dataclasses.replace(DEFAULTS, publish_rate_hz=50.0).publishes_per_contacts == 1
     assert dataclasses.replace(DEFAULTS, publish_rate_hz=300.0).steps_per_publish == 3  # 3.33 rounded
     assert dataclasses.replace(DEFAULTS, publish_rate_hz=5000.0).steps_per_publish == 1
     assert dataclasses.replace(DEFAULTS, publish_rate_hz=0.0).steps_per_publish == 1

@@ -63,7 +63,8 @@ class PhysicsNode(Node):
         super().__init__(node_name, context=context, **kwargs)
         p = declare_physics_parameters(self)
         self.lockstep, self.publish_clock, self.max_steps_per_tick = p.use_clock_lockstep, p.publish_clock, p.max_steps_per_tick
-        self.steps_per_publish, self.markers_period_s = p.steps_per_publish, p.markers_period_s
+        self.steps_per_publish, self.markers_period_s, self.publishes_per_contacts = (
+            p.steps_per_publish, p.markers_period_s, p.publishes_per_contacts)
         # the scene time of engine time 0: the first /clock in lockstep, the first recorded input in a re-simulation
         self.clock = SceneClock(origin_fixed=bool(p.replay_inputs), max_jump_s=p.max_clock_jump_s)
         self.scene = load_scene(p.scene)
@@ -87,10 +88,8 @@ class PhysicsNode(Node):
             # Engine time 0 is the first recorded input, whatever clock message arrives first.
             self.clock.origin_s = self.replay.first_time_s
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {p.replay_inputs}")
-        # (subscription, handler), taken before each lockstep step. Each callback takes what waits behind
-        # its message too: the newest wrench, spring or stiffness holds, and one message per executor
-        # wake-up let the queue (depth 1000) fill while the ticks took the CPU: the part followed a
-        # hand of seconds ago. (Handlers looked up at each call: tests wrap them.)
+        # (subscription, handler), taken before each lockstep step. Each callback takes what waits behind its message
+        # too: the newest input holds (one per wake-up would lag the hand). Handlers looked up at each call: tests wrap them.
         inputs: list[tuple[type, str, str, QoSProfile]] = [] if p.replay_inputs else [
             (JointSpecArray, JOINT_SPECS, "on_joint_specs", LATCHED_QOS), (HandSpring, HAND_SPRING, "handle_spring", STREAM_QOS),
             (HandWrench, HAND_WRENCH, "handle_wrench", STREAM_QOS)]
@@ -102,7 +101,7 @@ class PhysicsNode(Node):
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
             self._input_subscriptions.append((subscription_taking_waiting(self, message_type, topic, handle, qos), handle))
-        self.last_markers_s = -math.inf
+        self.last_markers_s, self.publishes = -math.inf, 0
         self.steps_behind = 0
         self.pace = PaceMonitor()
         self.checkpoints = Checkpointer(p.checkpoint_file, p.scene, p.checkpoint_period_s) if p.checkpoint_file else None
@@ -311,15 +310,17 @@ class PhysicsNode(Node):
         outputs = self.engine.part_outputs()
         self.state_publisher.publish(states_cdr(stamp, outputs, self.hand.wrenches.keys() | self.hand.springs.keys()))
         self.last_states_stamp = stamp
-        contacts = self.engine.contacts()
-        if contacts.changed:
-            self.contact_publisher.publish(contact_message(contacts.records, stamp))
+        if self.publishes % self.publishes_per_contacts == 0:  # the first publish classifies them
+            self.contacts = self.engine.contacts()
+            if self.contacts.changed:
+                self.contact_publisher.publish(contact_message(self.contacts.records, stamp))
+        self.publishes += 1
         if self.clock_publisher is not None:
             self.clock_publisher.publish(Clock(clock=stamp))
         if self.engine.time - self.last_markers_s >= self.markers_period_s:
             self.last_markers_s = self.engine.time
             self.marker_publisher.publish(markers_message(
-                stamp, self.scene.parts, self.mesh_uris, outputs, self.engine, contacts.records, self.hand.drag_lines_m()))
+                stamp, self.scene.parts, self.mesh_uris, outputs, self.engine, self.contacts.records, self.hand.drag_lines_m()))
 
     def event(self, kind: int, message: str, parts: list[str], value: float = math.nan) -> None:
         stamp = seconds_to_time(self.clock.scene_time_s(self.engine.time))

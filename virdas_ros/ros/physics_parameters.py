@@ -22,7 +22,8 @@ class PhysicsParameters:
     engine (bullet|reference: the RK4 reference integrator, scenes without contacts only),
     use_clock_lockstep, replay_inputs ("": a recording whose hand wrenches, springs and joint specs
     are re-simulated on its clock; needs use_clock_lockstep), publish_clock, publish_rate_hz (100),
-    markers_rate_hz (10), wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100),
+    markers_rate_hz (10), contacts_rate_hz (100: the contacts are classified at most this often, which costs
+    more than a step when parts touch), wrench_timeout_s (0.2), geometric_stiffness_n_per_m (100),
     geometric_stiffness_nm_per_rad (1), geometric_time_constant_s (0.05), interference (true: in
     geometric mode a moved part stops at contact), interference_tolerance_m (1e-4),
     interference_episode_gap_s (0.1), max_steps_per_tick (100), checkpoint_file (""),
@@ -43,6 +44,7 @@ class PhysicsParameters:
     publish_clock: bool
     publish_rate_hz: float
     markers_rate_hz: float
+    contacts_rate_hz: float
     wrench_timeout_s: float
     spring_timeout_s: float
     spring_extrapolate: bool
@@ -67,6 +69,13 @@ class PhysicsParameters:
     def steps_per_publish(self) -> int:
         """Engine steps per published state (1 for a publish rate <= 0)."""
         return max(1, int(round(self.rate_hz / self.publish_rate_hz))) if self.publish_rate_hz > 0 else 1
+
+    @property
+    def publishes_per_contacts(self) -> int:
+        """Published states per classification of the contacts (at least 1: every publish)."""
+        if self.publish_rate_hz <= 0 or self.contacts_rate_hz <= 0:
+            return 1
+        return max(1, int(round(self.publish_rate_hz / self.contacts_rate_hz)))
 
     @property
     def markers_period_s(self) -> float:
@@ -108,6 +117,7 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
     publish_clock = bool(declare("publish_clock", False))
     publish_rate_hz = float(declare("publish_rate_hz", 100.0))
     markers_rate_hz = float(declare("markers_rate_hz", 10.0))
+    contacts_rate_hz = float(declare("contacts_rate_hz", 100.0))
     wrench_timeout_s = float(declare("wrench_timeout_s", 0.2))
     spring_timeout_s = float(declare("spring_timeout_s", 1.0))
     spring_extrapolate = bool(declare("spring_extrapolate", True))
@@ -143,6 +153,6 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
            f"parameter checkpoint_period_s must be > 0, got {checkpoint_period_s}")
     return PhysicsParameters(
         scene, rate_hz, mode, design, engine, lockstep, replay_inputs, publish_clock, publish_rate_hz, markers_rate_hz,
-        wrench_timeout_s, spring_timeout_s, spring_extrapolate, stiffness_n_per_m, stiffness_nm_per_rad, time_constant_s,
-        interference, tolerance_m, gap_s, max_steps_per_tick, checkpoint_file, checkpoint_period_s, checkpoint_max_age_s,
-        resume_wait_s, max_clock_jump_s)
+        contacts_rate_hz, wrench_timeout_s, spring_timeout_s, spring_extrapolate, stiffness_n_per_m, stiffness_nm_per_rad,
+        time_constant_s, interference, tolerance_m, gap_s, max_steps_per_tick, checkpoint_file, checkpoint_period_s,
+        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s)
