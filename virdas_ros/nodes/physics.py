@@ -41,7 +41,7 @@ from virdas_ros.ros.physics_messages import (
     wrench_from_msg,
 )
 from virdas_ros.ros.physics_parameters import declare_physics_parameters
-from virdas_ros.ros.subscriptions import subscription_taking_waiting, take_waiting
+from virdas_ros.ros.subscriptions import subscription_taking_waiting, take_each_waiting
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES,
     STIFFNESS_STATE, STREAM_QOS,
@@ -102,7 +102,7 @@ class PhysicsNode(Node):
                 getattr(self, name)(message)
             self._input_subscriptions.append((subscription_taking_waiting(self, message_type, topic, handle, qos), handle))
         self.last_markers_s, self.publishes = -math.inf, 0
-        self.steps_behind = 0
+        self.steps_behind = self.steps_done = 0
         self.pace = PaceMonitor()
         self.checkpoints = Checkpointer(p.checkpoint_file, p.scene, p.checkpoint_period_s) if p.checkpoint_file else None
         resumed_outage_s = self.resume_from_checkpoint(self.checkpoints, p.checkpoint_max_age_s) if self.checkpoints else None
@@ -224,9 +224,7 @@ class PhysicsNode(Node):
         that brings no step (the first, or one sent again) publishes the current states, so that a
         node that joined late gets them.
         """
-        for subscription, handle in self._input_subscriptions:
-            for waiting in take_waiting(subscription):
-                handle(waiting)
+        take_each_waiting(self._input_subscriptions)
         target_s = time_to_seconds(message.clock)
         published = self.steps_done
         self.step_to_clock(target_s)
@@ -264,11 +262,10 @@ class PhysicsNode(Node):
             self.report_pace(pace)
         if steps > 0:
             for chunk in tick_chunks(steps, self.steps_per_publish):  # a state every publish period
+                take_each_waiting(self._input_subscriptions)  # a tick of many steps (catching up) sees new input
                 self.advance(chunk)
                 self.publish_outputs()
             self.maybe_checkpoint()
-
-    steps_done = 0
 
     def report_pace(self, pace: PaceReport) -> None:
         if pace.behind:

@@ -9,7 +9,7 @@ order, cheaply, so that it always acts on the newest message.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from rclpy.context import Context
@@ -30,6 +30,13 @@ def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator
         if taken is None:
             return
         yield taken[0]
+
+
+def take_each_waiting(subscriptions: Iterable[tuple[Subscription, Callable[[Any], None]]]) -> None:
+    """Give each (subscription, handler) pair's handler every message already waiting on the subscription, in order."""
+    for subscription, handle in subscriptions:
+        for waiting in take_waiting(subscription):
+            handle(waiting)
 
 
 def subscription_taking_waiting(node: Node, message_type: type, topic: str, handle: Callable[[object], None],
