@@ -261,8 +261,9 @@ class PhysicsNode(Node):
         if pace is not None:
             self.report_pace(pace)
         if steps > 0:
-            for chunk in tick_chunks(steps, self.steps_per_publish):  # a state every publish period
-                take_each_waiting(self._input_subscriptions)  # a tick of many steps (catching up) sees new input
+            for index, chunk in enumerate(tick_chunks(steps, self.steps_per_publish)):  # a state every publish period
+                if index:  # a tick of many steps (catching up) takes new input between them, as the executor would
+                    take_each_waiting(self._input_subscriptions)
                 self.advance(chunk)
                 self.publish_outputs()
             self.maybe_checkpoint()
