@@ -4,10 +4,10 @@ The physics publishes every part's state at its publish rate (up to 1 kHz). Buil
 objects (a Python object per pose, point, quaternion and vector, each field set through a checking
 property) and serialized by rclpy, one array costs about 80 us for 2 parts and 250 us for 11: a
 quarter of a core for the mechanism at 1 kHz. The array's layout depends only on the part names,
-which a scene fixes, so the bytes are packed by one ``struct.Struct`` built once, and rclpy
-publishes them as they are (``Publisher.publish`` takes serialized bytes). Its readers, which act at the
-hand's rate on the newest array, read it back the same way (``decode_part_states``: 5 us for 2 parts,
-against 130 us for rclpy's deserialization and the checks of its message objects).
+which a scene fixes, so the bytes are packed by one ``struct.Struct`` built once (6 us for 2 parts,
+11 us for 11), and rclpy publishes them as they are (``Publisher.publish`` takes serialized bytes). Its readers, which act at the
+hand's rate on the newest array, read it back the same way (``decode_part_states``: 6 us for 2 parts
+against 78 us for rclpy's deserialization; 45 against 130 us with the checks of each part's sample).
 test/ros/test_part_states_cdr.py checks the bytes against rclpy's own serialization and reads them back
 with rclpy and rosbags.
 
