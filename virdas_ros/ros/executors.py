@@ -1,13 +1,14 @@
 """The one place that chooses the rclpy executor every node, the composed graph and the test harness spin on.
 
-``VIRDAS_EXECUTOR`` selects it: ``single`` (rclpy's ``SingleThreadedExecutor``, the default for node
-processes and the test harness; the composed graph's default is ``COMPOSED_EXECUTOR``) or
-``events`` (``rclpy.experimental.events_executor.EventsExecutor``, Jazzy rclpy 7.1: a C++ event
-queue instead of a wait set rebuilt in Python on every wake-up). bench/executor_bench.py measures
-both; docs/benchmarks.md gives the figures, and why the default stays single-threaded: the
-EventsExecutor spends about 2.6 times less CPU per message on a bare timer and subscription, but
-the graph did not hold up on it (the exception below; a node process on it that the test harness
-did not hear and that did not end on SIGINT; a composed session that stalled).
+``VIRDAS_EXECUTOR`` selects it: ``single`` (rclpy's ``SingleThreadedExecutor``, the test harness's
+default) or ``events`` (``rclpy.experimental.events_executor.EventsExecutor``, Jazzy rclpy 7.1: a C++
+event queue instead of a wait set rebuilt in Python on every wake-up), the default of node processes
+(``NODE_PROCESS_EXECUTOR``) and of the composed graph (``COMPOSED_EXECUTOR``). bench/executor_bench.py
+and bench/graph_latency.py measure both; docs/benchmarks.md gives the figures: one process per node,
+the EventsExecutor takes the physics from 0.74 to 0.45 of a core beside 1 kHz part states. The test
+harness stays single-threaded: its tests count a node's outputs per input in the order a
+SingleThreadedExecutor delivers them (on the EventsExecutor the spring of a glove's grasp can arrive
+while the test waits for the next hand pose's, and a stiffness-controller test counts two there).
 
 One exception whatever the choice: rclpy 7.1's EventsExecutor fails on a subscription whose
 callback takes a ``MessageInfo`` (``SystemError: null argument to internal routine`` at the first
@@ -30,6 +31,8 @@ DEFAULT_EXECUTOR = "single"
 # The composed graph (virdas_ros/session/graph.py) runs on the EventsExecutor: its recorder is not on the
 # executor but polled by a thread of its own, and the other nodes held up there.
 COMPOSED_EXECUTOR = "events"
+# A node process (ros/node_main.run_node) runs on it too, unless the node takes MessageInfo callbacks.
+NODE_PROCESS_EXECUTOR = "events"
 
 
 def needs_message_info(node: object) -> bool:

@@ -18,7 +18,7 @@ from rclpy.node import Node
 
 from virdas_ros.core.errors import VirdasError
 from virdas_ros.ros.dds_profile import use_graph_dds_profile
-from virdas_ros.ros.executors import make_executor, needs_message_info
+from virdas_ros.ros.executors import NODE_PROCESS_EXECUTOR, make_executor, needs_message_info
 
 # How long rclpy's and Fast DDS's teardown of a stopped node may take before the process ends without
 # it. Seen: one stop in seven of a six-node graph on a loaded 2-core machine hung for good in rclpy's
@@ -74,7 +74,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         node = make_node()
         for built in RUN_HOOKS.built:
             built(node)
-        executor = make_executor(message_info=needs_message_info(node))
+        executor = make_executor(message_info=needs_message_info(node), default=NODE_PROCESS_EXECUTOR)
         executor.add_node(node)
         try:
             # Not executor.spin(), whose wait has no timeout: SIGINT wakes the executor through a guard
