@@ -27,7 +27,7 @@ def test_default_free_stiffness_gives_three_hertz_for_the_class_mass() -> None:
         frequency_hz = math.sqrt(row.c1_n_per_m / row.mass_kg) / (2 * math.pi)
         assert frequency_hz == pytest.approx(3.0)
         assert row.c2_n_per_m == pytest.approx(4.0 * row.c1_n_per_m)
-        inertia = scheme.class_inertia_kgm2(row.class_index)
+        inertia = scheme.class_inertia_kg_m2(row.class_index)
         assert math.sqrt(row.cs1_nm_per_rad / inertia) / (2 * math.pi) == pytest.approx(3.0)
         assert (row.n1, row.n2, row.ns1, row.ns2) == (0, 0, 0, 0)
         assert row.mass_kg <= mass_kg * 10**0.25 and row.mass_kg >= mass_kg / 10**0.25

@@ -22,7 +22,7 @@ from virdas_ros.core.stiffness import (
     evaluate_band,
     rotation_displacement_rotvec,
     select_stiffness,
-    smallest_principal_inertia_kgm2,
+    smallest_principal_inertia_kg_m2,
     spring_force_n,
     stiffness_limit,
     torsion_torque_nm,
@@ -602,9 +602,9 @@ def test_update_without_a_grasp_and_unknown_part_are_errors() -> None:
     [
         (dict(mass_kg=0.0), r"mass_kg must be finite and > 0, got 0.0"),
         (dict(mass_kg=float("nan")), r"mass_kg must be finite and > 0"),
-        (dict(inertia_kgm2=[1.0, 2.0]), r"inertia_kgm2 must be a scalar, shape \(3,\) or \(3, 3\), got shape \(2,\)"),
-        (dict(inertia_kgm2=-1.0), r"inertia_kgm2 must be positive definite"),
-        (dict(inertia_kgm2=[[1, 2, 0], [0, 1, 0], [0, 0, 1]]), r"inertia_kgm2 tensor must be symmetric"),
+        (dict(inertia_kg_m2=[1.0, 2.0]), r"inertia_kg_m2 must be a scalar, shape \(3,\) or \(3, 3\), got shape \(2,\)"),
+        (dict(inertia_kg_m2=-1.0), r"inertia_kg_m2 must be positive definite"),
+        (dict(inertia_kg_m2=[[1, 2, 0], [0, 1, 0], [0, 0, 1]]), r"inertia_kg_m2 tensor must be symmetric"),
         (dict(part_name=""), r"part_name must be a non-empty string"),
         (dict(max_force_n=-5.0), r"max_force_n must be finite and > 0"),
         (dict(part2world=(np.zeros(3), [0.0, 0.0, 2.0, 0.0])), r"part2world quaternion must have norm 1"),
@@ -612,7 +612,7 @@ def test_update_without_a_grasp_and_unknown_part_are_errors() -> None:
 )
 def test_bad_grasp_input_is_rejected(kwargs, match) -> None:
     controller = StiffnessController(ExperienceTable(), quiet_config())
-    arguments = dict(part_name="r", mass_kg=1.0, inertia_kgm2=0.01, part2world=ORIGIN, hand2world=ORIGIN,
+    arguments = dict(part_name="r", mass_kg=1.0, inertia_kg_m2=0.01, part2world=ORIGIN, hand2world=ORIGIN,
                      constrained=False, t_s=0.0)
     arguments.update(kwargs)
     with pytest.raises(InputError, match=match):
@@ -621,11 +621,11 @@ def test_bad_grasp_input_is_rejected(kwargs, match) -> None:
 
 
 def test_inertia_forms_give_the_smallest_principal_moment() -> None:
-    assert smallest_principal_inertia_kgm2(0.5) == pytest.approx(0.5, rel=1e-12)
-    assert smallest_principal_inertia_kgm2([3.0, 1.0, 2.0]) == pytest.approx(1.0, rel=1e-12)
+    assert smallest_principal_inertia_kg_m2(0.5) == pytest.approx(0.5, rel=1e-12)
+    assert smallest_principal_inertia_kg_m2([3.0, 1.0, 2.0]) == pytest.approx(1.0, rel=1e-12)
     tensor = Rotation.from_rotvec([0.3, 0.2, 0.1]).as_matrix() @ np.diag([3.0, 1.0, 2.0]) @ Rotation.from_rotvec(
         [0.3, 0.2, 0.1]).as_matrix().T
-    assert smallest_principal_inertia_kgm2(tensor) == pytest.approx(1.0)
+    assert smallest_principal_inertia_kg_m2(tensor) == pytest.approx(1.0)
 
 
 def test_bad_history_and_config_are_rejected() -> None:

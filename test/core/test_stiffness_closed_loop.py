@@ -39,14 +39,14 @@ def reach_profile(t_s: float) -> float:
     return 0.0
 
 
-def sphere_inertia_kgm2(mass_kg: float) -> float:
+def sphere_inertia_kg_m2(mass_kg: float) -> float:
     radius_m = (3 * mass_kg / (4 * math.pi * 2700.0)) ** (1 / 3)
     return 0.4 * mass_kg * radius_m**2
 
 
 def run_closed_loop(controller, body, hand_start, hand_offset_m, hand_rotvec_rad, constrained, free_motion, duration_s):
     """Step hand -> controller -> body; returns the list of (step, command) for every update."""
-    controller.grasp("part", body.mass_kg, body.inertia_kgm2, body.pose, hand_start, constrained, 0.0)
+    controller.grasp("part", body.mass_kg, body.inertia_kg_m2, body.pose, hand_start, constrained, 0.0)
     history = []
     for step in range(1, int(duration_s / TIMESTEP_S) + 1):
         t_s = step * TIMESTEP_S
@@ -71,7 +71,7 @@ MASSES_KG = [0.01, 0.1, 1.0, 10.0]
 @pytest.mark.parametrize("mass_kg", MASSES_KG)
 def test_free_part_reaches_the_band_for_force_and_torque(mass_kg: float) -> None:
     controller = StiffnessController(ExperienceTable(), StiffnessConfig(timestep_s=TIMESTEP_S))
-    body = RigidBodySim(mass_kg, sphere_inertia_kgm2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW))
+    body = RigidBodySim(mass_kg, sphere_inertia_kg_m2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW))
     hand_start = Pose(np.array([0.4, 0.0, 0.1]), IDENTITY_XYZW)
     history = run_closed_loop(controller, body, hand_start, np.array([0.2, 0.1, 0.05]), np.array([0.0, 0.3, 0.6]),
                               False, None, 12.0)
@@ -104,7 +104,7 @@ def test_constrained_part_on_a_loaded_slide_reaches_the_band(mass_kg: float) -> 
     # the slide resists with a spring load three times the default stiffness, and friction:
     # with the default stiffness the part would move only 1/4 of the commanded displacement
     slide = PrismaticSlide(np.array([1.0, 0.0, 0.0]), load_stiffness_n_per_m=3.0 * default_c2, friction_coefficient=0.2)
-    body = RigidBodySim(mass_kg, sphere_inertia_kgm2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
+    body = RigidBodySim(mass_kg, sphere_inertia_kg_m2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
     hand_start = Pose(np.array([0.4, 0.0, 0.1]), IDENTITY_XYZW)
     free_motion = FreeMotion(np.array([[1.0, 0.0, 0.0]]), np.zeros((0, 3)))
     history = run_closed_loop(controller, body, hand_start, np.array([0.2, 0.1, 0.0]), np.zeros(3),
@@ -128,7 +128,7 @@ def test_pushing_across_the_slide_is_the_wrong_direction_not_a_soft_spring() -> 
     mass_kg = 1.0
     controller = StiffnessController(ExperienceTable(), StiffnessConfig(timestep_s=TIMESTEP_S))
     slide = PrismaticSlide(np.array([1.0, 0.0, 0.0]), friction_coefficient=0.2)
-    body = RigidBodySim(mass_kg, sphere_inertia_kgm2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
+    body = RigidBodySim(mass_kg, sphere_inertia_kg_m2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
     hand_start = Pose(np.array([0.4, 0.0, 0.1]), IDENTITY_XYZW)
     free_motion = FreeMotion(np.array([[1.0, 0.0, 0.0]]), np.zeros((0, 3)))
     history = run_closed_loop(controller, body, hand_start, np.array([0.02, 0.2, 0.0]), np.array([0.0, 0.0, 0.5]),
@@ -147,7 +147,7 @@ def test_sideways_motion_without_a_basis_is_the_wrong_direction() -> None:
     mass_kg = 0.1
     controller = StiffnessController(ExperienceTable(), StiffnessConfig(timestep_s=TIMESTEP_S))
     slide = PrismaticSlide(np.array([1.0, 0.0, 0.0]))
-    body = RigidBodySim(mass_kg, sphere_inertia_kgm2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
+    body = RigidBodySim(mass_kg, sphere_inertia_kg_m2(mass_kg), Pose(np.zeros(3), IDENTITY_XYZW), slide)
     hand_start = Pose(np.zeros(3), IDENTITY_XYZW)
     history = run_closed_loop(controller, body, hand_start, np.array([0.1, 0.25, 0.0]), np.zeros(3), True, None, 1.0)
     bands = [c.state.force.band for _, c in history]

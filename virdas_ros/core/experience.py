@@ -79,7 +79,7 @@ class MassClassScheme:
         """Representative mass (kg) of a class: the geometric centre of its interval."""
         return 10.0 ** ((class_index + 0.5) / self.classes_per_decade)
 
-    def class_inertia_kgm2(self, class_index: int) -> float:
+    def class_inertia_kg_m2(self, class_index: int) -> float:
         """Representative moment of inertia (kg m^2): a solid sphere of the class mass and reference density."""
         mass = self.class_mass_kg(class_index)
         radius_m = (3.0 * mass / (4.0 * math.pi * self.reference_density_kg_per_m3)) ** (1.0 / 3.0)
@@ -88,7 +88,7 @@ class MassClassScheme:
     def default_row(self, class_index: int) -> ExperienceRow:
         """The row a class starts with: documented default stiffnesses, all counts 0."""
         mass = self.class_mass_kg(class_index)
-        inertia = self.class_inertia_kgm2(class_index)
+        inertia = self.class_inertia_kg_m2(class_index)
         omega_free_sq = (2.0 * math.pi * self.free_natural_frequency_hz) ** 2
         omega_constrained_sq = (2.0 * math.pi * self.constrained_natural_frequency_hz) ** 2
         return ExperienceRow(

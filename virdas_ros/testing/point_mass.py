@@ -36,9 +36,9 @@ class RigidBodySim:
     (a controller running slower than the physics, zero-order hold).
     """
 
-    def __init__(self, mass_kg: float, inertia_kgm2: float, start: Pose, slide: PrismaticSlide | None = None) -> None:
+    def __init__(self, mass_kg: float, inertia_kg_m2: float, start: Pose, slide: PrismaticSlide | None = None) -> None:
         self.mass_kg = as_positive(mass_kg, "mass_kg")
-        self.inertia_kgm2 = as_positive(inertia_kgm2, "inertia_kgm2")
+        self.inertia_kg_m2 = as_positive(inertia_kg_m2, "inertia_kg_m2")
         self.position_m: np.ndarray = np.array(start.position_m, dtype=float)
         self.rotation = Rotation.from_quat(start.quat_xyzw)
         self.velocity_m_per_s: np.ndarray = np.zeros(3)
@@ -64,7 +64,7 @@ class RigidBodySim:
 
     def kinetic_energy_j(self) -> float:
         """Kinetic energy (J)."""
-        return 0.5 * self.mass_kg * float(self.velocity_m_per_s @ self.velocity_m_per_s) + 0.5 * self.inertia_kgm2 * float(
+        return 0.5 * self.mass_kg * float(self.velocity_m_per_s @ self.velocity_m_per_s) + 0.5 * self.inertia_kg_m2 * float(
             self.angular_velocity_rad_per_s @ self.angular_velocity_rad_per_s)
 
     def step(self, force_world_n: np.ndarray, torque_world_nm: np.ndarray, timestep_s: float, substeps: int = 1) -> None:
@@ -78,7 +78,7 @@ class RigidBodySim:
             if self.slide is None:
                 self.velocity_m_per_s = self.velocity_m_per_s + h * force / self.mass_kg
                 self.position_m = self.position_m + h * self.velocity_m_per_s
-                self.angular_velocity_rad_per_s = self.angular_velocity_rad_per_s + h * torque / self.inertia_kgm2
+                self.angular_velocity_rad_per_s = self.angular_velocity_rad_per_s + h * torque / self.inertia_kg_m2
                 self.rotation = Rotation.from_rotvec(h * self.angular_velocity_rad_per_s) * self.rotation
             else:
                 self._slide_step(force, h)

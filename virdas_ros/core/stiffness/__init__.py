@@ -12,7 +12,7 @@ Every public name is importable from ``virdas_ros.core.stiffness``.
 
 from virdas_ros.core.stiffness.law import (
     BandStatus, SelectionSource, SpringKind, STIFFNESS_SAFETY_FACTOR, DAMPING_SAFETY_FACTOR,
-    DELAY_STIFFNESS_FACTOR, DELAY_DAMPING_FACTOR, as_positive, smallest_principal_inertia_kgm2,
+    DELAY_STIFFNESS_FACTOR, DELAY_DAMPING_FACTOR, as_positive, smallest_principal_inertia_kg_m2,
     rotation_displacement_rotvec, spring_force_n, torsion_torque_nm, CouplingGains, stiffness_limit,
     clamp_coupling,
 )
@@ -33,7 +33,7 @@ from virdas_ros.core.stiffness.controller import (
 
 __all__ = [
     "BandStatus", "SelectionSource", "SpringKind", "STIFFNESS_SAFETY_FACTOR", "DAMPING_SAFETY_FACTOR",
-    "DELAY_STIFFNESS_FACTOR", "DELAY_DAMPING_FACTOR", "as_positive", "smallest_principal_inertia_kgm2",
+    "DELAY_STIFFNESS_FACTOR", "DELAY_DAMPING_FACTOR", "as_positive", "smallest_principal_inertia_kg_m2",
     "rotation_displacement_rotvec", "spring_force_n", "torsion_torque_nm", "CouplingGains", "stiffness_limit",
     "clamp_coupling", "PartHistory", "Selection", "select_stiffness", "BandEvaluation", "settled_evaluation",
     "evaluate_band", "FreeMotion", "StiffnessConfig", "HardToAssemble", "WrongDirection", "ExperienceUpdated",

@@ -14,7 +14,7 @@ from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.geometry import Pose, as_pose, as_twist
 from virdas_ros.core.stiffness.law import (
     BandStatus, CouplingGains, DELAY_DAMPING_FACTOR, DELAY_STIFFNESS_FACTOR, SelectionSource, SpringKind, as_positive,
-    clamp_coupling, rotation_displacement_rotvec, smallest_principal_inertia_kgm2, spring_force_n,
+    clamp_coupling, rotation_displacement_rotvec, smallest_principal_inertia_kg_m2, spring_force_n,
     stiffness_limit, torsion_torque_nm,
 )
 from virdas_ros.core.stiffness.selection import PartHistory, select_stiffness
@@ -68,7 +68,7 @@ class _SpringTuning:
 class _Grasp:
     part_name: str
     mass_kg: float
-    inertia_min_kgm2: float
+    inertia_min_kg_m2: float
     max_force_n: float
     hand_at_grasp: Pose
     part_at_grasp: Pose
@@ -148,7 +148,7 @@ class StiffnessController:
         self,
         part_name: str,
         mass_kg: float,
-        inertia_kgm2: object,
+        inertia_kg_m2: object,
         part2world: Pose | tuple[object, object],
         hand2world: Pose | tuple[object, object],
         constrained: bool,
@@ -157,14 +157,14 @@ class StiffnessController:
     ) -> StiffnessState:
         """Start a grasp at time ``t_s`` (s): select the stiffnesses by the paper's rule and anchor the spring.
 
-        ``inertia_kgm2``: scalar, (3,) principal moments or (3, 3) tensor, kg m^2.
+        ``inertia_kg_m2``: scalar, (3,) principal moments or (3, 3) tensor, kg m^2.
         ``max_force_n``: the designer's maximum assembly force (default from the config).
         Re-grasping while a part is held releases it first.
         """
         if not isinstance(part_name, str) or not part_name:
             raise InputError(f"part_name must be a non-empty string, got {part_name!r}")
         mass = as_positive(mass_kg, "mass_kg")
-        inertia_min = smallest_principal_inertia_kgm2(inertia_kgm2)
+        inertia_min = smallest_principal_inertia_kg_m2(inertia_kg_m2)
         part_pose = as_pose(part2world, "part2world")
         hand_pose = as_pose(hand2world, "hand2world")
         time_s = float(t_s)
@@ -177,7 +177,7 @@ class StiffnessController:
         grasp = _Grasp(
             part_name=part_name,
             mass_kg=mass,
-            inertia_min_kgm2=inertia_min,
+            inertia_min_kg_m2=inertia_min,
             max_force_n=max_force,
             hand_at_grasp=hand_pose,
             part_at_grasp=part_pose,
@@ -295,7 +295,7 @@ class StiffnessController:
         hand_angular_velocity = rotation_displacement_rotvec(hand.quat_xyzw, grasp.hand_last.quat_xyzw) / dt_s
 
         force_gains = self._coupling(grasp.force.current[space], grasp.mass_kg, timestep_s)
-        torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kgm2, timestep_s)
+        torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kg_m2, timestep_s)
         with np.errstate(over="ignore", invalid="ignore"):
             spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
             force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[3:])
@@ -317,11 +317,11 @@ class StiffnessController:
 
         # what a free part would do under this coupling, seen as late as the part is seen
         if config.spring_in_physics:
-            followed = grasp.follower.step_in_physics(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kgm2,
+            followed = grasp.follower.step_in_physics(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kg_m2,
                                                       config.timestep_s, target_position_m, target_rotation,
                                                       hand_velocity, hand_angular_velocity, force_gains, torque_gains)
         else:
-            followed = grasp.follower.step(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kgm2, target_position_m,
+            followed = grasp.follower.step(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kg_m2, target_position_m,
                                            target_rotation, hand_velocity, hand_angular_velocity, force_gains,
                                            torque_gains, config.loop_delay_s)
         follower_quat = followed.rotation.as_quat()
@@ -349,7 +349,7 @@ class StiffnessController:
             events.extend(self._tune(grasp, history, "force", force_eval, time_s, dt_s,
                                      self._stiffness_limit(grasp.mass_kg, timestep_s)))
             events.extend(self._tune(grasp, history, "torque", torque_eval, time_s, dt_s,
-                                     self._stiffness_limit(grasp.inertia_min_kgm2, timestep_s)))
+                                     self._stiffness_limit(grasp.inertia_min_kg_m2, timestep_s)))
 
         grasp.t_last_s = time_s
         grasp.hand_last = hand

@@ -51,7 +51,7 @@ class _Follower:
         self.torque_nm = np.zeros(3)
         self.spring: tuple | None = None  # the spring of the last update, for step_in_physics
 
-    def step_in_physics(self, time_s: float, dt_s: float, mass_kg: float, inertia_kgm2: float, timestep_s: float,
+    def step_in_physics(self, time_s: float, dt_s: float, mass_kg: float, inertia_kg_m2: float, timestep_s: float,
                         target_position_m: np.ndarray, target_rotation: Rotation, hand_velocity: np.ndarray,
                         hand_angular_velocity: np.ndarray, force_gains: CouplingGains,
                         torque_gains: CouplingGains) -> _FollowerState:
@@ -74,7 +74,7 @@ class _Follower:
                           + gains_t.damping * (hand_w - angular_velocity))
                 velocity = velocity + h * force / mass_kg
                 position = position + h * velocity
-                angular_velocity = angular_velocity + h * torque / inertia_kgm2
+                angular_velocity = angular_velocity + h * torque / inertia_kg_m2
                 rotation = Rotation.from_rotvec(h * angular_velocity) * rotation
                 target_rot = turn * target_rot
             state = _FollowerState(time_s, position, velocity, rotation, angular_velocity)
@@ -97,7 +97,7 @@ class _Follower:
             self.states.popleft()
         return self.states[0]
 
-    def step(self, time_s: float, dt_s: float, mass_kg: float, inertia_kgm2: float, target_position_m: np.ndarray,
+    def step(self, time_s: float, dt_s: float, mass_kg: float, inertia_kg_m2: float, target_position_m: np.ndarray,
              target_rotation: Rotation, hand_velocity: np.ndarray, hand_angular_velocity: np.ndarray,
              force_gains: CouplingGains, torque_gains: CouplingGains, delay_s: float) -> _FollowerState:
         """Advance to ``time_s`` under the wrench held since the last update, then compute the next one."""
@@ -105,7 +105,7 @@ class _Follower:
             last = self.states[-1]
             velocity = last.velocity_m_per_s + dt_s * self.force_n / mass_kg
             position = last.position_m + dt_s * last.velocity_m_per_s + 0.5 * dt_s**2 * self.force_n / mass_kg
-            angular_velocity = last.angular_velocity_rad_per_s + dt_s * self.torque_nm / inertia_kgm2
+            angular_velocity = last.angular_velocity_rad_per_s + dt_s * self.torque_nm / inertia_kg_m2
             rotation = Rotation.from_rotvec(0.5 * dt_s * (last.angular_velocity_rad_per_s + angular_velocity)) * last.rotation
             state = _FollowerState(time_s, position, velocity, rotation, angular_velocity)
             # one sum: any NaN or inf (or an overflow, far off anyway) makes it non-finite

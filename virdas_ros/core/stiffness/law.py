@@ -56,31 +56,31 @@ def as_positive(value: object, what: str) -> float:
     return number
 
 
-def smallest_principal_inertia_kgm2(inertia_kgm2: object) -> float:
+def smallest_principal_inertia_kg_m2(inertia_kg_m2: object) -> float:
     """Smallest principal moment (kg m^2) of a scalar, (3,) principal moments, or (3, 3) symmetric tensor.
 
     The stability clamp of the torsion spring uses it: the least inertia is the axis that
     goes unstable first.
     """
     try:
-        inertia = np.asarray(inertia_kgm2, dtype=float)
+        inertia = np.asarray(inertia_kg_m2, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"inertia_kgm2 must be numeric, got {inertia_kgm2!r}") from exc
+        raise InputError(f"inertia_kg_m2 must be numeric, got {inertia_kg_m2!r}") from exc
     if not np.all(np.isfinite(inertia)):
-        raise InputError(f"inertia_kgm2 must be finite, got {inertia.tolist()}")
+        raise InputError(f"inertia_kg_m2 must be finite, got {inertia.tolist()}")
     if inertia.shape == ():
         moments = np.array([float(inertia)])
     elif inertia.shape == (3,):
         moments = inertia
     elif inertia.shape == (3, 3):
         if not np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-12):
-            raise InputError(f"inertia_kgm2 tensor must be symmetric, got {inertia.tolist()}")
+            raise InputError(f"inertia_kg_m2 tensor must be symmetric, got {inertia.tolist()}")
         moments = np.linalg.eigvalsh(inertia)
     else:
-        raise InputError(f"inertia_kgm2 must be a scalar, shape (3,) or (3, 3), got shape {inertia.shape}")
+        raise InputError(f"inertia_kg_m2 must be a scalar, shape (3,) or (3, 3), got shape {inertia.shape}")
     smallest = float(np.min(moments))
     if smallest <= 0.0:
-        raise InputError(f"inertia_kgm2 must be positive definite, got principal moments {moments.tolist()}")
+        raise InputError(f"inertia_kg_m2 must be positive definite, got principal moments {moments.tolist()}")
     return smallest
 
 
