@@ -157,7 +157,7 @@ class _RecordingPublisher:
         self._publisher, self._rows = publisher, rows
 
     def publish(self, message) -> None:
-        from virdas_ros.ros.newest_message import header_stamp
+        from virdas_ros.ros.cdr import header_stamp
 
         stamp_ns = stamp_to_ns(*header_stamp(message)) if isinstance(message, bytes) else stamp_to_ns(
             message.header.stamp.sec, message.header.stamp.nanosec)
@@ -384,15 +384,11 @@ class Probe:
         self.held = message.part
 
     def _take_states(self) -> None:
-        from virdas_ros.ros.newest_message import header_stamp
+        from virdas_ros.ros.cdr import header_stamp
+        from virdas_ros.ros.subscriptions import take_waiting_received
 
-        for _ in range(10_000):
-            with self._states.handle:
-                taken = self._states.handle.take_message(self._states.msg_type, True)
-            if taken is None:
-                return
-            data, info = taken
-            self.states.append((stamp_to_ns(*header_stamp(data)), int(info["received_timestamp"])))
+        for data, received_ns in take_waiting_received(self._states, 10_000):
+            self.states.append((stamp_to_ns(*header_stamp(data)), received_ns))
 
     def grasp(self, grasping: bool) -> None:
         message = self.grasp_type(grasping=grasping, flexion_rad=1.0 if grasping else 0.0)

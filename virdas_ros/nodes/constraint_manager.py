@@ -28,8 +28,8 @@ from virdas_ros.ros.conversions import (
 )
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.names import EVENT_KIND_NUMBERS
-from virdas_ros.ros.newest_message import header_stamp
-from virdas_ros.ros.part_states_cdr import decode_part_states
+from virdas_ros.ros.cdr import header_stamp
+from virdas_ros.ros.cdr import decode_part_states
 from virdas_ros.ros.node_main import run_node
 from virdas_ros.ros.subscriptions import PolledStreams, take_newest, take_waiting
 from virdas_ros.ros.log_gate import log_due

@@ -21,9 +21,8 @@ from rclpy.subscription import Subscription
 from virdas_msgs.msg import PartStateArray
 from virdas_ros.core.grasp_selection import PartSample
 from virdas_ros.core.hand_loop import LoopDelayEstimate
-from virdas_ros.ros.newest_message import NewestMessage
 from virdas_ros.ros.stiffness_messages import StiffnessOutputs, read_part_samples
-from virdas_ros.ros.subscriptions import MAX_TAKEN, PolledStreams
+from virdas_ros.ros.subscriptions import PolledStreams, take_waiting_received
 from virdas_ros.ros.topics import PART_STATES, STREAM_QOS
 
 
@@ -33,7 +32,9 @@ class PartStateIntake:
     def __init__(self, node: Node, delay: LoopDelayEstimate, known_parts: Mapping[str, object], out: StiffnessOutputs,
                  polled: bool) -> None:
         self._node, self._delay, self._known_parts, self._out = node, delay, known_parts, out
-        self._newest = NewestMessage(bytes)
+        self._newest: bytes | None = None  # not read yet
+        self.received = 0
+        """Arrays that have come so far (live: taken by a read)."""
         self._samples: dict[str, PartSample] = {}
         self._polled = PolledStreams(node) if polled else None
         self.subscription: Subscription = (
@@ -45,31 +46,21 @@ class PartStateIntake:
         """An array has come (at ``received_ns`` on the node's clock; now if None)."""
         if self._delay.part_states_came((self._now_ns() if received_ns is None else received_ns) * 1e-9):
             self._node.get_logger().info("part states are back: stiffness tuning and the delay estimate resume")
-        self._newest.put(data)
-
-    @property
-    def received(self) -> int:
-        """Arrays that have come so far (live: taken by a read)."""
-        return self._newest.received
+        self._newest = data
+        self.received += 1
 
     def samples(self) -> dict[str, PartSample]:
         if self._polled is not None:
             self._take_polled()
-        data = self._newest.take()
+        data, self._newest = self._newest, None
         stamp, rejected = read_part_samples(data, self._known_parts, self._samples) if data is not None else (None, [])
         for text, key in rejected:
             self._out.reject(text, stamp, once=key)
         return self._samples
 
     def _take_polled(self) -> None:
-        subscription = self.subscription
-        for _ in range(MAX_TAKEN):
-            with subscription.handle:
-                taken = subscription.handle.take_message(subscription.msg_type, True)
-            if taken is None:
-                return
-            data, info = taken
-            self.on_message(data, int(info["received_timestamp"]))  # CLOCK_REALTIME [ns]: the live node's clock
+        for data, received_ns in take_waiting_received(self.subscription):  # CLOCK_REALTIME: a live node's clock
+            self.on_message(data, received_ns)
 
     def destroy(self) -> None:
         if self._polled is not None:

@@ -26,7 +26,7 @@ from virdas_ros.ros.conversions import (
     joint_geometry, array_to_point, array_to_vector3, arrays_to_pose, point_to_array, quaternion_to_array, time_to_seconds,
     wrench_to_arrays,
 )
-from virdas_ros.ros.part_states_cdr import PartStatesEncoder
+from virdas_ros.ros.cdr import PartStatesEncoder
 from virdas_ros.ros.topics import HAND_SPRING, HAND_WRENCH, JOINT_SPECS, SCENE_FRAME
 
 
@@ -130,7 +130,7 @@ def spring_from_msg(message: HandSpring, part_names: Collection[str]) -> Spring:
 
 
 def states_cdr(stamp: Time, outputs: PartOutputs, held: Collection[str]) -> bytes:
-    """Every part's state from the engine's batched outputs, serialized (``ros/part_states_cdr.py``: a
+    """Every part's state from the engine's batched outputs, serialized (``ros/cdr.py``: a
     fraction of the cost of building and serializing rclpy objects); ``held``: the parts the hand holds."""
     return _states_encoder(outputs.names).encode(stamp.sec, stamp.nanosec, outputs, held)
 

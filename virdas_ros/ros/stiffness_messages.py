@@ -9,7 +9,6 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from virdas_msgs.msg import AssemblyEvent, HandSpring, HandWrench, JointSpecArray
-from virdas_msgs.msg import PartState as PartStateMsg
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 
 from virdas_ros.core.errors import InputError
@@ -22,7 +21,7 @@ from virdas_ros.ros.conversions import (
     array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, pose_to_arrays,
 )
 from virdas_ros.ros.log_gate import log_due
-from virdas_ros.ros.part_states_cdr import decode_part_states
+from virdas_ros.ros.cdr import decode_part_states
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, EVENT_QOS, HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE, STREAM_QOS
 
 BAND_CODES = {
@@ -39,15 +38,8 @@ def hand_pose_arrays(message: PoseStamped, frame_id: str) -> tuple[np.ndarray, n
     return pose_to_arrays(message.pose, "hand pose")
 
 
-def part_sample(state: PartStateMsg, stamp: Time) -> PartSample:
-    """A validated sample of one PartState message (see ``part_sample_from_row``)."""
-    p, q, v, w, c = state.pose.position, state.pose.orientation, state.twist.linear, state.twist.angular, state.com
-    row = np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, w.x, w.y, w.z, c.x, c.y, c.z], dtype=float)
-    return part_sample_from_row(state.name, row, bool(state.fixed), bool(state.constrained), stamp)
-
-
 def part_sample_from_row(name: str, row: np.ndarray, fixed: bool, constrained: bool, stamp: Time) -> PartSample:
-    """A validated sample of one part from its (16,) row (``ros/part_states_cdr.DecodedPartStates``); InputError
+    """A validated sample of one part from its (16,) row (``ros/cdr.DecodedPartStates``); InputError
     for a non-finite pose, COM or twist, or a non-unit quaternion."""
     position_m = as_vector3(row[0:3], f"part {name!r} pose position")
     quat_xyzw = as_unit_quaternion(row[3:7], f"part {name!r} pose orientation")

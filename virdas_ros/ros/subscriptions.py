@@ -32,6 +32,16 @@ def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator
         yield taken[0]
 
 
+def take_waiting_received(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator[tuple[Any, int]]:
+    """As :func:`take_waiting`, each message with the time its DDS reader received it [ns, CLOCK_REALTIME]."""
+    for _ in range(limit):
+        with subscription.handle:
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if taken is None:
+            return
+        yield taken[0], int(taken[1]["received_timestamp"])
+
+
 def take_each_waiting(subscriptions: Iterable[tuple[Subscription, Callable[[Any], None]]]) -> None:
     """Give each (subscription, handler) pair's handler every message already waiting on the subscription, in order."""
     for subscription, handle in subscriptions:

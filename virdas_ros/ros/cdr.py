@@ -1,6 +1,8 @@
-"""``virdas_msgs/PartStateArray`` to and from CDR with ``struct``, without rclpy message objects.
+"""CDR without rclpy message objects: a stamped message's header stamp, and ``virdas_msgs/PartStateArray``
+to and from bytes with ``struct``.
 
-The physics publishes every part's state at its publish rate (up to 1 kHz). Built as rclpy message
+rclpy builds a Python object, set field by field through checking properties, for every nested message it
+serializes or deserializes. The physics publishes every part's state at its publish rate (up to 1 kHz). Built as rclpy message
 objects (a Python object per pose, point, quaternion and vector, each field set through a checking
 property) and serialized by rclpy, one array costs about 80 us for 2 parts and 250 us for 11: a
 quarter of a core for the mechanism at 1 kHz. The array's layout depends only on the part names,
@@ -8,7 +10,7 @@ which a scene fixes, so the bytes are packed by one ``struct.Struct`` built once
 11 us for 11), and rclpy publishes them as they are (``Publisher.publish`` takes serialized bytes). Its readers, which act at the
 hand's rate on the newest array, read it back the same way (``decode_part_states``: 6 us for 2 parts
 against 78 us for rclpy's deserialization; 45 against 130 us with the checks of each part's sample).
-test/ros/test_part_states_cdr.py checks the bytes against rclpy's own serialization and reads them back
+test/ros/test_cdr.py checks the bytes against rclpy's own serialization and reads them back
 with rclpy and rosbags.
 
 CDR here is what rmw_fastrtps writes for ROS 2: a 4-byte encapsulation header (little endian),
@@ -111,6 +113,19 @@ class DecodedPartStates:
 
 _UINT32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+_STAMP_BIG_ENDIAN = struct.Struct(">iI")
+_ENCAPSULATION_BE = b"\x00\x00"
+
+
+def header_stamp(data: bytes) -> tuple[int, int]:
+    """(sec, nanosec) of the header stamp of a serialized message whose first field is a ``std_msgs/Header``
+    (in CDR the stamp follows the 4-byte encapsulation header); InputError for bytes that are not CDR."""
+    representation = bytes(data[:2])
+    if representation == _ENCAPSULATION_LE[:2]:
+        return _STAMP.unpack_from(data, 4)
+    if representation == _ENCAPSULATION_BE:
+        return _STAMP_BIG_ENDIAN.unpack_from(data, 4)
+    raise InputError(f"not a CDR message (representation {representation.hex()}, {len(data)} bytes)")
 _PART_VALUES = struct.Struct(f"<{_DOUBLES_PER_PART}d3?")
 
 

@@ -1,6 +1,9 @@
-"""Part states packed to CDR by one struct: the bytes rclpy would write, read back by rclpy and by rosbags."""
+"""CDR without rclpy objects: header stamps read from the bytes; part states packed by one struct (the bytes rclpy
+would write, read back by rclpy and by rosbags) and decoded."""
 
 from pathlib import Path
+
+import struct
 
 import numpy as np
 import pytest
@@ -11,7 +14,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from virdas_msgs.msg import PartState, PartStateArray
 from virdas_ros.physics.interface import PartOutputs
 from virdas_ros.core.errors import InputError
-from virdas_ros.ros.part_states_cdr import PartStatesEncoder, decode_part_states
+from virdas_ros.ros.cdr import PartStatesEncoder, decode_part_states, header_stamp
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
 
@@ -103,3 +106,17 @@ def test_bytes_that_are_not_part_states_are_a_clear_error() -> None:
     for broken in (data[:-5], data[:30], b"\x00\x00\x00\x00" + data[4:], b"", data[:12] + b"\xff\xff\xff\x7f" + data[16:]):
         with pytest.raises(InputError, match="part states"):
             decode_part_states(broken)
+
+
+@pytest.mark.parametrize("sec, nanosec", [(0, 0), (12, 345), (-3, 999_999_999), (2**31 - 1, 2**32 - 1)])
+def test_the_header_stamp_is_read_from_the_serialized_message(sec, nanosec) -> None:
+    message = PartStateArray(parts=[PartState(name="peg"), PartState(name="block")])
+    message.header.stamp.sec, message.header.stamp.nanosec, message.header.frame_id = sec, nanosec, "scene"
+    assert header_stamp(serialize_message(message)) == (sec, nanosec)
+
+
+def test_a_big_endian_stamp_is_read_and_anything_else_is_refused() -> None:
+    big_endian = b"\x00\x00\x00\x00" + struct.pack(">iI", 7, 8) + b"\x00" * 8
+    assert header_stamp(big_endian) == (7, 8)
+    with pytest.raises(InputError, match="not a CDR message"):
+        header_stamp(b"\x00\x07\x00\x00" + b"\x00" * 12)
