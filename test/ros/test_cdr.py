@@ -1,5 +1,5 @@
-"""CDR without rclpy objects: header stamps read from the bytes; part states packed by one struct (the bytes rclpy
-would write, read back by rclpy and by rosbags) and decoded."""
+"""CDR without rclpy objects: header stamps read from the bytes; part states, hand springs and hand wrenches packed by
+one struct each (the bytes rclpy would write, read back by rclpy and by rosbags), part states decoded."""
 
 from pathlib import Path
 
@@ -11,10 +11,10 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from virdas_msgs.msg import PartState, PartStateArray
+from virdas_msgs.msg import HandSpring, HandWrench, PartState, PartStateArray
 from virdas_ros.physics.interface import PartOutputs
 from virdas_ros.core.errors import InputError
-from virdas_ros.ros.cdr import PartStatesEncoder, decode_part_states, header_stamp
+from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, decode_part_states, header_stamp
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
 
@@ -120,3 +120,84 @@ def test_a_big_endian_stamp_is_read_and_anything_else_is_refused() -> None:
     assert header_stamp(big_endian) == (7, 8)
     with pytest.raises(InputError, match="not a CDR message"):
         header_stamp(b"\x00\x07\x00\x00" + b"\x00" * 12)
+
+
+def same_bytes_but_padding(data: bytes, expected: bytes, padding_mask: bytes) -> bool:
+    """Equal where the packed bytes are not alignment padding (Fast CDR leaves padding as it found it)."""
+    padding = np.frombuffer(padding_mask, dtype=bool)
+    return len(data) == len(expected) == len(padding) and np.array_equal(
+        np.frombuffer(data, np.uint8)[~padding], np.frombuffer(expected, np.uint8)[~padding])
+
+
+def unit(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q)
+
+
+def spring_values(seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    return dict(target_position_m=rng.normal(size=3), target_quat_xyzw=unit(rng.normal(size=4)),
+                force_stiffness_n_per_m=float(rng.uniform(1, 900)), torque_stiffness_nm_per_rad=float(rng.uniform(0, 2)),
+                force_damping_n_s_per_m=float(rng.uniform(0, 9)), torque_damping_nm_s_per_rad=float(rng.uniform(0, 1)),
+                hand_velocity_m_s=rng.normal(size=3), hand_angular_velocity_rad_s=rng.normal(size=3),
+                carried_force_n=rng.normal(size=3), geometric=bool(seed % 2), part_state_stamp=(seed, 1000 * seed + 7),
+                part_com_m=rng.normal(size=3), part_quat_xyzw=unit(rng.normal(size=4)))
+
+
+def rclpy_spring(sec: int, nanosec: int, frame_id: str, part: str, values: dict) -> HandSpring:
+    """The same spring built field by field as an rclpy message object."""
+    spring = HandSpring(part=part, geometric=values["geometric"])
+    spring.header.stamp, spring.header.frame_id = Time(sec=sec, nanosec=nanosec), frame_id
+    for target, vector in ((spring.target_position, values["target_position_m"]), (spring.part_com, values["part_com_m"]),
+                           (spring.hand_linear_velocity, values["hand_velocity_m_s"]),
+                           (spring.hand_angular_velocity, values["hand_angular_velocity_rad_s"]),
+                           (spring.carried_force, values["carried_force_n"])):
+        target.x, target.y, target.z = (float(v) for v in vector)
+    for target, quaternion in ((spring.target_orientation, values["target_quat_xyzw"]),
+                               (spring.part_orientation, values["part_quat_xyzw"])):
+        target.x, target.y, target.z, target.w = (float(v) for v in quaternion)
+    for field in ("force_stiffness_n_per_m", "torque_stiffness_nm_per_rad", "force_damping_n_s_per_m",
+                  "torque_damping_nm_s_per_rad"):
+        setattr(spring, field, values[field])
+    spring.part_state_stamp = Time(sec=values["part_state_stamp"][0], nanosec=values["part_state_stamp"][1])
+    return spring
+
+
+# Part names of every length modulo 8 (and none: the empty spring), so that each alignment after a name occurs.
+PART_NAMES = ["", "a", "bb", "peg", "dddd", "slider", "ggggggg", "hhhhhhhh", "pin_2_long_name"]
+
+
+@pytest.mark.parametrize("part", PART_NAMES)
+@pytest.mark.parametrize("frame_id", ["scene", "world"])
+def test_a_spring_is_the_bytes_rclpy_writes_and_reads_back_as_the_same_message(part, frame_id) -> None:
+    encoder = HandSpringEncoder(frame_id)
+    for seed in range(3):  # the struct cached per part is used again
+        values = spring_values(seed)
+        data = encoder.encode(5 + seed, 123_456 + seed, part, **values)
+        reference = rclpy_spring(5 + seed, 123_456 + seed, frame_id, part, values)
+        assert same_bytes_but_padding(data, serialize_message(reference), encoder.padding_mask(part))
+        assert deserialize_message(data, HandSpring) == reference
+
+
+@pytest.mark.parametrize("part", PART_NAMES)
+def test_a_wrench_is_the_bytes_rclpy_writes_and_reads_back_as_the_same_message(part) -> None:
+    force_n, torque_nm = np.array([1.5, -2.0, 9.81]), np.array([0.01, 0.0, -0.3])
+    data = HandWrenchEncoder("scene").encode(9, 8, part, force_n, torque_nm)
+    reference = HandWrench(part=part)
+    reference.header.stamp, reference.header.frame_id = Time(sec=9, nanosec=8), "scene"
+    f, t = reference.wrench.force, reference.wrench.torque
+    f.x, f.y, f.z = force_n.tolist()
+    t.x, t.y, t.z = torque_nm.tolist()
+    assert same_bytes_but_padding(data, serialize_message(reference), HandWrenchEncoder("scene").padding_mask(part))
+    assert deserialize_message(data, HandWrench) == reference
+
+
+def test_rosbags_reads_a_spring_as_the_interface_defines_it() -> None:
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    typestore.register(get_types_from_msg((MSG_DIR / "HandSpring.msg").read_text(), "virdas_msgs/msg/HandSpring"))
+    values = spring_values(4)
+    decoded = typestore.deserialize_cdr(HandSpringEncoder("scene").encode(1, 2, "peg", **values), "virdas_msgs/msg/HandSpring")
+    assert (decoded.header.stamp.sec, decoded.header.frame_id, decoded.part, decoded.geometric) == (1, "scene", "peg", False)
+    assert [decoded.part_orientation.x, decoded.part_orientation.y, decoded.part_orientation.z,
+            decoded.part_orientation.w] == values["part_quat_xyzw"].tolist()
+    assert decoded.torque_damping_nm_s_per_rad == values["torque_damping_nm_s_per_rad"]
+    assert (decoded.part_state_stamp.sec, decoded.part_state_stamp.nanosec) == values["part_state_stamp"]

@@ -1,5 +1,5 @@
-"""CDR without rclpy message objects: a stamped message's header stamp, and ``virdas_msgs/PartStateArray``
-to and from bytes with ``struct``.
+"""CDR without rclpy message objects: a stamped message's header stamp, ``virdas_msgs/PartStateArray`` to and
+from bytes, and the stiffness controller's ``HandSpring`` and ``HandWrench`` to bytes, with ``struct``.
 
 rclpy builds a Python object, set field by field through checking properties, for every nested message it
 serializes or deserializes. The physics publishes every part's state at its publish rate (up to 1 kHz). Built as rclpy message
@@ -10,6 +10,8 @@ which a scene fixes, so the bytes are packed by one ``struct.Struct`` built once
 11 us for 11), and rclpy publishes them as they are (``Publisher.publish`` takes serialized bytes). Its readers, which act at the
 hand's rate on the newest array, read it back the same way (``decode_part_states``: 6 us for 2 parts
 against 78 us for rclpy's deserialization; 45 against 130 us with the checks of each part's sample).
+The stiffness controller sends a spring and a wrench with every hand pose, before anything else it does
+for that pose: packed, they take 2.2 and 0.4 us, against 28 and 10 us for rclpy's objects and serialization.
 test/ros/test_cdr.py checks the bytes against rclpy's own serialization and reads them back
 with rclpy and rosbags.
 
@@ -33,45 +35,65 @@ _ENCAPSULATION_LE = b"\x00\x01\x00\x00"
 _DOUBLES_PER_PART = 16  # pose position (3) and orientation xyzw (4), twist linear (3) and angular (3), com (3)
 
 
+class _Layout:
+    """A fixed CDR layout built field by field: the ``struct`` format, and where its alignment padding lies."""
+
+    def __init__(self) -> None:
+        self._codes = ["<", "4s"]  # the encapsulation header, then offsets count from its end
+        self._padding_ranges: list[tuple[int, int]] = []
+        self._offset = 0
+
+    def field(self, code: str, size: int, align: int) -> None:
+        padding = -self._offset % align
+        if padding:
+            self._codes.append(f"{padding}x")
+            self._padding_ranges.append((self._offset, self._offset + padding))
+        self._codes.append(code)
+        self._offset += padding + size
+
+    def string(self, text: str) -> None:
+        encoded = len(text.encode()) + 1
+        self.field("I", 4, 4)
+        self.field(f"{encoded}s", encoded, 1)  # struct pads the bytes with the NUL
+
+    def stamp(self) -> None:
+        self.field("i", 4, 4)  # sec
+        self.field("I", 4, 4)  # nanosec
+
+    def doubles(self, count: int) -> None:
+        self.field(f"{count}d", 8 * count, 8)
+
+    def build(self) -> tuple[struct.Struct, bytes]:
+        """The struct, and one byte per serialized byte: 1 where it is alignment padding."""
+        packer = struct.Struct("".join(self._codes))
+        padding = bytearray(packer.size)
+        for begin, end in self._padding_ranges:
+            padding[len(_ENCAPSULATION_LE) + begin:len(_ENCAPSULATION_LE) + end] = b"\x01" * (end - begin)
+        return packer, bytes(padding)
+
+
+def _string_values(text: str) -> tuple[int, bytes]:
+    encoded = text.encode()
+    return len(encoded) + 1, encoded
+
+
 class PartStatesEncoder:
     """Serializes the part states of one scene: the part names (and their order) and the frame are fixed."""
 
     def __init__(self, names: Sequence[str], frame_id: str) -> None:
         self.names = tuple(names)
         self.frame_id = frame_id
-        layout = ["<", "4s"]  # the encapsulation header, then offsets count from its end
-        padding_ranges: list[tuple[int, int]] = []
-        offset = 0
-
-        def field(code: str, size: int, align: int) -> None:
-            nonlocal offset
-            padding = -offset % align
-            if padding:
-                layout.append(f"{padding}x")
-                padding_ranges.append((offset, offset + padding))
-            layout.append(code)
-            offset += padding + size
-
-        def string(text: str) -> None:
-            encoded = len(text.encode()) + 1
-            field("I", 4, 4)
-            field(f"{encoded}s", encoded, 1)  # struct pads the bytes with the NUL
-
-        field("i", 4, 4)  # header.stamp.sec
-        field("I", 4, 4)  # header.stamp.nanosec
-        string(frame_id)
-        field("I", 4, 4)  # parts: count
+        layout = _Layout()
+        layout.stamp()  # header.stamp
+        layout.string(frame_id)
+        layout.field("I", 4, 4)  # parts: count
         for name in self.names:
-            string(name)
-            field(f"{_DOUBLES_PER_PART}d", 8 * _DOUBLES_PER_PART, 8)
-            field("3?", 3, 1)  # fixed, constrained, grasped
-        self._struct = struct.Struct("".join(layout))
-        self._padding = bytearray(self._struct.size)
-        for begin, end in padding_ranges:
-            self._padding[len(_ENCAPSULATION_LE) + begin:len(_ENCAPSULATION_LE) + end] = b"\x01" * (end - begin)
-        frame = frame_id.encode()
-        self._frame = (len(frame) + 1, frame)
-        self._names = [(len(name.encode()) + 1, name.encode()) for name in self.names]
+            layout.string(name)
+            layout.doubles(_DOUBLES_PER_PART)
+            layout.field("3?", 3, 1)  # fixed, constrained, grasped
+        self._struct, self._padding = layout.build()
+        self._frame = _string_values(frame_id)
+        self._names = [_string_values(name) for name in self.names]
 
     @property
     def size(self) -> int:
@@ -80,7 +102,7 @@ class PartStatesEncoder:
 
     def padding_mask(self) -> bytes:
         """One byte per serialized byte: 1 where it is alignment padding (zero here; CDR leaves it unspecified)."""
-        return bytes(self._padding)
+        return self._padding
 
     def encode(self, sec: int, nanosec: int, outputs: PartOutputs, held: Collection[str]) -> bytes:
         """The serialized array of the engine's batched outputs (in ``names`` order); ``held``: the parts the hand holds."""
@@ -93,6 +115,70 @@ class PartStatesEncoder:
                 self.names, self._names, rows, outputs.fixed, outputs.constrained):
             values += (length, encoded, *row, bool(fixed), bool(constrained), name in held)
         return self._struct.pack(*values)
+
+
+class _PerPartEncoder:
+    """A message whose layout depends on the part's name only (the frame is fixed): one struct per part, built at
+    its first use."""
+
+    def __init__(self, frame_id: str) -> None:
+        self.frame_id = frame_id
+        self._frame = _string_values(frame_id)
+        self._layouts: dict[str, tuple[struct.Struct, bytes, tuple[int, bytes]]] = {}
+
+    def _fields(self, layout: _Layout) -> None:
+        raise NotImplementedError
+
+    def _layout(self, part: str) -> tuple[struct.Struct, bytes, tuple[int, bytes]]:
+        found = self._layouts.get(part)
+        if found is None:
+            layout = _Layout()
+            layout.stamp()  # header.stamp
+            layout.string(self.frame_id)
+            layout.string(part)
+            self._fields(layout)
+            found = self._layouts[part] = (*layout.build(), _string_values(part))
+        return found
+
+    def padding_mask(self, part: str) -> bytes:
+        """One byte per serialized byte of a message about ``part``: 1 where it is alignment padding."""
+        return self._layout(part)[1]
+
+
+class HandWrenchEncoder(_PerPartEncoder):
+    """Serializes ``virdas_msgs/HandWrench``: the hand's force [N] and torque [N m] on ``part`` at its COM, scene axes."""
+
+    def _fields(self, layout: _Layout) -> None:
+        layout.doubles(6)  # wrench: force, torque
+
+    def encode(self, sec: int, nanosec: int, part: str, force_n: np.ndarray, torque_nm: np.ndarray) -> bytes:
+        packer, _, name = self._layout(part)
+        return packer.pack(_ENCAPSULATION_LE, sec, nanosec, *self._frame, *name, *force_n.tolist(), *torque_nm.tolist())
+
+
+class HandSpringEncoder(_PerPartEncoder):
+    """Serializes ``virdas_msgs/HandSpring`` (msg_defs/virdas_msgs/msg/HandSpring.msg: every vector in the scene frame)."""
+
+    def _fields(self, layout: _Layout) -> None:
+        # target position (3) and orientation (4), Cf, Cs, D, Ds, hand velocity (3) and angular velocity (3),
+        # carried force (3): contiguous doubles
+        layout.doubles(20)
+        layout.field("?", 1, 1)  # geometric
+        layout.stamp()  # part_state_stamp
+        layout.doubles(7)  # part_com (3), part_orientation (4)
+
+    def encode(self, sec: int, nanosec: int, part: str, *, target_position_m: np.ndarray, target_quat_xyzw: np.ndarray,
+               force_stiffness_n_per_m: float, torque_stiffness_nm_per_rad: float, force_damping_n_s_per_m: float,
+               torque_damping_nm_s_per_rad: float, hand_velocity_m_s: np.ndarray, hand_angular_velocity_rad_s: np.ndarray,
+               carried_force_n: np.ndarray, geometric: bool, part_state_stamp: tuple[int, int], part_com_m: np.ndarray,
+               part_quat_xyzw: np.ndarray) -> bytes:
+        packer, _, name = self._layout(part)
+        return packer.pack(_ENCAPSULATION_LE, sec, nanosec, *self._frame, *name,
+                           *target_position_m.tolist(), *target_quat_xyzw.tolist(),
+                           float(force_stiffness_n_per_m), float(torque_stiffness_nm_per_rad),
+                           float(force_damping_n_s_per_m), float(torque_damping_nm_s_per_rad),
+                           *hand_velocity_m_s.tolist(), *hand_angular_velocity_rad_s.tolist(), *carried_force_n.tolist(),
+                           bool(geometric), *part_state_stamp, *part_com_m.tolist(), *part_quat_xyzw.tolist())
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,13 @@ from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.stiffness import StiffnessState, WrenchCommand
 from virdas_ros.ros.conversions import (
     joint_geometry,
-    array_to_point, array_to_quaternion, array_to_vector3, arrays_to_pose, arrays_to_wrench, pose_to_arrays,
+    arrays_to_pose, pose_to_arrays,
 )
 from virdas_ros.ros.log_gate import log_due
-from virdas_ros.ros.cdr import decode_part_states
+from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, decode_part_states
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, EVENT_QOS, HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE, STREAM_QOS
 
+_IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 BAND_CODES = {
     "not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
     "in": StiffnessStateMsg.BAND_IN, "above": StiffnessStateMsg.BAND_ABOVE,
@@ -83,45 +84,6 @@ def joint_geometries(message: JointSpecArray, known_parts) -> tuple[list[JointGe
     return joints, rejected
 
 
-def spring_message(stamp: Time, frame_id: str, part: str, command: WrenchCommand, carried_n: np.ndarray,
-                   geometric: bool, sample: PartSample) -> HandSpring:
-    """The spring of one update, for the physics to evaluate at every step."""
-    state = command.state
-    spring = HandSpring()
-    spring.header.stamp, spring.header.frame_id = stamp, frame_id
-    spring.part = part
-    spring.target_position = array_to_point(command.target_position_m)
-    spring.target_orientation = array_to_quaternion(command.target_quat_xyzw)
-    spring.force_stiffness_n_per_m = float(state.force.stiffness_used)
-    spring.torque_stiffness_nm_per_rad = float(state.torque.stiffness_used)
-    spring.force_damping_n_s_per_m = float(state.force.damping)
-    spring.torque_damping_nm_s_per_rad = float(state.torque.damping)
-    spring.hand_linear_velocity = array_to_vector3(command.hand_velocity_m_s)
-    spring.hand_angular_velocity = array_to_vector3(command.hand_angular_velocity_rad_s)
-    spring.carried_force = array_to_vector3(carried_n)
-    spring.geometric = geometric
-    if sample.stamp is not None:
-        spring.part_state_stamp = sample.stamp
-    spring.part_com = array_to_point(sample.com_m)
-    spring.part_orientation = array_to_quaternion(sample.quat_xyzw)
-    return spring
-
-
-def wrench_message(stamp: Time, frame_id: str, part: str, force_n: np.ndarray, torque_nm: np.ndarray) -> HandWrench:
-    """The wrench on ``part`` ("" for none) at its centre of mass, in the scene frame ``frame_id``."""
-    wrench = HandWrench(part=part, wrench=arrays_to_wrench(force_n, torque_nm))
-    wrench.header.stamp, wrench.header.frame_id = stamp, frame_id
-    return wrench
-
-
-def empty_spring_message(stamp: Time, frame_id: str) -> HandSpring:
-    """Nothing held: the physics puts no hand force on any part."""
-    spring = HandSpring()
-    spring.header.stamp, spring.header.frame_id = stamp, frame_id
-    spring.target_orientation.w = 1.0
-    return spring
-
-
 def state_message(stamp: Time, frame_id: str, state: StiffnessState | None, force_world_n: np.ndarray,
                   torque_world_nm: np.ndarray) -> StiffnessStateMsg:
     """The stiffness state of one update (``state`` None: nothing held)."""
@@ -171,20 +133,37 @@ class StiffnessOutputs:
         self.event_publisher = node.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
         self.rejected_count = 0
         self._reported: set[str] = set()
+        # Spring and wrench go out with every hand pose, as bytes (ros/cdr.py: a few us against tens for rclpy).
+        self._springs, self._wrenches = HandSpringEncoder(frame_id), HandWrenchEncoder(frame_id)
 
     def spring(self, stamp: Time, part: str, command: WrenchCommand, carried_n: np.ndarray, sample: PartSample) -> None:
         """The spring of this update, for the physics to evaluate at every step (published before the wrench)."""
-        if self.spring_in_physics:
-            self.spring_publisher.publish(spring_message(stamp, self.frame_id, part, command, carried_n, self.geometric,
-                                                         sample))
+        if not self.spring_in_physics:
+            return
+        state = command.state
+        sample_stamp = (0, 0) if not isinstance(sample.stamp, Time) else (sample.stamp.sec, sample.stamp.nanosec)
+        self.spring_publisher.publish(self._springs.encode(
+            stamp.sec, stamp.nanosec, part, target_position_m=command.target_position_m,
+            target_quat_xyzw=command.target_quat_xyzw, force_stiffness_n_per_m=state.force.stiffness_used,
+            torque_stiffness_nm_per_rad=state.torque.stiffness_used, force_damping_n_s_per_m=state.force.damping,
+            torque_damping_nm_s_per_rad=state.torque.damping, hand_velocity_m_s=command.hand_velocity_m_s,
+            hand_angular_velocity_rad_s=command.hand_angular_velocity_rad_s, carried_force_n=carried_n,
+            geometric=self.geometric, part_state_stamp=sample_stamp, part_com_m=sample.com_m,
+            part_quat_xyzw=sample.quat_xyzw))
 
     def wrench(self, stamp: Time, part: str, force_world_n: np.ndarray, torque_world_nm: np.ndarray) -> None:
-        self.wrench_publisher.publish(wrench_message(stamp, self.frame_id, part, force_world_n, torque_world_nm))
+        self.wrench_publisher.publish(self._wrenches.encode(stamp.sec, stamp.nanosec, part, force_world_n, torque_world_nm))
 
     def zero_wrench(self, stamp: Time, held: str | None) -> None:
         """No force: on the held part, or (nothing held) on none, the physics' spring emptied too."""
         if held is None and self.spring_in_physics:
-            self.spring_publisher.publish(empty_spring_message(stamp, self.frame_id))
+            zero = np.zeros(3)
+            self.spring_publisher.publish(self._springs.encode(
+                stamp.sec, stamp.nanosec, "", target_position_m=zero, target_quat_xyzw=_IDENTITY_XYZW,
+                force_stiffness_n_per_m=0.0, torque_stiffness_nm_per_rad=0.0, force_damping_n_s_per_m=0.0,
+                torque_damping_nm_s_per_rad=0.0, hand_velocity_m_s=zero, hand_angular_velocity_rad_s=zero,
+                carried_force_n=zero, geometric=self.geometric, part_state_stamp=(0, 0), part_com_m=zero,
+                part_quat_xyzw=_IDENTITY_XYZW))
         self.wrench(stamp, held or "", np.zeros(3), np.zeros(3))
 
     def state(self, stamp: Time, state: StiffnessState | None, force_world_n: np.ndarray | None = None,
