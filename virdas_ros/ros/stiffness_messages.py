@@ -12,7 +12,7 @@ from virdas_msgs.msg import AssemblyEvent, HandSpring, HandWrench, JointSpecArra
 from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
+from virdas_ros.core.geometry import QUATERNION_NORM_TOLERANCE, as_unit_quaternion, as_vector3
 from virdas_ros.core.grasp_selection import PartSample
 from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.stiffness import StiffnessState, WrenchCommand
@@ -60,15 +60,22 @@ def read_part_samples(data: bytes, known_parts, samples: dict[str, PartSample]) 
         return Time(), [(f"part states rejected: {error}", "unreadable")]
     rejected = []
     stamp = Time(sec=states.sec, nanosec=states.nanosec)
-    for name, row, fixed, constrained in zip(states.names, states.values, states.fixed, states.constrained):
+    # Every row checked at once (finite, unit quaternion); part_sample_from_row names what is wrong with a bad one.
+    values = states.values
+    norms = np.sqrt(np.einsum("ij,ij->i", values[:, 3:7], values[:, 3:7]))
+    valid = np.isfinite(values).all(axis=1) & (np.abs(norms - 1.0) <= QUATERNION_NORM_TOLERANCE)
+    for k, (name, row, fixed, constrained) in enumerate(zip(states.names, values, states.fixed, states.constrained)):
         if name not in known_parts:
             rejected.append((f"part state for unknown part {name!r} ignored; the scene has "
                              f"{', '.join(sorted(known_parts))}", f"unknown:{name}"))
-            continue
-        try:
-            samples[name] = part_sample_from_row(name, row, fixed, constrained, stamp)
-        except InputError as error:
-            rejected.append((f"rejected part state: {error}; keeping the previous one", f"bad:{name}"))
+        elif valid[k]:
+            samples[name] = PartSample(row[0:3], row[3:7] / norms[k], row[13:16], np.concatenate([row[10:13], row[7:10]]),
+                                       fixed, constrained, stamp)
+        else:
+            try:
+                samples[name] = part_sample_from_row(name, row, fixed, constrained, stamp)
+            except InputError as error:
+                rejected.append((f"rejected part state: {error}; keeping the previous one", f"bad:{name}"))
     return stamp, rejected
 
 
