@@ -4,15 +4,16 @@ to cost 1.25 ms of CPU, so the 1 kHz physics cannot keep real time on any machin
 One executor serves the whole composed graph; were a physics tick to catch up many steps per
 wake-up while the stiffness controller takes one 10 ms hand pose, the simulation would run ahead of
 the hand, the poses would wait long enough to pass for tracker dropouts, and the session would end
-before the glove opened. The composed graph lets a tick catch up one input period at most, so the
-physics and the input slow down together. (The subject is wall time: this session runs --real-time.)
+before the glove opened. The composed graph lets a tick catch up a few input periods at most
+(``CATCH_UP_INPUT_PERIODS``), so the physics and the input slow down together. (The subject is wall
+time: this session runs --real-time.)
 """
 
 import math
 import time
 from pathlib import Path
 
-from virdas_ros.session.graph import ComposedGraph, GraphOptions
+from virdas_ros.session.graph import CATCH_UP_INPUT_PERIODS, ComposedGraph, GraphOptions
 from virdas_ros.report.session import read_session
 
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -64,5 +65,5 @@ def test_an_overloaded_physics_slows_down_with_the_hand_instead_of_running_ahead
     # test_hinge_session).
     swung_deg = angle_deg(session.pose_at(grasps[1].time_s)["door"][0]) - angle_deg(start)
     assert 35.0 < swung_deg < 80.0, swung_deg
-    # How: no tick simulated more than one hand pose's period.
-    assert max(steps_per_tick) <= STEPS_PER_HAND_POSE
+    # How: no tick simulated more than the catch-up allowance of hand pose periods.
+    assert max(steps_per_tick) <= CATCH_UP_INPUT_PERIODS * STEPS_PER_HAND_POSE
