@@ -95,11 +95,13 @@ fi
 # 6. The physics' joint-projection kernel, compiled once (numba keeps the machine code beside
 #    virdas_ros/physics/projection_kernel.py, or in its user cache): without this the first
 #    physics node to step a joint stalls about 15 s compiling it. Loading it again takes 1 s.
-say "compiling the joint-projection and state kernels (first time: about 20 s)"
+say "compiling the joint-projection, state and follower kernels (first time: about 20 s)"
 "$venv_python" -m virdas_ros.physics.projection_kernel \
   || { echo "[setup] error: the numba projection kernel (virdas_ros/physics/projection_kernel.py) did not compile" >&2; exit 1; }
 "$venv_python" -m virdas_ros.physics.state_kernel \
   || { echo "[setup] error: the numba state kernel (virdas_ros/physics/state_kernel.py) did not compile" >&2; exit 1; }
+"$venv_python" -c 'from virdas_ros.core.stiffness import follower_kernel; follower_kernel.warm_up()' \
+  || { echo "[setup] error: the numba follower kernel (virdas_ros/core/stiffness/follower_kernel.py) did not compile" >&2; exit 1; }
 
 # 7. Headless Chromium for the web view's browser tests (test/view): Debian's package, installed
 #    only where it is missing and this runs as root; elsewhere those tests skip and say why.

@@ -3,7 +3,8 @@
 - ``law``: the spring's force and torque, the stability clamp of stiffness and damping;
 - ``selection``: the stiffness chosen at a grasp (the part's history, the other space's, the table);
 - ``band``: the tuning band, beta / alpha over a settled window, and the free motion it is measured in;
-- ``follower``: a free part driven by the same coupling, which tells a settled window from a transient;
+- ``follower``: a free part driven by the same coupling, which tells a settled window from a transient
+  (``follower_kernel``: its integration over an update interval, compiled);
 - ``records``: the configuration, the events and what an update returns;
 - ``controller``: :class:`StiffnessController`, which grasps, updates (spring, tuning) and releases.
 

@@ -23,6 +23,7 @@ from virdas_ros.core.stiffness.records import (
     ExperienceUpdated, HardToAssemble, SpringState, StiffnessConfig, StiffnessEvent, StiffnessState,
     WrenchCommand, WrongDirection,
 )
+from virdas_ros.core.stiffness import follower_kernel
 from virdas_ros.core.stiffness.follower import _Follower, _Sample
 
 SPRING_KINDS: tuple[SpringKind, ...] = ("force", "torque")
@@ -111,6 +112,8 @@ class StiffnessController:
     def __init__(self, table: ExperienceTable | None = None, config: StiffnessConfig | None = None) -> None:
         self.table = table if table is not None else ExperienceTable()
         self.config = config if config is not None else StiffnessConfig()
+        if self.config.spring_in_physics:
+            follower_kernel.warm_up()  # once per process: no hand pose waits for numba
         self._histories: dict[str, PartHistory] = {}
         self._grasp: _Grasp | None = None
 

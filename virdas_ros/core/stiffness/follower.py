@@ -9,7 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from virdas_ros.core.stiffness.follower_kernel import finite_and_near, follow_spring
 from virdas_ros.core.stiffness.law import CouplingGains
+
+_FAR_M = 1e3  # a follower this far from its target has diverged
 
 
 @dataclass(frozen=True)
@@ -56,33 +59,24 @@ class _Follower:
                         hand_angular_velocity: np.ndarray, force_gains: CouplingGains,
                         torque_gains: CouplingGains) -> _FollowerState:
         """Advance to ``time_s`` as the physics does: the previous update's spring, its target moved on with
-        that update's hand velocity, evaluated at every step of ``timestep_s`` (semi-implicit Euler); then
-        keep this update's spring for the next interval."""
+        that update's hand velocity, evaluated at every step of ``timestep_s`` (semi-implicit Euler, one
+        compiled call: follower_kernel); then keep this update's spring for the next interval."""
         if self.states and self.spring is not None:
             last = self.states[-1]
-            position, velocity = last.position_m.copy(), last.velocity_m_per_s.copy()
-            rotation, angular_velocity = last.rotation, last.angular_velocity_rad_per_s.copy()
             target_m, target_rot, hand_v, hand_w, gains_f, gains_t = self.spring
             steps = max(1, min(1000, int(round(dt_s / timestep_s))))
-            h = dt_s / steps
-            # the target's turn over one step, applied step after step
-            turn = Rotation.from_rotvec(h * hand_w)
-            for k in range(steps):
-                elapsed = k * h
-                force = gains_f.stiffness * (target_m + elapsed * hand_v - position) + gains_f.damping * (hand_v - velocity)
-                torque = (gains_t.stiffness * (target_rot * rotation.inv()).as_rotvec()
-                          + gains_t.damping * (hand_w - angular_velocity))
-                velocity = velocity + h * force / mass_kg
-                position = position + h * velocity
-                angular_velocity = angular_velocity + h * torque / inertia_kg_m2
-                rotation = Rotation.from_rotvec(h * angular_velocity) * rotation
-                target_rot = turn * target_rot
-            state = _FollowerState(time_s, position, velocity, rotation, angular_velocity)
-            finite = math.isfinite(float(position.sum() + velocity.sum() + angular_velocity.sum()))
-            if not finite or float(np.linalg.norm(position - target_position_m)) > 1e3:
-                self.states.clear()
+            position, velocity, quat, angular_velocity = follow_spring(
+                last.position_m, last.velocity_m_per_s, last.rotation.as_quat(), last.angular_velocity_rad_per_s,
+                target_m, target_rot.as_quat(), hand_v, hand_w, float(gains_f.stiffness), float(gains_f.damping),
+                float(gains_t.stiffness), float(gains_t.damping), float(mass_kg), float(inertia_kg_m2),
+                dt_s / steps, steps)
+            # far off or not finite (an unclamped coupling may diverge, as the part would): start again, following
+            if finite_and_near(position, velocity, angular_velocity, np.asarray(target_position_m, dtype=float), _FAR_M):
+                # one Rotation per update, not per step
+                self.states = deque([_FollowerState(time_s, position, velocity, Rotation.from_quat(quat),
+                                                    angular_velocity)])
             else:
-                self.states = deque([state])
+                self.states.clear()
         if not self.states:
             self.states.append(_FollowerState(time_s, np.array(target_position_m, dtype=float),
                                               np.array(hand_velocity, dtype=float), target_rotation,
@@ -111,7 +105,7 @@ class _Follower:
             # one sum: any NaN or inf (or an overflow, far off anyway) makes it non-finite
             finite = math.isfinite(float(position.sum() + velocity.sum() + angular_velocity.sum()))
             # far off (an unclamped coupling may diverge, as the part would): start again, following
-            if not finite or float(np.linalg.norm(position - target_position_m)) > 1e3:
+            if not finite or float(np.linalg.norm(position - target_position_m)) > _FAR_M:
                 self.states.clear()
         if not self.states:
             state = _FollowerState(time_s, np.array(target_position_m, dtype=float), np.array(hand_velocity, dtype=float),

@@ -1,0 +1,142 @@
+"""The follower's integration over one update interval compiled with numba, on quaternions.
+
+``_Follower.step_in_physics`` integrates the free part step by step as the physics does (1 ms
+steps, so 10 of them per 100 Hz hand pose), and each step with scipy's ``Rotation`` (a relative
+rotation, its rotation vector, two exponentials, three products) costs about 10 us an operation:
+the largest single cost of the controller's update. Here the whole interval is one compiled call.
+Quaternions are xyzw and every formula is scipy's (``Rotation.from_rotvec``, ``as_rotvec``,
+``*`` and its normalisation, ``inv``), so the results agree with the ``Rotation`` loop to rounding.
+Compiled once per machine (``cache=True`` keeps the machine code next to this file, or in numba's
+user cache when that is read-only); ``error_model="numpy"``: a zero mass or inertia gives inf and
+NaN, as the numpy loop did, for the follower's finite check to catch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def _compose(p, q, out):
+    """``out`` = p * q normalised, as ``Rotation.from_quat(p) * Rotation.from_quat(q)`` (xyzw)."""
+    x = p[3] * q[0] + q[3] * p[0] + (p[1] * q[2] - p[2] * q[1])
+    y = p[3] * q[1] + q[3] * p[1] + (p[2] * q[0] - p[0] * q[2])
+    z = p[3] * q[2] + q[3] * p[2] + (p[0] * q[1] - p[1] * q[0])
+    w = p[3] * q[3] - p[0] * q[0] - p[1] * q[1] - p[2] * q[2]
+    norm = np.sqrt(x * x + y * y + z * z + w * w)
+    out[0] = x / norm
+    out[1] = y / norm
+    out[2] = z / norm
+    out[3] = w / norm
+
+
+@njit(cache=True, error_model="numpy")
+def _from_rotvec(x, y, z, out):
+    """``out`` = the quaternion of rotation vector (x, y, z) [rad], as ``Rotation.from_rotvec`` (a
+    series below 1 mrad, where sin(angle / 2) / angle loses digits)."""
+    angle = np.sqrt(x * x + y * y + z * z)
+    if angle <= 1e-3:
+        angle2 = angle * angle
+        scale = 0.5 - angle2 / 48 + angle2 * angle2 / 3840
+    else:
+        scale = np.sin(angle / 2) / angle
+    out[0] = scale * x
+    out[1] = scale * y
+    out[2] = scale * z
+    out[3] = np.cos(angle / 2)
+
+
+@njit(cache=True, error_model="numpy")
+def _as_rotvec(q, out):
+    """``out`` = the rotation vector [rad] of quaternion q, as ``Rotation.as_rotvec``: the shorter
+    rotation (q and -q are the same one; w >= 0 gives an angle in [0, pi]), a series below 1 mrad.
+    At a half turn (w = 0) scipy's canonical sign, the first non-zero of x, y, z positive, picks
+    which of the two opposite vectors: a spring torque there depends on it."""
+    flip = q[3] < 0 or (q[3] == 0 and (q[0] < 0 or (q[0] == 0 and (q[1] < 0 or (q[1] == 0 and q[2] < 0)))))
+    sign = -1.0 if flip else 1.0
+    x, y, z, w = sign * q[0], sign * q[1], sign * q[2], sign * q[3]
+    angle = 2 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
+    if angle <= 1e-3:
+        angle2 = angle * angle
+        scale = 2 + angle2 / 12 + 7 * angle2 * angle2 / 2880
+    else:
+        scale = angle / np.sin(angle / 2)
+    out[0] = scale * x
+    out[1] = scale * y
+    out[2] = scale * z
+
+
+@njit(cache=True, error_model="numpy")
+def follow_spring(position_m, velocity_m_per_s, quat_xyzw, angular_velocity_rad_per_s, target_position_m,
+                  target_quat_xyzw, hand_velocity_m_per_s, hand_angular_velocity_rad_per_s, force_stiffness_n_per_m,
+                  force_damping_n_s_per_m, torque_stiffness_nm_per_rad, torque_damping_nm_s_per_rad, mass_kg,
+                  inertia_kg_m2, step_s, steps):
+    """A free body pulled by a spring and damper to a target moving with the hand, ``steps`` steps of
+    ``step_s`` of semi-implicit Euler (velocities first, then the pose with the new velocities); the
+    target moves on by ``step_s`` of hand motion each step. The inputs stay as they are; returns the
+    new position [m], velocity [m/s], quaternion (xyzw) and angular velocity [rad/s]."""
+    position = position_m.copy()
+    velocity = velocity_m_per_s.copy()
+    quat = quat_xyzw.copy()
+    angular_velocity = angular_velocity_rad_per_s.copy()
+    target_quat = target_quat_xyzw.copy()
+    inverse = np.empty(4)
+    relative = np.empty(4)
+    twist = np.empty(3)
+    step_turn = np.empty(4)
+    # the target's turn over one step, applied step after step
+    turn = np.empty(4)
+    _from_rotvec(step_s * hand_angular_velocity_rad_per_s[0], step_s * hand_angular_velocity_rad_per_s[1],
+                 step_s * hand_angular_velocity_rad_per_s[2], turn)
+    for k in range(steps):
+        elapsed_s = k * step_s
+        inverse[0], inverse[1], inverse[2], inverse[3] = -quat[0], -quat[1], -quat[2], quat[3]
+        _compose(target_quat, inverse, relative)
+        _as_rotvec(relative, twist)
+        for a in range(3):
+            force = (force_stiffness_n_per_m * (target_position_m[a] + elapsed_s * hand_velocity_m_per_s[a] - position[a])
+                     + force_damping_n_s_per_m * (hand_velocity_m_per_s[a] - velocity[a]))
+            torque = (torque_stiffness_nm_per_rad * twist[a]
+                      + torque_damping_nm_s_per_rad * (hand_angular_velocity_rad_per_s[a] - angular_velocity[a]))
+            velocity[a] = velocity[a] + step_s * force / mass_kg
+            position[a] = position[a] + step_s * velocity[a]
+            angular_velocity[a] = angular_velocity[a] + step_s * torque / inertia_kg_m2
+        _from_rotvec(step_s * angular_velocity[0], step_s * angular_velocity[1], step_s * angular_velocity[2], step_turn)
+        _compose(step_turn, quat, quat)
+        _compose(turn, target_quat, target_quat)
+    return position, velocity, quat, angular_velocity
+
+
+@njit(cache=True, error_model="numpy")
+def finite_and_near(position_m, velocity_m_per_s, angular_velocity_rad_per_s, target_position_m, max_distance_m):
+    """True when the state is finite (one sum: any NaN or inf, or an overflow, makes it non-finite) and
+    the body within ``max_distance_m`` of the target (an unclamped coupling may diverge, as the part
+    would): the numpy test it replaces, at a tenth of its cost (0.4 us against 4 us)."""
+    total = (position_m[0] + position_m[1] + position_m[2]) + (velocity_m_per_s[0] + velocity_m_per_s[1]
+                                                               + velocity_m_per_s[2]) \
+        + (angular_velocity_rad_per_s[0] + angular_velocity_rad_per_s[1] + angular_velocity_rad_per_s[2])
+    distance2 = 0.0
+    for a in range(3):
+        distance2 += (position_m[a] - target_position_m[a]) * (position_m[a] - target_position_m[a])
+    return np.isfinite(total) and not np.sqrt(distance2) > max_distance_m
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile the kernels (or load it from numba's cache) with the argument types ``_Follower`` passes;
+    tools/setup.sh runs it, and every ``StiffnessController`` calls it (once per process), so that no
+    hand pose waits for numba. (test_follower_kernel checks that a real update adds no other signature.)"""
+    global _warm
+    if _warm:
+        return
+    zero, quat = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+    follow_spring(zero, zero, quat, zero, zero, quat, zero, zero, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-3, 1)
+    finite_and_near(zero, zero, zero, zero, 1e3)
+    _warm = True
+
+
+KERNELS = (follow_spring, finite_and_near)
+
