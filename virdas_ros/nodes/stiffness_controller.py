@@ -121,7 +121,8 @@ class StiffnessControllerNode(Node):
         stamp = message.header.stamp
         try:
             hand = hand_pose_arrays(message, self.frame_id)
-            new_time_base = self.stamps.check(time_to_seconds(stamp), self._now_ns(), self.held is not None)
+            now_ns = self._now_ns()
+            new_time_base = self.stamps.check(time_to_seconds(stamp), now_ns, self.held is not None)
         except InputError as error:
             self.out.reject(f"rejected hand pose: {error}; no force from it", stamp, throttle_s=0.5)
             if newest:
@@ -132,14 +133,14 @@ class StiffnessControllerNode(Node):
             self._release("the tracker's stamps start a new time base", stamp, publish_wrench=False)  # this pose's wrench follows
             self.intent.rearm()
         self.hand = hand
-        self.stamps.accept(time_to_seconds(stamp), self._now_ns())
+        self.stamps.accept(time_to_seconds(stamp), now_ns)
         if not newest:
             self.hand_poses_superseded += 1
         elif self.intent.pending:
             self._try_grasp(stamp)
             self.out.zero_wrench(stamp, self.held)  # the spring is unstretched at the grasp
         elif self.held is not None:
-            self._update(stamp, hand)
+            self._update(stamp, hand, now_ns * 1e-9)
         else:
             self.out.zero_wrench(stamp, self.held)
 
@@ -206,17 +207,17 @@ class StiffnessControllerNode(Node):
         self.out.spring(stamp, name, WrenchCommand(np.zeros(3), np.zeros(3), state, (), sample.com_m, sample.quat_xyzw),
                         self.carried_n[name], sample)
 
-    def _motion(self, name: str):
-        motion = sampled_part_motion(name, self.part_states, self.joints, self.fixed_parts)
+    def _motion(self, name: str, samples=None):
+        motion = sampled_part_motion(name, self.part_states if samples is None else samples, self.joints, self.fixed_parts)
         if motion.warnings and log_due(self, "free_motion", 1.0):  # _motion runs on every update of a held part
             for warning in motion.warnings:
                 self.get_logger().warning(f"free motion of {name!r} unknown: {warning}")
         return motion
 
-    def _update(self, stamp, hand: tuple[np.ndarray, np.ndarray]) -> None:
-        name, sample = self.held, self.part_states[self.held]
-        motion = self._motion(name)
-        now_s = self._now_ns() * 1e-9
+    def _update(self, stamp, hand: tuple[np.ndarray, np.ndarray], now_s: float) -> None:
+        samples = self.part_states
+        name, sample = self.held, samples[self.held]
+        motion = self._motion(name, samples)
         if self.delay.check_silent(now_s):
             self.get_logger().warning(f"no part state for {self.delay.age_s(now_s):.3f} s (> {self.delay.part_state_timeout_s:g}"
                                       f" s): holding the stiffness of {name!r} and the loop-delay estimate until they return")
