@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +42,25 @@ class RunHooks:
 
 
 RUN_HOOKS = RunHooks()
+
+
+@contextmanager
+def start_up_heap_frozen() -> Iterator[None]:
+    """While a node or a graph runs, leave what was alive when it started out of Python's cyclic
+    collections: they scan only what the running session allocates.
+
+    A node process's start-up heap (rclpy, numpy, scipy, PyBullet's bindings, the scene and its meshes) is
+    large, and a full collection that scans it stops the process for 60 to 190 ms (``gc.callbacks`` in
+    the physics and the stiffness controller processes of bench/graph_latency.py): the largest latencies
+    the benchmark measured were those pauses. Objects frozen here are still freed by reference counting;
+    ``gc.unfreeze`` at the end hands them back to the collector.
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _quiet_sigint() -> None:
@@ -82,8 +103,9 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
             # before the shutdown leaves the executor waiting again. An idle node (every node of a replay
             # once its clock has stopped) then never ended: seen as a node aborted 15 s after Ctrl-C,
             # inside its spin. The context is checked again at least every SPIN_RECHECK_S.
-            while executor.context.ok():
-                executor.spin_once(timeout_sec=SPIN_RECHECK_S)
+            with start_up_heap_frozen():
+                while executor.context.ok():
+                    executor.spin_once(timeout_sec=SPIN_RECHECK_S)
         finally:
             executor.remove_node(node)
             executor.shutdown()

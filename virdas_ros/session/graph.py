@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 
 from virdas_ros.physics.interface import MODES
 from virdas_ros.ros.executors import COMPOSED_EXECUTOR, make_executor
+from virdas_ros.ros.node_main import start_up_heap_frozen
 
 if TYPE_CHECKING:
     from virdas_ros.nodes.bag_player import BagPlayer
@@ -399,23 +400,24 @@ class ComposedGraph:
         and then for ``settle_s`` more.
         """
         total_s = self.planned_duration_s()
-        started = time.monotonic()
-        next_progress = started
-        while self.context.ok() and not self.interrupted.is_set():
-            elapsed_s = time.monotonic() - started
-            if elapsed_s >= total_s:
-                break
-            self.executor.spin_once(timeout_sec=0.01)
-            if progress is not None and time.monotonic() >= next_progress:
-                next_progress += 0.2
-                progress(min(elapsed_s, total_s), total_s)
         expected = self._expected_hand_poses()
         stiffness = self._stiffness()
-        if expected and stiffness.hand_poses_received < expected and not self.interrupted.is_set():
-            deadline = time.monotonic() + drain_timeout_s
-            while self.context.ok() and stiffness.hand_poses_received < expected and time.monotonic() < deadline:
+        started = time.monotonic()
+        next_progress = started
+        with start_up_heap_frozen():  # a full collection of the graph's start-up heap is a pause of 0.1 s
+            while self.context.ok() and not self.interrupted.is_set():
+                elapsed_s = time.monotonic() - started
+                if elapsed_s >= total_s:
+                    break
                 self.executor.spin_once(timeout_sec=0.01)
-            self.spin_for(self.options.settle_s)
+                if progress is not None and time.monotonic() >= next_progress:
+                    next_progress += 0.2
+                    progress(min(elapsed_s, total_s), total_s)
+            if expected and stiffness.hand_poses_received < expected and not self.interrupted.is_set():
+                deadline = time.monotonic() + drain_timeout_s
+                while self.context.ok() and stiffness.hand_poses_received < expected and time.monotonic() < deadline:
+                    self.executor.spin_once(timeout_sec=0.01)
+                self.spin_for(self.options.settle_s)
         return time.monotonic() - started
 
     def _expected_hand_poses(self) -> int:
