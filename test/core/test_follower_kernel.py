@@ -206,3 +206,18 @@ def test_the_finite_and_near_test_is_the_numpy_one():
             finite = math.isfinite(float(position.sum() + velocity.sum() + angular_velocity.sum()))
             expected = finite and not float(np.linalg.norm(position - target)) > 1e3
         assert finite_and_near(position, velocity, angular_velocity, target, 1e3) == expected
+
+
+def test_the_rotation_displacements_are_scipys_to_the_bit():
+    rng = np.random.default_rng(11)
+    now = rng.normal(size=(300, 4))
+    then = rng.normal(size=(300, 4))
+    then[::3] = now[::3] * np.where(rng.random((100, 1)) < 0.5, -1.0, 1.0) + 1e-9 * rng.normal(size=(100, 4))  # tiny turns
+    now[:3], then[:3] = [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0]], [[0.0, 0.0, 0.0, 1.0]] * 3
+    expected = (Rotation.from_quat(now) * Rotation.from_quat(then).inv()).as_rotvec()  # from_quat normalises too
+    assert np.array_equal(follower_kernel.rotation_displacements(now, then), expected)
+    from virdas_ros.core.stiffness.law import rotation_displacement_rotvec
+
+    unit_now, unit_then = now[5] / np.linalg.norm(now[5]), then[5] / np.linalg.norm(then[5])
+    assert np.array_equal(rotation_displacement_rotvec(unit_now, unit_then),
+                          (Rotation.from_quat(unit_now) * Rotation.from_quat(unit_then).inv()).as_rotvec())

@@ -15,6 +15,8 @@ Conventions, one each for the whole package:
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,9 +78,9 @@ def _quaternion_and_norm(value: object, what: str) -> tuple[np.ndarray, float]:
         raise InputError(f"{what} quaternion must be 4 numbers (x, y, z, w), got {value!r}") from exc
     if quat.shape != (4,):
         raise InputError(f"{what} quaternion must have shape (4,) in xyzw order, got {quat.shape}")
-    if not np.all(np.isfinite(quat)):
+    if not np.isfinite(quat).all():
         raise InputError(f"{what} quaternion must be finite, got non-finite {quat.tolist()}")
-    return quat, float(np.linalg.norm(quat))
+    return quat, math.sqrt(float(quat.dot(quat)))  # np.linalg.norm's own formula, without its dispatch
 
 
 def as_twist(value: object, what: str = "twist") -> np.ndarray:
@@ -93,7 +95,7 @@ def _as_finite(value: object, shape: tuple[int, ...], what: str, expected: str) 
         raise InputError(f"{what} must be {expected}, got {value!r}") from exc
     if array.shape != shape:
         raise InputError(f"{what} must have shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():  # the method: np.all's dispatch costs more than the test on a few numbers
         raise InputError(f"{what} must be finite, got non-finite {array.tolist()}")
     return array
 

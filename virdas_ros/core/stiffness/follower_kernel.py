@@ -1,4 +1,5 @@
-"""The follower's integration over one update interval compiled with numba, on quaternions.
+"""The follower's integration over one update interval compiled with numba, on quaternions (and the
+update's rotation displacements, with the same formulas).
 
 ``_Follower.step_in_physics`` integrates the free part step by step as the physics does (1 ms
 steps, so 10 of them per 100 Hz hand pose), and each step with scipy's ``Rotation`` (a relative
@@ -122,6 +123,29 @@ def finite_and_near(position_m, velocity_m_per_s, angular_velocity_rad_per_s, ta
     return np.isfinite(total) and not np.sqrt(distance2) > max_distance_m
 
 
+@njit(cache=True, error_model="numpy")
+def rotation_displacements(now_xyzw, then_xyzw):
+    """Rotation vectors (k, 3) [rad] of ``now[i] * then[i]^-1`` for (k, 4) stacks of quaternions (xyzw), the
+    short way: ``(Rotation.from_quat(now) * Rotation.from_quat(then).inv()).as_rotvec()`` (each input
+    normalised, as ``from_quat`` does), without the 20 us of building scipy objects for three rotations."""
+    count = now_xyzw.shape[0]
+    out = np.empty((count, 3))
+    now = np.empty(4)
+    then_inverse = np.empty(4)
+    relative = np.empty(4)
+    turn = np.empty(3)
+    for i in range(count):
+        now_norm = np.sqrt(now_xyzw[i, 0] ** 2 + now_xyzw[i, 1] ** 2 + now_xyzw[i, 2] ** 2 + now_xyzw[i, 3] ** 2)
+        then_norm = np.sqrt(then_xyzw[i, 0] ** 2 + then_xyzw[i, 1] ** 2 + then_xyzw[i, 2] ** 2 + then_xyzw[i, 3] ** 2)
+        for a in range(4):
+            now[a] = now_xyzw[i, a] / now_norm
+            then_inverse[a] = (then_xyzw[i, a] if a == 3 else -then_xyzw[i, a]) / then_norm
+        _compose(now, then_inverse, relative)
+        _as_rotvec(relative, turn)
+        out[i, 0], out[i, 1], out[i, 2] = turn[0], turn[1], turn[2]
+    return out
+
+
 _warm = False
 
 
@@ -135,8 +159,9 @@ def warm_up() -> None:
     zero, quat = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
     follow_spring(zero, zero, quat, zero, zero, quat, zero, zero, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-3, 1)
     finite_and_near(zero, zero, zero, zero, 1e3)
+    rotation_displacements(np.tile(quat, (3, 1)), np.tile(quat, (3, 1)))
     _warm = True
 
 
-KERNELS = (follow_spring, finite_and_near)
+KERNELS = (follow_spring, finite_and_near, rotation_displacements)
 

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.stiffness.follower_kernel import rotation_displacements
 
 
 BandStatus = Literal["below", "in", "above", "wrong_direction", "not_evaluated"]
@@ -91,9 +91,13 @@ def rotation_displacement_rotvec(now_xyzw: np.ndarray, then_xyzw: np.ndarray) ->
     """Rotation vector ``theta0 * k0`` (3,) rad, world frame, of ``now * then^-1``, the short way (theta0 <= pi).
 
     ``now_xyzw`` and ``then_xyzw`` are (4,) unit quaternions (xyzw) of a frame to world, or (k, 4)
-    stacks of them for k rotation vectors (k, 3) in one scipy evaluation (cheaper than k calls).
+    stacks of them for k rotation vectors (k, 3) in one call. Compiled (``follower_kernel``), scipy's formulas.
     """
-    return (Rotation.from_quat(now_xyzw) * Rotation.from_quat(then_xyzw).inv()).as_rotvec()
+    now = np.ascontiguousarray(now_xyzw, dtype=float)
+    then = np.ascontiguousarray(then_xyzw, dtype=float)
+    if now.ndim == 1:
+        return rotation_displacements(now.reshape(1, 4), then.reshape(1, 4))[0]
+    return rotation_displacements(now, then)
 
 
 def spring_force_n(stiffness_n_per_m: float, elongation_m: np.ndarray) -> np.ndarray:
