@@ -34,7 +34,7 @@ NodeT = TypeVar("NodeT", bound=Node)
 DEFAULT_PHYSICS_RATE_HZ = 1000.0  # the physics node's rate_hz default
 RECORDER_POLL_PERIOD_S = 0.005  # how often the recorder's thread takes what waits on its subscriptions
 INPUT_RATE_HZ = 100.0             # hand poses and glove samples (the recordings, the synthetic drivers)
-CATCH_UP_INPUT_PERIODS = 3        # on the wall clock, a late physics tick catches up this many input periods at most
+CATCH_UP_INPUT_PERIODS = 10       # on the wall clock, a late physics tick catches up this many input periods at most
 
 
 @dataclass
@@ -195,12 +195,11 @@ class ComposedGraph:
         physics = {"scene": scene, "mode": options.mode, "use_clock_lockstep": options.lockstep, **sim_time}
         if options.physics_rate_hz is not None:
             physics["rate_hz"] = float(options.physics_rate_hz)
-        # On the wall clock a tick that comes late catches up (taking the input that came meanwhile between
-        # its publish periods), up to CATCH_UP_INPUT_PERIODS input periods; what is later than that is given
-        # up, and the simulation runs slower than real time. A cap of one period gave up the steps of every
-        # late wake-up: 0.41 of real time with a browser drawing the view beside the graph, against 0.98
-        # with three (bench/web_view_bench.py). The physics alone allows 100 steps (0.1 s), which on a
-        # loaded machine lets the simulation run ahead of input that waits behind the ticks.
+        # On the wall clock a tick that comes late catches up, taking the input that came meanwhile between
+        # its publish periods, up to CATCH_UP_INPUT_PERIODS input periods (0.1 s); steps later than that
+        # are given up and the simulation runs slower than real time. With one input period the physics
+        # gave up the steps of every late wake-up: 0.41 of real time with a browser drawing the view on
+        # the same two cores (bench/web_view_bench.py), against 0.99 now.
         physics_rate_hz = options.physics_rate_hz or DEFAULT_PHYSICS_RATE_HZ
         if not options.lockstep:
             physics["max_steps_per_tick"] = max(1, int(round(CATCH_UP_INPUT_PERIODS * physics_rate_hz / INPUT_RATE_HZ)))
