@@ -197,9 +197,9 @@ class ComposedGraph:
             physics["rate_hz"] = float(options.physics_rate_hz)
         # On the wall clock a tick that comes late catches up, taking the input that came meanwhile between
         # its publish periods, up to CATCH_UP_INPUT_PERIODS input periods (0.1 s); steps later than that
-        # are given up and the simulation runs slower than real time. With one input period the physics
-        # gave up the steps of every late wake-up: 0.41 of real time with a browser drawing the view on
-        # the same two cores (bench/web_view_bench.py), against 0.99 now.
+        # are given up and the simulation runs slower than real time. One input period gives up the steps
+        # of every late wake-up: with a browser drawing the view on the same two cores the physics reached
+        # 0.88 of real time so, 0.99 with ten (bench/web_view_bench.py).
         physics_rate_hz = options.physics_rate_hz or DEFAULT_PHYSICS_RATE_HZ
         if not options.lockstep:
             physics["max_steps_per_tick"] = max(1, int(round(CATCH_UP_INPUT_PERIODS * physics_rate_hz / INPUT_RATE_HZ)))
