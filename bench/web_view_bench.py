@@ -9,6 +9,7 @@ Run:  .venv/bin/python bench/web_view_bench.py [--rounds N]   (also a case of `m
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import socket
 import statistics
@@ -25,7 +26,9 @@ SCENE = REPO / "scenes" / "peg_in_hole.yaml"
 BAG = REPO / "bags" / "peg_in_hole.mcap"
 NOTE = ("Real-time factor: simulated seconds over wall seconds of the session. On simulated time the replay runs "
         "as fast as the graph keeps up (docs/simulated-time.md), so it is the graph's throughput, not capped at 1; "
-        "on the wall clock (`--real-time`, as a live session) it says whether the physics keeps real time. "
+        "on the wall clock (`--real-time`, as a live session) it says whether the physics keeps real time: there it "
+        "is the simulated over the wall time of the part states the physics published, from 0.5 s into the session "
+        "(its first ticks catch up the wait of setting the page up) to its end. "
         "Physics CPU: the CPU time of the physics' steps and publications per simulated second (its thread's own "
         "time: preemption by other processes does not count). The browser is headless Chromium drawing WebGL "
         "in software on the same 2 CPUs as the graph. 'view process': the view as `virdas run --view` starts it, "
@@ -35,6 +38,7 @@ NOTE = ("Real-time factor: simulated seconds over wall seconds of the session. O
 CONDITIONS = ("no view", "view in process, no browser", "view in process, browser connected",
               "view process, no browser", "view process, browser connected")
 PAGE_TEXT = "document.body ? document.body.innerText : ''"
+WARM_UP_S = 0.5  # the start of a wall-clock session left out of its real-time factor
 
 
 def _free_port() -> int:
@@ -75,7 +79,14 @@ def one_session(context, condition: str, folder: Path, browser=None, real_time: 
         busy = [0.0]
         # The physics' own work: its steps and its publications (the view adds a subscriber to the latter).
         physics.engine.step = _timed(physics.engine.step, busy)
-        physics.publish_outputs = _timed(physics.publish_outputs, busy)
+        published: list[tuple[float, float]] = []  # (wall time, simulated time) of each part-state publication
+        timed_publish = _timed(physics.publish_outputs, busy)
+
+        def publish_outputs(*args, **kwargs):
+            published.append((time.monotonic(), physics.engine.time))
+            return timed_publish(*args, **kwargs)
+
+        physics.publish_outputs = publish_outputs
         if browser is not None:
             url = graph.nodes["web_view"].view.url if in_process else view_process.url
             browser.call("Page.navigate", url=url)
@@ -90,6 +101,11 @@ def one_session(context, condition: str, folder: Path, browser=None, real_time: 
         graph.run()
         wall_s = time.monotonic() - started
         simulated_s = (physics.steps_done - steps_before) * physics.engine.timestep
+        # On the wall clock: simulated over wall time of the part states published during the session, from
+        # WARM_UP_S on (the first ticks catch up what the setup above kept waiting) to the last.
+        session = [(wall, sim) for wall, sim in published if wall >= started + WARM_UP_S]
+        real_time_factor = ((session[-1][1] - session[0][1]) / (session[-1][0] - session[0][0]) if len(session) > 1
+                            else math.nan)
         view_cpu_s = sum(view_cpu.cpu_times()[:2]) - view_cpu_before if view_cpu is not None else 0.0
         if browser is not None:
             page_connected = "Stiffness" in (browser.evaluate(PAGE_TEXT) or "")
@@ -103,7 +119,7 @@ def one_session(context, condition: str, folder: Path, browser=None, real_time: 
         frames = (view_process.frames_pushed or (0, 0))[0]
         view_life_s = time.monotonic() - view_started
     return {"condition": condition, "clock": "wall (--real-time)" if real_time else "simulated",
-            "real_time_factor": simulated_s / wall_s,
+            "real_time_factor": real_time_factor if real_time else simulated_s / wall_s,
             "physics_cpu_s_per_sim_s": busy[0] / simulated_s, "view_frames": frames,
             "view_frames_per_s": frames / view_life_s if view is not None else 0.0,
             "view_process_cpu_s_per_s": view_cpu_s / wall_s, "page_connected": page_connected,

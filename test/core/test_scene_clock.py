@@ -71,6 +71,18 @@ def test_a_hold_on_the_wall_clock_is_a_gap_in_the_scene_time_not_steps_to_catch_
     assert clock.wall_steps_due(15.5, H, 250, 0) == 500
 
 
+def test_the_wall_time_before_the_first_tick_is_a_gap_and_only_that():
+    clock = SceneClock(100.0)
+    clock.start_wall(10.0, 0.0)  # the node is made
+    clock.first_wall_tick(10.8, 0.0)  # its first tick, 0.8 s later (the rest of the graph was being built)
+    assert clock.origin_s == pytest.approx(100.8)
+    assert clock.wall_steps_due(10.8, H, 0, 0) == 0
+    assert clock.wall_steps_due(10.8105, H, 0, 0) == 10
+    clock.first_wall_tick(11.5, 0.01)  # later ticks change nothing
+    assert clock.origin_s == pytest.approx(100.8)
+    assert clock.wall_steps_due(11.5005, H, 10, 0) == 690
+
+
 @pytest.mark.parametrize("steps, expected", [(1, [1]), (10, [10]), (19, [19]), (20, [20]), (25, [10, 15]),
                                              (100, [10] * 8 + [20])])
 def test_a_tick_takes_its_steps_in_publish_periods_the_last_of_one_to_two(steps, expected):

@@ -55,6 +55,7 @@ class SceneClock:
         self.max_jump_s = max_jump_s
         self.started = False  # a clock has come (lockstep)
         self.wall_start_s = 0.0
+        self.wall_ticked = False
 
     def scene_time_s(self, engine_time_s: float) -> float:
         return self.origin_s + engine_time_s
@@ -91,6 +92,14 @@ class SceneClock:
     def start_wall(self, wall_s: float, engine_time_s: float) -> None:
         """Run on the wall clock from ``wall_s`` [s, monotonic] with the engine at ``engine_time_s``."""
         self.wall_start_s = wall_s - engine_time_s
+
+    def first_wall_tick(self, wall_s: float, engine_time_s: float) -> None:
+        """At the first tick on the wall clock, the wall time since ``start_wall`` (a graph building its other
+        nodes, an executor not spinning yet) is a gap in the scene time, not simulated time to catch up:
+        caught up, it came as one tick's backlog, given up with a report that the physics falls behind."""
+        if not self.wall_ticked:
+            self.wall_ticked = True
+            self.skip_wall_gap(wall_s, engine_time_s)
 
     def wall_steps_due(self, wall_s: float, timestep_s: float, steps_done: int, steps_behind: int) -> int:
         """The steps the wall time ``wall_s`` asks for, less those taken and those given up (``steps_behind``)."""

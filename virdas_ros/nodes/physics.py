@@ -251,6 +251,7 @@ class PhysicsNode(Node):
         if self.holding_for_resume():
             return
         wall_s = time.monotonic()
+        self.clock.first_wall_tick(wall_s, self.engine.time)
         due = self.clock.wall_steps_due(wall_s, self.engine.timestep, self.steps_done, self.steps_behind)
         steps = min(due, self.max_steps_per_tick)
         if due > steps:  # cannot keep up: let the simulation run slower than real time

@@ -45,7 +45,7 @@ RUN_HOOKS = RunHooks()
 
 
 @contextmanager
-def start_up_heap_frozen() -> Iterator[None]:
+def start_up_heap_frozen(collect_first: bool = True) -> Iterator[None]:
     """While a node or a graph runs, leave what was alive when it started out of Python's cyclic
     collections: they scan only what the running session allocates.
 
@@ -53,9 +53,11 @@ def start_up_heap_frozen() -> Iterator[None]:
     large, and a full collection that scans it stops the process for 60 to 190 ms (``gc.callbacks`` in
     the physics and the stiffness controller processes of bench/graph_latency.py): the largest latencies
     the benchmark measured were those pauses. Objects frozen here are still freed by reference counting;
-    ``gc.unfreeze`` at the end hands them back to the collector.
+    ``gc.unfreeze`` at the end hands them back to the collector. ``collect_first``: collect the garbage
+    first (one such pause, before anything runs), rather than keep it frozen with the rest until the end.
     """
-    gc.collect()
+    if collect_first:
+        gc.collect()
     gc.freeze()
     try:
         yield

@@ -399,11 +399,11 @@ class ComposedGraph:
         and then for ``settle_s`` more.
         """
         total_s = self.planned_duration_s()
-        expected = self._expected_hand_poses()
-        stiffness = self._stiffness()
         started = time.monotonic()
         next_progress = started
-        with start_up_heap_frozen():  # a full collection of the graph's start-up heap is a pause of 0.1 s
+        # A full collection of the graph's start-up heap is a pause of 0.1 s: none while the session runs, and
+        # none at its start either (the physics' wall clock is running: it would give up those steps).
+        with start_up_heap_frozen(collect_first=False):
             while self.context.ok() and not self.interrupted.is_set():
                 elapsed_s = time.monotonic() - started
                 if elapsed_s >= total_s:
@@ -412,6 +412,8 @@ class ComposedGraph:
                 if progress is not None and time.monotonic() >= next_progress:
                     next_progress += 0.2
                     progress(min(elapsed_s, total_s), total_s)
+            expected = self._expected_hand_poses()
+            stiffness = self._stiffness()
             if expected and stiffness.hand_poses_received < expected and not self.interrupted.is_set():
                 deadline = time.monotonic() + drain_timeout_s
                 while self.context.ok() and stiffness.hand_poses_received < expected and time.monotonic() < deadline:
