@@ -38,3 +38,12 @@ def test_a_spell_shorter_than_the_measuring_time_is_not_reported_and_a_later_one
     reports = run(monitor, blip + calm + later)
     assert len(reports) == 1 and reports[0][1].behind
     assert reports[0][1].real_time_factor == pytest.approx(0.8, abs=1e-6)
+
+
+def test_one_late_tick_whose_steps_past_the_catch_up_are_given_up_is_not_a_slow_spell():
+    monitor = PaceMonitor(measure_s=2.0, recover_s=5.0)
+    on_time = [(0.01 * k, 0.01 * k, False) for k in range(1, 100)]
+    late = [(1.5, 0.99, True)]  # 0.5 s late: 0.1 s caught up in this tick, the rest given up
+    after = [(1.5 + 0.01 * k, 1.09 + 0.01 * k, False) for k in range(1, 800)]
+    assert run(monitor, on_time + late + after) == [] and not monitor.in_slow_spell
+    assert monitor.worst_real_time_factor is None

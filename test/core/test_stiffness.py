@@ -156,6 +156,29 @@ def test_the_spring_pulls_the_part_toward_its_grasp_pose_moved_with_the_hand() -
     np.testing.assert_allclose(command.torque_world_nm, 2.0 * np.array([0.0, 0.0, 0.3]), atol=1e-12)
 
 
+def test_the_spring_is_handed_out_before_the_update_ends_and_is_the_one_it_returns() -> None:
+    controller = StiffnessController(ExperienceTable(), StiffnessConfig(timestep_s=0.001, spring_in_physics=True))
+    controller.set_history("r", PartHistory(h1_n_per_m=100.0, hs1_nm_per_rad=2.0))
+    controller.grasp("r", MASS_KG, 0.01, ORIGIN, at([0.3, 0.0, 0.0]), False, 0.0)
+    springs: list = []
+    for k in range(1, 4):
+        hand = at([0.3, 0.01 * k, 0.0], [0.0, 0.0, 0.1 * k])
+        command = controller.update(0.01 * k, hand, ORIGIN, ZERO_TWIST, False, on_spring=springs.append)
+        spring = springs[-1]
+        assert len(springs) == k
+        np.testing.assert_array_equal(spring.target_position_m, command.target_position_m)
+        np.testing.assert_array_equal(spring.target_quat_xyzw, command.target_quat_xyzw)
+        np.testing.assert_array_equal(spring.hand_velocity_m_s, command.hand_velocity_m_s)
+        np.testing.assert_array_equal(spring.hand_angular_velocity_rad_s, command.hand_angular_velocity_rad_s)
+        assert (spring.force_stiffness_n_per_m, spring.force_damping_n_s_per_m) == (
+            command.state.force.stiffness_used, command.state.force.damping)
+        assert (spring.torque_stiffness_nm_per_rad, spring.torque_damping_nm_s_per_rad) == (
+            command.state.torque.stiffness_used, command.state.torque.damping)
+    with pytest.raises(InputError):  # bad data: no spring from it
+        controller.update(0.05, at([np.nan, 0.0, 0.0]), ORIGIN, ZERO_TWIST, False, on_spring=springs.append)
+    assert len(springs) == 3
+
+
 def test_rotation_displacement_is_the_short_way_and_sign_invariant() -> None:
     then = Rotation.from_rotvec([0.2, -0.1, 0.4])
     now = Rotation.from_rotvec([0.0, 0.0, math.radians(350.0)]) * then

@@ -30,12 +30,15 @@ class PaceMonitor:
     had to drop steps (it could not catch up). The first dropped step opens a slow spell; after
     ``measure_s`` of wall time in it, one report gives the real-time factor reached over that time.
     A spell ends after ``recover_s`` without a dropped step (one report), and a later fall behind is
-    told again. Between reports, nothing: a per-tick log line would itself cost the loop time.
+    told again. Between reports, nothing: a per-tick log line would itself cost the loop time. A spell
+    whose factor over the measuring time is at least ``keeps_up_factor`` is no slow spell (a tick that
+    came late once, the steps past its catch-up given up, and real time kept since): it ends unreported.
     """
 
-    def __init__(self, measure_s: float = 2.0, recover_s: float = 5.0) -> None:
+    def __init__(self, measure_s: float = 2.0, recover_s: float = 5.0, keeps_up_factor: float = 0.99) -> None:
         self.measure_s = measure_s
         self.recover_s = recover_s
+        self.keeps_up_factor = keeps_up_factor
         self._spell_start: tuple[float, float] | None = None  # (wall [s], simulated [s]) at the first dropped step
         self._reported = False
         self._last_behind_wall_s = 0.0
@@ -55,8 +58,11 @@ class PaceMonitor:
         start_wall_s, start_simulated_s = self._spell_start
         elapsed_s = wall_s - start_wall_s
         if not self._reported and elapsed_s >= self.measure_s:
-            self._reported = True
             factor = (simulated_s - start_simulated_s) / elapsed_s
+            if factor >= self.keeps_up_factor:
+                self._spell_start = None
+                return None
+            self._reported = True
             if self.worst_real_time_factor is None or factor < self.worst_real_time_factor:
                 self.worst_real_time_factor = factor
             return PaceReport(True, factor, elapsed_s)

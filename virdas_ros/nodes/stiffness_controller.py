@@ -16,7 +16,7 @@ from virdas_ros.core.grasp_selection import nearest_part, sampled_part_motion
 from virdas_ros.core.joint_motion import JointGeometry
 from virdas_ros.core.hand_loop import GraspIntent, HandStampGate, LoopDelayEstimate
 from virdas_ros.core.stiffness import (
-    ExperienceUpdated, HardToAssemble, StiffnessController, WrenchCommand, WrongDirection,
+    ExperienceUpdated, HardToAssemble, SpringCommand, StiffnessController, WrongDirection,
 )
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.conversions import time_to_seconds
@@ -204,8 +204,9 @@ class StiffnessControllerNode(Node):
                                f"({state.force.source}), Cs {state.torque.stiffness_used:.4g} N m/rad")
         self.out.state(stamp, state)
         # The spring unstretched at the grasp: the part is held (and carried) from this pose on.
-        self.out.spring(stamp, name, WrenchCommand(np.zeros(3), np.zeros(3), state, (), sample.com_m, sample.quat_xyzw),
-                        self.carried_n[name], sample)
+        unstretched = SpringCommand(sample.com_m, sample.quat_xyzw, state.force.stiffness_used, state.force.damping,
+                                    state.torque.stiffness_used, state.torque.damping, np.zeros(3), np.zeros(3))
+        self.out.spring(stamp, name, unstretched, self.carried_n[name], sample)
 
     def _motion(self, name: str, samples=None):
         motion = sampled_part_motion(name, self.part_states if samples is None else samples, self.joints, self.fixed_parts)
@@ -224,8 +225,10 @@ class StiffnessControllerNode(Node):
         # The clamp must hold for the delay this graph really has (separate processes, a busy machine).
         delay_s = self.delay.estimate_s(now_s) if self.params.measure_loop_delay else None
         try:
-            command = self.controller.update(self.stamps.stamp_s, hand, (sample.com_m, sample.quat_xyzw), sample.twist,
-                                             motion.constrained, motion.free_motion, name, delay_s, self.delay.silent)
+            command = self.controller.update(  # the spring goes out as soon as the core has it
+                self.stamps.stamp_s, hand, (sample.com_m, sample.quat_xyzw), sample.twist, motion.constrained,
+                motion.free_motion, name, delay_s, self.delay.silent,
+                on_spring=lambda spring: self.out.spring(stamp, name, spring, self.carried_n[name], sample))
         except InputError as error:
             self.out.reject(f"rejected update of {name!r}: {error}; no force from it", stamp, throttle_s=0.5)
             self.out.zero_wrench(stamp, self.held)
@@ -235,7 +238,6 @@ class StiffnessControllerNode(Node):
             self._release(f"the controller failed ({error})", stamp, publish_wrench=False)
             self.out.zero_wrench(stamp, self.held)
             return
-        self.out.spring(stamp, name, command, self.carried_n[name], sample)
         self.out.wrench(stamp, name, command.force_world_n + self.carried_n[name], command.torque_world_nm)
         self.out.state(stamp, command.state, command.force_world_n, command.torque_world_nm)
         for event in command.events:  # one logger call per severity: rclpy's logger keys its call sites by line

@@ -15,7 +15,7 @@ from virdas_ros.core.errors import InputError
 from virdas_ros.core.geometry import QUATERNION_NORM_TOLERANCE, as_unit_quaternion, as_vector3
 from virdas_ros.core.grasp_selection import PartSample
 from virdas_ros.core.joint_motion import JointGeometry
-from virdas_ros.core.stiffness import StiffnessState, WrenchCommand
+from virdas_ros.core.stiffness import SpringCommand, StiffnessState
 from virdas_ros.ros.conversions import (
     joint_geometry,
     arrays_to_pose, pose_to_arrays,
@@ -143,18 +143,18 @@ class StiffnessOutputs:
         # Spring and wrench go out with every hand pose, as bytes (ros/cdr.py: a few us against tens for rclpy).
         self._springs, self._wrenches = HandSpringEncoder(frame_id), HandWrenchEncoder(frame_id)
 
-    def spring(self, stamp: Time, part: str, command: WrenchCommand, carried_n: np.ndarray, sample: PartSample) -> None:
-        """The spring of this update, for the physics to evaluate at every step (published before the wrench)."""
+    def spring(self, stamp: Time, part: str, spring: SpringCommand, carried_n: np.ndarray, sample: PartSample) -> None:
+        """The spring of this update, for the physics to evaluate at every step (published as soon as it is known)."""
         if not self.spring_in_physics:
             return
-        state = command.state
         sample_stamp = (0, 0) if not isinstance(sample.stamp, Time) else (sample.stamp.sec, sample.stamp.nanosec)
         self.spring_publisher.publish(self._springs.encode(
-            stamp.sec, stamp.nanosec, part, target_position_m=command.target_position_m,
-            target_quat_xyzw=command.target_quat_xyzw, force_stiffness_n_per_m=state.force.stiffness_used,
-            torque_stiffness_nm_per_rad=state.torque.stiffness_used, force_damping_n_s_per_m=state.force.damping,
-            torque_damping_nm_s_per_rad=state.torque.damping, hand_velocity_m_s=command.hand_velocity_m_s,
-            hand_angular_velocity_rad_s=command.hand_angular_velocity_rad_s, carried_force_n=carried_n,
+            stamp.sec, stamp.nanosec, part, target_position_m=spring.target_position_m,
+            target_quat_xyzw=spring.target_quat_xyzw, force_stiffness_n_per_m=spring.force_stiffness_n_per_m,
+            torque_stiffness_nm_per_rad=spring.torque_stiffness_nm_per_rad,
+            force_damping_n_s_per_m=spring.force_damping_n_s_per_m,
+            torque_damping_nm_s_per_rad=spring.torque_damping_nm_s_per_rad, hand_velocity_m_s=spring.hand_velocity_m_s,
+            hand_angular_velocity_rad_s=spring.hand_angular_velocity_rad_s, carried_force_n=carried_n,
             geometric=self.geometric, part_state_stamp=sample_stamp, part_com_m=sample.com_m,
             part_quat_xyzw=sample.quat_xyzw))
 

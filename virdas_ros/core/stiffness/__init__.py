@@ -25,6 +25,7 @@ from virdas_ros.core.stiffness.band import (
 )
 from virdas_ros.core.stiffness.records import (
     StiffnessConfig, HardToAssemble, WrongDirection, ExperienceUpdated, StiffnessEvent, SpringState, StiffnessState,
+    SpringCommand,
     WrenchCommand,
 )
 from virdas_ros.core.stiffness.controller import (
@@ -38,5 +39,5 @@ __all__ = [
     "rotation_displacement_rotvec", "spring_force_n", "torsion_torque_nm", "CouplingGains", "stiffness_limit",
     "clamp_coupling", "PartHistory", "Selection", "select_stiffness", "BandEvaluation", "settled_evaluation",
     "evaluate_band", "FreeMotion", "StiffnessConfig", "HardToAssemble", "WrongDirection", "ExperienceUpdated",
-    "StiffnessEvent", "SpringState", "StiffnessState", "WrenchCommand", "StiffnessController",
+    "StiffnessEvent", "SpringState", "StiffnessState", "SpringCommand", "WrenchCommand", "StiffnessController",
 ]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -21,7 +22,7 @@ from virdas_ros.core.stiffness.selection import PartHistory, select_stiffness
 from virdas_ros.core.stiffness.band import BandEvaluation, FreeMotion, _check_basis, evaluate_band, settled_evaluation
 from virdas_ros.core.stiffness.records import (
     ExperienceUpdated, HardToAssemble, SpringState, StiffnessConfig, StiffnessEvent, StiffnessState,
-    WrenchCommand, WrongDirection,
+    SpringCommand, WrenchCommand, WrongDirection,
 )
 from virdas_ros.core.stiffness import follower_kernel
 from virdas_ros.core.stiffness.follower import _Follower, _Sample
@@ -241,6 +242,7 @@ class StiffnessController:
         part_name: str | None = None,
         loop_delay_s: float | None = None,
         tuning_paused: bool = False,
+        on_spring: Callable[[SpringCommand], None] | None = None,
     ) -> WrenchCommand:
         """One control step at time ``t_s`` (s, strictly increasing).
 
@@ -250,7 +252,9 @@ class StiffnessController:
         ``part_name``: if given, must be the grasped part. ``loop_delay_s``: the loop delay
         measured now, kept in ``config.loop_delay_s`` for the clamp from this update on (None:
         unchanged). ``tuning_paused``: no tuning at this update (the part is not being simulated,
-        so a frozen part would read as one too stiff or too soft). In geometric mode the spring is
+        so a frozen part would read as one too stiff or too soft). ``on_spring``: called with this update's
+        spring as soon as it is known, before the band evaluation and the tuning (which act from the next
+        update on), so that a caller can send it on at once. In geometric mode the spring is
         measured from the part's pose at the grasp with the part at rest, whatever ``part2world``
         and ``part_twist`` say. Raises StiffnessError without a grasp and InputError for bad data;
         no force is ever computed from bad data.
@@ -309,6 +313,10 @@ class StiffnessController:
                                  f"{elongation_world_m.tolist()} m, stiffness {force_gains.stiffness:g} N/m): "
                                  "the coupling has diverged")
 
+        target_quat_xyzw = target_rotation.as_quat()
+        if on_spring is not None:
+            on_spring(SpringCommand(target_position_m, target_quat_xyzw, force_gains.stiffness, force_gains.damping,
+                                    torque_gains.stiffness, torque_gains.damping, hand_velocity, hand_angular_velocity))
         events: list[StiffnessEvent] = []
         spring_norm = float(np.linalg.norm(spring_force))
         if spring_norm > grasp.max_force_n:
@@ -359,7 +367,7 @@ class StiffnessController:
         state = self._state(grasp, time_s, timestep_s, force_gains, torque_gains, force_eval, torque_eval,
                             elongation_world_m, twist_error_world_rad, hand)
         return WrenchCommand(force_world_n, torque_world_nm, state, tuple(events), target_position_m,
-                             target_rotation.as_quat(), hand_velocity, hand_angular_velocity)
+                             target_quat_xyzw, hand_velocity, hand_angular_velocity)
 
     def _stiffness_limit(self, inertia: float, timestep_s: float) -> float:
         """The largest stiffness the clamp lets through (inf when the clamp is off)."""

@@ -199,6 +199,21 @@ class StiffnessState:
 
 
 @dataclass(frozen=True)
+class SpringCommand:
+    """The coupling spring of one update, for a physics that evaluates it at every step (scene frame): the part's
+    COM target [m] and orientation (xyzw), the gains used (after the clamp) and the hand's velocities."""
+
+    target_position_m: np.ndarray
+    target_quat_xyzw: np.ndarray
+    force_stiffness_n_per_m: float
+    force_damping_n_s_per_m: float
+    torque_stiffness_nm_per_rad: float
+    torque_damping_nm_s_per_rad: float
+    hand_velocity_m_s: np.ndarray
+    hand_angular_velocity_rad_s: np.ndarray
+
+
+@dataclass(frozen=True)
 class WrenchCommand:
     """Output of :meth:`StiffnessController.update`: wrench on the part's centre of mass, world frame."""
 
