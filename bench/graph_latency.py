@@ -615,7 +615,7 @@ def plot(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True, sharey=True)
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4.6), sharex=True, sharey=True)
     for axis, key, title in ((axes[0], "pose_to_wrench_at_probe", "(a) hand pose -> /hand/wrench"),
                              (axes[1], "pose_to_state_received", "(b) hand pose -> /parts/states")):
         for result in results:
@@ -626,18 +626,22 @@ def plot(results: list[dict], path: Path) -> None:
                       label=f"{result.get('transport', 'loopback')}, {result['layout']}, "
                             f"poses {result['pose_rate_hz_nominal']:g} Hz, "
                             f"states {result['publish_rate_hz']:g} Hz")
+        targets: dict[float, list[str]] = {}
         for (layout, pose_rate), target in TARGET_P99_MS.items():
+            targets.setdefault(target, []).append(f"{layout} {pose_rate:g} Hz")
+        for target, cases in targets.items():
             if key == "pose_to_state_received":
                 axis.axvline(target, color="grey", linestyle=":", linewidth=1)
-                axis.text(target, 0.02, f" {layout}, {pose_rate:g} Hz p99 target", rotation=90, fontsize=7, color="grey")
+                axis.text(target, 0.12, f" p99 target: {', '.join(cases)}", rotation=90, fontsize=6, color="grey")
         axis.axhline(0.99, color="grey", linewidth=0.5)
         axis.set_xscale("log")
         axis.set_xlabel("latency [ms] (log)")
         axis.set_title(title, fontsize=10)
         axis.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("fraction of poses (CDF)")
-    axes[1].legend(fontsize=7, loc="lower right")
-    figure.tight_layout()
+    handles, labels = axes[1].get_legend_handles_labels()
+    figure.tight_layout(rect=(0, 0.16, 1, 1))
+    figure.legend(handles, labels, fontsize=7, loc="lower center", ncol=2)  # below the plots: none covers a curve
     figure.savefig(path, dpi=80)
     plt.close(figure)
 
