@@ -40,14 +40,14 @@ class PublicationCounter:
     """
 
     def __init__(self) -> None:
-        # publisher -> [topic, count, first publish [ns], last publish [ns], count when built]
+        # publisher -> [topic, count, first publish [ns], last publish [ns], count when built, node name]
         self._by_publisher: dict[Publisher, list] = {}
         self._originals: tuple | None = None
 
     def _entry(self, publisher: Publisher) -> list:
         entry = self._by_publisher.get(publisher)
         if entry is None:
-            entry = self._by_publisher[publisher] = [publisher.topic_name, 0, None, None, None]
+            entry = self._by_publisher[publisher] = [publisher.topic_name, 0, None, None, None, None]
         return entry
 
     def __enter__(self) -> PublicationCounter:
@@ -65,7 +65,7 @@ class PublicationCounter:
 
         def counted_create_publisher(node: Node, *args, **kwargs) -> Publisher:
             publisher = create_publisher(node, *args, **kwargs)
-            entry_of(publisher)
+            entry_of(publisher)[5] = node.get_name()  # a process may hold more than one node
             return publisher
 
         Publisher.publish = counted_publish
@@ -93,9 +93,10 @@ class PublicationCounter:
     @property
     def publishers(self) -> list[dict[str, object]]:
         """One entry per publisher: topic, count, first and last publish time [ns since the epoch, or
-        None], and how many it had published when the node was built (None if not marked)."""
-        return [{"topic": topic, "count": count, "first_ns": first_ns, "last_ns": last_ns, "count_when_built": built}
-                for topic, count, first_ns, last_ns, built in self._by_publisher.values()]
+        None], how many it had published when the node was built (None if not marked), and its node's name."""
+        return [{"topic": topic, "count": count, "first_ns": first_ns, "last_ns": last_ns, "count_when_built": built,
+                 "node_name": node_name}
+                for topic, count, first_ns, last_ns, built, node_name in self._by_publisher.values()]
 
     def write(self, directory: str | Path, node_name: str) -> Path:
         """Write ``{"node", "pid", "topics": {topic: count}, "publishers": [...]}`` to ``directory/<node>-<pid>.json``

@@ -442,8 +442,12 @@ def analyse(recording: Path, counts: dict[str, dict], subscribed_ns: dict[str, i
 
     publishers_of: dict[str, list[str]] = {}
     published: dict[tuple[str, str], dict] = {}
-    for node, document in counts.items():
+    for process_node, document in counts.items():
         for entry in document.get("publishers", []):
+            # The recording names the node of a multi-publisher topic's message (a parameter event's node): a
+            # process's second node (a polled subscriber's, say) is matched under its own name.
+            node = (node_key(entry["node_name"]) if entry["topic"] in MULTI_PUBLISHER_TOPICS and entry.get("node_name")
+                    else process_node)
             key = (entry["topic"], node)
             if key in published:  # two publishers of one topic in one node: summed
                 old = published[key]

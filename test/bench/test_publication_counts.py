@@ -93,6 +93,7 @@ def test_counts_every_publication_and_what_happened_while_the_node_was_built(ros
     # The parameter declarations (use_sim_time, rate_hz) were published while the node was built.
     assert publishers["/parameter_events"]["count_when_built"] >= 2
     assert publishers["/parameter_events"]["count"] >= publishers["/parameter_events"]["count_when_built"]
+    assert {p["node_name"] for p in document["publishers"]} == {"ticker"}  # each publisher's node, by name
 
 
 def test_sigint_mid_stream_leaves_no_delivered_message_uncounted(ros_graph, tmp_path):
