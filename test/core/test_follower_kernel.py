@@ -221,3 +221,16 @@ def test_the_rotation_displacements_are_scipys_to_the_bit():
     unit_now, unit_then = now[5] / np.linalg.norm(now[5]), then[5] / np.linalg.norm(then[5])
     assert np.array_equal(rotation_displacement_rotvec(unit_now, unit_then),
                           (Rotation.from_quat(unit_now) * Rotation.from_quat(unit_then).inv()).as_rotvec())
+
+
+def test_the_spring_target_rotation_is_scipys_to_the_bit():
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        quats = rng.normal(size=(4, 4))
+        if k % 4 == 0:
+            quats[3] = quats[0] * (1.0 if k % 8 else -1.0)  # the part at the hand's orientation: a zero turn
+        hand, hand_at_grasp, part_at_grasp, part = quats
+        target = Rotation.from_quat(hand) * Rotation.from_quat(hand_at_grasp).inv() * Rotation.from_quat(part_at_grasp)
+        target_xyzw, twist = follower_kernel.spring_target_rotation(hand, hand_at_grasp, part_at_grasp, part)
+        assert np.array_equal(target_xyzw, target.as_quat())
+        assert np.array_equal(twist, (target * Rotation.from_quat(part).inv()).as_rotvec())

@@ -82,13 +82,6 @@ class _Grasp:
     window: deque[_Sample]
     follower: _Follower = field(default_factory=_Follower)
     over_max_force: bool = False
-    # (hand at the grasp)^-1 and (part at the grasp) as Rotations, used by every update
-    hand_at_grasp_inverse: Rotation = field(init=False)
-    part_at_grasp_rotation: Rotation = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.hand_at_grasp_inverse = self.hand_at_grasp.rotation().inv()
-        self.part_at_grasp_rotation = self.part_at_grasp.rotation()
 
     def spring(self, kind: SpringKind) -> _SpringTuning:
         return self.force if kind == "force" else self.torque
@@ -293,11 +286,10 @@ class StiffnessController:
 
         # displacement of the hand since the grasp, and the part's target
         hand_translation_m = hand.position_m - grasp.hand_at_grasp.position_m
-        hand_rotation = hand.rotation() * grasp.hand_at_grasp_inverse
         target_position_m = grasp.part_at_grasp.position_m + hand_translation_m
-        target_rotation = hand_rotation * grasp.part_at_grasp_rotation
+        target_quat_xyzw, twist_error_world_rad = follower_kernel.spring_target_rotation(
+            hand.quat_xyzw, grasp.hand_at_grasp.quat_xyzw, grasp.part_at_grasp.quat_xyzw, part.quat_xyzw)
         elongation_world_m = target_position_m - part.position_m
-        twist_error_world_rad = (target_rotation * part.rotation().inv()).as_rotvec()
         hand_velocity = (hand.position_m - grasp.hand_last.position_m) / dt_s
         hand_angular_velocity = rotation_displacement_rotvec(hand.quat_xyzw, grasp.hand_last.quat_xyzw) / dt_s
 
@@ -313,7 +305,6 @@ class StiffnessController:
                                  f"{elongation_world_m.tolist()} m, stiffness {force_gains.stiffness:g} N/m): "
                                  "the coupling has diverged")
 
-        target_quat_xyzw = target_rotation.as_quat()
         if on_spring is not None:
             on_spring(SpringCommand(target_position_m, target_quat_xyzw, force_gains.stiffness, force_gains.damping,
                                     torque_gains.stiffness, torque_gains.damping, hand_velocity, hand_angular_velocity))
@@ -327,6 +318,7 @@ class StiffnessController:
             grasp.over_max_force = False
 
         # what a free part would do under this coupling, seen as late as the part is seen
+        target_rotation = Rotation.from_quat(target_quat_xyzw)
         if config.spring_in_physics:
             followed = grasp.follower.step_in_physics(time_s, dt_s, grasp.mass_kg, grasp.inertia_min_kg_m2,
                                                       config.timestep_s, target_position_m, target_rotation,

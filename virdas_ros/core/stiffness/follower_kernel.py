@@ -146,6 +146,32 @@ def rotation_displacements(now_xyzw, then_xyzw):
     return out
 
 
+@njit(cache=True, error_model="numpy")
+def _normalised(q, out, conjugate):
+    """``out`` = q / |q| (as ``Rotation.from_quat``), its inverse (x, y, z negated) with ``conjugate``."""
+    norm = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    sign = -1.0 if conjugate else 1.0
+    out[0], out[1], out[2], out[3] = sign * q[0] / norm, sign * q[1] / norm, sign * q[2] / norm, q[3] / norm
+
+
+@njit(cache=True, error_model="numpy")
+def spring_target_rotation(hand_xyzw, hand_at_grasp_xyzw, part_at_grasp_xyzw, part_xyzw):
+    """The spring's target orientation ``hand * hand_at_grasp^-1 * part_at_grasp`` (xyzw: the grasp orientation
+    turned by the hand) and the rotation vector [rad] from the part to it, ``(target * part^-1).as_rotvec()``:
+    scipy's formulas and order of operations, without the Rotation objects of one update (about 40 us)."""
+    hand, grasp_inverse, part_at_grasp, part_inverse = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    _normalised(hand_xyzw, hand, False)
+    _normalised(hand_at_grasp_xyzw, grasp_inverse, True)
+    _normalised(part_at_grasp_xyzw, part_at_grasp, False)
+    _normalised(part_xyzw, part_inverse, True)
+    turn, target, relative, twist = np.empty(4), np.empty(4), np.empty(4), np.empty(3)
+    _compose(hand, grasp_inverse, turn)
+    _compose(turn, part_at_grasp, target)
+    _compose(target, part_inverse, relative)
+    _as_rotvec(relative, twist)
+    return target, twist
+
+
 _warm = False
 
 
@@ -160,8 +186,9 @@ def warm_up() -> None:
     follow_spring(zero, zero, quat, zero, zero, quat, zero, zero, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-3, 1)
     finite_and_near(zero, zero, zero, zero, 1e3)
     rotation_displacements(np.tile(quat, (3, 1)), np.tile(quat, (3, 1)))
+    spring_target_rotation(quat, quat, quat, quat)
     _warm = True
 
 
-KERNELS = (follow_spring, finite_and_near, rotation_displacements)
+KERNELS = (follow_spring, finite_and_near, rotation_displacements, spring_target_rotation)
 
