@@ -14,6 +14,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from virdas_msgs.msg import HandSpring, HandWrench, PartState, PartStateArray
 from virdas_ros.physics.interface import PartOutputs
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.stiffness import SpringCommand
 from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, decode_part_states, header_stamp
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
@@ -143,6 +144,16 @@ def spring_values(seed: int) -> dict:
                 part_com_m=rng.normal(size=3), part_quat_xyzw=unit(rng.normal(size=4)))
 
 
+def encoded_spring(encoder: HandSpringEncoder, sec: int, nanosec: int, part: str, values: dict) -> bytes:
+    """The spring of ``values`` packed by ``encoder``."""
+    spring = SpringCommand(values["target_position_m"], values["target_quat_xyzw"], values["force_stiffness_n_per_m"],
+                           values["force_damping_n_s_per_m"], values["torque_stiffness_nm_per_rad"],
+                           values["torque_damping_nm_s_per_rad"], values["hand_velocity_m_s"],
+                           values["hand_angular_velocity_rad_s"])
+    return encoder.encode(sec, nanosec, part, spring, values["carried_force_n"], values["geometric"],
+                          values["part_state_stamp"], values["part_com_m"], values["part_quat_xyzw"])
+
+
 def rclpy_spring(sec: int, nanosec: int, frame_id: str, part: str, values: dict) -> HandSpring:
     """The same spring built field by field as an rclpy message object."""
     spring = HandSpring(part=part, geometric=values["geometric"])
@@ -172,7 +183,7 @@ def test_a_spring_is_the_bytes_rclpy_writes_and_reads_back_as_the_same_message(p
     encoder = HandSpringEncoder(frame_id)
     for seed in range(3):  # the struct cached per part is used again
         values = spring_values(seed)
-        data = encoder.encode(5 + seed, 123_456 + seed, part, **values)
+        data = encoded_spring(encoder, 5 + seed, 123_456 + seed, part, values)
         reference = rclpy_spring(5 + seed, 123_456 + seed, frame_id, part, values)
         assert same_bytes_but_padding(data, serialize_message(reference), encoder.padding_mask(part))
         assert deserialize_message(data, HandSpring) == reference
@@ -195,7 +206,8 @@ def test_rosbags_reads_a_spring_as_the_interface_defines_it() -> None:
     typestore = get_typestore(Stores.ROS2_JAZZY)
     typestore.register(get_types_from_msg((MSG_DIR / "HandSpring.msg").read_text(), "virdas_msgs/msg/HandSpring"))
     values = spring_values(4)
-    decoded = typestore.deserialize_cdr(HandSpringEncoder("scene").encode(1, 2, "peg", **values), "virdas_msgs/msg/HandSpring")
+    data = encoded_spring(HandSpringEncoder("scene"), 1, 2, "peg", values)
+    decoded = typestore.deserialize_cdr(data, "virdas_msgs/msg/HandSpring")
     assert (decoded.header.stamp.sec, decoded.header.frame_id, decoded.part, decoded.geometric) == (1, "scene", "peg", False)
     assert [decoded.part_orientation.x, decoded.part_orientation.y, decoded.part_orientation.z,
             decoded.part_orientation.w] == values["part_quat_xyzw"].tolist()

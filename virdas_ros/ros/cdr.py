@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from virdas_ros.core.errors import InputError
+from virdas_ros.core.stiffness.records import SpringCommand
 from virdas_ros.physics.interface import PartOutputs
 
 _ENCAPSULATION_LE = b"\x00\x01\x00\x00"
@@ -167,18 +168,19 @@ class HandSpringEncoder(_PerPartEncoder):
         layout.stamp()  # part_state_stamp
         layout.doubles(7)  # part_com (3), part_orientation (4)
 
-    def encode(self, sec: int, nanosec: int, part: str, *, target_position_m: np.ndarray, target_quat_xyzw: np.ndarray,
-               force_stiffness_n_per_m: float, torque_stiffness_nm_per_rad: float, force_damping_n_s_per_m: float,
-               torque_damping_nm_s_per_rad: float, hand_velocity_m_s: np.ndarray, hand_angular_velocity_rad_s: np.ndarray,
-               carried_force_n: np.ndarray, geometric: bool, part_state_stamp: tuple[int, int], part_com_m: np.ndarray,
+    def encode(self, sec: int, nanosec: int, part: str, spring: SpringCommand, carried_force_n: np.ndarray,
+               geometric: bool, part_state_stamp: tuple[int, int], part_com_m: np.ndarray,
                part_quat_xyzw: np.ndarray) -> bytes:
+        """``spring`` on ``part`` with the feed-forward ``carried_force_n`` [N], computed against the part state
+        stamped ``part_state_stamp`` (sec, nanosec), in which the part's COM and orientation were these."""
         packer, _, name = self._layout(part)
         return packer.pack(_ENCAPSULATION_LE, sec, nanosec, *self._frame, *name,
-                           *target_position_m.tolist(), *target_quat_xyzw.tolist(),
-                           float(force_stiffness_n_per_m), float(torque_stiffness_nm_per_rad),
-                           float(force_damping_n_s_per_m), float(torque_damping_nm_s_per_rad),
-                           *hand_velocity_m_s.tolist(), *hand_angular_velocity_rad_s.tolist(), *carried_force_n.tolist(),
-                           bool(geometric), *part_state_stamp, *part_com_m.tolist(), *part_quat_xyzw.tolist())
+                           *spring.target_position_m.tolist(), *spring.target_quat_xyzw.tolist(),
+                           float(spring.force_stiffness_n_per_m), float(spring.torque_stiffness_nm_per_rad),
+                           float(spring.force_damping_n_s_per_m), float(spring.torque_damping_nm_s_per_rad),
+                           *spring.hand_velocity_m_s.tolist(), *spring.hand_angular_velocity_rad_s.tolist(),
+                           *carried_force_n.tolist(), bool(geometric), *part_state_stamp, *part_com_m.tolist(),
+                           *part_quat_xyzw.tolist())
 
 
 @dataclass(frozen=True)

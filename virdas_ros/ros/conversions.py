@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 from builtin_interfaces.msg import Time
@@ -44,14 +42,8 @@ def pose_to_arrays(pose: Pose, what: str = "pose") -> tuple[np.ndarray, np.ndarr
         InputError: a non-finite value, or a quaternion whose norm is not within
             geometry.QUATERNION_NORM_TOLERANCE of 1 (a small deviation is normalised).
     """
-    position, orientation = pose.position, pose.orientation
-    values = (position.x, position.y, position.z, orientation.x, orientation.y, orientation.z, orientation.w)
-    norm = math.sqrt(values[3] * values[3] + values[4] * values[4] + values[5] * values[5] + values[6] * values[6])
-    # The common case checked with floats (a hand pose comes at up to 1 kHz); geometry's validators say what is wrong.
-    if all(map(math.isfinite, values)) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE:
-        return np.array(values[:3]), np.array(values[3:]) / norm
-    return (as_vector3(point_to_array(position), f"{what} position"),
-            as_unit_quaternion(quaternion_to_array(orientation), f"{what} orientation"))
+    return (as_vector3(point_to_array(pose.position), f"{what} position"),
+            as_unit_quaternion(quaternion_to_array(pose.orientation), f"{what} orientation"))
 
 
 def arrays_to_pose(position_m, quaternion_xyzw) -> Pose:

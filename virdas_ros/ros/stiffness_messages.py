@@ -25,6 +25,8 @@ from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, decode_part
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, EVENT_QOS, HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE, STREAM_QOS
 
 _IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
+_ZERO3 = np.zeros(3)
+_NO_SPRING = SpringCommand(_ZERO3, _IDENTITY_XYZW, 0.0, 0.0, 0.0, 0.0, _ZERO3, _ZERO3)  # nothing held
 BAND_CODES = {
     "not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
     "in": StiffnessStateMsg.BAND_IN, "above": StiffnessStateMsg.BAND_ABOVE,
@@ -145,18 +147,10 @@ class StiffnessOutputs:
 
     def spring(self, stamp: Time, part: str, spring: SpringCommand, carried_n: np.ndarray, sample: PartSample) -> None:
         """The spring of this update, for the physics to evaluate at every step (published as soon as it is known)."""
-        if not self.spring_in_physics:
-            return
-        sample_stamp = (0, 0) if not isinstance(sample.stamp, Time) else (sample.stamp.sec, sample.stamp.nanosec)
-        self.spring_publisher.publish(self._springs.encode(
-            stamp.sec, stamp.nanosec, part, target_position_m=spring.target_position_m,
-            target_quat_xyzw=spring.target_quat_xyzw, force_stiffness_n_per_m=spring.force_stiffness_n_per_m,
-            torque_stiffness_nm_per_rad=spring.torque_stiffness_nm_per_rad,
-            force_damping_n_s_per_m=spring.force_damping_n_s_per_m,
-            torque_damping_nm_s_per_rad=spring.torque_damping_nm_s_per_rad, hand_velocity_m_s=spring.hand_velocity_m_s,
-            hand_angular_velocity_rad_s=spring.hand_angular_velocity_rad_s, carried_force_n=carried_n,
-            geometric=self.geometric, part_state_stamp=sample_stamp, part_com_m=sample.com_m,
-            part_quat_xyzw=sample.quat_xyzw))
+        if self.spring_in_physics:
+            sample_stamp = (sample.stamp.sec, sample.stamp.nanosec) if isinstance(sample.stamp, Time) else (0, 0)
+            self.spring_publisher.publish(self._springs.encode(stamp.sec, stamp.nanosec, part, spring, carried_n,
+                                                               self.geometric, sample_stamp, sample.com_m, sample.quat_xyzw))
 
     def wrench(self, stamp: Time, part: str, force_world_n: np.ndarray, torque_world_nm: np.ndarray) -> None:
         self.wrench_publisher.publish(self._wrenches.encode(stamp.sec, stamp.nanosec, part, force_world_n, torque_world_nm))
@@ -164,14 +158,9 @@ class StiffnessOutputs:
     def zero_wrench(self, stamp: Time, held: str | None) -> None:
         """No force: on the held part, or (nothing held) on none, the physics' spring emptied too."""
         if held is None and self.spring_in_physics:
-            zero = np.zeros(3)
-            self.spring_publisher.publish(self._springs.encode(
-                stamp.sec, stamp.nanosec, "", target_position_m=zero, target_quat_xyzw=_IDENTITY_XYZW,
-                force_stiffness_n_per_m=0.0, torque_stiffness_nm_per_rad=0.0, force_damping_n_s_per_m=0.0,
-                torque_damping_nm_s_per_rad=0.0, hand_velocity_m_s=zero, hand_angular_velocity_rad_s=zero,
-                carried_force_n=zero, geometric=self.geometric, part_state_stamp=(0, 0), part_com_m=zero,
-                part_quat_xyzw=_IDENTITY_XYZW))
-        self.wrench(stamp, held or "", np.zeros(3), np.zeros(3))
+            self.spring_publisher.publish(self._springs.encode(stamp.sec, stamp.nanosec, "", _NO_SPRING, _ZERO3,
+                                                               self.geometric, (0, 0), _ZERO3, _IDENTITY_XYZW))
+        self.wrench(stamp, held or "", _ZERO3, _ZERO3)
 
     def state(self, stamp: Time, state: StiffnessState | None, force_world_n: np.ndarray | None = None,
               torque_world_nm: np.ndarray | None = None) -> None:
