@@ -27,6 +27,7 @@ from virdas_ros.core.scene import SleepSpec
 from virdas_ros.core.joint_motion import (
     WORLD, JointDef, anchor_frame_world, equality_rows, joint_coordinates, project_twist, rotation_matrix, shift_rows,
 )
+from virdas_ros.physics import bullet_direct
 from virdas_ros.physics.bodies import INFINITE_FRICTION, Body, create_body
 from virdas_ros.physics.chain_design import ChainBuilder
 from virdas_ros.physics.joints import (
@@ -148,6 +149,9 @@ class BulletEngine(EngineBase):
         self.bodies: list[Body] = [create_body(client, part, collision_override) for part in scene.parts]
         self._index = {body.name: i for i, body in enumerate(self.bodies)}
         self._body_ids = [body.body_id for body in self.bodies]
+        self._body_id_array = np.array(self._body_ids, dtype=np.int32)
+        # pybullet's handle for the compiled state calls (None: PyBullet's per-body calls)
+        self._direct_handle = self._find_direct_handle()
         self._by_id = {body.body_id: body.name for body in self.bodies}
         self._dynamic = [i for i, body in enumerate(self.bodies) if not body.fixed]
         self._dynamic_indices = np.array(self._dynamic, dtype=np.int64)
@@ -225,18 +229,32 @@ class BulletEngine(EngineBase):
         self._read(states, list(range(n)))
         return states
 
-    # The per-body PyBullet calls of every step take the client id positionally: keyword parsing
-    # costs a sixth of each call.
+    def _find_direct_handle(self) -> np.uint64 | None:
+        moving = [body.body_id for body in self.bodies if not body.fixed]
+        if not moving or not bullet_direct.available():
+            return None
+        bullet_direct.warm_up()
+        handle = bullet_direct.client_handle(self.client, moving)
+        return None if handle is None else np.uint64(handle)
+
+    # Without the compiled calls, the per-body PyBullet calls of every step take the client id
+    # positionally: keyword parsing costs a sixth of each call.
     def _read(self, states: BodyStates, indices: list[int] | np.ndarray) -> None:
-        """Read the bodies ``indices`` from PyBullet into ``states`` (one compiled unpacking of every body)."""
+        """Read the bodies ``indices`` from PyBullet into ``states``."""
         if len(indices) == 0:
             return
+        indices = np.asarray(indices, dtype=np.int64)
+        if self._direct_handle is not None:
+            done = bullet_direct.read_states(self._direct_handle, self._body_id_array, indices, states.positions,
+                                             states.rotations, states.linear, states.angular)
+            if done == len(indices):
+                return
+            raise PhysicsError(f"PyBullet could not read the state of {self.bodies[int(indices[done])].name!r}")
         client = self.client
         ids = self._body_ids
         get_pose, get_velocity = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
         values: list[float] = []
         extend = values.extend
-        indices = np.asarray(indices, dtype=np.int64)
         for i in indices.tolist():
             position, quaternion = get_pose(ids[i], client)
             linear, angular = get_velocity(ids[i], client)
@@ -251,10 +269,16 @@ class BulletEngine(EngineBase):
         states = self._states if states is None else states
         if len(indices) == 0:
             return
+        indices = np.asarray(indices, dtype=np.int64)
+        if self._direct_handle is not None:
+            done = bullet_direct.write_states(self._direct_handle, self._body_id_array, indices, states.positions,
+                                              states.rotations, states.linear, states.angular)
+            if done == len(indices):
+                return
+            raise PhysicsError(f"PyBullet could not set the state of {self.bodies[int(indices[done])].name!r}")
         client = self.client
         ids = self._body_ids
         reset_pose, reset_velocity = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
-        indices = np.asarray(indices, dtype=np.int64)
         rows = pack_rows(indices, states.positions, states.rotations, states.linear, states.angular)
         # one list per quantity and body (four conversions, no slicing of each body's row)
         for i, position, quaternion, linear, angular in zip(indices.tolist(), rows[:, 0:3].tolist(), rows[:, 3:7].tolist(),
