@@ -15,12 +15,13 @@ from the same Bullet state (``saveState`` before, ``restoreState`` after the bar
 the machine hits both alike; the table gives medians per step and their ratio. One part is held: a force that carries its
 weight and swings it sideways, as a hand does.
 
-- **PyBullet calls**: with the bare sample, the per-body calls an engine step cannot do without, alone: the state
-  read of every moving part (``getBasePositionAndOrientation``, ``getBaseVelocity``), the write-back of every
-  jointed one (``resetBasePositionAndOrientation``, ``resetBaseVelocity``, of the values just read) and the held
-  part's ``applyExternalForce`` (a zero force), each round timed after a Bullet step of its own (untimed: the
-  calls meet the caches as an engine step leaves them). ``calls floor over bare`` (bare + calls over bare) is
-  the ratio an engine step with no work of its own would reach.
+- **PyBullet calls**: with the bare sample, the calls to PyBullet an engine step cannot do without, alone: the state
+  read of every moving part, the write-back of every jointed one (of the values just read) and the held part's
+  ``applyExternalForce`` (a zero force), each round timed after a Bullet step of its own (untimed: the calls meet
+  the caches as an engine step leaves them). The reads and writes are the engine's own: its compiled calls of
+  PyBullet's C API (``virdas_ros.physics.bullet_direct``, one state request and one pose command a body) where it
+  uses them, PyBullet's per-body functions (two of each a body) where not; the table says which. ``calls floor over
+  bare`` (bare + calls over bare) is the ratio an engine step with no work of its own would reach.
 
 Run: ``.venv/bin/python bench/loop_cost.py [--quick]`` (prints the table, writes bench/loop_cost.md and
 bench/loop_cost.json); ``make bench`` runs it as the ``loop_cost`` case of bench/run_all.py.
@@ -47,6 +48,7 @@ import pybullet  # noqa: E402
 import trimesh  # noqa: E402
 import yaml  # noqa: E402
 
+from virdas_ros.physics import bullet_direct  # noqa: E402
 from virdas_ros.physics.engine import BulletEngine  # noqa: E402
 from virdas_ros.physics.scene_loader import load_scene  # noqa: E402
 
@@ -103,38 +105,49 @@ def bare_step_s(engine: BulletEngine, steps: int = 1) -> float:
 
 
 def calls_s(engine: BulletEngine, part: str, steps: int = 1) -> float:
-    """Wall time of ``steps`` rounds of the per-body PyBullet calls of an engine step (see the module's
-    docstring), each after an untimed Bullet step, on the engine's world, which is then put back as it was."""
+    """Wall time of ``steps`` rounds of the PyBullet calls of an engine step (see the module's docstring),
+    each after an untimed Bullet step, on the engine's world, which is then put back as it was."""
     client = engine.client
     moving = [engine.bodies[i].body_id for i in engine._dynamic]
     jointed = [engine.bodies[i].body_id for i in sorted({i for r in engine._joints.values()
                                                           for i in (r.parent_index, r.child_index)
                                                           if i is not None and not engine.bodies[i].fixed})]
     held = engine.bodies[engine.index_of(part)].body_id
+    handle = engine._direct_handle
+    moving_ids, jointed_ids = np.array(moving, dtype=np.int32), np.array(jointed, dtype=np.int32)
+    position_of = {body_id: k for k, body_id in enumerate(moving)}
+    jointed_rows = np.array([position_of[body_id] for body_id in jointed], dtype=np.int64)
+    rows = np.zeros((len(moving), 13))
     saved = pybullet.saveState(physicsClientId=client)
     elapsed = 0.0
     for _ in range(steps):
         pybullet.stepSimulation(client)
         start = time.perf_counter()
         pybullet.applyExternalForce(held, -1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], pybullet.WORLD_FRAME, client)
-        states = {}
-        for body_id in moving:
-            states[body_id] = (pybullet.getBasePositionAndOrientation(body_id, client), pybullet.getBaseVelocity(body_id, client))
-        for body_id in jointed:
-            (position, quaternion), (linear, angular) = states[body_id]
-            pybullet.resetBasePositionAndOrientation(body_id, position, quaternion, client)
-            pybullet.resetBaseVelocity(body_id, linear, angular, client)
+        if handle is not None:
+            bullet_direct.read_rows(handle, moving_ids, rows)
+            bullet_direct.write_rows(handle, jointed_ids, rows[jointed_rows])
+        else:
+            states = {}
+            for body_id in moving:
+                states[body_id] = (pybullet.getBasePositionAndOrientation(body_id, client),
+                                   pybullet.getBaseVelocity(body_id, client))
+            for body_id in jointed:
+                (position, quaternion), (linear, angular) = states[body_id]
+                pybullet.resetBasePositionAndOrientation(body_id, position, quaternion, client)
+                pybullet.resetBaseVelocity(body_id, linear, angular, client)
         elapsed += time.perf_counter() - start
     pybullet.restoreState(saved, physicsClientId=client)
     pybullet.removeState(saved, physicsClientId=client)
     return elapsed
 
 
-def engine_samples(scene_path: Path, part: str, blocks: int) -> tuple[list[float], list[float], list[float]]:
+def engine_samples(scene_path: Path, part: str, blocks: int) -> tuple[list[float], list[float], list[float], str]:
     """Per-step wall times [s] of the bare step, of ``BulletEngine.step(1)`` and of the PyBullet calls alone
     (``calls_s``), paired, each the mean of a block of STEPS_PER_TICK steps (the first step after
     ``restoreState`` costs Bullet more than the others)."""
     engine = BulletEngine(load_scene(scene_path), timestep_s=1.0 / RATE_HZ)
+    state_calls = "pybullet functions" if engine._direct_handle is None else "compiled C API"
     bare, stepped, calls = [], [], []
     force_n = held_force_n(engine, part, 0.0)
     try:
@@ -154,7 +167,7 @@ def engine_samples(scene_path: Path, part: str, blocks: int) -> tuple[list[float
                 calls.append(calls_block_s / STEPS_PER_TICK)
     finally:
         engine.close()
-    return bare, stepped, calls
+    return bare, stepped, calls, state_calls
 
 
 def tick_samples(scene_path: Path, part: str, ticks: int) -> tuple[list[float], list[float]]:
@@ -193,7 +206,7 @@ def measure(quick: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for name, path in scene_paths(Path(tmp)).items():
             part = HELD[name]
-            bare, stepped, calls = engine_samples(path, part, samples)
+            bare, stepped, calls, state_calls = engine_samples(path, part, samples)
             tick_bare, ticked = tick_samples(path, part, ticks)
             engine_ratio = statistics.median(stepped) / statistics.median(bare)
             tick_ratio = statistics.median(ticked) / statistics.median(tick_bare)
@@ -203,7 +216,7 @@ def measure(quick: bool = False) -> dict:
                 "bare_step_us": 1e6 * statistics.median(bare), "engine_step_us": 1e6 * statistics.median(stepped),
                 "engine_over_bare": engine_ratio, "target": target,
                 "engine_within_target": None if target is None else engine_ratio <= target,
-                "pybullet_calls_us": 1e6 * statistics.median(calls),
+                "state_calls": state_calls, "pybullet_calls_us": 1e6 * statistics.median(calls),
                 "calls_floor_over_bare": (statistics.median(bare) + statistics.median(calls)) / statistics.median(bare),
                 "tick_bare_step_us": 1e6 * statistics.median(tick_bare), "node_tick_us_per_step": 1e6 * statistics.median(ticked),
                 "tick_over_bare": tick_ratio,
@@ -215,7 +228,7 @@ def measure(quick: bool = False) -> dict:
 
 
 COLUMNS = ["scene", "parts", "bare_step_us", "engine_step_us", "engine_over_bare", "target", "engine_within_target",
-           "pybullet_calls_us", "calls_floor_over_bare",
+           "state_calls", "pybullet_calls_us", "calls_floor_over_bare",
            "tick_bare_step_us", "node_tick_us_per_step", "tick_over_bare", "tick_real_time_load"]
 
 
@@ -234,8 +247,9 @@ def markdown(case: dict, command: str) -> str:
              f"Produced by `{command}` ({case['samples']} blocks of 10 engine steps and {case['ticks']} "
              f"ticks of 10 steps per scene; load average {case['load_average_1min']:.2f} on {os.cpu_count()} CPUs at "
              "the end). Targets: the engine step at most 3x Bullet's own step on the peg scene, 1.5x on the mechanism. "
-             "`pybullet calls us`: the per-body PyBullet calls of an engine step alone (state reads of the moving "
-             "parts, write-backs of the jointed ones, the held part's force); `calls floor over bare`: bare plus "
+             "`pybullet calls us`: the PyBullet calls of an engine step alone (state reads of the moving parts, "
+             "write-backs of the jointed ones, the held part's force), made as `state calls` says: the engine's "
+             "compiled calls of PyBullet's C API, or PyBullet's per-body functions; `calls floor over bare`: bare plus "
              "those calls over bare, what an engine step with no work of its own would reach. "
              "`tick real time load`: node tick per step over the 1 ms it simulates (above 1, the node cannot keep real "
              "time).", "",

@@ -100,7 +100,7 @@ say "compiling the joint-projection, state and follower kernels (first time: abo
   || { echo "[setup] error: the numba projection kernel (virdas_ros/physics/projection_kernel.py) did not compile" >&2; exit 1; }
 "$venv_python" -m virdas_ros.physics.state_kernel \
   || { echo "[setup] error: the numba state kernel (virdas_ros/physics/state_kernel.py) did not compile" >&2; exit 1; }
-"$venv_python" -m virdas_ros.physics.bullet_direct \
+"$venv_python" -m virdas_ros.physics.bullet_direct && "$venv_python" -m virdas_ros.physics.step_kernel \
   || { echo "[setup] error: the numba state calls (virdas_ros/physics/bullet_direct.py) did not compile" >&2; exit 1; }
 "$venv_python" -c 'from virdas_ros.core.stiffness import follower_kernel; follower_kernel.warm_up()' \
   || { echo "[setup] error: the numba follower kernel (virdas_ros/core/stiffness/follower_kernel.py) did not compile" >&2; exit 1; }

@@ -10,13 +10,14 @@ import pybullet
 import pytest
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.physics import bullet_direct
+from virdas_ros.physics import bullet_direct, step_kernel
 from virdas_ros.physics.engine import BulletEngine
 from virdas_ros.physics.scene_loader import load_scene
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
-pytestmark = pytest.mark.skipif(not bullet_direct.available(), reason="this pybullet build has no symbol table to find its client handles")
+pytestmark = pytest.mark.skipif(not bullet_direct.available(),
+                                reason="this pybullet build has no symbol table to find its client handles")
 
 
 @pytest.fixture
@@ -115,3 +116,22 @@ def test_an_engine_steps_the_same_states_with_the_compiled_calls_as_with_pybulle
     finally:
         for engine in engines:
             engine.close()
+
+
+def test_the_warm_ups_compile_the_signatures_a_real_engine_step_uses():
+    """The engine warms the compiled calls up when it is made; its steps, rollbacks and outputs must find
+    every one compiled (another argument type would compile a second specialization inside a step)."""
+    kernels = (bullet_direct.read_rows, bullet_direct.write_rows, bullet_direct.read_states, bullet_direct.write_states,
+               step_kernel.read_project_write)
+    bullet_direct.warm_up()
+    step_kernel.warm_up()
+    before = [list(kernel.signatures) for kernel in kernels]
+    for scene in ("peg_in_hole", "mechanism"):
+        engine = BulletEngine(load_scene(SCENES / f"{scene}.yaml"))
+        engine.step(3)
+        engine.part_outputs()
+        engine.set_state(engine.get_state())
+        engine.step(2)
+        engine.close()
+    assert [list(kernel.signatures) for kernel in kernels] == before
+    assert all(len(signatures) == 1 for signatures in before), before

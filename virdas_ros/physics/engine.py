@@ -39,7 +39,8 @@ from virdas_ros.physics.interface import (
     StepResult, checked_vector, same_joint_geometry,
 )
 from virdas_ros.physics.scene_loader import LoadedScene
-from virdas_ros.physics import state_kernel
+from virdas_ros.physics import state_kernel, step_kernel
+from virdas_ros.physics.projection_kernel import NO_MOBILE, NO_ROWS, NOT_FINITE, PROJECTED
 from virdas_ros.physics.state_kernel import (
     com_wrench_to_world, copy_states, frames, guard_ok, keep_if_good, matrices_to_quaternions, pack_rows, unpack_rows,
 )
@@ -162,6 +163,8 @@ class BulletEngine(EngineBase):
         self._fixed = tuple(body.fixed for body in self.bodies)
         self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
         self._records: list[JointRecord] | None = None  # the joints' records in order; None: to be listed
+        # the projection kernel's arguments for _records, found with them (None: not on the kernel)
+        self._kernel_arguments: tuple | None = None
         self._surface = {part.name: (part.spec.friction_model, part.spec.friction, part.spec.restitution) for part in scene.parts}
         self._features: dict[str, MeshFeatures] = {}
         self._states = self._read_all()
@@ -234,6 +237,7 @@ class BulletEngine(EngineBase):
         if not moving or not bullet_direct.available():
             return None
         bullet_direct.warm_up()
+        step_kernel.warm_up()
         handle = bullet_direct.client_handle(self.client, moving)
         return None if handle is None else np.uint64(handle)
 
@@ -426,6 +430,7 @@ class BulletEngine(EngineBase):
                     self._wake_joint(record)
                     record.joint = self._ranges_from_anchors(record, joint)  # ranges changed: keep the anchors
                     self._requested_joints[joint.name] = joint
+                    self._records = None
                     self._awake_records = None
                     if record.chain is not None:
                         self._chains.remove(record.chain)
@@ -565,15 +570,16 @@ class BulletEngine(EngineBase):
     def step(self, steps: int = 1) -> StepResult:
         """Advance ``steps`` timesteps; a diverging step is rolled back and ends the call early."""
         for done in range(1, self._checked_steps(steps) + 1):
-            if self._mode == "geometric":
-                self._step_geometric()
-            else:
-                self._step_physical()
             # Every step: one compiled pass tests the moving bodies and keeps the state as the last
-            # good one; the diagnosis (_check_guard) only on a failure.
+            # good one (the projection's compiled step does it: kept True or False); the diagnosis
+            # (_check_guard) only on a failure.
+            kept = self._step_geometric() if self._mode == "geometric" else self._step_physical()
             states, good = self._states, self._last_good
-            if not keep_if_good(self._dynamic_indices, states.positions, states.rotations, states.linear, states.angular,
-                                good.positions, good.rotations, good.linear, good.angular, *self._guard_squares()):
+            if kept is None:
+                kept = keep_if_good(self._dynamic_indices, states.positions, states.rotations, states.linear,
+                                    states.angular, good.positions, good.rotations, good.linear, good.angular,
+                                    *self._guard_squares())
+            if not kept:
                 bad = self._check_guard()
                 if bad is not None:
                     message, parts = bad
@@ -586,7 +592,8 @@ class BulletEngine(EngineBase):
         return StepResult(True, self._time, steps, joint_error_m=self._last_report.after_m,
                           joint_error_rad=self._last_report.after_rad)
 
-    def _step_physical(self) -> None:
+    def _step_physical(self) -> bool | None:
+        """One dynamics step; True or False when it ran the guard's test (state kept, test failed), None when not."""
         client = self.client
         sleeping = self._sleep.enabled
         pushed: set[int] = set()
@@ -619,19 +626,44 @@ class BulletEngine(EngineBase):
                 self._last_report = _NOT_PROJECTED
             self._update_sleep(pushed)
             return
-        self._read(self._states, self._dynamic_indices)
-        if self.joint_design == "projection" and self._joints:
-            if self._records is None:
-                self._records = list(self._joints.values())
-            all_records = self._records
-            self._last_report = self._projection.project(all_records, self._states, self.bodies, self._timestep)
-            if self._jointed_indices is None:
-                moving = {i for r in all_records for i in (r.parent_index, r.child_index)
-                          if i is not None and not self.bodies[i].fixed}
-                self._jointed_indices = np.array(sorted(moving), dtype=np.int64)
-            self._write(self._jointed_indices)
-        else:
+        if not (self.joint_design == "projection" and self._joints):
+            self._read(self._states, self._dynamic_indices)
             self._last_report = _NOT_PROJECTED
+            return
+        if self._records is None:
+            self._records = list(self._joints.values())
+            self._kernel_arguments = None if self._direct_handle is None else self._projection.kernel_arguments(
+                self._records, self.bodies, len(self.bodies))
+        all_records = self._records
+        if self._jointed_indices is None:
+            moving = {i for r in all_records for i in (r.parent_index, r.child_index)
+                      if i is not None and not self.bodies[i].fixed}
+            self._jointed_indices = np.array(sorted(moving), dtype=np.int64)
+        states = self._states
+        if self._kernel_arguments is not None:  # read, projection, write-back and guard in one compiled call
+            good = self._last_good
+            try:
+                done, before_m, before_rad, guard = step_kernel.read_project_write(
+                    self._direct_handle, self._body_id_array, self._dynamic_indices, self._jointed_indices,
+                    states.rotations, states.positions, states.linear, states.angular, *self._kernel_arguments,
+                    self._timestep, self._projection.regularization, good.positions, good.rotations, good.linear,
+                    good.angular, *self._guard_squares())
+            except np.linalg.LinAlgError:  # singular: nothing projected or written
+                done, guard = NOT_FINITE, step_kernel.NOT_TESTED
+            if done == PROJECTED:  # as ProjectionSolver.project reports it (not measured after)
+                self._last_report = ProjectionReport(before_m, before_rad, math.nan, math.nan)
+                return guard == step_kernel.KEPT
+            if done in (NO_ROWS, NO_MOBILE):
+                self._last_report = ProjectionReport(before_m, before_rad)
+                return guard == step_kernel.KEPT
+            if done in (step_kernel.READ_FAILED, step_kernel.WRITE_FAILED):
+                raise PhysicsError("PyBullet could not read or set the state of a moving part")
+            # NOT_FINITE: the projection's numpy path on the states as read (it carries NaN on to the guard)
+        else:
+            self._read(states, self._dynamic_indices)
+        self._last_report = self._projection.project(all_records, states, self.bodies, self._timestep)
+        self._write(self._jointed_indices)
+        return None
 
     def _step_geometric(self) -> None:
         """Move commanded parts within their joints' free motion, stopped at contact; no dynamics."""

@@ -110,6 +110,7 @@ class _Plan:
     child_rotation: np.ndarray = field(init=False)
     child_offset: np.ndarray = field(init=False)
     kernel_rows: tuple = field(init=False)  # the row arguments of projection_kernel.rows and .project, in order
+    kernel_arguments: tuple | None = field(init=False, default=None)  # ProjectionSolver.kernel_arguments, once made
 
     def __post_init__(self) -> None:
         self.parent_rotation = np.ascontiguousarray(self.anchor2parent[:, :3, :3]).reshape(-1, 3, 3)
@@ -144,6 +145,18 @@ class ProjectionSolver:
 
     def _uses_kernel(self, plan: _Plan) -> bool:
         return self.compiled and len(plan.row_joint) <= SPARSE_ROWS
+
+    def kernel_arguments(self, records: list[JointRecord], bodies: list[Body], n: int) -> tuple | None:
+        """The arguments after the states of ``projection_kernel.project`` for ``records`` (every moving
+        body mobile, velocities projected) up to ``velocities``, which the caller passes; None where
+        ``project`` would not take the kernel."""
+        plan = self._plan(records, bodies, n, None)
+        if not self._uses_kernel(plan):
+            return None
+        if plan.kernel_arguments is None:
+            plan.kernel_arguments = (*plan.kernel_rows, plan.order, plan.inverse_mass, plan.inverse_inertia_principal,
+                                     self.limit_margin_m)
+        return plan.kernel_arguments
 
     def _plan(self, records: list[JointRecord], bodies: list[Body], n: int, mobile: set[int] | None) -> _Plan:
         frozen = None if mobile is None else frozenset(mobile)

@@ -570,15 +570,9 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
 _warm = False
 
 
-def warm_up() -> None:
-    """Compile both kernels (or load them from numba's cache) on a one-joint problem, with the
-    argument types ``ProjectionSolver`` passes; tools/setup.sh runs it, so that the first physics
-    node to step a joint does not stall ~15 s compiling, and every ``ProjectionSolver`` calls it
-    (once per process), so that none stalls 0.2 s loading. (test_projection_kernel checks that a
-    real engine step adds no other signature.)"""
-    global _warm
-    if _warm:
-        return
+def warm_up_problem() -> tuple[np.ndarray, np.ndarray, tuple]:
+    """One body on a joint to the world (rotations, positions, the row arguments), with the argument
+    types ``ProjectionSolver`` passes: the problem the warm-ups compile on."""
     rotations = np.eye(3)[None].copy()  # one body; index 1 is the world
     positions = np.zeros((1, 3))
     index = lambda values: np.array(values, int)  # noqa: E731 (as projection._Plan builds them)
@@ -589,8 +583,21 @@ def warm_up() -> None:
             index([3, 4, 0, 1, 2]), index([1, 1, 2, 2, 2]), flags([False] * 5), flags([True] * 2 + [False] * 3 + [True] * 2),
             index([0, 0]), index([ANGLE, ANGLE]), np.array([-1.0, 1.0]), np.array([1.0, -1.0]), flags([False, False]),
             index([0, 1]))
+    return rotations, positions, plan
+
+
+def warm_up() -> None:
+    """Compile both kernels (or load them from numba's cache) on a one-joint problem, with the
+    argument types ``ProjectionSolver`` passes; tools/setup.sh runs it, so that the first physics
+    node to step a joint does not stall ~15 s compiling, and every ``ProjectionSolver`` calls it
+    (once per process), so that none stalls 0.2 s loading. (test_projection_kernel checks that a
+    real engine step adds no other signature.)"""
+    global _warm
+    if _warm:
+        return
+    rotations, positions, plan = warm_up_problem()
     rows(rotations, positions, *plan, 1, 1e-4)
-    project(rotations, positions, np.zeros((1, 3)), np.zeros((1, 3)), *plan, index([0]), np.array([1.0]), np.ones((1, 3)),
+    project(rotations, positions, np.zeros((1, 3)), np.zeros((1, 3)), *plan, np.array([0]), np.array([1.0]), np.ones((1, 3)),
             1e-4, 1e-3, True, 1e-10)
     _warm = True
 
