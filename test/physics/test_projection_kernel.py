@@ -26,7 +26,9 @@ def test_the_rotation_vector_matches_the_scalar_formula_on_every_branch(rng, ang
         axis /= np.linalg.norm(axis)
         matrix = Rotation.from_rotvec(angle_rad * axis).as_matrix()
         expected = rotation_vector(matrix)
-        assert np.allclose(projection_kernel._rotation_vector(matrix), expected, atol=1e-12)
+        result = np.empty(3)
+        projection_kernel._rotation_vector(matrix, result)
+        assert np.allclose(result, expected, atol=1e-12)
         # and it is the rotation itself; within 1e-4 rad of a half turn the axis comes from the
         # symmetric part alone, which is off by the order of pi - angle
         assert np.allclose(Rotation.from_rotvec(expected).as_matrix(), matrix, atol=1e-6 if angle_rad < np.pi - 1e-4 else 2e-4)
@@ -36,7 +38,9 @@ def test_the_rotation_vector_matches_the_scalar_formula_on_every_branch(rng, ang
 def test_the_rotation_matrix_matches_rodrigues(rng, scale):
     for _ in range(20):
         vector = rng.normal(size=3) * scale
-        assert np.allclose(projection_kernel._rotation_matrix(vector), rotation_matrix(vector), atol=1e-14)
+        result = np.empty((3, 3))
+        projection_kernel._rotation_matrix(*vector.tolist(), result)
+        assert np.allclose(result, rotation_matrix(vector), atol=1e-14)
 
 
 def test_the_warm_up_compiles_the_signatures_a_real_engine_step_uses():

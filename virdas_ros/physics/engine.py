@@ -160,7 +160,10 @@ class BulletEngine(EngineBase):
         self._part2principal_rotations = np.array([body.part2principal[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
         self._principal2part_rotations = np.array([body.principal2part[:3, :3] for body in self.bodies]).reshape(-1, 3, 3)
         self._names = tuple(body.name for body in self.bodies)
-        self._fixed = tuple(body.fixed for body in self.bodies)
+        self._fixed = tuple(body.fixed for body in self.bodies)  # as the scene says (welded parts are not)
+        # Parts held by a fixed joint to a fixed (or welded) part, made static in Bullet while the joint
+        # lasts: each with its moving Body and Bullet's mass and inertia diagonal to restore.
+        self._welded: dict[int, tuple[Body, float, list[float]]] = {}
         self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
         self._records: list[JointRecord] | None = None  # the joints' records in order; None: to be listed
         # the projection kernel's arguments for _records, found with them (None: not on the kernel)
@@ -208,7 +211,7 @@ class BulletEngine(EngineBase):
             self._write(self._dynamic)
 
     def _is_fixed(self, part: str) -> bool:
-        return self.bodies[self._index[part]].fixed
+        return self._fixed[self._index[part]]
 
     @property
     def joints(self) -> dict[str, JointDef]:
@@ -320,9 +323,10 @@ class BulletEngine(EngineBase):
         result = []
         for i, body in enumerate(self.bodies):
             position, rotation = self._com2world(i)
+            fixed = self._fixed[i]
             result.append(PartState(body.name, position, Rotation.from_matrix(rotation).as_quat(),
                                     self._states.linear[i].copy(), self._states.angular[i].copy(),
-                                    body.fixed, body.fixed or body.name in constrained))
+                                    fixed, fixed or body.name in constrained))
         return result
 
     def part_outputs(self) -> PartOutputs:
@@ -471,6 +475,7 @@ class BulletEngine(EngineBase):
         self._joint_partners = None
         if joint.type in CONTACT_FREE_JOINTS:
             self._set_collision(record, enabled=False)
+        self._update_welds()
         if self._reach_filtering:
             self._update_reach_filters()
 
@@ -534,8 +539,66 @@ class BulletEngine(EngineBase):
         if not any({r.parent_index, r.child_index} == {record.parent_index, record.child_index}
                    and r.joint.type in CONTACT_FREE_JOINTS for r in self._joints.values()):
             self._set_collision(record, enabled=True)
+        self._update_welds()
         if self._reach_filtering:
             self._update_reach_filters()
+
+    # --- welds: a part fixed to a fixed part is static ---------------------------------------
+    def _update_welds(self) -> None:
+        """Make static in Bullet every part a fixed joint holds to a fixed part, the world or a part so held
+        (the projection would undo every motion of it each step: reading, projecting and writing it costs
+        more than Bullet's own step of it), and make moving again those no longer so held."""
+        if self.joint_design != "projection":
+            return
+        static = {i for i, fixed in enumerate(self._fixed) if fixed}
+        welded: set[int] = set()
+        grown = True
+        while grown:
+            grown = False
+            for record in self._joints.values():
+                if record.joint.type != "fixed":
+                    continue
+                ends = (record.parent_index, record.child_index)
+                held = [i for i in ends if i is not None and i not in static and i not in welded]
+                if len(held) == 1 and all(i is None or i in static or i in welded for i in ends if i != held[0]):
+                    welded.add(held[0])
+                    grown = True
+        if welded == set(self._welded):
+            return
+        client = self.client
+        for i in sorted(set(self._welded) - welded):
+            body, mass_kg, inertia = self._welded.pop(i)
+            self.bodies[i] = body
+            pybullet.changeDynamics(body.body_id, -1, mass=mass_kg, localInertiaDiagonal=inertia, physicsClientId=client)
+            if self._sleep.enabled:
+                pybullet.changeDynamics(body.body_id, -1, activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
+                                        sleepThreshold=self._sleep.linear_m_s ** 2, physicsClientId=client)
+        for i in sorted(welded - set(self._welded)):
+            body = self.bodies[i]
+            mass_kg, _, inertia = pybullet.getDynamicsInfo(body.body_id, -1, physicsClientId=client)[:3]
+            self._welded[i] = (body, mass_kg, list(inertia))
+            self.bodies[i] = dataclasses.replace(body, fixed=True, mass_kg=0.0, inverse_mass_per_kg=0.0,
+                                                 inverse_inertia_principal=np.zeros(3))
+            for states in (self._states, self._last_good):
+                states.linear[i] = 0.0
+                states.angular[i] = 0.0
+            pybullet.resetBaseVelocity(body.body_id, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], client)
+            pybullet.changeDynamics(body.body_id, -1, mass=0.0, physicsClientId=client)
+            if self._sleep.enabled:
+                self._asleep[i] = False
+        self._dynamic = [i for i, body in enumerate(self.bodies) if not body.fixed]
+        self._dynamic_indices = np.array(self._dynamic, dtype=np.int64)
+        self._projection.forget_plans()  # a plan knows which bodies move
+        self._jointed_indices = None
+        self._records = None
+        self._joint_partners = None
+        if self._sleep.enabled:
+            self._awake_changed()
+
+    @property
+    def welded_parts(self) -> tuple[str, ...]:
+        """The parts static while a fixed joint holds them to a fixed part (or to the world)."""
+        return tuple(self._names[i] for i in sorted(self._welded))
 
     def _set_collision(self, record: JointRecord, enabled: bool) -> None:
         """No contacts between the faces a joint mates: filter the pair (the world is the ground plane).

@@ -143,6 +143,10 @@ class ProjectionSolver:
             # a running physics node would stall that long the moment a joint forms.
             projection_kernel.warm_up()
 
+    def forget_plans(self) -> None:
+        """Drop the plans made so far (the bodies' masses or fixedness changed)."""
+        self._plans = []
+
     def _uses_kernel(self, plan: _Plan) -> bool:
         return self.compiled and len(plan.row_joint) <= SPARSE_ROWS
 

@@ -34,13 +34,15 @@ def _cross(a, b):
 
 
 @njit(cache=True)
-def _rotation_vector(relative):
-    """As ``joint_motion.rotation_vector`` (and ``projection._batched_rotation_vectors``)."""
+def _rotation_vector(relative, out):
+    """As ``joint_motion.rotation_vector`` (and ``projection._batched_rotation_vectors``), into ``out``."""
     trace = relative[0, 0] + relative[1, 1] + relative[2, 2]
     angle = np.arccos(min(max((trace - 1.0) * 0.5, -1.0), 1.0))
-    skew = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1]])
+    skew = (relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1])
     if angle < 1e-6:
-        return 0.5 * skew
+        for a in range(3):
+            out[a] = 0.5 * skew[a]
+        return
     if np.pi - angle < 1e-4:  # near a half turn: the axis from the symmetric part
         axis = np.empty(3)
         for a in range(3):
@@ -51,27 +53,31 @@ def _rotation_vector(relative):
                 sign = np.sign(relative[index, a] + relative[a, index])
                 if sign != 0.0:
                     axis[a] *= sign
-        return angle * axis / np.linalg.norm(axis)
-    return angle / (2.0 * np.sin(angle)) * skew
+        scaled = angle * axis / np.linalg.norm(axis)
+        for a in range(3):
+            out[a] = scaled[a]
+        return
+    factor = angle / (2.0 * np.sin(angle))
+    for a in range(3):
+        out[a] = factor * skew[a]
 
 
 @njit(cache=True)
-def _rotation_matrix(vector):
-    """As ``projection._batched_rotation_matrices`` for one vector (Rodrigues)."""
-    result = np.zeros((3, 3))
+def _rotation_matrix(x0, x1, x2, out):
+    """As ``projection._batched_rotation_matrices`` for one vector (Rodrigues), into ``out`` (3, 3)."""
     for a in range(3):
-        result[a, a] = 1.0
-    angle = np.sqrt(vector[0] ** 2 + vector[1] ** 2 + vector[2] ** 2)
+        for b in range(3):
+            out[a, b] = 1.0 if a == b else 0.0
+    angle = np.sqrt(x0 ** 2 + x1 ** 2 + x2 ** 2)
     if angle < 1e-12:
-        return result
-    x, y, z = vector[0] / angle, vector[1] / angle, vector[2] / angle
-    skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        return
+    x, y, z = x0 / angle, x1 / angle, x2 / angle
+    skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))  # a tuple: no array to allocate
     sine, versine = np.sin(angle), 1.0 - np.cos(angle)
     for a in range(3):
         for b in range(3):
-            square = skew[a, 0] * skew[0, b] + skew[a, 1] * skew[1, b] + skew[a, 2] * skew[2, b]
-            result[a, b] += sine * skew[a, b] + versine * square
-    return result
+            square = skew[a][0] * skew[0][b] + skew[a][1] * skew[1][b] + skew[a][2] * skew[2][b]
+            out[a, b] += sine * skew[a][b] + versine * square
 
 
 @njit(cache=True)
@@ -126,7 +132,7 @@ def _block_rows(rotations, positions, parent, child, parent_rotation, parent_off
             for b in range(3):  # rotation_c @ rotation_p.T
                 relative[a, b] = rotation_c[a, 0] * rotation_p[b, 0] + rotation_c[a, 1] * rotation_p[b, 1] \
                     + rotation_c[a, 2] * rotation_p[b, 2]
-        measures[j, 0] = _rotation_vector(relative)
+        _rotation_vector(relative, measures[j, 0])
         measures[j, 1, 0] = z_p[1] * z_c[2] - z_p[2] * z_c[1]
         measures[j, 1, 1] = z_p[2] * z_c[0] - z_p[0] * z_c[2]
         measures[j, 1, 2] = z_p[0] * z_c[1] - z_p[1] * z_c[0]
@@ -550,13 +556,14 @@ def project(rotations, positions, linear, angular, parent, child, parent_rotatio
     multipliers = _solve_factored(blocks, weighted, columns, violated, factor, -errors[violated])
     displacement = _apply(weighted, columns, violated, multipliers, k)
     turned = np.empty((3, 3))
+    turn = np.empty((3, 3))
     for c in range(k):
         body = order[c]
         if velocities:
             for a in range(3):
                 angular[body, a] = twist[c, a] + correction[c, a]
                 linear[body, a] = twist[c, 3 + a] + correction[c, 3 + a]
-        turn = _rotation_matrix(displacement[c, :3])
+        _rotation_matrix(displacement[c, 0], displacement[c, 1], displacement[c, 2], turn)
         for a in range(3):
             for b in range(3):
                 turned[a, b] = turn[a, 0] * rotations[body, 0, b] + turn[a, 1] * rotations[body, 1, b] \
