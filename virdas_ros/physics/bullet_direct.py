@@ -32,6 +32,8 @@ from numba import njit, types
 from numba import carray
 from numba.extending import intrinsic
 
+from virdas_ros.physics import state_kernel
+from virdas_ros.physics.numba_cache import depends_on
 from virdas_ros.physics.state_kernel import _matrix_to_quaternion, _quaternion_to_matrix
 
 # The server's status of a completed state request and of a completed command
@@ -247,6 +249,8 @@ def write_states(handle, body_ids, indices, positions, rotations, linear, angula
         _matrix_to_quaternion(rotations[i], rows[k, 3:7])
     return write_rows(handle, ids, rows)
 
+
+depends_on((read_states, write_states), state_kernel)
 
 _warm = False
 

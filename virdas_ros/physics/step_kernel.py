@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from virdas_ros.physics import bullet_direct, projection_kernel
+from virdas_ros.physics import bullet_direct, projection_kernel, state_kernel
+from virdas_ros.physics.numba_cache import depends_on
 from virdas_ros.physics.bullet_direct import read_states, write_states
 from virdas_ros.physics.projection_kernel import NOT_FINITE, project
 from virdas_ros.physics.state_kernel import keep_if_good
@@ -53,6 +54,8 @@ def read_project_write(handle, body_ids, moving, jointed, rotations, positions, 
                         good_angular, max_speed2, max_spin2, max_distance2)
     return done, before_m, before_rad, KEPT if kept else GUARD_FAILED
 
+
+depends_on((read_project_write,), bullet_direct, projection_kernel, state_kernel)
 
 _warm = False
 
