@@ -578,14 +578,20 @@ def case_profile(folder: Path, quick: bool) -> dict:
     profiler.disable()
     wall = time.perf_counter() - start
     stats = pstats.Stats(profiler)
-    wanted = {"stepSimulation": "PyBullet stepSimulation", "_read": "engine.py: read part states",
-              "_write": "engine.py: write projected states back", "_check_guard": "engine.py: divergence guard",
-              "project": "joints.py: ProjectionSolver.project (numba kernel)"}
+    # (function, where it is defined: a file name's end, or "~" for a built-in) -> the row's label
+    wanted = {("stepSimulation", "~"): "PyBullet stepSimulation (Bullet's own step)",
+              ("applyExternalForce", "~"): "PyBullet applyExternalForce (the held parts' forces)",
+              ("read_project_write", "step_kernel.py"): "step_kernel.py: state read, joint projection, write-back "
+                                                         "and guard test (one compiled call)",
+              ("_step_physical", "engine.py"): "engine.py: _step_physical (Bullet's step, the forces, the compiled "
+                                                "call and its own Python)",
+              ("_check_guard", "engine.py"): "engine.py: the guard's diagnosis (only after a failed test)"}
     rows = []
     for (filename, _, function), (_, _, _, cumulative, _) in stats.stats.items():
-        if function in wanted and (function != "project" or filename.endswith("joints.py")) and \
-                (function == "stepSimulation" or "virdas_ros" in filename):
-            rows.append({"part": wanted[function], "us_per_step": 1e6 * cumulative / steps})
+        label = next((text for (name, where), text in wanted.items() if filename.endswith(where)
+                      and function in (name, f"<built-in method pybullet.{name}>")), None)
+        if label is not None:
+            rows.append({"part": label, "us_per_step": 1e6 * cumulative / steps})
     rows.append({"part": "whole step (profiled)", "us_per_step": 1e6 * wall / steps})
     engine.close()
     return {"title": "Profile of a projection-design step (mechanism, 1 kHz; profiler overhead included)", "rows": rows}

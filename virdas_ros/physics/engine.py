@@ -165,7 +165,7 @@ class BulletEngine(EngineBase):
         # lasts: each with its moving Body and Bullet's mass and inertia diagonal to restore.
         self._welded: dict[int, tuple[Body, float, list[float]]] = {}
         self._jointed_indices: np.ndarray | None = None  # the moving bodies of a joint; None: to be found
-        self._records: list[JointRecord] | None = None  # the joints' records in order; None: to be listed
+        self._records: list[JointRecord] | None = None  # the joints with a moving part, in order; None: to be listed
         # the projection kernel's arguments for _records, found with them (None: not on the kernel)
         self._kernel_arguments: tuple | None = None
         self._surface = {part.name: (part.spec.friction_model, part.spec.friction, part.spec.restitution) for part in scene.parts}
@@ -693,11 +693,16 @@ class BulletEngine(EngineBase):
             self._read(self._states, self._dynamic_indices)
             self._last_report = _NOT_PROJECTED
             return
-        if self._records is None:
-            self._records = list(self._joints.values())
-            self._kernel_arguments = None if self._direct_handle is None else self._projection.kernel_arguments(
-                self._records, self.bodies, len(self.bodies))
+        if self._records is None:  # the joints with a moving part (a welded part's joint moves nothing)
+            self._records = [r for r in self._joints.values()
+                             if any(i is not None and not self.bodies[i].fixed for i in (r.parent_index, r.child_index))]
+            self._kernel_arguments = None if self._direct_handle is None or not self._records else \
+                self._projection.kernel_arguments(self._records, self.bodies, len(self.bodies))
         all_records = self._records
+        if not all_records:
+            self._read(self._states, self._dynamic_indices)
+            self._last_report = _NOT_PROJECTED
+            return None
         if self._jointed_indices is None:
             moving = {i for r in all_records for i in (r.parent_index, r.child_index)
                       if i is not None and not self.bodies[i].fixed}
