@@ -93,10 +93,10 @@ def _handle_table_address() -> int | None:
             values = _symbol_values(symbols.data(), names.data(), (_HANDLE_TABLE, _ANCHOR))
     except (OSError, ImportError, ELFError):
         return None
-    if values is None:
+    anchor_address = ctypes.cast(getattr(library, _ANCHOR), ctypes.c_void_p).value
+    if values is None or anchor_address is None:
         return None
-    load_address = ctypes.cast(getattr(library, _ANCHOR), ctypes.c_void_p).value - values[_ANCHOR]
-    return load_address + values[_HANDLE_TABLE]
+    return anchor_address - values[_ANCHOR] + values[_HANDLE_TABLE]
 
 
 def _symbol_values(symbol_table: bytes, string_table: bytes, wanted: tuple[str, ...]) -> dict[str, int] | None:

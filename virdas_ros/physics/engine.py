@@ -636,7 +636,11 @@ class BulletEngine(EngineBase):
             # Every step: one compiled pass tests the moving bodies and keeps the state as the last
             # good one (the projection's compiled step does it: kept True or False); the diagnosis
             # (_check_guard) only on a failure.
-            kept = self._step_geometric() if self._mode == "geometric" else self._step_physical()
+            kept: bool | None = None
+            if self._mode == "geometric":
+                self._step_geometric()
+            else:
+                kept = self._step_physical()
             states, good = self._states, self._last_good
             if kept is None:
                 kept = keep_if_good(self._dynamic_indices, states.positions, states.rotations, states.linear,
@@ -688,11 +692,11 @@ class BulletEngine(EngineBase):
             else:
                 self._last_report = _NOT_PROJECTED
             self._update_sleep(pushed)
-            return
+            return None
         if not (self.joint_design == "projection" and self._joints):
             self._read(self._states, self._dynamic_indices)
             self._last_report = _NOT_PROJECTED
-            return
+            return None
         if self._records is None:  # the joints with a moving part (a welded part's joint moves nothing)
             self._records = [r for r in self._joints.values()
                              if any(i is not None and not self.bodies[i].fixed for i in (r.parent_index, r.child_index))]

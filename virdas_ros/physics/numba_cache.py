@@ -16,7 +16,7 @@ from types import ModuleType
 def depends_on(dispatchers, *modules: ModuleType) -> None:
     """Key the cache of each of ``dispatchers`` (``@njit(cache=True)`` functions not yet called) also
     on the source of ``modules``."""
-    digest = hashlib.sha256(b"".join(Path(module.__file__).read_bytes() for module in modules)).hexdigest()
+    digest = hashlib.sha256(b"".join(Path(str(module.__file__)).read_bytes() for module in modules)).hexdigest()
     for dispatcher in dispatchers:
         cache = dispatcher._cache  # numba's FunctionCache (numba 0.61): its index key is the cache entry's name
         own_key = cache._index_key
