@@ -95,7 +95,7 @@ fi
 # 6. The physics' joint-projection kernel, compiled once (numba keeps the machine code beside
 #    virdas_ros/physics/projection_kernel.py, or in its user cache): without this the first
 #    physics node to step a joint stalls about 15 s compiling it. Loading it again takes 1 s.
-say "compiling the joint-projection, state and follower kernels (first time: about 20 s)"
+say "compiling the joint-projection, state, state-call and follower kernels (first time: about 40 s)"
 "$venv_python" -m virdas_ros.physics.projection_kernel \
   || { echo "[setup] error: the numba projection kernel (virdas_ros/physics/projection_kernel.py) did not compile" >&2; exit 1; }
 "$venv_python" -m virdas_ros.physics.state_kernel \
