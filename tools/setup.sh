@@ -104,6 +104,8 @@ say "compiling the joint-projection, state, state-call and follower kernels (fir
   || { echo "[setup] error: the numba state calls (virdas_ros/physics/bullet_direct.py) did not compile" >&2; exit 1; }
 "$venv_python" -c 'from virdas_ros.core.stiffness import follower_kernel; follower_kernel.warm_up()' \
   || { echo "[setup] error: the numba follower kernel (virdas_ros/core/stiffness/follower_kernel.py) did not compile" >&2; exit 1; }
+"$venv_python" -c 'import virdas_ros.ros.gil_free_exit' \
+  || { echo "[setup] error: the nodes' native exit timer (virdas_ros/ros/gil_free_exit.py) did not compile" >&2; exit 1; }
 
 # 7. Headless Chromium for the web view's browser tests (test/view): Debian's package, installed
 #    only where it is missing and this runs as root; elsewhere those tests skip and say why.

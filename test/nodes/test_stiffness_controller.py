@@ -455,9 +455,10 @@ def test_a_silent_physics_holds_the_stiffness_instead_of_clamping_it_for_the_out
 def test_a_loop_too_slow_for_a_useful_spring_is_reported_and_its_end_too(ros_graph, tmp_path) -> None:
     """Part states every ~0.15 s (a physics starved of CPU): the clamp softens the spring, and the
     node says so once; when states come at their rate again (the estimate keeps the last second's
-    largest delay), it says that the loop is back."""
+    largest delay), it says that the loop is back. The part-state timeout is well above those gaps (1 s):
+    a slow spin of this process (a loaded machine) must not turn a slow physics into a silent one."""
     rig = Rig(ros_graph, tmp_path / "experience.json", loop_delay_s=0.02, measure_loop_delay=True,
-              spring_in_physics=False)  # the delay clamp of the plain-wrench loop
+              spring_in_physics=False, part_state_timeout_s=1.0)  # the delay clamp of the plain-wrench loop
     rig.grasp_peg()
     hand_held_still = (0.0, 0.0, 0.046)
     for _ in range(10):

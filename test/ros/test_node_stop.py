@@ -23,6 +23,12 @@ NODE = textwrap.dedent("""
     from virdas_ros.ros.topics import STREAM_QOS
 
     node_main.TEARDOWN_TIMEOUT_S = 0.5
+    if os.environ.get("HANG_HOLDING_GIL"):  # rclpy's own destroy_node blocks in C with the GIL held
+        import ctypes
+        import rclpy.node
+        node_main.TEARDOWN_TIMEOUT_S = 60.0  # the Python watchdog could not run anyway
+        node_main.GIL_FREE_TEARDOWN_TIMEOUT_S = 0.5
+        rclpy.node.Node.destroy_node = lambda self: ctypes.PyDLL(None).sleep(30)
     namespace = {}
     exec(compile("def destroy_node(event):\\n    event.wait()\\n", "/site-packages/rclpy/node.py", "exec"), namespace)
 
@@ -95,6 +101,16 @@ def test_a_hung_rclpy_teardown_ends_the_process_after_the_nodes_own_clean_up(ros
     assert marker.read_text() == "cleaned up"
     assert "teardown did not finish within 0.5 s" in output, output
     assert took_s < 30.0, took_s  # it would never end without the watchdog
+
+
+def test_a_teardown_hung_holding_the_gil_ends_the_process_too(ros_graph, tmp_path):
+    # rclpy's destroy_node blocked in C for 30 s holding the GIL: the watchdog thread cannot run, the
+    # native exit timer (0.5 s here) ends the process after the node's own clean-up, with exit code 0.
+    code, output, took_s, marker = run_and_interrupt(ros_graph, tmp_path, CLEANUP_S="0.2", HANG_HOLDING_GIL="1")
+    assert code == 0, output
+    assert marker.read_text() == "cleaned up"
+    assert "did not finish within 0.5 s and held Python's lock" in output, output
+    assert took_s < 20.0, took_s  # without the timer: 30 s
 
 
 def test_only_a_stack_inside_rclpy_counts_as_its_teardown():

@@ -26,6 +26,9 @@ from virdas_ros.ros.executors import NODE_PROCESS_EXECUTOR, make_executor, needs
 # it. Seen: one stop in seven of a six-node graph on a loaded 2-core machine hung for good in rclpy's
 # Node.destroy_node (destroy_when_not_in_use), after the node's own clean-up had run.
 TEARDOWN_TIMEOUT_S = 8.0
+# The same limit when rclpy's teardown holds the GIL (the watchdog thread cannot run then), enforced
+# by a native timer (virdas_ros.ros.gil_free_exit) a little later; below the launcher's 15 s stop.
+GIL_FREE_TEARDOWN_TIMEOUT_S = 11.0
 # The longest a spinning node waits before it checks whether its context was shut down [s].
 SPIN_RECHECK_S = 0.5
 
@@ -129,13 +132,47 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
 
         watchdog = _TeardownWatchdog(TEARDOWN_TIMEOUT_S, node_name or "node", finished)
         try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+            with _exit_timer_in_rclpy_teardown(GIL_FREE_TEARDOWN_TIMEOUT_S, node_name or "node") as rclpy_teardown:
+                if node is not None:
+                    node.destroy_node()
+                with rclpy_teardown():
+                    rclpy.try_shutdown()
         finally:
             if watchdog.cancel():
                 finished()
     return 0
+
+
+@contextmanager
+def _exit_timer_in_rclpy_teardown(timeout_s: float, name: str) -> Iterator[Callable]:
+    """While rclpy's own Node.destroy_node runs (reached through the node's, after its own clean-up)
+    and in the ``rclpy_teardown()`` blocks of the caller, a native exit timer of ``timeout_s`` is
+    armed: a teardown that hangs holding the GIL ends the process with exit code 0 and a warning."""
+    message = (f"[WARN] [{name.lstrip('/')}]: the node's rclpy/DDS teardown did not finish within {timeout_s:g} s "
+               "and held Python's lock; exiting without it")
+
+    @contextmanager
+    def rclpy_teardown() -> Iterator[None]:
+        # imported here: numba's import (0.7 s) would delay the start of the nodes that do not use it
+        from virdas_ros.ros import gil_free_exit
+
+        timer = gil_free_exit.ExitTimer(timeout_s, message)
+        try:
+            yield
+        finally:
+            timer.cancel()
+
+    rclpy_destroy_node = Node.destroy_node
+
+    def destroy_node(self) -> None:
+        with rclpy_teardown():
+            rclpy_destroy_node(self)
+
+    Node.destroy_node = destroy_node  # type: ignore[method-assign]
+    try:
+        yield rclpy_teardown
+    finally:
+        Node.destroy_node = rclpy_destroy_node  # type: ignore[method-assign]
 
 
 def _in_rclpy_teardown(frame) -> bool:
