@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
 
 CALLEE = """from numba import njit
@@ -39,18 +41,14 @@ def run(folder: Path) -> int:
     return int(result.stdout.strip().splitlines()[-1])
 
 
-def test_a_change_in_a_called_module_reaches_the_cached_caller(tmp_path):
-    (tmp_path / "caller.py").write_text(CALLER.format(depends="depends_on((twice,), callee)"), encoding="utf-8")
+@pytest.mark.parametrize("depends, after_change", [
+    ("depends_on((twice,), callee)", 10),
+    # the reason for depends_on: if this case starts failing, numba tracks the callee itself
+    ("", 2),
+], ids=["with depends_on: compiled anew", "numba alone: the caller's old code"])
+def test_a_change_in_a_called_module_reaches_the_cached_caller_only_with_depends_on(tmp_path, depends, after_change):
+    (tmp_path / "caller.py").write_text(CALLER.format(depends=depends), encoding="utf-8")
     (tmp_path / "callee.py").write_text(CALLEE.format(value=1), encoding="utf-8")
     assert run(tmp_path) == 2
     (tmp_path / "callee.py").write_text(CALLEE.format(value=5), encoding="utf-8")
-    assert run(tmp_path) == 10
-
-
-def test_without_it_numba_loads_the_callers_old_code(tmp_path):
-    """The reason for depends_on: if this starts failing, numba tracks the callee itself."""
-    (tmp_path / "caller.py").write_text(CALLER.format(depends=""), encoding="utf-8")
-    (tmp_path / "callee.py").write_text(CALLEE.format(value=1), encoding="utf-8")
-    assert run(tmp_path) == 2
-    (tmp_path / "callee.py").write_text(CALLEE.format(value=5), encoding="utf-8")
-    assert run(tmp_path) == 2
+    assert run(tmp_path) == after_change

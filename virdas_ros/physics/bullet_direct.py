@@ -34,7 +34,7 @@ from numba.extending import intrinsic
 
 from virdas_ros.physics import state_kernel
 from virdas_ros.physics.numba_cache import depends_on
-from virdas_ros.physics.state_kernel import _matrix_to_quaternion, _quaternion_to_matrix
+from virdas_ros.physics.state_kernel import pack_rows, unpack_rows
 
 # The server's status of a completed state request and of a completed command
 # (EnumSharedMemoryServerStatus in Bullet's SharedMemoryPublic.h); checked at start-up.
@@ -46,19 +46,16 @@ _MAX_CLIENTS = 1024  # MAX_PHYSICS_CLIENTS of pybullet.c
 _ANCHOR = "b3CanSubmitCommand"  # an exported function: the module's load address from its symbol value
 
 _u64, _i32, _f64 = types.uint64, types.int32, types.float64
-_C_FUNCTIONS = {
-    # name: (numba signature, ctypes restype, ctypes argtypes); every pointer an unsigned 64-bit integer
-    "b3RequestActualStateCommandInit": (_u64(_u64, _i32), ctypes.c_uint64, [ctypes.c_uint64, ctypes.c_int]),
-    "b3SubmitClientCommandAndWaitStatus": (_u64(_u64, _u64), ctypes.c_uint64, [ctypes.c_uint64, ctypes.c_uint64]),
-    "b3GetStatusType": (_i32(_u64), ctypes.c_int, [ctypes.c_uint64]),
-    "b3GetStatusActualState": (_i32(_u64, _u64, _u64, _u64, _u64, _u64, _u64, _u64), ctypes.c_int, [ctypes.c_uint64] * 8),
-    "b3CreatePoseCommandInit": (_u64(_u64, _i32), ctypes.c_uint64, [ctypes.c_uint64, ctypes.c_int]),
-    "b3CreatePoseCommandSetBasePosition": (_i32(_u64, _f64, _f64, _f64), ctypes.c_int,
-                                           [ctypes.c_uint64] + [ctypes.c_double] * 3),
-    "b3CreatePoseCommandSetBaseOrientation": (_i32(_u64, _f64, _f64, _f64, _f64), ctypes.c_int,
-                                              [ctypes.c_uint64] + [ctypes.c_double] * 4),
-    "b3CreatePoseCommandSetBaseLinearVelocity": (_i32(_u64, _u64), ctypes.c_int, [ctypes.c_uint64] * 2),
-    "b3CreatePoseCommandSetBaseAngularVelocity": (_i32(_u64, _u64), ctypes.c_int, [ctypes.c_uint64] * 2),
+_C_FUNCTIONS = {  # name: numba signature (every pointer an unsigned 64-bit integer)
+    "b3RequestActualStateCommandInit": _u64(_u64, _i32),
+    "b3SubmitClientCommandAndWaitStatus": _u64(_u64, _u64),
+    "b3GetStatusType": _i32(_u64),
+    "b3GetStatusActualState": _i32(_u64, _u64, _u64, _u64, _u64, _u64, _u64, _u64),
+    "b3CreatePoseCommandInit": _u64(_u64, _i32),
+    "b3CreatePoseCommandSetBasePosition": _i32(_u64, _f64, _f64, _f64),
+    "b3CreatePoseCommandSetBaseOrientation": _i32(_u64, _f64, _f64, _f64, _f64),
+    "b3CreatePoseCommandSetBaseLinearVelocity": _i32(_u64, _u64),
+    "b3CreatePoseCommandSetBaseAngularVelocity": _i32(_u64, _u64),
 }
 
 
@@ -165,7 +162,7 @@ def available() -> bool:
 _module_library()  # before the functions below compile or load from numba's cache
 (_request_state, _submit, _status_type, _actual_state, _pose_command, _set_position, _set_orientation,
  _set_linear_velocity, _set_angular_velocity) = (types.ExternalFunction(name, signature)
-                                                 for name, (signature, _, _) in _C_FUNCTIONS.items())
+                                                 for name, signature in _C_FUNCTIONS.items())
 
 
 @intrinsic
@@ -217,37 +214,20 @@ def write_rows(handle, body_ids, rows):
 
 @njit(cache=True)
 def read_states(handle, body_ids, indices, positions, rotations, linear, angular):
-    """``read_rows`` of ``body_ids[indices]`` into the state arrays at ``indices`` (rotation matrices from
-    the quaternions); returns how many were read."""
+    """``read_rows`` of ``body_ids[indices]`` into the state arrays at ``indices`` (``state_kernel.unpack_rows``);
+    returns how many were read (the states are left as they were unless all were)."""
     rows = np.empty((indices.shape[0], 13))
-    ids = np.empty(indices.shape[0], dtype=np.int32)
-    for k in range(indices.shape[0]):
-        ids[k] = body_ids[indices[k]]
-    done = read_rows(handle, ids, rows)
-    for k in range(done):
-        i = indices[k]
-        for a in range(3):
-            positions[i, a] = rows[k, a]
-            linear[i, a] = rows[k, 7 + a]
-            angular[i, a] = rows[k, 10 + a]
-        _quaternion_to_matrix(rows[k, 3], rows[k, 4], rows[k, 5], rows[k, 6], rotations[i])
+    done = read_rows(handle, body_ids[indices], rows)
+    if done == indices.shape[0]:
+        unpack_rows(rows, indices, positions, rotations, linear, angular)
     return done
 
 
 @njit(cache=True)
 def write_states(handle, body_ids, indices, positions, rotations, linear, angular):
-    """The state arrays at ``indices`` written to ``body_ids[indices]``; returns how many were set."""
-    rows = np.empty((indices.shape[0], 13))
-    ids = np.empty(indices.shape[0], dtype=np.int32)
-    for k in range(indices.shape[0]):
-        i = indices[k]
-        ids[k] = body_ids[i]
-        for a in range(3):
-            rows[k, a] = positions[i, a]
-            rows[k, 7 + a] = linear[i, a]
-            rows[k, 10 + a] = angular[i, a]
-        _matrix_to_quaternion(rotations[i], rows[k, 3:7])
-    return write_rows(handle, ids, rows)
+    """The state arrays at ``indices`` (``state_kernel.pack_rows``) written to ``body_ids[indices]``; returns how
+    many were set."""
+    return write_rows(handle, body_ids[indices], pack_rows(indices, positions, rotations, linear, angular))
 
 
 depends_on((read_states, write_states), state_kernel)

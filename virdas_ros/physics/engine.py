@@ -252,11 +252,8 @@ class BulletEngine(EngineBase):
             return
         indices = np.asarray(indices, dtype=np.int64)
         if self._direct_handle is not None:
-            done = bullet_direct.read_states(self._direct_handle, self._body_id_array, indices, states.positions,
-                                             states.rotations, states.linear, states.angular)
-            if done == len(indices):
-                return
-            raise PhysicsError(f"PyBullet could not read the state of {self.bodies[int(indices[done])].name!r}")
+            self._direct(bullet_direct.read_states, "read", indices, states)
+            return
         client = self.client
         ids = self._body_ids
         get_pose, get_velocity = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
@@ -272,17 +269,22 @@ class BulletEngine(EngineBase):
         unpack_rows(np.fromiter(values, np.float64, len(values)).reshape(-1, 13), indices, states.positions,
                     states.rotations, states.linear, states.angular)
 
+    def _direct(self, call, verb: str, indices: np.ndarray, states: BodyStates) -> None:
+        """``bullet_direct.read_states`` or ``write_states`` of the bodies ``indices``; PhysicsError naming the
+        first body PyBullet could not ``verb``."""
+        done = call(self._direct_handle, self._body_id_array, indices, states.positions, states.rotations,
+                    states.linear, states.angular)
+        if done != len(indices):
+            raise PhysicsError(f"PyBullet could not {verb} the state of {self.bodies[int(indices[done])].name!r}")
+
     def _write(self, indices: list[int] | np.ndarray, states: BodyStates | None = None) -> None:
         states = self._states if states is None else states
         if len(indices) == 0:
             return
         indices = np.asarray(indices, dtype=np.int64)
         if self._direct_handle is not None:
-            done = bullet_direct.write_states(self._direct_handle, self._body_id_array, indices, states.positions,
-                                              states.rotations, states.linear, states.angular)
-            if done == len(indices):
-                return
-            raise PhysicsError(f"PyBullet could not set the state of {self.bodies[int(indices[done])].name!r}")
+            self._direct(bullet_direct.write_states, "set", indices, states)
+            return
         client = self.client
         ids = self._body_ids
         reset_pose, reset_velocity = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
@@ -693,16 +695,7 @@ class BulletEngine(EngineBase):
                 self._last_report = _NOT_PROJECTED
             self._update_sleep(pushed)
             return None
-        if not (self.joint_design == "projection" and self._joints):
-            self._read(self._states, self._dynamic_indices)
-            self._last_report = _NOT_PROJECTED
-            return None
-        if self._records is None:  # the joints with a moving part (a welded part's joint moves nothing)
-            self._records = [r for r in self._joints.values()
-                             if any(i is not None and not self.bodies[i].fixed for i in (r.parent_index, r.child_index))]
-            self._kernel_arguments = None if self._direct_handle is None or not self._records else \
-                self._projection.kernel_arguments(self._records, self.bodies, len(self.bodies))
-        all_records = self._records
+        all_records = self._projected_records() if self.joint_design == "projection" else []
         if not all_records:
             self._read(self._states, self._dynamic_indices)
             self._last_report = _NOT_PROJECTED
@@ -736,6 +729,16 @@ class BulletEngine(EngineBase):
         self._last_report = self._projection.project(all_records, states, self.bodies, self._timestep)
         self._write(self._jointed_indices)
         return None
+
+    def _projected_records(self) -> list[JointRecord]:
+        """The joints with a moving part (a welded part's joint moves nothing), found once per set of joints
+        with the projection kernel's arguments for them."""
+        if self._records is None:
+            self._records = [r for r in self._joints.values()
+                             if any(i is not None and not self.bodies[i].fixed for i in (r.parent_index, r.child_index))]
+            self._kernel_arguments = None if self._direct_handle is None or not self._records else \
+                self._projection.kernel_arguments(self._records, self.bodies, len(self.bodies))
+        return self._records
 
     def _step_geometric(self) -> None:
         """Move commanded parts within their joints' free motion, stopped at contact; no dynamics."""
