@@ -217,6 +217,12 @@ def _instrumented_classes():
             super().on_tick()
             self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
 
+        def step_for_new_spring(self) -> None:  # a step taken as a spring arrives counts as a tick's
+            started_ns, steps_before = time.perf_counter_ns(), self.steps_done
+            super().step_for_new_spring()
+            if self.steps_done > steps_before:
+                self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
+
         def destroy_node(self) -> None:
             path = _record_path("physics")
             if path is not None:

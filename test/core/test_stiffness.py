@@ -179,6 +179,41 @@ def test_the_spring_is_handed_out_before_the_update_ends_and_is_the_one_it_retur
     assert len(springs) == 3
 
 
+def test_the_spring_known_before_the_part_state_is_the_updates_own_unless_the_part_changes_space() -> None:
+    """``spring_for`` (the hand pose and the grasp alone) gives the spring ``update`` then sends, bit for bit, while
+    the part stays in its space, whatever the part's state and the tuning do; changes nothing; and is the old
+    space's spring at an update that finds the part in a space of another stiffness."""
+    config = StiffnessConfig(timestep_s=0.001, spring_in_physics=True, clamp_enabled=False)
+    history = PartHistory(h1_n_per_m=100.0, hs1_nm_per_rad=2.0, h2_n_per_m=300.0, hs2_nm_per_rad=5.0)
+    controllers = [StiffnessController(ExperienceTable(), config) for _ in range(2)]  # the second never asked early
+    for controller in controllers:
+        controller.set_history("r", history)
+    assert controllers[0].spring_for(0.01, ORIGIN) is None  # nothing grasped
+    for controller in controllers:
+        controller.grasp("r", MASS_KG, 0.01, ORIGIN, at([0.3, 0.0, 0.0]), False, 0.0)
+    rng = np.random.default_rng(4)
+    for k in range(1, 80):
+        hand = at([0.3 + 0.02 * math.sin(0.2 * k), rng.normal(0.0, 0.005), 0.0], rng.normal(0.0, 0.05, 3))
+        part = at(rng.normal(0.0, 0.003, 3), rng.normal(0.0, 0.02, 3))
+        early = controllers[0].spring_for(0.01 * k, hand)
+        assert early is not None and early.same_as(controllers[0].spring_for(0.01 * k, hand))
+        springs: list = []
+        commands = [c.update(0.01 * k, hand, part, ZERO_TWIST, False, on_spring=springs.append) for c in controllers]
+        assert early.same_as(springs[0]) and springs[1].same_as(springs[0])
+        np.testing.assert_array_equal(commands[0].force_world_n, commands[1].force_world_n)
+    assert controllers[0].spring_for(0.01 * 79, hand) is None  # a time update refuses
+    assert controllers[0].spring_for(1.0, at([math.nan, 0.0, 0.0])) is None  # a pose update refuses
+    early = controllers[0].spring_for(1.0, hand)
+    springs = []
+    controllers[0].update(1.0, hand, ORIGIN, ZERO_TWIST, True, on_spring=springs.append)  # enters constrained space
+    assert springs[0].force_stiffness_n_per_m == pytest.approx(300.0)  # H2, the constrained space's
+    assert early.force_stiffness_n_per_m != springs[0].force_stiffness_n_per_m  # the free space's (tuned from 100)
+    np.testing.assert_array_equal(early.target_position_m, springs[0].target_position_m)
+    held_wrench = StiffnessController(ExperienceTable(), StiffnessConfig(timestep_s=0.001))
+    held_wrench.grasp("r", MASS_KG, 0.01, ORIGIN, ORIGIN, False, 0.0)
+    assert held_wrench.spring_for(0.01, ORIGIN) is None  # no spring in the physics: nothing to send early
+
+
 def test_rotation_displacement_is_the_short_way_and_sign_invariant() -> None:
     then = Rotation.from_rotvec([0.2, -0.1, 0.4])
     now = Rotation.from_rotvec([0.0, 0.0, math.radians(350.0)]) * then

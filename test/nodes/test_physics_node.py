@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -386,6 +387,40 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     handled_ns = [Time.from_msg(stamp).nanoseconds for stamp in handled]
     assert handled_ns == sorted(handled_ns)
     assert 0 < callbacks.count(HAND_SPRING) < count
+
+
+@pytest.mark.parametrize("step_on_spring", [True, False])
+def test_a_new_spring_starts_the_next_step_at_once_and_the_simulation_leads_the_wall_clock_by_a_step_at_most(
+        ros_graph, step_on_spring):
+    """On the wall clock with a state every step, a spring's callback takes the step due within the next
+    millisecond and publishes its state (the tick would have done so up to a millisecond later); never more
+    than one step ahead of the wall clock. With step_on_spring false only the ticks step."""
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_SPRING
+
+    node = physics_node(ros_graph, scene="peg_in_hole", publish_rate_hz=1000.0, step_on_spring=step_on_spring)
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    assert ros_graph.spin_until(lambda: len(states) >= 2 and springs.get_subscription_count() > 0, 10.0)
+    for timer in node.timers:  # from here on only the springs' callbacks can step
+        timer.cancel()
+    timestep_s = node.engine.timestep
+    target_m = node.engine.com2world("peg")[:3, 3] + np.array([0.0, 0.0, 0.002])
+    for k in range(20):
+        node.clock.wall_start_s = time.monotonic() - node.steps_done * timestep_s  # the next step due now
+        steps_before = node.steps_done
+        springs.publish(hand_spring("peg", 0.01 * k, target_m))
+        assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(0.01 * k), 5.0)
+        assert node.steps_done == steps_before + (1 if step_on_spring else 0)
+        lead_s = node.steps_done * timestep_s - (time.monotonic() - node.clock.wall_start_s)
+        assert lead_s <= timestep_s * (1 + 1e-5)
+    if step_on_spring:  # each early step published its state
+        stamps_ns = {Time.from_msg(m.header.stamp).nanoseconds for m in states}
+        newest_ns = int(round((node.time_origin_s + node.engine.time) * 1e9))
+        assert ros_graph.spin_until(lambda: any(abs(Time.from_msg(m.header.stamp).nanoseconds - newest_ns) < 1000
+                                                for m in states), 5.0), (newest_ns, sorted(stamps_ns)[-3:])
 
 
 def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catches_up(ros_graph):

@@ -1,5 +1,6 @@
 """The stiffness controller node in-process, against a fake physics, tracker and glove on the peg-in-hole scene."""
 
+import dataclasses
 import json
 import math
 import time
@@ -355,6 +356,35 @@ def test_a_joint_puts_the_part_in_constrained_space_and_flags_wrong_direction_an
     assert "maximum assembly force 10 N" in hard.message
     assert rig.graph.spin_until(lambda: rig.states[-1].band == StiffnessStateMsg.BAND_WRONG_DIRECTION, 5.0)
     assert rig.states[-1].hard_to_assemble and rig.states[-1].constrained
+
+
+def test_the_spring_goes_out_before_the_part_states_are_read_and_again_only_if_the_update_changes_it(
+        rig, monkeypatch) -> None:
+    """Each pose's spring is sent from the hand pose and the grasp alone (``spring_for``), before the part states
+    are read; the update sends its own after it, with the same stamp, only when it differs (the part changed space
+    and that space's stiffness differs), and the physics holds the newer."""
+    rig.grasp_peg()
+    rig.hand((0.001, 0.0, 0.045))  # one spring: Rig.hand checks it
+    spring_for = rig.node.controller.spring_for
+
+    def stale(t_s, hand):  # as if the part were about to enter a space of another stiffness
+        spring = spring_for(t_s, hand)
+        return dataclasses.replace(spring, force_stiffness_n_per_m=spring.force_stiffness_n_per_m + 1.0)
+    monkeypatch.setattr(rig.node.controller, "spring_for", stale)
+    springs_before, states_before = len(rig.springs), len(rig.states)
+    rig.t_s += 0.001
+    message = PoseStamped()
+    message.header.stamp, message.header.frame_id = to_time(rig.t_s), "world"
+    message.pose.position = Point(x=0.002, y=0.0, z=0.045)
+    message.pose.orientation.w = 1.0
+    rig.hand_pub.publish(message)
+    assert rig.graph.spin_until(lambda: len(rig.springs) >= springs_before + 2 and len(rig.states) > states_before, 5.0)
+    early, updated = rig.springs[springs_before:springs_before + 2]
+    assert early.header.stamp == updated.header.stamp == message.header.stamp
+    assert updated.force_stiffness_n_per_m == pytest.approx(rig.states[-1].force_stiffness_n_per_m)
+    assert early.force_stiffness_n_per_m == pytest.approx(updated.force_stiffness_n_per_m + 1.0)
+    assert [updated.target_position.x, updated.target_position.y, updated.target_position.z] == \
+        [early.target_position.x, early.target_position.y, early.target_position.z]
 
 
 def test_missing_or_unreadable_scene_is_a_one_line_error(ros_graph, tmp_path, capsys) -> None:

@@ -15,7 +15,7 @@ DEFAULTS = PhysicsParameters(
     spring_timeout_s=1.0, spring_extrapolate=True, geometric_stiffness_n_per_m=100.0, geometric_stiffness_nm_per_rad=1.0,
     geometric_time_constant_s=0.05, interference=True, interference_tolerance_m=1e-4, interference_episode_gap_s=0.1,
     max_steps_per_tick=100, checkpoint_file="", checkpoint_period_s=0.1, checkpoint_max_age_s=60.0, resume_wait_s=20.0,
-    max_clock_jump_s=1.0)
+    max_clock_jump_s=1.0, step_on_spring=True)
 
 
 def test_steps_per_publish_and_the_marker_period_follow_from_the_rates():

@@ -97,10 +97,12 @@ class PhysicsNode(Node):
         # spring asked for, so it divides by that spring's own stiffness when it knows it.
         inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state", STREAM_QOS))
         self._input_subscriptions = []
+        step_on_spring = p.step_on_spring and not self.lockstep and self.steps_per_publish == 1
         for message_type, topic, name, qos in inputs:
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
-            self._input_subscriptions.append((subscription_taking_waiting(self, message_type, topic, handle, qos), handle))
+            after = self.step_for_new_spring if step_on_spring and name == "handle_spring" else None
+            self._input_subscriptions.append((subscription_taking_waiting(self, message_type, topic, handle, qos, after), handle))
         self.last_markers_s, self.publishes = -math.inf, 0
         self.steps_behind = self.steps_done = 0
         self.pace = PaceMonitor()
@@ -267,6 +269,14 @@ class PhysicsNode(Node):
                     take_each_waiting(self._input_subscriptions)
                 self.advance(chunk)
                 self.publish_outputs()
+            self.maybe_checkpoint()
+
+    def step_for_new_spring(self) -> None:
+        """Take the next step now if it is due within a step: the state that answers the hand leaves up to a tick sooner."""
+        if self.hand.springs and not self.hold.active and self.clock.step_due_within(
+                time.monotonic(), self.engine.timestep, self.steps_done, self.steps_behind):
+            self.advance(1)
+            self.publish_outputs()
             self.maybe_checkpoint()
 
     def report_pace(self, pace: PaceReport) -> None:

@@ -216,8 +216,14 @@ class StiffnessControllerNode(Node):
         return motion
 
     def _update(self, stamp, hand: tuple[np.ndarray, np.ndarray], now_s: float) -> None:
+        name = self.held
+        # The spring needs no new part state unless the part changes space: sent before reading them, it reaches the
+        # physics sooner; the update below sends it again only if it came out different.
+        early = self.controller.spring_for(self.stamps.stamp_s, hand)
+        if early is not None:
+            self.out.spring(stamp, name, early, self.carried_n[name], self.states.last_read()[name])
         samples = self.part_states
-        name, sample = self.held, samples[self.held]
+        sample = samples[name]
         motion = self._motion(name, samples)
         if self.delay.check_silent(now_s):
             self.get_logger().warning(f"no part state for {self.delay.age_s(now_s):.3f} s (> {self.delay.part_state_timeout_s:g}"
@@ -228,7 +234,8 @@ class StiffnessControllerNode(Node):
             command = self.controller.update(  # the spring goes out as soon as the core has it
                 self.stamps.stamp_s, hand, (sample.com_m, sample.quat_xyzw), sample.twist, motion.constrained,
                 motion.free_motion, name, delay_s, self.delay.silent,
-                on_spring=lambda spring: self.out.spring(stamp, name, spring, self.carried_n[name], sample))
+                on_spring=lambda spring: None if early is not None and spring.same_as(early) else self.out.spring(
+                    stamp, name, spring, self.carried_n[name], sample))
         except InputError as error:
             self.out.reject(f"rejected update of {name!r}: {error}; no force from it", stamp, throttle_s=0.5)
             self.out.zero_wrench(stamp, self.held)

@@ -58,6 +58,10 @@ class PartStateIntake:
             self._out.reject(text, stamp, once=key)
         return self._samples
 
+    def last_read(self) -> dict[str, PartSample]:
+        """The states as the last ``samples()`` read them (nothing taken, nothing decoded)."""
+        return self._samples
+
     def _take_polled(self) -> None:
         for data, received_ns in take_waiting_received(self.subscription):  # CLOCK_REALTIME: a live node's clock
             self.on_message(data, received_ns)

@@ -60,6 +60,7 @@ class PhysicsParameters:
     checkpoint_max_age_s: float
     resume_wait_s: float
     max_clock_jump_s: float
+    step_on_spring: bool
 
     @property
     def timestep_s(self) -> float:
@@ -135,6 +136,7 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
     checkpoint_max_age_s = float(declare("checkpoint_max_age_s", 60.0))
     resume_wait_s = float(declare("resume_wait_s", 20.0))
     max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
+    step_on_spring = bool(declare("step_on_spring", True))
     _check(bool(scene), "parameter scene must name a scene file (docs/scene-format.md)")
     _check(math.isfinite(tolerance_m) and tolerance_m >= 0.0,
            f"parameter interference_tolerance_m must be >= 0, got {tolerance_m}")
@@ -155,4 +157,4 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
         scene, rate_hz, mode, design, engine, lockstep, replay_inputs, publish_clock, publish_rate_hz, markers_rate_hz,
         contacts_rate_hz, wrench_timeout_s, spring_timeout_s, spring_extrapolate, stiffness_n_per_m, stiffness_nm_per_rad,
         time_constant_s, interference, tolerance_m, gap_s, max_steps_per_tick, checkpoint_file, checkpoint_period_s,
-        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s)
+        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s, step_on_spring)

@@ -50,15 +50,18 @@ def take_each_waiting(subscriptions: Iterable[tuple[Subscription, Callable[[Any]
 
 
 def subscription_taking_waiting(node: Node, message_type: type, topic: str, handle: Callable[[object], None],
-                                qos: QoSProfile) -> Subscription:
+                                qos: QoSProfile, after: Callable[[], None] | None = None) -> Subscription:
     """A subscription whose callback gives ``handle`` its message and then every one already waiting
-    behind it, in order: at one message per executor wake-up a busy node would act on an ever older one."""
+    behind it, in order: at one message per executor wake-up a busy node would act on an ever older one.
+    ``after`` (if given) runs once the callback has taken them all."""
     subscription: Subscription
 
     def callback(message: object) -> None:
         handle(message)
         for waiting in take_waiting(subscription):
             handle(waiting)
+        if after is not None:
+            after()
     subscription = node.create_subscription(message_type, topic, callback, qos)
     return subscription
 

@@ -279,22 +279,11 @@ class StiffnessController:
         if bool(constrained) != grasp.constrained:
             self._enter_space(grasp, history, bool(constrained))
             grasp.window = deque([grasp.window[-1]])
-        space = grasp.constrained
-        dt_s = time_s - grasp.t_last_s
-        # Evaluated in the physics, the spring acts over one physics step whatever the update interval.
-        timestep_s = config.timestep_s if config.spring_in_physics else max(config.timestep_s, dt_s)
-
-        # displacement of the hand since the grasp, and the part's target
-        hand_translation_m = hand.position_m - grasp.hand_at_grasp.position_m
-        target_position_m = grasp.part_at_grasp.position_m + hand_translation_m
-        target_quat_xyzw, twist_error_world_rad = follower_kernel.spring_target_rotation(
-            hand.quat_xyzw, grasp.hand_at_grasp.quat_xyzw, grasp.part_at_grasp.quat_xyzw, part.quat_xyzw)
+        spring, dt_s, timestep_s, twist_error_world_rad, force_gains, torque_gains = self._spring(
+            grasp, hand, time_s, part.quat_xyzw)
+        target_position_m, target_quat_xyzw = spring.target_position_m, spring.target_quat_xyzw
+        hand_velocity, hand_angular_velocity = spring.hand_velocity_m_s, spring.hand_angular_velocity_rad_s
         elongation_world_m = target_position_m - part.position_m
-        hand_velocity = (hand.position_m - grasp.hand_last.position_m) / dt_s
-        hand_angular_velocity = rotation_displacement_rotvec(hand.quat_xyzw, grasp.hand_last.quat_xyzw) / dt_s
-
-        force_gains = self._coupling(grasp.force.current[space], grasp.mass_kg, timestep_s)
-        torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kg_m2, timestep_s)
         with np.errstate(over="ignore", invalid="ignore"):
             spring_force = spring_force_n(force_gains.stiffness, elongation_world_m)
             force_world_n = spring_force + force_gains.damping * (hand_velocity - twist[3:])
@@ -306,8 +295,7 @@ class StiffnessController:
                                  "the coupling has diverged")
 
         if on_spring is not None:
-            on_spring(SpringCommand(target_position_m, target_quat_xyzw, force_gains.stiffness, force_gains.damping,
-                                    torque_gains.stiffness, torque_gains.damping, hand_velocity, hand_angular_velocity))
+            on_spring(spring)
         events: list[StiffnessEvent] = []
         spring_norm = float(np.linalg.norm(spring_force))
         if spring_norm > grasp.max_force_n:
@@ -369,6 +357,43 @@ class StiffnessController:
         if self.config.loop_delay_s > 0.0 and not self.config.spring_in_physics:
             limit = min(limit, stiffness_limit(inertia, timestep_s + self.config.loop_delay_s, DELAY_STIFFNESS_FACTOR))
         return limit
+
+    def spring_for(self, t_s: float, hand2world: Pose | tuple[object, object]) -> SpringCommand | None:
+        """The spring ``update`` at ``t_s`` with this hand pose sends if the part stays in its space (free or
+        constrained): it needs no part state, so a caller can send it before reading one. None without a
+        grasp, when the spring is not evaluated in the physics, or for a time or pose ``update`` refuses.
+        Changes nothing."""
+        grasp = self._grasp
+        time_s = float(t_s)
+        if grasp is None or not self.config.spring_in_physics or not (math.isfinite(time_s) and time_s > grasp.t_last_s):
+            return None
+        try:
+            hand = as_pose(hand2world, "hand2world")
+        except InputError:
+            return None
+        return self._spring(grasp, hand, time_s, grasp.part_at_grasp.quat_xyzw)[0]
+
+    def _spring(self, grasp: _Grasp, hand: Pose, time_s: float, part_quat_xyzw: np.ndarray
+                ) -> tuple[SpringCommand, float, float, np.ndarray, CouplingGains, CouplingGains]:
+        """The spring of an update at ``time_s`` in the grasp's current space, with the update interval [s], the
+        timestep the gains are clamped for [s], the twist error to ``part_quat_xyzw`` (world, rad) and the gains."""
+        config = self.config
+        dt_s = time_s - grasp.t_last_s
+        # Evaluated in the physics, the spring acts over one physics step whatever the update interval.
+        timestep_s = config.timestep_s if config.spring_in_physics else max(config.timestep_s, dt_s)
+        # displacement of the hand since the grasp, and the part's target
+        hand_translation_m = hand.position_m - grasp.hand_at_grasp.position_m
+        target_position_m = grasp.part_at_grasp.position_m + hand_translation_m
+        target_quat_xyzw, twist_error_world_rad = follower_kernel.spring_target_rotation(
+            hand.quat_xyzw, grasp.hand_at_grasp.quat_xyzw, grasp.part_at_grasp.quat_xyzw, part_quat_xyzw)
+        hand_velocity = (hand.position_m - grasp.hand_last.position_m) / dt_s
+        hand_angular_velocity = rotation_displacement_rotvec(hand.quat_xyzw, grasp.hand_last.quat_xyzw) / dt_s
+        space = grasp.constrained
+        force_gains = self._coupling(grasp.force.current[space], grasp.mass_kg, timestep_s)
+        torque_gains = self._coupling(grasp.torque.current[space], grasp.inertia_min_kg_m2, timestep_s)
+        spring = SpringCommand(target_position_m, target_quat_xyzw, force_gains.stiffness, force_gains.damping,
+                               torque_gains.stiffness, torque_gains.damping, hand_velocity, hand_angular_velocity)
+        return spring, dt_s, timestep_s, twist_error_world_rad, force_gains, torque_gains
 
     def _coupling(self, stiffness: float, inertia: float, timestep_s: float) -> CouplingGains:
         """The stability clamp for the step h and, with a loop delay, for tau = h + delay."""

@@ -212,6 +212,17 @@ class SpringCommand:
     hand_velocity_m_s: np.ndarray
     hand_angular_velocity_rad_s: np.ndarray
 
+    def same_as(self, other: SpringCommand) -> bool:
+        """Every field equal, bit for bit (the same spring computed twice)."""
+        return (self.force_stiffness_n_per_m == other.force_stiffness_n_per_m
+                and self.force_damping_n_s_per_m == other.force_damping_n_s_per_m
+                and self.torque_stiffness_nm_per_rad == other.torque_stiffness_nm_per_rad
+                and self.torque_damping_nm_s_per_rad == other.torque_damping_nm_s_per_rad
+                and all(np.array_equal(a, b) for a, b in (
+                    (self.target_position_m, other.target_position_m), (self.target_quat_xyzw, other.target_quat_xyzw),
+                    (self.hand_velocity_m_s, other.hand_velocity_m_s),
+                    (self.hand_angular_velocity_rad_s, other.hand_angular_velocity_rad_s))))
+
 
 @dataclass(frozen=True)
 class WrenchCommand:
