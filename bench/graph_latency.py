@@ -496,12 +496,14 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
         watched["probe (this process)"] = psutil.Process(os.getpid())
         cpu_start = {name: _cpu_s(p) for name, p in watched.items()}
         psutil.cpu_percent(percpu=True)
+        psutil.cpu_times_percent()  # from here: the window's share of steal
         start_ns = time.time_ns()
         log(f"  {case}: measuring {duration_s:g} s")
         probe.spin_for(duration_s)
         end_ns = time.time_ns()
         cpu_end = {name: _cpu_s(p) for name, p in watched.items()}
         machine_percent = psutil.cpu_percent(percpu=True)
+        steal_percent = float(getattr(psutil.cpu_times_percent(), "steal", math.nan))
         held_at_end = probe.held
         # Stop the input, then let the graph drain its queues: what never arrives was dropped.
         driver.send_signal(signal.SIGINT)
@@ -530,6 +532,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     result["held_at_end"] = held_at_end
     result["cpu_percent_of_one_core"] = {name: 100.0 * (cpu_end[name] - cpu_start[name]) / wall_s for name in watched}
     result["machine_cpu_percent_per_core"] = machine_percent
+    result["steal_percent"] = steal_percent
     missing = [name for name in ("driver", "physics", "stiffness_controller") if not (record_dir / f"{name}.npz").exists()]
     if missing:
         tails = {p.name: p.read_text(encoding="utf-8")[-1500:] for p in record_dir.glob("*.log")}
@@ -681,16 +684,19 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              "Losses: the driver stops first and the graph drains before it is stopped, so what is missing was "
              "dropped (a full KEEP_LAST queue), not in flight.", ""]
     header = [*LABEL, "(a) p50", "(a) p99", "(a) max", "(b) p50", "(b) p99", "(b) max", "target (b) p99", "reached",
-              "stretch (b) p99", "reached"]
+              "stretch (b) p99", "reached", "steal [%]"]
     rows = []
     for r in results:
         a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
         target, stretch = _target(r, TARGET_P99_MS), _target(r, STRETCH_P99_MS)
         rows.append([*_label(r), a["p50_ms"], a["p99_ms"], a["max_ms"], b["p50_ms"], b["p99_ms"], b["max_ms"],
                      "-" if target is None else f"{target:g} ms", _verdict(b["p99_ms"], target),
-                     "-" if stretch is None else f"{stretch:g} ms", _verdict(b["p99_ms"], stretch)])
+                     "-" if stretch is None else f"{stretch:g} ms", _verdict(b["p99_ms"], stretch),
+                     f"{r.get('steal_percent', math.nan):.1f}"])
     lines += ["## Latency [ms]", "", "(a) hand pose -> `/hand/wrench` (the stiffness controller, exact match by "
-              "stamp); (b) hand pose -> `/parts/states` that reflects it (end to end).", "",
+              "stamp); (b) hand pose -> `/parts/states` that reflects it (end to end). `steal`: the share of the "
+              "window's CPU time the hypervisor gave to other guests while this machine's CPUs had work "
+              "(`steal` in /proc/stat, psutil): time no process here could run, whatever it did.", "",
               markdown_table(header, rows), "", "![CDF](graph_latency_cdf.png)", ""]
     hop_header = [*LABEL, "pose -> controller", "pose -> wrench at physics",
                   "wrench at physics -> state published", "pose -> state published", "pose -> state received"]

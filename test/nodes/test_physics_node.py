@@ -389,6 +389,45 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     assert 0 < callbacks.count(HAND_SPRING) < count
 
 
+@pytest.mark.parametrize("mode", ["physical", "geometric"])
+def test_once_a_spring_has_come_the_wrench_copy_and_the_stiffness_state_are_not_even_deserialized(ros_graph, mode):
+    """Before any spring the wrench is the input and the stiffness state gives geometric mode its stiffness; after
+    one, the wrench is the viewers' copy (not deserialized) and so is the stiffness state, except in geometric mode."""
+    from virdas_msgs.msg import HandSpring, StiffnessState
+
+    from virdas_ros.ros.topics import HAND_SPRING, STIFFNESS_STATE
+
+    node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True, mode=mode)
+    handled = {"handle_wrench": 0, "on_stiffness_state": 0}
+    for name in handled:
+        def counted(message, name=name, method=getattr(node, name)):
+            handled[name] += 1
+            method(message)
+        setattr(node, name, counted)
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    wrenches = helper.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
+    states = helper.create_publisher(StiffnessState, STIFFNESS_STATE, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (springs, wrenches, states)))
+    wrenches.publish(wrench("peg", fx=1.0))
+    states.publish(StiffnessState(grasped=True, force_stiffness_n_per_m=321.0, torque_stiffness_nm_per_rad=2.0))
+    assert ros_graph.spin_until(lambda: handled == {"handle_wrench": 1, "on_stiffness_state": 1}, 5.0)
+    assert node.hand.geometric_stiffness == (321.0, 2.0) and "peg" in node.wrenches
+    springs.publish(hand_spring("peg", 0.0, node.engine.com2world("peg")[:3, 3]))
+    assert ros_graph.spin_until(lambda: node.springs, 5.0)
+    for k in range(5):
+        wrenches.publish(wrench("peg", fx=2.0))
+        states.publish(StiffnessState(grasped=True, force_stiffness_n_per_m=400.0 + k, torque_stiffness_nm_per_rad=3.0))
+    newest = (404.0, 3.0) if mode == "geometric" else (321.0, 2.0)
+    if mode == "geometric":
+        assert ros_graph.spin_until(lambda: node.hand.geometric_stiffness == newest, 5.0)
+    springs.publish(hand_spring("peg", 0.01, node.engine.com2world("peg")[:3, 3]))
+    assert ros_graph.spin_until(lambda: node.springs["peg"][0].stamp_s == pytest.approx(0.01), 5.0)
+    assert handled["handle_wrench"] == 1
+    assert handled["on_stiffness_state"] == (6 if mode == "geometric" else 1)
+    assert node.hand.geometric_stiffness == newest
+
+
 @pytest.mark.parametrize("step_on_spring", [True, False])
 def test_a_new_spring_starts_the_next_step_at_once_and_the_simulation_leads_the_wall_clock_by_a_step_at_most(
         ros_graph, step_on_spring):

@@ -15,6 +15,7 @@ from pathlib import Path
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
@@ -90,19 +91,20 @@ class PhysicsNode(Node):
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {p.replay_inputs}")
         # (subscription, handler), taken before each lockstep step. Each callback takes what waits behind its message
         # too: the newest input holds (one per wake-up would lag the hand). Handlers looked up at each call: tests wrap them.
-        inputs: list[tuple[type, str, str, QoSProfile]] = [] if p.replay_inputs else [
-            (JointSpecArray, JOINT_SPECS, "on_joint_specs", LATCHED_QOS), (HandSpring, HAND_SPRING, "handle_spring", STREAM_QOS),
-            (HandWrench, HAND_WRENCH, "handle_wrench", STREAM_QOS)]
-        # Geometric mode turns the wrench back into the displacement the stiffness controller's
-        # spring asked for, so it divides by that spring's own stiffness when it knows it.
-        inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state", STREAM_QOS))
+        # Raw (bytes): the wrench and the stiffness state are deserialized only when used.
+        inputs: list[tuple[type, str, str, QoSProfile, bool]] = [] if p.replay_inputs else [
+            (JointSpecArray, JOINT_SPECS, "on_joint_specs", LATCHED_QOS, False),
+            (HandSpring, HAND_SPRING, "handle_spring", STREAM_QOS, False),
+            (HandWrench, HAND_WRENCH, "on_wrench_data", STREAM_QOS, True)]
+        inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state_data", STREAM_QOS, True))
         self._input_subscriptions = []
         step_on_spring = p.step_on_spring and not self.lockstep and self.steps_per_publish == 1
-        for message_type, topic, name, qos in inputs:
+        for message_type, topic, name, qos, raw in inputs:
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
             after = self.step_for_new_spring if step_on_spring and name == "handle_spring" else None
-            self._input_subscriptions.append((subscription_taking_waiting(self, message_type, topic, handle, qos, after), handle))
+            self._input_subscriptions.append(
+                (subscription_taking_waiting(self, message_type, topic, handle, qos, after, raw), handle))
         self.last_markers_s, self.publishes = -math.inf, 0
         self.steps_behind = self.steps_done = 0
         self.pace = PaceMonitor()
@@ -171,6 +173,19 @@ class PhysicsNode(Node):
                 self.get_logger().error(f"cannot write checkpoint {self.checkpoints.path}: {error}")
 
     # --- inputs ------------------------------------------------------------------------------
+    def on_wrench_data(self, data: bytes) -> None:
+        """A serialized hand wrench: the input until a spring has come, then the viewers' copy, not even deserialized."""
+        if self.hand.spring_seen:
+            self.end_resume_hold("the hand wrench is back")
+        else:
+            self.handle_wrench(deserialize_message(data, HandWrench))
+
+    def on_stiffness_state_data(self, data: bytes) -> None:
+        """Geometric mode turns a wrench back into the displacement the controller's spring asked for, so it divides
+        by that spring's own stiffness when it knows it (so do the drag lines of wrenches); else nothing to read."""
+        if self.engine.mode == "geometric" or not self.hand.spring_seen:
+            self.on_stiffness_state(deserialize_message(data, StiffnessState))
+
     def handle_wrench(self, message: HandWrench) -> None:
         self.end_resume_hold("the hand wrench is back")
         if self.hand.spring_seen:  # the spring is the input; this wrench is the copy for viewers

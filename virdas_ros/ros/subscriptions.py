@@ -50,10 +50,11 @@ def take_each_waiting(subscriptions: Iterable[tuple[Subscription, Callable[[Any]
 
 
 def subscription_taking_waiting(node: Node, message_type: type, topic: str, handle: Callable[[object], None],
-                                qos: QoSProfile, after: Callable[[], None] | None = None) -> Subscription:
+                                qos: QoSProfile, after: Callable[[], None] | None = None,
+                                raw: bool = False) -> Subscription:
     """A subscription whose callback gives ``handle`` its message and then every one already waiting
     behind it, in order: at one message per executor wake-up a busy node would act on an ever older one.
-    ``after`` (if given) runs once the callback has taken them all."""
+    ``after`` (if given) runs once the callback has taken them all; ``raw``: the messages as serialized bytes."""
     subscription: Subscription
 
     def callback(message: object) -> None:
@@ -62,7 +63,7 @@ def subscription_taking_waiting(node: Node, message_type: type, topic: str, hand
             handle(waiting)
         if after is not None:
             after()
-    subscription = node.create_subscription(message_type, topic, callback, qos)
+    subscription = node.create_subscription(message_type, topic, callback, qos, raw=raw)
     return subscription
 
 
