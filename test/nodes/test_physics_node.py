@@ -399,11 +399,15 @@ def test_once_a_spring_has_come_the_wrench_copy_and_the_stiffness_state_are_not_
 
     node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True, mode=mode)
     handled = {"handle_wrench": 0, "on_stiffness_state": 0}
-    for name in handled:
-        def counted(message, name=name, method=getattr(node, name)):
+    def counting(name: str):
+        method = getattr(node, name)
+
+        def counted(message) -> None:
             handled[name] += 1
             method(message)
-        setattr(node, name, counted)
+        return counted
+    for name in handled:
+        setattr(node, name, counting(name))
     helper = ros_graph.create_node("helper")
     springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
     wrenches = helper.create_publisher(HandWrench, HAND_WRENCH, STREAM_QOS)
