@@ -1,6 +1,7 @@
 """CDR without rclpy objects: header stamps read from the bytes; part states, hand springs and hand wrenches packed by
 one struct each (the bytes rclpy would write, read back by rclpy and by rosbags), part states decoded."""
 
+import math
 from pathlib import Path
 
 import struct
@@ -12,10 +13,14 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from virdas_msgs.msg import HandSpring, HandWrench, PartState, PartStateArray
+from virdas_msgs.msg import StiffnessState as StiffnessStateMsg
 from virdas_ros.physics.interface import PartOutputs
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.stiffness import SpringCommand
-from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, decode_part_states, header_stamp
+from virdas_ros.core.stiffness.records import SpringState, StiffnessState
+from virdas_ros.ros.cdr import (
+    HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, StiffnessStateEncoder, decode_part_states, header_stamp,
+)
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
 
@@ -200,6 +205,76 @@ def test_a_wrench_is_the_bytes_rclpy_writes_and_reads_back_as_the_same_message(p
     t.x, t.y, t.z = torque_nm.tolist()
     assert same_bytes_but_padding(data, serialize_message(reference), HandWrenchEncoder("scene").padding_mask(part))
     assert deserialize_message(data, HandWrench) == reference
+
+
+BANDS = ("not_evaluated", "below", "in", "above", "wrong_direction")
+
+
+def stiffness_state(part: str, seed: int) -> StiffnessState:
+    rng = np.random.default_rng(seed)
+
+    def spring(k: int) -> SpringState:
+        ratio = math.nan if (seed + k) % 3 == 0 else float(rng.uniform(0, 2))
+        return SpringState(stiffness=float(rng.uniform(1, 900)), stiffness_used=float(rng.uniform(1, 900)),
+                           damping=float(rng.uniform(0, 9)), clamp_active=bool((seed + k) % 2), band=BANDS[(seed + k) % 5],
+                           ratio=ratio, commanded=0.0, in_band_time_s=0.0, at_limit=False, source="table")
+    return StiffnessState(part, 1.0, bool(seed % 2), 1e-3, spring(0), spring(1), np.zeros(3), np.zeros(3),
+                          hard_to_assemble=bool(seed % 3 == 1), commanded_displacement_m=float(rng.uniform(0, 0.1)),
+                          mass_class=int(rng.integers(-12, 4)))
+
+
+def rclpy_stiffness_state(sec: int, nanosec: int, frame_id: str, state: StiffnessState | None, force_world_n: np.ndarray,
+                          torque_world_nm: np.ndarray) -> StiffnessStateMsg:
+    """The same state built field by field as an rclpy message object (nothing held: ``state`` None)."""
+    codes = {"not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
+             "in": StiffnessStateMsg.BAND_IN, "above": StiffnessStateMsg.BAND_ABOVE,
+             "wrong_direction": StiffnessStateMsg.BAND_WRONG_DIRECTION}
+    message = StiffnessStateMsg()
+    message.header.stamp, message.header.frame_id = Time(sec=sec, nanosec=nanosec), frame_id
+    message.displacement_ratio = message.rotation_ratio = math.nan
+    if state is not None:
+        message.part, message.grasped, message.constrained = state.part_name, True, state.constrained
+        message.mass_class = state.mass_class
+        message.force_stiffness_n_per_m = state.force.stiffness_used
+        message.torque_stiffness_nm_per_rad = state.torque.stiffness_used
+        message.force_damping_n_s_per_m = state.force.damping
+        message.torque_damping_nm_s_per_rad = state.torque.damping
+        message.clamp_active = state.force.clamp_active or state.torque.clamp_active
+        message.displacement_ratio, message.rotation_ratio = state.force.ratio, state.torque.ratio
+        message.band, message.rotation_band = codes[state.force.band], codes[state.torque.band]
+        message.commanded_displacement_m = state.commanded_displacement_m
+        message.force_n = float(np.linalg.norm(force_world_n))
+        message.torque_nm = float(np.linalg.norm(torque_world_nm))
+        message.hard_to_assemble = state.hard_to_assemble
+    return message
+
+
+def same_message_nan_equal(a, b) -> bool:
+    """rclpy's message equality, with NaN fields equal to NaN fields (the ratios not evaluated)."""
+    for field in a.get_fields_and_field_types():
+        x, y = getattr(a, field), getattr(b, field)
+        if isinstance(x, float) and math.isnan(x) and isinstance(y, float) and math.isnan(y):
+            continue
+        if x != y:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("part", [name for name in PART_NAMES if name])
+def test_a_stiffness_state_is_the_bytes_rclpy_writes_and_reads_back_as_the_same_message(part) -> None:
+    encoder = StiffnessStateEncoder("scene")
+    force_world_n, torque_world_nm = np.array([1.5, -2.0, 9.81]), np.array([0.01, 0.0, -0.3])
+    for seed in range(6):  # every band, NaN ratios, clamps, negative mass classes; the cached struct used again
+        state = stiffness_state(part, seed)
+        force_n, torque_nm = float(np.linalg.norm(force_world_n)), float(np.linalg.norm(torque_world_nm))
+        data = encoder.encode(3, 4 + seed, state, force_n, torque_nm)
+        reference = rclpy_stiffness_state(3, 4 + seed, "scene", state, force_world_n, torque_world_nm)
+        assert same_bytes_but_padding(data, serialize_message(reference), encoder.padding_mask(part))
+        assert same_message_nan_equal(deserialize_message(data, StiffnessStateMsg), reference)
+    nothing = encoder.encode(3, 4, None, 0.0, 0.0)  # nothing held
+    reference = rclpy_stiffness_state(3, 4, "scene", None, np.zeros(3), np.zeros(3))
+    assert same_bytes_but_padding(nothing, serialize_message(reference), encoder.padding_mask(""))
+    assert same_message_nan_equal(deserialize_message(nothing, StiffnessStateMsg), reference)
 
 
 def test_rosbags_reads_a_spring_as_the_interface_defines_it() -> None:

@@ -11,7 +11,8 @@ which a scene fixes, so the bytes are packed by one ``struct.Struct`` built once
 hand's rate on the newest array, read it back the same way (``decode_part_states``: 6 us for 2 parts
 against 78 us for rclpy's deserialization; 45 against 130 us with the checks of each part's sample).
 The stiffness controller sends a spring and a wrench with every hand pose, before anything else it does
-for that pose: packed, they take 2.2 and 0.4 us, against 28 and 10 us for rclpy's objects and serialization.
+for that pose: packed, they take 2.2 and 0.4 us, against 28 and 10 us for rclpy's objects and serialization;
+its stiffness state too.
 test/ros/test_cdr.py checks the bytes against rclpy's own serialization and reads them back
 with rclpy and rosbags.
 
@@ -22,6 +23,7 @@ as a uint32 length (with the terminating NUL), the bytes and the NUL; sequences 
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from virdas_ros.core.errors import InputError
-from virdas_ros.core.stiffness.records import SpringCommand
+from virdas_ros.core.stiffness.records import SpringCommand, StiffnessState
 from virdas_ros.physics.interface import PartOutputs
 
 _ENCAPSULATION_LE = b"\x00\x01\x00\x00"
@@ -181,6 +183,37 @@ class HandSpringEncoder(_PerPartEncoder):
                            *spring.hand_velocity_m_s.tolist(), *spring.hand_angular_velocity_rad_s.tolist(),
                            *carried_force_n.tolist(), bool(geometric), *part_state_stamp, *part_com_m.tolist(),
                            *part_quat_xyzw.tolist())
+
+
+class StiffnessStateEncoder(_PerPartEncoder):
+    """Serializes ``virdas_msgs/StiffnessState`` from the core's record of one update (None: nothing held)."""
+
+    _BAND_CODES = {"not_evaluated": 0, "below": 1, "in": 2, "above": 3, "wrong_direction": 4}  # StiffnessState.BAND_*
+
+    def _fields(self, layout: _Layout) -> None:
+        layout.field("??", 2, 1)  # grasped, constrained
+        layout.field("h", 2, 2)  # mass_class
+        layout.doubles(4)  # force and torque stiffness (used), force and torque damping
+        layout.field("?", 1, 1)  # clamp_active
+        layout.doubles(2)  # displacement_ratio, rotation_ratio
+        layout.field("BB", 2, 1)  # band, rotation_band
+        layout.doubles(3)  # commanded_displacement_m, force_n, torque_nm
+        layout.field("?", 1, 1)  # hard_to_assemble
+
+    def encode(self, sec: int, nanosec: int, state: StiffnessState | None, force_n: float, torque_nm: float) -> bytes:
+        """The state of an update whose wrench had magnitudes ``force_n`` [N] and ``torque_nm`` [N m]."""
+        if state is None:
+            packer, _, name = self._layout("")
+            return packer.pack(_ENCAPSULATION_LE, sec, nanosec, *self._frame, *name, False, False, 0, 0.0, 0.0, 0.0, 0.0,
+                               False, math.nan, math.nan, 0, 0, 0.0, 0.0, 0.0, False)
+        force, torque = state.force, state.torque
+        packer, _, name = self._layout(state.part_name)
+        return packer.pack(_ENCAPSULATION_LE, sec, nanosec, *self._frame, *name, True, bool(state.constrained),
+                           int(state.mass_class), float(force.stiffness_used), float(torque.stiffness_used),
+                           float(force.damping), float(torque.damping), bool(force.clamp_active or torque.clamp_active),
+                           float(force.ratio), float(torque.ratio), self._BAND_CODES[force.band],
+                           self._BAND_CODES[torque.band], float(state.commanded_displacement_m), float(force_n),
+                           float(torque_nm), bool(state.hard_to_assemble))
 
 
 @dataclass(frozen=True)

@@ -21,17 +21,12 @@ from virdas_ros.ros.conversions import (
     arrays_to_pose, pose_to_arrays,
 )
 from virdas_ros.ros.log_gate import log_due
-from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, decode_part_states
+from virdas_ros.ros.cdr import HandSpringEncoder, HandWrenchEncoder, StiffnessStateEncoder, decode_part_states
 from virdas_ros.ros.topics import ASSEMBLY_EVENTS, EVENT_QOS, HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE, STREAM_QOS
 
 _IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 _ZERO3 = np.zeros(3)
 _NO_SPRING = SpringCommand(_ZERO3, _IDENTITY_XYZW, 0.0, 0.0, 0.0, 0.0, _ZERO3, _ZERO3)  # nothing held
-BAND_CODES = {
-    "not_evaluated": StiffnessStateMsg.BAND_NOT_EVALUATED, "below": StiffnessStateMsg.BAND_BELOW,
-    "in": StiffnessStateMsg.BAND_IN, "above": StiffnessStateMsg.BAND_ABOVE,
-    "wrong_direction": StiffnessStateMsg.BAND_WRONG_DIRECTION,
-}
 
 
 def hand_pose_arrays(message: PoseStamped, frame_id: str) -> tuple[np.ndarray, np.ndarray]:
@@ -93,30 +88,6 @@ def joint_geometries(message: JointSpecArray, known_parts) -> tuple[list[JointGe
     return joints, rejected
 
 
-def state_message(stamp: Time, frame_id: str, state: StiffnessState | None, force_world_n: np.ndarray,
-                  torque_world_nm: np.ndarray) -> StiffnessStateMsg:
-    """The stiffness state of one update (``state`` None: nothing held)."""
-    message = StiffnessStateMsg()
-    message.header.stamp, message.header.frame_id = stamp, frame_id
-    message.displacement_ratio = message.rotation_ratio = math.nan
-    message.band = message.rotation_band = StiffnessStateMsg.BAND_NOT_EVALUATED
-    if state is not None:
-        message.part, message.grasped, message.constrained = state.part_name, True, state.constrained
-        message.mass_class = state.mass_class
-        message.force_stiffness_n_per_m = state.force.stiffness_used
-        message.torque_stiffness_nm_per_rad = state.torque.stiffness_used
-        message.force_damping_n_s_per_m = state.force.damping
-        message.torque_damping_nm_s_per_rad = state.torque.damping
-        message.clamp_active = state.force.clamp_active or state.torque.clamp_active
-        message.displacement_ratio, message.rotation_ratio = state.force.ratio, state.torque.ratio
-        message.band, message.rotation_band = BAND_CODES[state.force.band], BAND_CODES[state.torque.band]
-        message.commanded_displacement_m = state.commanded_displacement_m
-        message.force_n = float(np.linalg.norm(force_world_n))
-        message.torque_nm = float(np.linalg.norm(torque_world_nm))
-        message.hard_to_assemble = state.hard_to_assemble
-    return message
-
-
 def event_message(stamp: Time, frame_id: str, kind: int, source: str, text: str, part: str | None = None,
                   value: float = math.nan, pose: PartSample | None = None) -> AssemblyEvent:
     """An AssemblyEvent about ``part`` (if any), with the part's pose (if known)."""
@@ -142,8 +113,9 @@ class StiffnessOutputs:
         self.event_publisher = node.create_publisher(AssemblyEvent, ASSEMBLY_EVENTS, EVENT_QOS)
         self.rejected_count = 0
         self._reported: set[str] = set()
-        # Spring and wrench go out with every hand pose, as bytes (ros/cdr.py: a few us against tens for rclpy).
+        # Spring, wrench and state go out with every hand pose, as bytes (ros/cdr.py: a few us against tens for rclpy).
         self._springs, self._wrenches = HandSpringEncoder(frame_id), HandWrenchEncoder(frame_id)
+        self._states = StiffnessStateEncoder(frame_id)
 
     def spring(self, stamp: Time, part: str, spring: SpringCommand, carried_n: np.ndarray, sample: PartSample) -> None:
         """The spring of this update, for the physics to evaluate at every step (published as soon as it is known)."""
@@ -165,9 +137,10 @@ class StiffnessOutputs:
     def state(self, stamp: Time, state: StiffnessState | None, force_world_n: np.ndarray | None = None,
               torque_world_nm: np.ndarray | None = None) -> None:
         """The stiffness state (``state`` None: nothing held) with the wrench's magnitudes (None: no wrench)."""
-        zero = np.zeros(3)
-        self.state_publisher.publish(state_message(stamp, self.frame_id, state, zero if force_world_n is None else force_world_n,
-                                                   zero if torque_world_nm is None else torque_world_nm))
+        # math.sqrt of the dot product: np.linalg.norm's own formula, without its dispatch
+        force_n = 0.0 if force_world_n is None or state is None else math.sqrt(float(force_world_n.dot(force_world_n)))
+        torque_nm = 0.0 if torque_world_nm is None or state is None else math.sqrt(float(torque_world_nm.dot(torque_world_nm)))
+        self.state_publisher.publish(self._states.encode(stamp.sec, stamp.nanosec, state, force_n, torque_nm))
 
     def event(self, kind: int, stamp: Time, text: str, part: str | None = None, value: float = math.nan,
               pose: PartSample | None = None) -> None:
