@@ -234,3 +234,30 @@ def test_the_spring_target_rotation_is_scipys_to_the_bit():
         target_xyzw, twist = follower_kernel.spring_target_rotation(hand, hand_at_grasp, part_at_grasp, part)
         assert np.array_equal(target_xyzw, target.as_quat())
         assert np.array_equal(twist, (target * Rotation.from_quat(part).inv()).as_rotvec())
+
+
+def test_the_compiled_spring_wrench_is_the_coupling_law_bit_for_bit():
+    """The physics' per-step spring (``follower_kernel.spring_wrench``) gives what ``core/coupling.spring_wrench``
+    gives with scipy, to the bit, held and extrapolated, on random springs and states (half turns included)."""
+    from virdas_ros.core.coupling import EXTRAPOLATION_HORIZON_S, HandSpring, spring_wrench
+
+    rng = np.random.default_rng(21)
+    for case in range(3000):
+        quats = rng.normal(size=(2, 4))
+        if case % 50 == 0:  # the part half a turn from the target
+            quats[1] = (Rotation.from_quat(quats[0]) * Rotation.from_rotvec([0.0, 0.0, math.pi])).as_quat()
+        spring = HandSpring.validated("p", 0.0, rng.normal(size=3), quats[0] / np.linalg.norm(quats[0]),
+                                      *rng.uniform(0.0, 500.0, size=4), rng.normal(size=3), rng.normal(size=3),
+                                      rng.normal(size=3))
+        com, velocity, angular = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        elapsed_s = float(rng.choice([0.0, -0.01, rng.uniform(0.0, 0.2)]))
+        for extrapolate in (True, False):
+            expected = spring_wrench(spring, elapsed_s, com, quats[1], velocity, angular, extrapolate)
+            bounded_s = min(elapsed_s, EXTRAPOLATION_HORIZON_S) if extrapolate and elapsed_s > 0.0 else 0.0
+            got = follower_kernel.spring_wrench(
+                spring.target_position_m, spring.target_quat_xyzw, spring.hand_linear_velocity_m_s,
+                spring.hand_angular_velocity_rad_s, spring.carried_force_n, spring.force_stiffness_n_per_m,
+                spring.force_damping_n_s_per_m, spring.torque_stiffness_nm_per_rad, spring.torque_damping_nm_s_per_rad,
+                bounded_s, com, quats[1], velocity, angular)
+            np.testing.assert_array_equal(got[0], expected[0])
+            np.testing.assert_array_equal(got[1], expected[1])

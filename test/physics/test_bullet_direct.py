@@ -135,3 +135,28 @@ def test_the_warm_ups_compile_the_signatures_a_real_engine_step_uses():
         engine.close()
     assert [list(kernel.signatures) for kernel in kernels] == before
     assert all(len(signatures) == 1 for signatures in before), before
+
+
+def test_a_held_spring_on_a_real_engine_uses_the_compiled_law_s_warmed_up_signature():
+    """The physics evaluates the hand spring at every step with ``follower_kernel.spring_wrench``; the arrays the
+    engine gives must match the signature the warm-up compiled (another would compile inside a step)."""
+    from virdas_ros.core.coupling import HandSpring
+    from virdas_ros.core.stiffness import follower_kernel
+    from virdas_ros.physics.hand_input import HandInput
+
+    engine = BulletEngine(load_scene(SCENES / "peg_in_hole.yaml"))
+    try:
+        held = HandInput(engine, wrench_timeout_s=0.2, spring_timeout_s=1.0, spring_extrapolate=True,
+                         geometric_stiffness=(100.0, 1.0), geometric_time_constant_s=0.05)
+        before = list(follower_kernel.spring_wrench.signatures)
+        target_m = engine.com2world("peg")[:3, 3] + np.array([0.0, 0.0, 0.02])
+        held.spring_seen = True
+        held.take_spring(HandSpring.validated("peg", 0.0, target_m, [0.0, 0.0, 0.0, 1.0], 50.0, 0.01, 1.5, 1e-4,
+                                              [0.0, 0.0, 0.1], [0.0, 0.0, 0.0], [0.0, 0.0, 0.3]))
+        for _ in range(200):
+            held.apply(0.0)
+            engine.step(1)
+        assert engine.com2world("peg")[2, 3] > target_m[2] - 0.02 + 0.005  # pulled up toward the target
+        assert list(follower_kernel.spring_wrench.signatures) == before and len(before) == 1, before
+    finally:
+        engine.close()

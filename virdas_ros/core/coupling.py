@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
-from virdas_ros.core.stiffness import as_positive
+from virdas_ros.core.stiffness import as_positive, follower_kernel
 
 EXTRAPOLATION_HORIZON_S = 0.1
 """Longest stretch [s] the target is moved on with the hand's velocity: a spring older than that
@@ -101,6 +101,19 @@ def spring_wrench(spring: HandSpring, elapsed_s: float, com_m: np.ndarray, quat_
     torque_nm = (spring.torque_stiffness_nm_per_rad * twist_error_rad
                  + spring.torque_damping_nm_s_per_rad * (spring.hand_angular_velocity_rad_s - angular_velocity_rad_s))
     return force_n, torque_nm
+
+
+def spring_wrench_compiled(spring: HandSpring, elapsed_s: float, com_m: np.ndarray, quat_xyzw: np.ndarray,
+                           linear_velocity_m_s: np.ndarray, angular_velocity_rad_s: np.ndarray,
+                           extrapolate: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`spring_wrench`, the same to the bit, in one compiled call (``follower_kernel.spring_wrench``): the
+    physics evaluates it at every step. The arrays are float64 and one-dimensional, as the engine gives them."""
+    bounded_s = min(elapsed_s, EXTRAPOLATION_HORIZON_S) if extrapolate and elapsed_s > 0.0 else 0.0
+    return follower_kernel.spring_wrench(
+        spring.target_position_m, spring.target_quat_xyzw, spring.hand_linear_velocity_m_s,
+        spring.hand_angular_velocity_rad_s, spring.carried_force_n, spring.force_stiffness_n_per_m,
+        spring.force_damping_n_s_per_m, spring.torque_stiffness_nm_per_rad, spring.torque_damping_nm_s_per_rad,
+        bounded_s, com_m, quat_xyzw, linear_velocity_m_s, angular_velocity_rad_s)
 
 
 def step_matrix(stiffness: float, damping: float, inertia: float, timestep_s: float) -> np.ndarray:

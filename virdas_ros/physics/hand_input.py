@@ -22,7 +22,8 @@ from collections.abc import Iterable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.core.coupling import HandSpring, spring_target, spring_wrench
+from virdas_ros.core.coupling import HandSpring, spring_target, spring_wrench_compiled
+from virdas_ros.core.stiffness import follower_kernel
 from virdas_ros.core.geometric_goal import approach_fraction, step_toward, wrench_goal
 from virdas_ros.physics.interface import PhysicsEngine
 
@@ -66,6 +67,7 @@ class HandInput:
         self.goals: dict[str, tuple[np.ndarray, Rotation]] = {}
         self.grasp_poses: dict[str, np.ndarray] = {}  # part -> its (4, 4) COM pose when the wrenches began
         self.targets: dict[str, tuple[np.ndarray, Rotation]] = {}
+        follower_kernel.warm_up()  # once per process: no step waits for numba
 
     def holds(self, part: str) -> bool:
         return part in self.wrenches or part in self.springs
@@ -144,8 +146,8 @@ class HandInput:
                 self._step_toward(part, target_m, target_rotation)
                 continue
             position_m, quaternion_xyzw, linear_m_s, angular_rad_s = engine.com_state(part)
-            force_n, torque_nm = spring_wrench(spring, elapsed_s, position_m, quaternion_xyzw,
-                                               linear_m_s, angular_rad_s, self.spring_extrapolate)
+            force_n, torque_nm = spring_wrench_compiled(spring, elapsed_s, position_m, quaternion_xyzw,
+                                                        linear_m_s, angular_rad_s, self.spring_extrapolate)
             engine.apply_wrench(part, force_n, torque_nm)
         return expired
 

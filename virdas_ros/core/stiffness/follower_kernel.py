@@ -1,5 +1,5 @@
 """The follower's integration over one update interval compiled with numba, on quaternions (and the
-update's rotation displacements, with the same formulas).
+update's rotation displacements, and the physics' evaluation of the hand spring, with the same formulas).
 
 ``_Follower.step_in_physics`` integrates the free part step by step as the physics does (1 ms
 steps, so 10 of them per 100 Hz hand pose), and each step with scipy's ``Rotation`` (a relative
@@ -172,6 +172,36 @@ def spring_target_rotation(hand_xyzw, hand_at_grasp_xyzw, part_at_grasp_xyzw, pa
     return target, twist
 
 
+@njit(cache=True, error_model="numpy")
+def spring_wrench(target_position_m, target_xyzw, hand_velocity_m_per_s, hand_angular_velocity_rad_per_s, carried_force_n,
+                  force_stiffness_n_per_m, force_damping_n_s_per_m, torque_stiffness_nm_per_rad, torque_damping_nm_s_per_rad,
+                  elapsed_s, com_m, quat_xyzw, velocity_m_per_s, angular_velocity_rad_per_s):
+    """``core/coupling.spring_wrench`` compiled: force [N] and torque [N m] of a hand spring on a part's state, the
+    target moved on by ``elapsed_s`` of the hand's velocities when that is > 0 (the caller bounds it), with scipy's
+    formulas and order of operations (the physics evaluates it at every step: about 40 us with Rotation objects)."""
+    target, turn, moved, part_inverse, relative, twist = (np.empty(4), np.empty(4), np.empty(4), np.empty(4),
+                                                         np.empty(4), np.empty(3))
+    position = target_position_m.copy()
+    _normalised(target_xyzw, target, False)
+    if elapsed_s > 0.0:
+        for a in range(3):
+            position[a] = target_position_m[a] + elapsed_s * hand_velocity_m_per_s[a]
+        _from_rotvec(elapsed_s * hand_angular_velocity_rad_per_s[0], elapsed_s * hand_angular_velocity_rad_per_s[1],
+                     elapsed_s * hand_angular_velocity_rad_per_s[2], turn)
+        _compose(turn, target, moved)
+        target[:] = moved
+    _normalised(quat_xyzw, part_inverse, True)
+    _compose(target, part_inverse, relative)
+    _as_rotvec(relative, twist)
+    force, torque = np.empty(3), np.empty(3)
+    for a in range(3):
+        force[a] = (force_stiffness_n_per_m * (position[a] - com_m[a])
+                    + force_damping_n_s_per_m * (hand_velocity_m_per_s[a] - velocity_m_per_s[a]) + carried_force_n[a])
+        torque[a] = (torque_stiffness_nm_per_rad * twist[a]
+                     + torque_damping_nm_s_per_rad * (hand_angular_velocity_rad_per_s[a] - angular_velocity_rad_per_s[a]))
+    return force, torque
+
+
 _warm = False
 
 
@@ -187,8 +217,9 @@ def warm_up() -> None:
     finite_and_near(zero, zero, zero, zero, 1e3)
     rotation_displacements(np.tile(quat, (3, 1)), np.tile(quat, (3, 1)))
     spring_target_rotation(quat, quat, quat, quat)
+    spring_wrench(zero, quat, zero, zero, zero, 1.0, 1.0, 1.0, 1.0, 0.0, zero, quat, zero, zero)
     _warm = True
 
 
-KERNELS = (follow_spring, finite_and_near, rotation_displacements, spring_target_rotation)
+KERNELS = (follow_spring, finite_and_near, rotation_displacements, spring_target_rotation, spring_wrench)
 
