@@ -231,7 +231,7 @@ class StiffnessControllerNode(Node):
         # The clamp must hold for the delay this graph really has (separate processes, a busy machine).
         delay_s = self.delay.estimate_s(now_s) if self.params.measure_loop_delay else None
         try:
-            command = self.controller.update(  # the spring goes out as soon as the core has it
+            command = self.controller.update(  # its spring goes out at once, unless it is the early one again
                 self.stamps.stamp_s, hand, (sample.com_m, sample.quat_xyzw), sample.twist, motion.constrained,
                 motion.free_motion, name, delay_s, self.delay.silent,
                 on_spring=lambda spring: None if early is not None and spring.same_as(early) else self.out.spring(
