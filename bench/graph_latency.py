@@ -436,6 +436,27 @@ def _cpu_s(process) -> float:
     return times.user + times.system
 
 
+def host_bare_step_us(blocks: int = 30, steps: int = 10) -> float:
+    """The host's speed now: the median bare Bullet step of the mechanism's world [us] (44 on this 2-core
+    machine when quiet; twice that in its slow phases, when every figure of a case is slower too)."""
+    from virdas_ros.physics.engine import BulletEngine
+    from virdas_ros.physics.scene_loader import load_scene
+
+    import pybullet
+
+    engine = BulletEngine(load_scene(REPOSITORY / "scenes" / "mechanism.yaml"))
+    try:
+        times_s = []
+        for _ in range(blocks):
+            start = time.perf_counter()
+            for _ in range(steps):
+                pybullet.stepSimulation(physicsClientId=engine.client)
+            times_s.append((time.perf_counter() - start) / steps)
+        return float(np.median(times_s)) * 1e6
+    finally:
+        engine.close()
+
+
 def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path, env: dict[str, str],
              probe: Probe, log, pose_rate_hz: float = POSE_RATE_HZ) -> dict:
     """One measurement: start the graph and the driver, grasp, measure ``duration_s``, stop, analyse."""
@@ -477,7 +498,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     probe.states.clear()
     probe.held = ""
     result: dict = {"layout": layout, "publish_rate_hz": publish_rate_hz, "pose_rate_hz_nominal": pose_rate_hz,
-                    "duration_s": duration_s}
+                    "duration_s": duration_s, "host_bare_step_us": host_bare_step_us()}  # before the graph starts
     try:
         # 180 s: at a load average of 14 on 2 cores the separate graph did not answer within 60 s.
         if not probe.spin_until(lambda: len(probe.wrenches) > 100 and len(probe.states) > 10, 180.0):
@@ -684,7 +705,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              "Losses: the driver stops first and the graph drains before it is stopped, so what is missing was "
              "dropped (a full KEEP_LAST queue), not in flight.", ""]
     header = [*LABEL, "(a) p50", "(a) p99", "(a) max", "(b) p50", "(b) p99", "(b) max", "target (b) p99", "reached",
-              "stretch (b) p99", "reached", "steal [%]"]
+              "stretch (b) p99", "reached", "steal [%]", "host step [us]"]
     rows = []
     for r in results:
         a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
@@ -692,11 +713,14 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
         rows.append([*_label(r), a["p50_ms"], a["p99_ms"], a["max_ms"], b["p50_ms"], b["p99_ms"], b["max_ms"],
                      "-" if target is None else f"{target:g} ms", _verdict(b["p99_ms"], target),
                      "-" if stretch is None else f"{stretch:g} ms", _verdict(b["p99_ms"], stretch),
-                     f"{r.get('steal_percent', math.nan):.1f}"])
+                     f"{r.get('steal_percent', math.nan):.1f}", f"{r.get('host_bare_step_us', math.nan):.0f}"])
     lines += ["## Latency [ms]", "", "(a) hand pose -> `/hand/wrench` (the stiffness controller, exact match by "
               "stamp); (b) hand pose -> `/parts/states` that reflects it (end to end). `steal`: the share of the "
               "window's CPU time the hypervisor gave to other guests while this machine's CPUs had work "
-              "(`steal` in /proc/stat, psutil): time no process here could run, whatever it did.", "",
+              "(`steal` in /proc/stat, psutil): time no process here could run, whatever it did. `host step`: the "
+              "median bare Bullet step of the mechanism's world, timed in this process just before the case's graph "
+              "starts: the host's speed at the time (44 us when this machine is quiet, up to twice that in its "
+              "slow phases).", "",
               markdown_table(header, rows), "", "![CDF](graph_latency_cdf.png)", ""]
     hop_header = [*LABEL, "pose -> controller", "pose -> wrench at physics",
                   "wrench at physics -> state published", "pose -> state published", "pose -> state received"]
