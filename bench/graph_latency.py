@@ -189,6 +189,7 @@ def _record_path(name: str) -> Path | None:
 
 def _instrumented_classes():
     from virdas_ros.nodes.physics import PhysicsNode
+    from virdas_ros.ros.cdr import header_stamp
     from virdas_ros.nodes.stiffness_controller import StiffnessControllerNode
 
     class RecordingPhysics(PhysicsNode):
@@ -207,10 +208,9 @@ def _instrumented_classes():
             self.wrench_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
             super().handle_wrench(message)
 
-        def handle_spring(self, message) -> None:  # the hand's input when the spring is evaluated here
-            stamp = message.header.stamp
-            self.spring_rows.append((stamp_to_ns(stamp.sec, stamp.nanosec), time.time_ns()))
-            super().handle_spring(message)
+        def on_spring_data(self, data: bytes) -> None:  # the hand's input when the spring is evaluated here
+            self.spring_rows.append((stamp_to_ns(*header_stamp(data)), time.time_ns()))
+            super().on_spring_data(data)
 
         def on_tick(self) -> None:
             started_ns, steps_before = time.perf_counter_ns(), self.steps_done

@@ -16,6 +16,7 @@ from virdas_msgs.msg import AssemblyEvent, ContactConstraintArray, HandWrench, J
 from virdas_ros.core.errors import InputError
 from virdas_ros.nodes.physics import PhysicsNode
 from virdas_ros.physics.checkpoint import scene_digest
+from virdas_ros.ros.cdr import header_stamp
 from virdas_ros.ros.conversions import seconds_to_time as _stamp
 from virdas_ros.ros.topics import (
     ASSEMBLY_EVENTS, CLOCK, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, PART_CONTACTS, PART_STATES, STREAM_QOS,
@@ -375,8 +376,8 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
     assert ros_graph.spin_until(lambda: springs.get_subscription_count() > 0)
     handled = []
-    handle_spring = node.handle_spring
-    node.handle_spring = lambda message: (handled.append(message.header.stamp), handle_spring(message))
+    on_spring_data = node.on_spring_data
+    node.on_spring_data = lambda data: (handled.append(header_stamp(data)), on_spring_data(data))
     target_m = node.engine.com2world("peg")[:3, 3] + np.array([0.0, 0.0, 0.02])
     count = 200
     for k in range(count):
@@ -384,9 +385,27 @@ def test_springs_that_queue_up_are_taken_together_and_the_newest_is_evaluated(ro
     newest_s = 0.01 * (count - 1)
     assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(newest_s), 10.0)
     assert len(handled) == count  # every spring is checked, in order
-    handled_ns = [Time.from_msg(stamp).nanoseconds for stamp in handled]
+    handled_ns = [sec * 1_000_000_000 + nanosec for sec, nanosec in handled]
     assert handled_ns == sorted(handled_ns)
     assert 0 < callbacks.count(HAND_SPRING) < count
+
+
+def test_a_spring_whose_bytes_are_not_a_spring_is_one_rejection_and_the_next_spring_holds(ros_graph):
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_SPRING
+
+    node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True)
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    events = listen(ros_graph, helper, AssemblyEvent, ASSEMBLY_EVENTS)
+    assert ros_graph.spin_until(lambda: springs.get_subscription_count() > 0
+                                and node.event_publisher.get_subscription_count() > 0)
+    springs.publish(b"\x00\x01\x00\x00" + bytes(16))  # CDR, but cut short
+    assert ros_graph.spin_until(lambda: any(e.kind == AssemblyEvent.KIND_REJECTED_INPUT for e in events), 5.0)
+    assert "not a HandSpring" in events[-1].message and not node.springs
+    springs.publish(hand_spring("peg", 0.0, node.engine.com2world("peg")[:3, 3]))
+    assert ros_graph.spin_until(lambda: "peg" in node.springs, 5.0)
 
 
 @pytest.mark.parametrize("mode", ["physical", "geometric"])

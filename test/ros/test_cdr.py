@@ -19,7 +19,8 @@ from virdas_ros.core.errors import InputError
 from virdas_ros.core.stiffness import SpringCommand
 from virdas_ros.core.stiffness.records import SpringState, StiffnessState
 from virdas_ros.ros.cdr import (
-    HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, StiffnessStateEncoder, decode_part_states, header_stamp,
+    HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, StiffnessStateEncoder, decode_hand_spring, decode_part_states,
+    header_stamp,
 )
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
@@ -205,6 +206,29 @@ def test_a_wrench_is_the_bytes_rclpy_writes_and_reads_back_as_the_same_message(p
     t.x, t.y, t.z = torque_nm.tolist()
     assert same_bytes_but_padding(data, serialize_message(reference), HandWrenchEncoder("scene").padding_mask(part))
     assert deserialize_message(data, HandWrench) == reference
+
+
+@pytest.mark.parametrize("part", PART_NAMES)
+@pytest.mark.parametrize("frame_id", ["scene", "world", ""])
+def test_rclpys_bytes_of_a_spring_decode_to_its_values(part, frame_id) -> None:
+    for seed in range(3):
+        values = spring_values(seed)
+        decoded = decode_hand_spring(serialize_message(rclpy_spring(7, 1000 + seed, frame_id, part, values)))
+        assert (decoded.sec, decoded.nanosec, decoded.part, decoded.geometric) == (7, 1000 + seed, part, values["geometric"])
+        for name in ("target_position_m", "target_quat_xyzw", "carried_force_n"):
+            np.testing.assert_array_equal(getattr(decoded, name), values[name])
+        np.testing.assert_array_equal(decoded.hand_linear_velocity_m_s, values["hand_velocity_m_s"])
+        np.testing.assert_array_equal(decoded.hand_angular_velocity_rad_s, values["hand_angular_velocity_rad_s"])
+        assert (decoded.force_stiffness_n_per_m, decoded.torque_stiffness_nm_per_rad, decoded.force_damping_n_s_per_m,
+                decoded.torque_damping_nm_s_per_rad) == tuple(values[k] for k in (
+                    "force_stiffness_n_per_m", "torque_stiffness_nm_per_rad", "force_damping_n_s_per_m",
+                    "torque_damping_nm_s_per_rad"))
+
+
+@pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x00\x00\x00" + bytes(64), b"\x00\x01\x00\x00" + bytes(20)])
+def test_bytes_that_are_not_a_spring_are_a_clear_error(data) -> None:
+    with pytest.raises(InputError, match="hand spring"):
+        decode_hand_spring(data)
 
 
 BANDS = ("not_evaluated", "below", "in", "above", "wrong_direction")

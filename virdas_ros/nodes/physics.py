@@ -22,7 +22,7 @@ from visualization_msgs.msg import MarkerArray
 from virdas_msgs.msg import (
     AssemblyEvent, ContactConstraintArray, HandSpring, HandWrench, JointSpecArray, PartStateArray, StiffnessState,
 )
-from virdas_ros.core.errors import VirdasError
+from virdas_ros.core.errors import InputError, VirdasError
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.core.replay_queue import ReplayQueue
@@ -33,6 +33,7 @@ from virdas_ros.physics.hand_input import HandInput
 from virdas_ros.physics.interface import PhysicsEngine
 from virdas_ros.physics.interference_report import InterferenceReport
 from virdas_ros.physics.scene_loader import load_scene
+from virdas_ros.ros.cdr import DecodedHandSpring, decode_hand_spring
 from virdas_ros.ros.conversions import seconds_to_time, time_to_seconds
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.log_gate import log_due
@@ -91,10 +92,11 @@ class PhysicsNode(Node):
             self.get_logger().info(f"re-simulating {len(self.replay)} recorded inputs from {p.replay_inputs}")
         # (subscription, handler), taken before each lockstep step. Each callback takes what waits behind its message
         # too: the newest input holds (one per wake-up would lag the hand). Handlers looked up at each call: tests wrap them.
-        # Raw (bytes): the wrench and the stiffness state are deserialized only when used.
+        # Raw (bytes): the spring is read without rclpy's message objects, the wrench and the stiffness state
+        # deserialized only when used.
         inputs: list[tuple[type, str, str, QoSProfile, bool]] = [] if p.replay_inputs else [
             (JointSpecArray, JOINT_SPECS, "on_joint_specs", LATCHED_QOS, False),
-            (HandSpring, HAND_SPRING, "handle_spring", STREAM_QOS, False),
+            (HandSpring, HAND_SPRING, "on_spring_data", STREAM_QOS, True),
             (HandWrench, HAND_WRENCH, "on_wrench_data", STREAM_QOS, True)]
         inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state_data", STREAM_QOS, True))
         self._input_subscriptions = []
@@ -102,7 +104,7 @@ class PhysicsNode(Node):
         for message_type, topic, name, qos, raw in inputs:
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
-            after = self.step_for_new_spring if step_on_spring and name == "handle_spring" else None
+            after = self.step_for_new_spring if step_on_spring and name == "on_spring_data" else None
             self._input_subscriptions.append(
                 (subscription_taking_waiting(self, message_type, topic, handle, qos, after, raw), handle))
         self.last_markers_s, self.publishes = -math.inf, 0
@@ -173,6 +175,14 @@ class PhysicsNode(Node):
                 self.get_logger().error(f"cannot write checkpoint {self.checkpoints.path}: {error}")
 
     # --- inputs ------------------------------------------------------------------------------
+    def on_spring_data(self, data: bytes) -> None:
+        try:
+            spring = decode_hand_spring(data)
+        except InputError as error:
+            self.reject(str(error), [])
+        else:
+            self.handle_spring(spring)
+
     def on_wrench_data(self, data: bytes) -> None:
         """A serialized hand wrench: the input until a spring has come, then the viewers' copy, not even deserialized."""
         if self.hand.spring_seen:
@@ -201,7 +211,7 @@ class PhysicsNode(Node):
         else:
             self.hand.take_wrench(part, force_n, torque_nm)
 
-    def handle_spring(self, message: HandSpring) -> None:
+    def handle_spring(self, message: HandSpring | DecodedHandSpring) -> None:
         """The stiffness controller's spring for the held part ("" = nothing held), evaluated from the next step on."""
         self.end_resume_hold("the hand spring is back")
         self.hand.spring_seen = True

@@ -280,6 +280,48 @@ def decode_part_states(data: bytes) -> DecodedPartStates:
     return DecodedPartStates(sec, nanosec, frame_id, names, values, fixed, constrained, grasped)
 
 
+@dataclass(frozen=True)
+class DecodedHandSpring:
+    """A serialized ``virdas_msgs/HandSpring`` read back (scene frame): its stamp, part ("" = nothing held), target,
+    gains, hand velocities and carried force, as ``HandSpringEncoder`` packs them."""
+
+    sec: int
+    nanosec: int
+    part: str
+    target_position_m: np.ndarray
+    target_quat_xyzw: np.ndarray
+    force_stiffness_n_per_m: float
+    torque_stiffness_nm_per_rad: float
+    force_damping_n_s_per_m: float
+    torque_damping_nm_s_per_rad: float
+    hand_linear_velocity_m_s: np.ndarray
+    hand_angular_velocity_rad_s: np.ndarray
+    carried_force_n: np.ndarray
+    geometric: bool
+
+
+_SPRING_VALUES = struct.Struct("<20d?")
+
+
+def decode_hand_spring(data: bytes) -> DecodedHandSpring:
+    """Read a serialized (little-endian CDR) HandSpring without building rclpy message objects (the physics takes
+    one per hand pose); InputError for bytes that are not one. The part state it was computed on is not read."""
+    try:
+        if bytes(data[:2]) != _ENCAPSULATION_LE[:2]:
+            raise InputError(f"hand spring: not a little-endian CDR message (representation {bytes(data[:2]).hex()})")
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        _, offset = _string(data, 12)  # header.frame_id
+        offset += -(offset - 4) % 4
+        part, offset = _string(data, offset)
+        offset += -(offset - 4) % 8
+        *values, geometric = _SPRING_VALUES.unpack_from(data, offset)
+    except (struct.error, UnicodeDecodeError) as error:
+        raise InputError(f"hand spring: not a HandSpring ({len(data)} bytes): {error}") from error
+    v = np.array(values, dtype=float)
+    return DecodedHandSpring(sec, nanosec, part, v[0:3], v[3:7], float(v[7]), float(v[8]), float(v[9]), float(v[10]),
+                             v[11:14], v[14:17], v[17:20], bool(geometric))
+
+
 def _string(data: bytes, offset: int) -> tuple[str, int]:
     """A CDR string at ``offset`` (already aligned): its text and the offset after it."""
     (length,) = _UINT32.unpack_from(data, offset)

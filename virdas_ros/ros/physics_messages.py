@@ -26,7 +26,7 @@ from virdas_ros.ros.conversions import (
     joint_geometry, array_to_point, array_to_vector3, arrays_to_pose, point_to_array, quaternion_to_array, time_to_seconds,
     wrench_to_arrays,
 )
-from virdas_ros.ros.cdr import PartStatesEncoder
+from virdas_ros.ros.cdr import DecodedHandSpring, PartStatesEncoder
 from virdas_ros.ros.topics import HAND_SPRING, HAND_WRENCH, JOINT_SPECS, SCENE_FRAME
 
 
@@ -117,10 +117,17 @@ def wrench_from_msg(message: HandWrench, part_names: Collection[str]) -> tuple[n
     return wrench_to_arrays(message.wrench, f"hand wrench on {part!r}")
 
 
-def spring_from_msg(message: HandSpring, part_names: Collection[str]) -> Spring:
-    """A hand spring on a part of ``part_names`` as the core's checked spring; InputError for a bad one."""
+def spring_from_msg(message: HandSpring | DecodedHandSpring, part_names: Collection[str]) -> Spring:
+    """A hand spring (a message, or one read from its bytes) on a part of ``part_names`` as the core's checked
+    spring; InputError for a bad one."""
     if message.part not in part_names:
         raise InputError(f"hand spring names unknown part {message.part!r}")
+    if isinstance(message, DecodedHandSpring):
+        return Spring.validated(
+            message.part, message.sec + message.nanosec * 1e-9, message.target_position_m, message.target_quat_xyzw,
+            message.force_stiffness_n_per_m, message.torque_stiffness_nm_per_rad, message.force_damping_n_s_per_m,
+            message.torque_damping_nm_s_per_rad, message.hand_linear_velocity_m_s, message.hand_angular_velocity_rad_s,
+            message.carried_force_n, message.geometric)
     return Spring.validated(
         message.part, time_to_seconds(message.header.stamp), point_to_array(message.target_position),
         quaternion_to_array(message.target_orientation), message.force_stiffness_n_per_m,
