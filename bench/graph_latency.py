@@ -881,15 +881,18 @@ def discussion(results: list[dict]) -> list[str]:
                        f"gets {r['cpu_percent_of_one_core'].get('physics', math.nan):.0f} % of a core, so its "
                        "executor has little time left for the wrench subscription, whose queue fills as well "
                        "(the likely mechanism; the executor itself was not traced).")
-    out += ["- **The state period.** Below saturation a wrench waits for the next physics tick, half a publish "
-            "period on average (5 ms at 100 Hz, 0.5 ms at 1000 Hz): the 1 ms composed stretch target needs states at "
-            "1 kHz in any case.", "",
+    out += ["- **The state period.** Below saturation a spring waits for the next physics step: with a state "
+            "every step (1 kHz here) the physics takes that step as the spring arrives (`step_on_spring`), so "
+            "the wait is the step's own time; with states at 100 Hz it is half a publish period on average (5 ms).",
+            "- **The host.** `steal` and `host step` in the first table: time the hypervisor gave to other guests, "
+            "and the host's speed before the case (docs/benchmarks.md, \"Graph latency: what its tail follows\": "
+            "at 100 Hz every hop wakes an idle virtual CPU, which this machine halts at once).", "",
             "In the separate layout the controller takes every pose waiting and acts on the newest "
-            "(`newest_pose_only`), and the physics applies every waiting spring in order, so neither works "
-            "through a stale queue; the composed graph keeps one update per pose, since it replays recordings "
-            "on one executor. What would reach the stretch targets (not done): a controller callback well "
-            "under 1 ms (the spring published before the band evaluation and the tuning, the update's "
-            "rotations compiled as the follower is), and a core per busy node.", ""]
+            "(`newest_pose_only`) and sends its spring before it reads the part states, and the physics applies "
+            "every waiting spring in order, so neither works through a stale queue; the composed graph keeps one "
+            "update per pose, since it replays recordings on one executor. What would reach the stretch targets "
+            "(not done): a controller callback well under 1 ms at 1 kHz (its update compiled whole, not only its "
+            "rotations), and a core per busy node.", ""]
     return out
 
 
