@@ -215,14 +215,12 @@ def test_rclpys_bytes_of_a_spring_decode_to_its_values(part, frame_id) -> None:
         values = spring_values(seed)
         decoded = decode_hand_spring(serialize_message(rclpy_spring(7, 1000 + seed, frame_id, part, values)))
         assert (decoded.sec, decoded.nanosec, decoded.part, decoded.geometric) == (7, 1000 + seed, part, values["geometric"])
-        for name in ("target_position_m", "target_quat_xyzw", "carried_force_n"):
-            np.testing.assert_array_equal(getattr(decoded, name), values[name])
-        np.testing.assert_array_equal(decoded.hand_linear_velocity_m_s, values["hand_velocity_m_s"])
-        np.testing.assert_array_equal(decoded.hand_angular_velocity_rad_s, values["hand_angular_velocity_rad_s"])
-        assert (decoded.force_stiffness_n_per_m, decoded.torque_stiffness_nm_per_rad, decoded.force_damping_n_s_per_m,
-                decoded.torque_damping_nm_s_per_rad) == tuple(values[k] for k in (
-                    "force_stiffness_n_per_m", "torque_stiffness_nm_per_rad", "force_damping_n_s_per_m",
-                    "torque_damping_nm_s_per_rad"))
+        expected = np.concatenate([values["target_position_m"], values["target_quat_xyzw"],
+                                   [values[k] for k in ("force_stiffness_n_per_m", "torque_stiffness_nm_per_rad",
+                                                        "force_damping_n_s_per_m", "torque_damping_nm_s_per_rad")],
+                                   values["hand_velocity_m_s"], values["hand_angular_velocity_rad_s"],
+                                   values["carried_force_n"]])
+        np.testing.assert_array_equal(decoded.values, expected)
 
 
 @pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x00\x00\x00" + bytes(64), b"\x00\x01\x00\x00" + bytes(20)])

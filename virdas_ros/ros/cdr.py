@@ -282,21 +282,14 @@ def decode_part_states(data: bytes) -> DecodedPartStates:
 
 @dataclass(frozen=True)
 class DecodedHandSpring:
-    """A serialized ``virdas_msgs/HandSpring`` read back (scene frame): its stamp, part ("" = nothing held), target,
-    gains, hand velocities and carried force, as ``HandSpringEncoder`` packs them."""
+    """A serialized ``virdas_msgs/HandSpring`` read back: its stamp, part ("" = nothing held), ``values`` (20,) in
+    the message's order (target position (3) [m] and orientation xyzw (4), Cf, Cs, D, Ds, hand velocity (3) [m/s]
+    and angular velocity (3) [rad/s], carried force (3) [N], scene frame) and ``geometric``."""
 
     sec: int
     nanosec: int
     part: str
-    target_position_m: np.ndarray
-    target_quat_xyzw: np.ndarray
-    force_stiffness_n_per_m: float
-    torque_stiffness_nm_per_rad: float
-    force_damping_n_s_per_m: float
-    torque_damping_nm_s_per_rad: float
-    hand_linear_velocity_m_s: np.ndarray
-    hand_angular_velocity_rad_s: np.ndarray
-    carried_force_n: np.ndarray
+    values: np.ndarray
     geometric: bool
 
 
@@ -317,9 +310,7 @@ def decode_hand_spring(data: bytes) -> DecodedHandSpring:
         *values, geometric = _SPRING_VALUES.unpack_from(data, offset)
     except (struct.error, UnicodeDecodeError) as error:
         raise InputError(f"hand spring: not a HandSpring ({len(data)} bytes): {error}") from error
-    v = np.array(values, dtype=float)
-    return DecodedHandSpring(sec, nanosec, part, v[0:3], v[3:7], float(v[7]), float(v[8]), float(v[9]), float(v[10]),
-                             v[11:14], v[14:17], v[17:20], bool(geometric))
+    return DecodedHandSpring(sec, nanosec, part, np.array(values, dtype=float), bool(geometric))
 
 
 def _string(data: bytes, offset: int) -> tuple[str, int]:

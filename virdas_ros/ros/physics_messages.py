@@ -123,11 +123,9 @@ def spring_from_msg(message: HandSpring | DecodedHandSpring, part_names: Collect
     if message.part not in part_names:
         raise InputError(f"hand spring names unknown part {message.part!r}")
     if isinstance(message, DecodedHandSpring):
-        return Spring.validated(
-            message.part, message.sec + message.nanosec * 1e-9, message.target_position_m, message.target_quat_xyzw,
-            message.force_stiffness_n_per_m, message.torque_stiffness_nm_per_rad, message.force_damping_n_s_per_m,
-            message.torque_damping_nm_s_per_rad, message.hand_linear_velocity_m_s, message.hand_angular_velocity_rad_s,
-            message.carried_force_n, message.geometric)
+        v = message.values
+        return Spring.validated(message.part, message.sec + message.nanosec * 1e-9, v[0:3], v[3:7], v[7], v[8], v[9],
+                                v[10], v[11:14], v[14:17], v[17:20], message.geometric)
     return Spring.validated(
         message.part, time_to_seconds(message.header.stamp), point_to_array(message.target_position),
         quaternion_to_array(message.target_orientation), message.force_stiffness_n_per_m,
