@@ -237,9 +237,10 @@ def test_the_spring_target_rotation_is_scipys_to_the_bit():
 
 
 def test_the_compiled_spring_wrench_is_the_coupling_law_bit_for_bit():
-    """The physics' per-step spring (``follower_kernel.spring_wrench``) gives what ``core/coupling.spring_wrench``
-    gives with scipy, to the bit, held and extrapolated, on random springs and states (half turns included)."""
-    from virdas_ros.core.coupling import EXTRAPOLATION_HORIZON_S, HandSpring, spring_wrench
+    """The physics' per-step spring (``coupling.spring_wrench_compiled``, ``follower_kernel.spring_wrench``) gives
+    what ``core/coupling.spring_wrench`` gives with scipy, to the bit, held and extrapolated, on random springs and
+    states (half turns included)."""
+    from virdas_ros.core.coupling import HandSpring, spring_wrench, spring_wrench_compiled
 
     rng = np.random.default_rng(21)
     for case in range(3000):
@@ -253,11 +254,6 @@ def test_the_compiled_spring_wrench_is_the_coupling_law_bit_for_bit():
         elapsed_s = float(rng.choice([0.0, -0.01, rng.uniform(0.0, 0.2)]))
         for extrapolate in (True, False):
             expected = spring_wrench(spring, elapsed_s, com, quats[1], velocity, angular, extrapolate)
-            bounded_s = min(elapsed_s, EXTRAPOLATION_HORIZON_S) if extrapolate and elapsed_s > 0.0 else 0.0
-            got = follower_kernel.spring_wrench(
-                spring.target_position_m, spring.target_quat_xyzw, spring.hand_linear_velocity_m_s,
-                spring.hand_angular_velocity_rad_s, spring.carried_force_n, spring.force_stiffness_n_per_m,
-                spring.force_damping_n_s_per_m, spring.torque_stiffness_nm_per_rad, spring.torque_damping_nm_s_per_rad,
-                bounded_s, com, quats[1], velocity, angular)
+            got = spring_wrench_compiled(spring, elapsed_s, com, quats[1], velocity, angular, extrapolate)
             np.testing.assert_array_equal(got[0], expected[0])
             np.testing.assert_array_equal(got[1], expected[1])

@@ -72,14 +72,20 @@ class HandSpring:
                    as_vector3(carried_force_n, f"{what} carried force"), bool(geometric))
 
 
+def extrapolated_s(elapsed_s: float, extrapolate: bool = True, horizon_s: float = EXTRAPOLATION_HORIZON_S) -> float:
+    """How far [s] a spring's target moves on with the hand: ``elapsed_s`` up to ``horizon_s``; 0 when held
+    (``extrapolate`` false, or no time since the stamp)."""
+    return min(elapsed_s, horizon_s) if extrapolate and elapsed_s > 0.0 else 0.0
+
+
 def spring_target(spring: HandSpring, elapsed_s: float, extrapolate: bool = True,
                   horizon_s: float = EXTRAPOLATION_HORIZON_S) -> tuple[np.ndarray, Rotation]:
     """The target ``elapsed_s`` after the spring's stamp: held, or moved on with the hand's velocity
     for at most ``horizon_s``."""
     rotation = Rotation.from_quat(spring.target_quat_xyzw)
-    if not extrapolate or elapsed_s <= 0.0:
+    elapsed_s = extrapolated_s(elapsed_s, extrapolate, horizon_s)
+    if elapsed_s == 0.0:
         return spring.target_position_m, rotation
-    elapsed_s = min(elapsed_s, horizon_s)
     return (spring.target_position_m + elapsed_s * spring.hand_linear_velocity_m_s,
             Rotation.from_rotvec(elapsed_s * spring.hand_angular_velocity_rad_s) * rotation)
 
@@ -108,7 +114,7 @@ def spring_wrench_compiled(spring: HandSpring, elapsed_s: float, com_m: np.ndarr
                            extrapolate: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """:func:`spring_wrench`, the same to the bit, in one compiled call (``follower_kernel.spring_wrench``): the
     physics evaluates it at every step. The arrays are float64 and one-dimensional, as the engine gives them."""
-    bounded_s = min(elapsed_s, EXTRAPOLATION_HORIZON_S) if extrapolate and elapsed_s > 0.0 else 0.0
+    bounded_s = extrapolated_s(elapsed_s, extrapolate)
     return follower_kernel.spring_wrench(
         spring.target_position_m, spring.target_quat_xyzw, spring.hand_linear_velocity_m_s,
         spring.hand_angular_velocity_rad_s, spring.carried_force_n, spring.force_stiffness_n_per_m,

@@ -176,6 +176,7 @@ class PhysicsNode(Node):
 
     # --- inputs ------------------------------------------------------------------------------
     def on_spring_data(self, data: bytes) -> None:
+        """A serialized hand spring, the live input: read from its bytes, without rclpy's message objects."""
         try:
             spring = decode_hand_spring(data)
         except InputError as error:
