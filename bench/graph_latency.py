@@ -240,8 +240,10 @@ def _instrumented_classes():
             self.pose_rows: list[tuple[int, int]] = []
             self.pose_cost_ns: list[int] = []  # time spent in each hand-pose callback [ns]
             self.published_rows: list[tuple[int, int]] = []
+            self.spring_published_rows: list[tuple[int, int]] = []
             super().__init__(*args, **kwargs)
             self.wrench_publisher = _RecordingPublisher(self.wrench_publisher, self.published_rows)
+            self.out.spring_publisher = _RecordingPublisher(self.out.spring_publisher, self.spring_published_rows)
 
         def _on_hand_pose(self, message) -> None:  # one callback: the poses waiting are taken too
             started_ns = time.perf_counter_ns()
@@ -258,7 +260,8 @@ def _instrumented_classes():
             if path is not None:
                 np.savez(path, pose=np.array(self.pose_rows, dtype=np.int64).reshape(-1, 2),
                          pose_cost=np.array(self.pose_cost_ns, dtype=np.int64),
-                         wrench=np.array(self.published_rows, dtype=np.int64).reshape(-1, 2))
+                         wrench=np.array(self.published_rows, dtype=np.int64).reshape(-1, 2),
+                         spring=np.array(self.spring_published_rows, dtype=np.int64).reshape(-1, 2))
             super().destroy_node()
 
     return RecordingPhysics, RecordingStiffness
@@ -881,9 +884,10 @@ def discussion(results: list[dict]) -> list[str]:
                        f"gets {r['cpu_percent_of_one_core'].get('physics', math.nan):.0f} % of a core, so its "
                        "executor has little time left for the wrench subscription, whose queue fills as well "
                        "(the likely mechanism; the executor itself was not traced).")
-    out += ["- **The state period.** Below saturation a spring waits for the next physics step: with a state "
-            "every step (1 kHz here) the physics takes that step as the spring arrives (`step_on_spring`), so "
-            "the wait is the step's own time; with states at 100 Hz it is half a publish period on average (5 ms).",
+    out += ["- **The state period.** The physics does not wait for its next tick: as a spring arrives it takes "
+            "the steps due and publishes their state (`step_on_spring`), so the wait is those steps' own time: "
+            "one step with a state every step (1 kHz), the steps since the last tick with states at 100 Hz (five "
+            "on average, when poses and ticks are not in phase).",
             "- **The host.** `steal` and `host step` in the first table: time the hypervisor gave to other guests, "
             "and the host's speed before the case (docs/benchmarks.md, \"Graph latency: what its tail follows\": "
             "at 100 Hz every hop wakes an idle virtual CPU, which this machine halts at once).", "",

@@ -62,19 +62,23 @@ def test_wall_clock_steps_are_those_of_the_wall_time_less_those_taken_and_given_
     assert clock.wall_steps_due(10.5, H, 300, 150) == 50
 
 
-def test_a_step_is_taken_early_only_when_due_within_one_step_so_the_lead_is_one_step_at_most():
+def test_the_steps_taken_early_are_those_due_and_the_next_within_one_step_so_the_lead_is_one_step_at_most():
     clock = SceneClock()
     clock.start_wall(10.0, 0.0)
-    assert not clock.step_due_within(10.0, H, 0, 0)  # before the first tick: its gap is not known yet
+    assert clock.steps_due_within(10.0, H, 0, 0) == 0  # before the first tick: its gap is not known yet
     clock.first_wall_tick(10.0, 0.0)
-    assert clock.step_due_within(10.0, H, 0, 0)  # the first step is due within 1 ms
-    assert not clock.step_due_within(10.0, H, 1, 0)  # taken: the next waits for the wall clock
-    assert clock.step_due_within(10.0 + 0.4 * H, H, 0, 0)
-    assert not clock.step_due_within(10.0 + 0.4 * H, H, 1, 0)
-    assert clock.step_due_within(10.0 + 1.2 * H, H, 1, 0)  # due within a step of 1.2 ms: the second
-    assert not clock.step_due_within(10.0 + 1.2 * H, H, 2, 0)
-    assert clock.step_due_within(10.5, H, 300, 150)  # behind (a late tick): due
-    assert not clock.step_due_within(10.5, H, 351, 150)
+    assert clock.steps_due_within(10.0, H, 0, 0) == 1  # the first step is due within 1 ms
+    assert clock.steps_due_within(10.0, H, 1, 0) == 0  # taken: the next waits for the wall clock
+    assert clock.steps_due_within(10.0 + 0.4 * H, H, 0, 0) == 1
+    assert clock.steps_due_within(10.0 + 0.4 * H, H, 1, 0) == 0
+    assert clock.steps_due_within(10.0 + 1.2 * H, H, 1, 0) == 1  # due within a step of 1.2 ms: the second
+    assert clock.steps_due_within(10.0 + 1.2 * H, H, 2, 0) == 0
+    # Between the ticks of a 100 Hz publish rate: the steps since the last tick, and the next.
+    assert clock.steps_due_within(10.0 + 4.3 * H, H, 0, 0) == 5
+    assert clock.steps_due_within(10.0 + 4.3 * H, H, 3, 0) == 2
+    assert clock.steps_due_within(10.5, H, 300, 150) == 51  # behind (a late tick): what was not given up
+    assert clock.steps_due_within(10.5, H, 351, 150) == 0
+    assert clock.steps_due_within(10.5, H, 360, 150) == 0  # never negative
 
 
 def test_a_hold_on_the_wall_clock_is_a_gap_in_the_scene_time_not_steps_to_catch_up():

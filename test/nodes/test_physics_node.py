@@ -451,17 +451,18 @@ def test_once_a_spring_has_come_the_wrench_copy_and_the_stiffness_state_are_not_
     assert node.hand.geometric_stiffness == newest
 
 
-@pytest.mark.parametrize("step_on_spring", [True, False])
-def test_a_new_spring_starts_the_next_step_at_once_and_the_simulation_leads_the_wall_clock_by_a_step_at_most(
-        ros_graph, step_on_spring):
-    """On the wall clock with a state every step, a spring's callback takes the step due within the next
-    millisecond and publishes its state (the tick would have done so up to a millisecond later); never more
-    than one step ahead of the wall clock. With step_on_spring false only the ticks step."""
+@pytest.mark.parametrize(("publish_rate_hz", "step_on_spring"), [(1000.0, True), (1000.0, False), (100.0, True), (100.0, False)])
+def test_a_new_spring_takes_the_steps_due_at_once_publishes_their_state_and_leads_the_wall_clock_by_a_step_at_most(
+        ros_graph, publish_rate_hz, step_on_spring):
+    """On the wall clock a spring's callback takes the steps due (at a 100 Hz publish rate, those since the last
+    tick) and the next one if it is due within a step, and publishes the state at once (the tick would have done so
+    up to a publish period later): afterwards the simulation is level with the wall time the spring was sent at and
+    never more than one step ahead. With step_on_spring false only the ticks step."""
     from virdas_msgs.msg import HandSpring
 
     from virdas_ros.ros.topics import HAND_SPRING
 
-    node = physics_node(ros_graph, scene="peg_in_hole", publish_rate_hz=1000.0, step_on_spring=step_on_spring)
+    node = physics_node(ros_graph, scene="peg_in_hole", publish_rate_hz=publish_rate_hz, step_on_spring=step_on_spring)
     helper = ros_graph.create_node("helper")
     springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
     states = listen(ros_graph, helper, PartStateArray, PART_STATES)
@@ -469,20 +470,28 @@ def test_a_new_spring_starts_the_next_step_at_once_and_the_simulation_leads_the_
     for timer in node.timers:  # from here on only the springs' callbacks can step
         timer.cancel()
     timestep_s = node.engine.timestep
+    steps_since_tick = 0 if publish_rate_hz == 1000.0 else 4  # due when the spring is sent
     target_m = node.engine.com2world("peg")[:3, 3] + np.array([0.0, 0.0, 0.002])
+    answered_ns = []
     for k in range(20):
-        node.clock.wall_start_s = time.monotonic() - node.steps_done * timestep_s  # the next step due now
+        node.clock.wall_start_s = time.monotonic() - (node.steps_done + steps_since_tick) * timestep_s
         steps_before = node.steps_done
+        sent_s = time.monotonic()
         springs.publish(hand_spring("peg", 0.01 * k, target_m))
         assert ros_graph.spin_until(lambda: node.springs and node.springs["peg"][0].stamp_s == pytest.approx(0.01 * k), 5.0)
-        assert node.steps_done == steps_before + (1 if step_on_spring else 0)
-        lead_s = node.steps_done * timestep_s - (time.monotonic() - node.clock.wall_start_s)
-        assert lead_s <= timestep_s * (1 + 1e-5)
-    if step_on_spring:  # each early step published its state
-        stamps_ns = {Time.from_msg(m.header.stamp).nanoseconds for m in states}
-        newest_ns = int(round((node.time_origin_s + node.engine.time) * 1e9))
-        assert ros_graph.spin_until(lambda: any(abs(Time.from_msg(m.header.stamp).nanoseconds - newest_ns) < 1000
-                                                for m in states), 5.0), (newest_ns, sorted(stamps_ns)[-3:])
+        wall_s = time.monotonic()
+        if not step_on_spring:
+            assert node.steps_done == steps_before
+            continue
+        assert node.steps_done >= steps_before + steps_since_tick + 1
+        assert node.steps_done * timestep_s >= sent_s - node.clock.wall_start_s  # level with the wall time sent at
+        assert node.steps_done * timestep_s - (wall_s - node.clock.wall_start_s) <= timestep_s * (1 + 1e-5)
+        answered_ns.append(int(round((node.time_origin_s + node.engine.time) * 1e9)))
+
+    def each_answered() -> bool:  # each spring's steps published their state
+        stamps_ns = [Time.from_msg(m.header.stamp).nanoseconds for m in states]
+        return all(any(abs(stamp_ns - n) < 1000 for stamp_ns in stamps_ns) for n in answered_ns)
+    assert ros_graph.spin_until(each_answered, 5.0)
 
 
 def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catches_up(ros_graph):

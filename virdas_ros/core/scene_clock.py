@@ -105,12 +105,12 @@ class SceneClock:
         """The steps the wall time ``wall_s`` asks for, less those taken and those given up (``steps_behind``)."""
         return int((wall_s - self.wall_start_s) / timestep_s) - steps_done - steps_behind
 
-    def step_due_within(self, wall_s: float, timestep_s: float, steps_done: int, steps_behind: int) -> bool:
-        """Whether the next step is due within one step of ``wall_s`` (or is already due), after the first tick:
+    def steps_due_within(self, wall_s: float, timestep_s: float, steps_done: int, steps_behind: int) -> int:
+        """The steps due at ``wall_s`` and the next one if it is due within a step (0 before the first tick):
         taken now, the simulation leads the wall clock by one step at most."""
         # (a millionth of a step more: 10.0 + 1e-3 - 10.0 is a hair under 1e-3 in floats)
         ahead_s = timestep_s * (1.0 + 1e-6)
-        return self.wall_ticked and self.wall_steps_due(wall_s + ahead_s, timestep_s, steps_done, steps_behind) >= 1
+        return max(0, self.wall_steps_due(wall_s + ahead_s, timestep_s, steps_done, steps_behind)) if self.wall_ticked else 0
 
     def skip_wall_gap(self, wall_s: float, engine_time_s: float) -> None:
         """Go on at ``wall_s`` from where the engine stands: the wall time since it stopped stepping (a hold)

@@ -30,7 +30,7 @@ from virdas_ros.core.scene_clock import ResumeHold, SceneClock, tick_chunks
 from virdas_ros.physics.checkpoint import Checkpointer
 from virdas_ros.physics.factory import make_engine
 from virdas_ros.physics.hand_input import HandInput
-from virdas_ros.physics.interface import PhysicsEngine
+from virdas_ros.physics.interface import PartOutputs, PhysicsEngine
 from virdas_ros.physics.interference_report import InterferenceReport
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.cdr import DecodedHandSpring, decode_hand_spring
@@ -100,7 +100,7 @@ class PhysicsNode(Node):
             (HandWrench, HAND_WRENCH, "on_wrench_data", STREAM_QOS, True)]
         inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state_data", STREAM_QOS, True))
         self._input_subscriptions = []
-        step_on_spring = p.step_on_spring and not self.lockstep and self.steps_per_publish == 1
+        step_on_spring = p.step_on_spring and not self.lockstep
         for message_type, topic, name, qos, raw in inputs:
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
@@ -298,11 +298,16 @@ class PhysicsNode(Node):
             self.maybe_checkpoint()
 
     def step_for_new_spring(self) -> None:
-        """Take the next step now if it is due within a step: the state that answers the hand leaves up to a tick sooner."""
-        if self.hand.springs and not self.hold.active and self.clock.step_due_within(
-                time.monotonic(), self.engine.timestep, self.steps_done, self.steps_behind):
-            self.advance(1)
-            self.publish_outputs()
+        """As a spring arrives, take the steps due (and the next, if due within a step) and publish the part
+        states: the state that answers the hand leaves at once, not at the next tick (up to a publish period
+        later). Contacts and markers keep the ticks' rates."""
+        if not self.hand.springs or self.hold.active:
+            return
+        steps = min(self.clock.steps_due_within(time.monotonic(), self.engine.timestep, self.steps_done,
+                                                self.steps_behind), self.max_steps_per_tick)
+        if steps > 0:
+            self.advance(steps)
+            self.publish_states()
             self.maybe_checkpoint()
 
     def report_pace(self, pace: PaceReport) -> None:
@@ -340,11 +345,16 @@ class PhysicsNode(Node):
                 self.handle_wrench(message)
 
     # --- outputs -----------------------------------------------------------------------------
-    def publish_outputs(self) -> None:
+    def publish_states(self) -> tuple[Time, PartOutputs]:
+        """The part states now (stamp and outputs returned for the other outputs of a tick)."""
         stamp = seconds_to_time(self.clock.scene_time_s(self.engine.time))
         outputs = self.engine.part_outputs()
         self.state_publisher.publish(states_cdr(stamp, outputs, self.hand.wrenches.keys() | self.hand.springs.keys()))
         self.last_states_stamp = stamp
+        return stamp, outputs
+
+    def publish_outputs(self) -> None:
+        stamp, outputs = self.publish_states()
         if self.publishes % self.publishes_per_contacts == 0:  # the first publish classifies them
             self.contacts = self.engine.contacts()
             if self.contacts.changed:
