@@ -25,6 +25,7 @@ SUBCOMMAND_MODULES = {
     "scene": "virdas_ros.cli.scene",
     "view": "virdas_ros.cli.view",
     "constraint": "virdas_ros.cli.constraint",
+    "cpu-latency": "virdas_ros.cli.cpu_latency",
 }
 
 
