@@ -684,7 +684,6 @@ def _label(r: dict) -> list[object]:
 
 
 LABEL = ["transport", "layout", "poses [Hz]", "states [Hz]"]
-NO_LATENCY_REQUEST = "The machine's idle policy as it is (no CPU wake-up latency request held)."
 
 
 def write_report(results: list[dict], meta: dict, path: Path) -> None:
@@ -694,8 +693,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              f"Machine: {meta['machine']}. Measured {meta['date']}; each 1 kHz case measures {meta['duration_s']:g} s "
              "of hand poses with the peg held (after the grasp and 2 s of settling); the reference cases at "
              f"{meta['reference_rate']:g} Hz measure {min(meta['duration_s'], 20.0):g} s. Load average before "
-             f"the run: {meta['load_before']} (other jobs shared the machine). "
-             f"{meta.get('cpu_latency', NO_LATENCY_REQUEST)}", "",
+             f"the run: {meta['load_before']} (other jobs shared the machine).", "",
              "Layouts: `composed` is `virdas_ros.session.graph.ComposedGraph` (constraint manager, stiffness controller "
              "and physics on one executor in one process, rclpy's EventsExecutor) without its synthetic drivers; "
              "`separate` is one process per node, as `virdas_ros.session.launch` starts them. In both, a driver process "
@@ -920,9 +918,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--transports", default="loopback",
                         help="DDS transports, comma-separated: loopback (the graph's), shm (default loopback)")
     parser.add_argument("--out", type=Path, default=OUT_DIR, help="where to write graph_latency.{md,json,_cdf.png}")
-    parser.add_argument("--cpu-latency-us", type=int, metavar="US",
-                        help="hold a CPU wake-up latency request of US us for the whole run (PM QoS, "
-                        "virdas_ros/session/cpu_latency.py; needs root): the figures with idle CPUs polling")
     parser.add_argument("--report-only", action="store_true",
                         help="rewrite the report and the plot from graph_latency.json without measuring")
     options = parser.parse_args(argv)
@@ -950,17 +945,6 @@ def main(argv: list[str] | None = None) -> int:
     modes = [m.strip() for m in options.modes.split(",") if m.strip()]
     rates = [float(r) for r in options.rates.split(",") if r.strip()]
     results = []
-    from contextlib import ExitStack
-
-    from virdas_ros.session.cpu_latency import cpu_wakeup_latency_held
-
-    held = ExitStack()
-    latency_request = (held.enter_context(cpu_wakeup_latency_held(options.cpu_latency_us))
-                       if options.cpu_latency_us is not None else None)
-    if latency_request is not None:
-        print(latency_request.text(), flush=True)
-        if not latency_request.held:
-            return 2
     tmp = tempfile.mkdtemp(prefix="graph_latency_")  # kept: the nodes' logs and records of every case
     print(f"logs and records in {tmp}", flush=True)
     with free_domain_id() as domain_id:
@@ -989,19 +973,14 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             probe.node.destroy_node()
             rclpy.try_shutdown(context=context)
-            held.close()
     command = ".venv/bin/python bench/graph_latency.py" + ("" if options.duration == 60 else f" --duration {options.duration:g}")
     command += "" if options.rates == "100,1000" else f" --rates {options.rates}"
     command += "" if options.reference_rate == 100 else f" --reference-rate {options.reference_rate:g}"
     command += "" if transport == "loopback" else f" --transports {transport}"
-    command += "" if options.cpu_latency_us is None else f" --cpu-latency-us {options.cpu_latency_us}"
     meta = {"command": command, "duration_s": options.duration, "date": time.strftime("%Y-%m-%d %H:%M"),
             "machine": f"{psutil.cpu_count()} cores ({platform.processor() or platform.machine()}), "
                        f"{platform.system()} {platform.release()}, Python {platform.python_version()}, rclpy with Fast DDS",
             "load_before": load_before, "reference_rate": options.reference_rate}
-    if latency_request is not None:
-        meta["cpu_latency"] = (f"{latency_request.text()} for the whole run (`--cpu-latency-us`): idle CPUs "
-                               "poll instead of halting.")
     options.out.mkdir(parents=True, exist_ok=True)
     (options.out / "graph_latency.json").write_text(json.dumps({"meta": meta, "cases": results}, indent=1),
                                                     encoding="utf-8")

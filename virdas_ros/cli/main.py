@@ -25,7 +25,6 @@ SUBCOMMAND_MODULES = {
     "scene": "virdas_ros.cli.scene",
     "view": "virdas_ros.cli.view",
     "constraint": "virdas_ros.cli.constraint",
-    "cpu-latency": "virdas_ros.cli.cpu_latency",
 }
 
 

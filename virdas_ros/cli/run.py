@@ -44,10 +44,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--physics-rate", type=float, metavar="HZ", help="physics step rate (default: the node's)")
     parser.add_argument("--experience-table", type=Path, help="stiffness experience table (JSON)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    from virdas_ros.cli.cpu_latency import add_latency_argument
     from virdas_ros.cli.view import add_view_arguments
-
-    add_latency_argument(parser)
 
     add_view_arguments(parser, with_view_flag=True)
     parser.set_defaults(func=run)
@@ -60,34 +57,15 @@ def run(args: argparse.Namespace) -> int:
     duration_s = args.duration
     if duration_s is None and view is not None and view.get("virtual_hand"):
         duration_s = VIRTUAL_HAND_DURATION_S  # a person at the mouse: no recording sets the length
-    with _latency_request(args.cpu_latency_us):
-        summary = run_session(args.scene, bag=args.bag, mode=args.mode, record=args.record, duration_s=duration_s,
-                              rate=args.rate, real_time=args.real_time, physics_rate_hz=args.physics_rate,
-                              experience_table=args.experience_table, progress=not args.quiet, view=view)
+    summary = run_session(args.scene, bag=args.bag, mode=args.mode, record=args.record, duration_s=duration_s,
+                          rate=args.rate, real_time=args.real_time, physics_rate_hz=args.physics_rate,
+                          experience_table=args.experience_table, progress=not args.quiet, view=view)
     for key, value in summary.items():
         print(f"{key}: {value}")
     return 0
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-@contextmanager
-def _latency_request(max_us: int | None) -> Iterator[None]:
-    """``--cpu-latency-us``: the request held while the session runs (said either way); nothing without it."""
-    if max_us is None:
-        yield
-        return
-    from virdas_ros.core.errors import InputError
-    from virdas_ros.session.cpu_latency import checked_request_us, cpu_wakeup_latency_held
-
-    try:
-        checked_request_us(max_us)
-    except ValueError as error:
-        raise InputError(f"--cpu-latency-us: {error}") from None
-    with cpu_wakeup_latency_held(max_us) as request:
-        print(request.text(), file=sys.stderr, flush=True)
-        yield
 
 
 @contextmanager
