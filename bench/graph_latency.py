@@ -584,6 +584,9 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
     wrench_at_physics = match_by_stamp(sent, at_physics)
     pose_at_controller = match_by_stamp(sent, controller_poses)
     wrench_published = match_by_stamp(sent, published)
+    # The controller's spring publishes (the first with each stamp: the early one, if it was sent).
+    spring_rows = stiffness["spring"] if "spring" in stiffness.files else np.zeros((0, 2), dtype=np.int64)
+    spring_published = match_by_stamp(sent, spring_rows[in_window(spring_rows[:, 0], start_ns, end_ns)])
 
     # (b) the first state array the physics published after it received the spring (or wrench) of a pose.
     state_publish = physics["state"]  # (stamp [ns], publish time [ns]) in publish order
@@ -613,6 +616,7 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
         "cost": cost,
         "latency": {
             "pose_to_controller": latency_table(pose_at_controller.latencies_ns),
+            "pose_to_spring_published": latency_table(spring_published.latencies_ns),
             "pose_to_wrench_at_probe": latency_table(wrench_at_probe.latencies_ns),
             "pose_to_wrench_at_physics": latency_table(wrench_at_physics.latencies_ns),
             "wrench_at_physics_to_state_published": latency_table(state_published_ns - physics_receive_ns),
@@ -725,17 +729,19 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
               "starts: the host's speed at the time (44 us when this machine is quiet, up to twice that in its "
               "slow phases).", "",
               markdown_table(header, rows), "", "![CDF](graph_latency_cdf.png)", ""]
-    hop_header = [*LABEL, "pose -> controller", "pose -> wrench at physics",
-                  "wrench at physics -> state published", "pose -> state published", "pose -> state received"]
+    hop_header = [*LABEL, "pose -> controller", "pose -> spring published", "pose -> spring at physics",
+                  "spring at physics -> state published", "pose -> state published", "pose -> state received"]
     hop_rows = []
     for r in results:
         cells = _label(r)
-        for key in ("pose_to_controller", "pose_to_wrench_at_physics", "wrench_at_physics_to_state_published",
-                    "pose_to_state_published", "pose_to_state_received"):
-            t = r["latency"][key]
-            cells.append(f"{t['p50_ms']:.3f} / {t['p99_ms']:.3f} / {t['max_ms']:.2f}")
+        for key in ("pose_to_controller", "pose_to_spring_published", "pose_to_wrench_at_physics",
+                    "wrench_at_physics_to_state_published", "pose_to_state_published", "pose_to_state_received"):
+            t = r["latency"].get(key)  # (no spring publishes in reports written before they were recorded)
+            cells.append("-" if t is None else f"{t['p50_ms']:.3f} / {t['p99_ms']:.3f} / {t['max_ms']:.2f}")
         hop_rows.append(cells)
-    lines += ["## Where the time goes: hops, p50 / p99 / max [ms]", "", markdown_table(hop_header, hop_rows), ""]
+    lines += ["## Where the time goes: hops, p50 / p99 / max [ms]", "", "The spring is the hand's input to the "
+              "physics (the wrench in wrench mode); the `pose -> ...` columns run from the pose's stamp.", "",
+              markdown_table(hop_header, hop_rows), ""]
     cost_header = [*LABEL, "controller per pose p50 / p99 [ms]", "controller max pose rate [Hz]",
                    "physics per step [ms]", "physics steps behind"]
     cost_rows = []
@@ -826,15 +832,14 @@ def discussion(results: list[dict]) -> list[str]:
                    f"the physics used {r['cost']['physics_ms_per_step']:.2f} ms of wall time per 1 ms step.")
     references = [r for r in results if r["pose_rate_hz_nominal"] != POSE_RATE_HZ]
     if references:
-        out += ["", f"Below that load (hand poses at {references[0]['pose_rate_hz_nominal']:g} Hz, states at "
-                f"{references[0]['publish_rate_hz']:g} Hz) nothing is dropped and nothing queues for long, and the "
-                "figures show what the hops cost without saturation:", ""]
+        out += ["", f"Below that load (hand poses at {references[0]['pose_rate_hz_nominal']:g} Hz) nothing is "
+                "dropped and nothing queues for long, and the figures show what the hops cost without saturation:", ""]
         for r in references:
             a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
             hop = r["latency"]["pose_to_wrench_at_physics"]
-            out.append(f"- {r['layout']}: pose -> wrench p50 {a['p50_ms']:.2f} ms (p99 {a['p99_ms']:.1f} ms); "
-                       f"pose -> wrench at the physics p50 {hop['p50_ms']:.1f} ms; end to end p50 {b['p50_ms']:.1f} ms "
-                       f"(p99 {b['p99_ms']:.1f} ms).")
+            out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: pose -> wrench p50 {a['p50_ms']:.2f} ms "
+                       f"(p99 {a['p99_ms']:.1f} ms); pose -> spring at the physics p50 {hop['p50_ms']:.1f} ms; end to "
+                       f"end p50 {b['p50_ms']:.1f} ms (p99 {b['p99_ms']:.1f} ms).")
     at_1khz = [r for r in results if r["pose_rate_hz_nominal"] == POSE_RATE_HZ]
     mean_cost_ms = float(np.mean([r["cost"]["controller_pose_callback"]["mean_ms"] for r in at_1khz])) if at_1khz else math.nan
     machine = [float(np.mean(r["machine_cpu_percent_per_core"])) for r in at_1khz]
@@ -886,8 +891,8 @@ def discussion(results: list[dict]) -> list[str]:
                        "(the likely mechanism; the executor itself was not traced).")
     out += ["- **The state period.** The physics does not wait for its next tick: as a spring arrives it takes "
             "the steps due and publishes their state (`step_on_spring`), so the wait is those steps' own time: "
-            "one step with a state every step (1 kHz), the steps since the last tick with states at 100 Hz (five "
-            "on average, when poses and ticks are not in phase).",
+            "one step with a state every step (1 kHz), the steps since the last tick (up to ten) with states at "
+            "100 Hz: compare the hop `spring at physics -> state published` of the two state rates.",
             "- **The host.** `steal` and `host step` in the first table: time the hypervisor gave to other guests, "
             "and the host's speed before the case (docs/benchmarks.md, \"Graph latency: what its tail follows\": "
             "at 100 Hz every hop wakes an idle virtual CPU, which this machine halts at once).", "",
