@@ -31,7 +31,8 @@ class PhysicsParameters:
     lockstep /clock further ahead than this is skipped with a REJECTED_INPUT event, not stepped),
     spring_timeout_s (1: a hand spring older than this gives no force, the controller is taken for
     gone; the controller itself sends an empty spring when the tracker falls silent), spring_extrapolate
-    (true: the spring's target moves on with the hand's velocity since its stamp).
+    (true: the spring's target moves on with the hand's velocity since its stamp), step_on_spring (true: on
+    the wall clock a new spring takes the steps due at once and publishes their part states).
     """
 
     scene: str
