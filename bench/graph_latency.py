@@ -67,6 +67,9 @@ STRETCH_P99_MS = {("separate", 1000.0): 2.0, ("composed", 1000.0): 1.0}
 
 
 def _target(r: dict, table: dict) -> float | None:
+    """The case's target; none for a baseline (the spring moved only by the controller's springs)."""
+    if r.get("follow_hand_pose") is False:
+        return None
     return table.get((r["layout"], float(r["pose_rate_hz_nominal"])))
 
 
@@ -198,6 +201,7 @@ def _instrumented_classes():
         def __init__(self, *args, **kwargs) -> None:
             self.wrench_rows: list[tuple[int, int]] = []
             self.spring_rows: list[tuple[int, int]] = []
+            self.pose_moved_rows: list[tuple[int, int]] = []  # hand poses that moved the held spring on
             self.state_rows: list[tuple[int, int]] = []
             self.tick_rows: list[tuple[int, int]] = []  # (duration [ns], steps) of each wall-time tick
             super().__init__(*args, **kwargs)
@@ -211,6 +215,12 @@ def _instrumented_classes():
         def on_spring_data(self, data: bytes) -> None:  # the hand's input when the spring is evaluated here
             self.spring_rows.append((stamp_to_ns(*header_stamp(data)), time.time_ns()))
             super().on_spring_data(data)
+
+        def on_hand_pose_data(self, data: bytes) -> None:  # the hand's input when it moves the held spring on
+            received_ns, acted_ns = time.time_ns(), self.hand.acted_pose_ns
+            super().on_hand_pose_data(data)
+            if self.hand.acted_pose_ns != acted_ns:
+                self.pose_moved_rows.append((stamp_to_ns(*header_stamp(data)), received_ns))
 
         def on_tick(self) -> None:
             started_ns, steps_before = time.perf_counter_ns(), self.steps_done
@@ -228,6 +238,7 @@ def _instrumented_classes():
             if path is not None:
                 np.savez(path, wrench=np.array(self.wrench_rows, dtype=np.int64).reshape(-1, 2),
                          spring=np.array(self.spring_rows, dtype=np.int64).reshape(-1, 2),
+                         pose_moved=np.array(self.pose_moved_rows, dtype=np.int64).reshape(-1, 2),
                          state=np.array(self.state_rows, dtype=np.int64).reshape(-1, 2),
                          tick=np.array(self.tick_rows, dtype=np.int64).reshape(-1, 2),
                          steps_behind=self.steps_behind)
@@ -287,6 +298,7 @@ def _child_composed(args: list[str]) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--publish-rate", type=float, required=True)
     parser.add_argument("--experience-table", required=True)
+    parser.add_argument("--physics-parameters", default="{}", help="more physics parameters (JSON)")
     options = parser.parse_args(args)
     _patch_node_modules()
     stop = []  # own handlers: rclpy's SIGINT handling did not always end the spin loop in time
@@ -295,7 +307,8 @@ def _child_composed(args: list[str]) -> int:
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     graph = ComposedGraph(GraphOptions(scene=SCENE, duration_s=1e9, experience_table=Path(options.experience_table),
-                                       extra_parameters={"physics": {"publish_rate_hz": options.publish_rate}}),
+                                       extra_parameters={"physics": {"publish_rate_hz": options.publish_rate,
+                                                                     **json.loads(options.physics_parameters)}}),
                           context)
     for name in ("tracker_driver", "glove_driver"):  # the benchmark's driver process replaces them
         node = graph.nodes.pop(name)
@@ -461,13 +474,15 @@ def host_bare_step_us(blocks: int = 30, steps: int = 10) -> float:
 
 
 def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path, env: dict[str, str],
-             probe: Probe, log, pose_rate_hz: float = POSE_RATE_HZ) -> dict:
-    """One measurement: start the graph and the driver, grasp, measure ``duration_s``, stop, analyse."""
+             probe: Probe, log, pose_rate_hz: float = POSE_RATE_HZ, follow_hand_pose: bool = True) -> dict:
+    """One measurement: start the graph and the driver, grasp, measure ``duration_s``, stop, analyse.
+    ``follow_hand_pose`` false: the physics moves the held spring only with the controller's springs (the baseline)."""
     import psutil
 
     from virdas_ros.session.launch import ros_args
 
-    case = f"{layout}_{int(publish_rate_hz)}hz_poses_{int(pose_rate_hz)}hz"
+    case = f"{layout}_{int(publish_rate_hz)}hz_poses_{int(pose_rate_hz)}hz" + ("" if follow_hand_pose else "_springs_only")
+    physics_parameters = {"follow_hand_pose": follow_hand_pose}
     record_dir = work / case
     record_dir.mkdir(parents=True, exist_ok=True)
     child_env = {**env, RECORD_DIR_ENV: str(record_dir)}
@@ -476,7 +491,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     commands: dict[str, list[str]] = {}
     if layout == "composed":
         commands["graph"] = [_python(), me, "--child", "composed", "--publish-rate", str(publish_rate_hz),
-                             "--experience-table", table]
+                             "--experience-table", table, "--physics-parameters", json.dumps(physics_parameters)]
     else:
         scene = str(SCENE)
         commands["constraint_manager"] = [_python(), "-m", "virdas_ros.nodes.constraint_manager",
@@ -484,7 +499,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
         commands["stiffness_controller"] = [_python(), me, "--child", "stiffness_controller",
                                             *ros_args({"scene": scene, "experience_table": table})]
         commands["physics"] = [_python(), me, "--child", "physics",
-                               *ros_args({"scene": scene, "publish_rate_hz": publish_rate_hz})]
+                               *ros_args({"scene": scene, "publish_rate_hz": publish_rate_hz, **physics_parameters})]
     processes: dict[str, subprocess.Popen] = {}
     logs = []
     for name, command in commands.items():
@@ -501,6 +516,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     probe.states.clear()
     probe.held = ""
     result: dict = {"layout": layout, "publish_rate_hz": publish_rate_hz, "pose_rate_hz_nominal": pose_rate_hz,
+                    "follow_hand_pose": follow_hand_pose,
                     "duration_s": duration_s, "host_bare_step_us": host_bare_step_us()}  # before the graph starts
     try:
         # 180 s: at a load average of 14 on 2 cores the separate graph did not answer within 60 s.
@@ -575,8 +591,13 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
     sent = sent_all[in_window(sent_all, start_ns, end_ns)]
     controller_poses = stiffness["pose"][in_window(stiffness["pose"][:, 0], start_ns, end_ns)]
     published = stiffness["wrench"][in_window(stiffness["wrench"][:, 0], start_ns, end_ns)]
-    # What reflects a pose at the physics: the hand spring it evaluates (the default), else the wrench.
+    # What reflects a pose at the physics: the pose itself where it moved the held spring on (follow_hand_pose),
+    # else the hand spring it evaluates (the default), else the wrench; the first to arrive counts.
     hand_input = physics["spring"] if "spring" in physics.files and physics["spring"].size else physics["wrench"]
+    moved = physics["pose_moved"] if "pose_moved" in physics.files else np.zeros((0, 2), dtype=np.int64)
+    hand_input = np.concatenate([hand_input, moved])
+    hand_input = hand_input[np.argsort(hand_input[:, 1], kind="stable")]
+    moved_first = match_by_stamp(sent, moved[in_window(moved[:, 0], start_ns, end_ns)])
     at_physics = hand_input[in_window(hand_input[:, 0], start_ns, end_ns)]
     at_probe = probe_wrenches[in_window(probe_wrenches[:, 0], start_ns, end_ns)]
 
@@ -638,6 +659,9 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
         "physics_steps_behind": int(physics["steps_behind"]),
         "state_rate_hz": float(states_in_window.shape[0] / ((end_ns - start_ns) * 1e-9)),
         "poses_sharing_a_state": float(pose_ns.size / max(1, np.unique(state_stamp_ns).size)),
+        # the share of the poses that reached the physics whose own arrival moved the held spring
+        "poses_moving_the_spring_percent": float(100.0 * moved_first.sent_stamps_ns.size
+                                                 / max(1, wrench_at_physics.sent_stamps_ns.size)),
         "cdf_ms": {
             "percent": CDF_PERCENTS,
             "pose_to_wrench_at_probe": cdf_points(wrench_at_probe.latencies_ns),
@@ -684,10 +708,11 @@ def plot(results: list[dict], path: Path) -> None:
 
 
 def _label(r: dict) -> list[object]:
-    return [r.get("transport", "loopback"), r["layout"], int(round(r["pose_rate_hz_nominal"])), int(r["publish_rate_hz"])]
+    return [r.get("transport", "loopback"), r["layout"], int(round(r["pose_rate_hz_nominal"])), int(r["publish_rate_hz"]),
+            "pose" if r.get("follow_hand_pose") else "spring"]  # (a case from before follow_hand_pose: the spring)
 
 
-LABEL = ["transport", "layout", "poses [Hz]", "states [Hz]"]
+LABEL = ["transport", "layout", "poses [Hz]", "states [Hz]", "spring moved by"]
 
 
 def write_report(results: list[dict], meta: dict, path: Path) -> None:
@@ -705,7 +730,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              "Latencies are wall-clock (`CLOCK_REALTIME`, shared by every process): a pose's stamp is the time "
              "the driver published it; (a) ends when the probe receives the `/hand/wrench` with the "
              "same stamp (its callback's time); (b) ends when the probe's DDS reader receives the first `/parts/states` "
-             "that the physics published after it had received that pose's hand spring (or wrench) (the first state "
+             "that the physics published after it had received that pose or its hand spring (or wrench) (the first state "
              "that can reflect the pose; the reader's receive time, so the probe's own wake-ups do not count). "
              "The physics and the stiffness controller run as their own classes with a recording layer "
              "(receive and publish times appended to a list), so the hops inside the graph are measured too. "
@@ -729,8 +754,9 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
               "starts: the host's speed at the time (44 us when this machine is quiet, up to twice that in its "
               "slow phases).", "",
               markdown_table(header, rows), "", "![CDF](graph_latency_cdf.png)", ""]
-    hop_header = [*LABEL, "pose -> controller", "pose -> spring published", "pose -> spring at physics",
-                  "spring at physics -> state published", "pose -> state published", "pose -> state received"]
+    hop_header = [*LABEL, "pose -> controller", "pose -> spring published", "pose -> hand input at physics",
+                  "hand input at physics -> state published", "pose -> state published", "pose -> state received",
+                  "poses moving the spring [%]"]
     hop_rows = []
     for r in results:
         cells = _label(r)
@@ -738,9 +764,12 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
                     "wrench_at_physics_to_state_published", "pose_to_state_published", "pose_to_state_received"):
             t = r["latency"].get(key)  # (no spring publishes in reports written before they were recorded)
             cells.append("-" if t is None else f"{t['p50_ms']:.3f} / {t['p99_ms']:.3f} / {t['max_ms']:.2f}")
-        hop_rows.append(cells)
-    lines += ["## Where the time goes: hops, p50 / p99 / max [ms]", "", "The spring is the hand's input to the "
-              "physics (the wrench in wrench mode); the `pose -> ...` columns run from the pose's stamp.", "",
+        moving = r.get("poses_moving_the_spring_percent")
+        hop_rows.append([*cells, "-" if moving is None else f"{moving:.1f}"])
+    lines += ["## Where the time goes: hops, p50 / p99 / max [ms]", "", "The hand's input to the physics is the "
+              "first of the hand pose itself, where it moved the held spring on (`follow_hand_pose`; its share in "
+              "the last column), and the controller's spring of that pose (the wrench in wrench mode); the "
+              "`pose -> ...` columns run from the pose's stamp.", "",
               markdown_table(hop_header, hop_rows), ""]
     cost_header = [*LABEL, "controller per pose p50 / p99 [ms]", "controller max pose rate [Hz]",
                    "physics per step [ms]", "physics steps behind"]
@@ -837,8 +866,11 @@ def discussion(results: list[dict]) -> list[str]:
         for r in references:
             a, b = r["latency"]["pose_to_wrench_at_probe"], r["latency"]["pose_to_state_received"]
             hop = r["latency"]["pose_to_wrench_at_physics"]
-            out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz: pose -> wrench p50 {a['p50_ms']:.2f} ms "
-                       f"(p99 {a['p99_ms']:.1f} ms); pose -> spring at the physics p50 {hop['p50_ms']:.1f} ms; end to "
+            baseline = ("" if r.get("follow_hand_pose") is not False
+                        else " (baseline: the spring moved by the controller's springs only)")
+            out.append(f"- {r['layout']}, states at {r['publish_rate_hz']:g} Hz{baseline}: pose -> wrench "
+                       f"p50 {a['p50_ms']:.2f} ms "
+                       f"(p99 {a['p99_ms']:.1f} ms); pose -> hand input at the physics p50 {hop['p50_ms']:.1f} ms; end to "
                        f"end p50 {b['p50_ms']:.1f} ms (p99 {b['p99_ms']:.1f} ms).")
     at_1khz = [r for r in results if r["pose_rate_hz_nominal"] == POSE_RATE_HZ]
     mean_cost_ms = float(np.mean([r["cost"]["controller_pose_callback"]["mean_ms"] for r in at_1khz])) if at_1khz else math.nan
@@ -889,10 +921,11 @@ def discussion(results: list[dict]) -> list[str]:
                        f"gets {r['cpu_percent_of_one_core'].get('physics', math.nan):.0f} % of a core, so its "
                        "executor has little time left for the wrench subscription, whose queue fills as well "
                        "(the likely mechanism; the executor itself was not traced).")
-    out += ["- **The state period.** The physics does not wait for its next tick: as a spring arrives it takes "
-            "the steps due and publishes their state (`step_on_spring`), so the wait is those steps' own time: "
-            "one step with a state every step (1 kHz), the steps since the last tick (up to ten) with states at "
-            "100 Hz: compare the hop `spring at physics -> state published` of the two state rates.",
+    out += ["- **The state period.** The physics does not wait for its next tick: as a hand pose (or a spring) "
+            "moves the held spring on it takes the steps due and publishes their state (`step_on_spring`), so the "
+            "wait is those steps' own time: one step with a state every step (1 kHz), the steps since the last tick "
+            "(up to ten) with states at 100 Hz: compare the hop `hand input at physics -> state published` of the "
+            "two state rates.",
             "- **The host.** `steal` and `host step` in the first table: time the hypervisor gave to other guests, "
             "and the host's speed before the case (docs/benchmarks.md, \"Graph latency: what its tail follows\": "
             "at 100 Hz every hop wakes an idle virtual CPU, which this machine halts at once).", "",
@@ -922,6 +955,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run each layout and state rate with hand poses at this rate [Hz], below saturation (0: no)")
     parser.add_argument("--transports", default="loopback",
                         help="DDS transports, comma-separated: loopback (the graph's), shm (default loopback)")
+    parser.add_argument("--spring-only-baseline", action="store_true",
+                        help="after each case at the reference rate run it again with the physics moving the held spring "
+                             "only with the controller's springs (follow_hand_pose false): the baseline in the same run")
     parser.add_argument("--out", type=Path, default=OUT_DIR, help="where to write graph_latency.{md,json,_cdf.png}")
     parser.add_argument("--report-only", action="store_true",
                         help="rewrite the report and the plot from graph_latency.json without measuring")
@@ -961,14 +997,19 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.init(context=context, domain_id=domain_id)
         probe = Probe(context)
         try:
-            cases = [(layout, rate, POSE_RATE_HZ, options.duration) for layout in modes for rate in rates]
+            cases = [(layout, rate, POSE_RATE_HZ, options.duration, True) for layout in modes for rate in rates]
             if options.reference_rate > 0:  # the same graph below saturation: the floor of each hop
-                cases += [(layout, rate, options.reference_rate, min(options.duration, 20.0))
-                          for layout in modes for rate in rates]
-            for layout, rate, pose_rate, duration in cases:
-                print(f"{layout}, physics publish_rate_hz {rate:g}, hand poses at {pose_rate:g} Hz", flush=True)
+                for layout in modes:
+                    for rate in rates:
+                        cases.append((layout, rate, options.reference_rate, min(options.duration, 20.0), True))
+                        if options.spring_only_baseline:  # right after: the host's phase is the same
+                            cases.append((layout, rate, options.reference_rate, min(options.duration, 20.0), False))
+            for layout, rate, pose_rate, duration, follow in cases:
+                print(f"{layout}, physics publish_rate_hz {rate:g}, hand poses at {pose_rate:g} Hz"
+                      + ("" if follow else ", the spring moved only by the controller's springs"), flush=True)
                 results.append(run_case(layout, rate, duration, Path(tmp), env, probe,
-                                        lambda text: print(text, flush=True), pose_rate_hz=pose_rate))
+                                        lambda text: print(text, flush=True), pose_rate_hz=pose_rate,
+                                        follow_hand_pose=follow))
                 results[-1]["transport"] = transport
                 if results:
                     b = results[-1]["latency"]["pose_to_state_received"]
@@ -982,6 +1023,7 @@ def main(argv: list[str] | None = None) -> int:
     command += "" if options.rates == "100,1000" else f" --rates {options.rates}"
     command += "" if options.reference_rate == 100 else f" --reference-rate {options.reference_rate:g}"
     command += "" if transport == "loopback" else f" --transports {transport}"
+    command += " --spring-only-baseline" if options.spring_only_baseline else ""
     meta = {"command": command, "duration_s": options.duration, "date": time.strftime("%Y-%m-%d %H:%M"),
             "machine": f"{psutil.cpu_count()} cores ({platform.processor() or platform.machine()}), "
                        f"{platform.system()} {platform.release()}, Python {platform.python_version()}, rclpy with Fast DDS",

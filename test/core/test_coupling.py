@@ -8,8 +8,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from virdas_ros.core.coupling import (
-    EXTRAPOLATION_HORIZON_S, HandSpring, explicit_step_stable, spring_target, spring_wrench, step_matrix,
+    EXTRAPOLATION_HORIZON_S, HandSpring, explicit_step_stable, retargeted, spring_target, spring_wrench, step_matrix,
 )
+from virdas_ros.core.geometry import Pose
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.experience import ExperienceTable
 from virdas_ros.core.stiffness import PartHistory, StiffnessConfig, StiffnessController, clamp_coupling
@@ -181,3 +182,56 @@ def test_extrapolating_the_target_follows_the_hand_closer_than_holding_it():
     _, rms_extrapolated_m, _, _ = physics_loop(0.0, extrapolate=True)
     _, rms_held_m, _, _ = physics_loop(0.0, extrapolate=False)
     assert rms_extrapolated_m < rms_held_m, (rms_extrapolated_m, rms_held_m)
+
+
+def as_hand_spring(command, stamp_s: float, carried_n=(0.0, 0.0, 0.18)) -> HandSpring:
+    return HandSpring.validated("peg", stamp_s, command.target_position_m, command.target_quat_xyzw,
+                                command.force_stiffness_n_per_m, command.torque_stiffness_nm_per_rad,
+                                command.force_damping_n_s_per_m, command.torque_damping_nm_s_per_rad,
+                                command.hand_velocity_m_s, command.hand_angular_velocity_rad_s, carried_n)
+
+
+def test_a_spring_moved_on_to_a_newer_hand_pose_is_the_controllers_spring_for_that_pose():
+    """The physics moves the held spring on with each hand pose: what it holds must be the spring the controller
+    would send for that pose (target, orientation, hand velocities), with the gains it sent."""
+    config = StiffnessConfig(timestep_s=0.001, spring_in_physics=True, clamp_enabled=False)
+    controller = StiffnessController(ExperienceTable(), config)
+    controller.set_history("peg", PartHistory(h1_n_per_m=100.0, hs1_nm_per_rad=2.0, h2_n_per_m=300.0, hs2_nm_per_rad=5.0))
+    rng = np.random.default_rng(7)
+
+    def hand_at(k: int) -> Pose:
+        return Pose(np.array([0.3 + 0.02 * math.sin(0.2 * k), 0.01 * math.cos(0.3 * k), 0.05]),
+                    Rotation.from_rotvec([0.1 * math.sin(0.1 * k), 0.05, 0.3 * math.cos(0.2 * k)]).as_quat())
+
+    part_at_grasp = Pose(np.array([0.0, 0.0, 0.02]), Rotation.from_rotvec([0.0, 0.2, 0.0]).as_quat())
+    controller.grasp("peg", 1.0, 0.01, part_at_grasp, hand_at(0), False, 0.0)
+    for k in range(1, 40):
+        sent: list = []
+        part = Pose(rng.normal(0.0, 0.003, 3), Rotation.from_rotvec(rng.normal(0.0, 0.02, 3)).as_quat())
+        controller.update(0.01 * k, hand_at(k), part, ZERO_TWIST, False, on_spring=sent.append)
+        expected = controller.spring_for(0.01 * (k + 1), hand_at(k + 1))  # the controller's next, from this one's pose
+        now = hand_at(k + 1)
+        moved = retargeted(as_hand_spring(sent[-1], 0.01 * k), (10_000_000 * k, hand_at(k).position_m, hand_at(k).quat_xyzw),
+                           (10_000_000 * (k + 1), now.position_m, now.quat_xyzw))
+        assert moved.stamp_s == pytest.approx(0.01 * (k + 1), abs=1e-15)
+        np.testing.assert_allclose(moved.target_position_m, expected.target_position_m, rtol=0, atol=1e-15)
+        assert abs(np.dot(moved.target_quat_xyzw, expected.target_quat_xyzw)) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(moved.hand_linear_velocity_m_s, expected.hand_velocity_m_s, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(moved.hand_angular_velocity_rad_s, expected.hand_angular_velocity_rad_s,
+                                   rtol=1e-9, atol=1e-12)
+        # the gains and the carried force are the spring's own
+        assert (moved.force_stiffness_n_per_m, moved.torque_stiffness_nm_per_rad, moved.force_damping_n_s_per_m,
+                moved.torque_damping_nm_s_per_rad) == (sent[-1].force_stiffness_n_per_m, sent[-1].torque_stiffness_nm_per_rad,
+                                                       sent[-1].force_damping_n_s_per_m, sent[-1].torque_damping_nm_s_per_rad)
+        np.testing.assert_array_equal(moved.carried_force_n, [0.0, 0.0, 0.18])
+
+
+ZERO_TWIST = np.zeros(6)
+
+
+def test_a_spring_is_moved_on_only_to_a_later_hand_pose():
+    held = spring()
+    pose = (1_000_000_000, np.zeros(3), IDENTITY)
+    for stamp_ns in (1_000_000_000, 990_000_000):
+        with pytest.raises(InputError, match="later stamp"):
+            retargeted(held, pose, (stamp_ns, np.ones(3), IDENTITY))

@@ -516,3 +516,70 @@ def test_a_late_tick_publishes_a_state_every_publish_period_of_the_steps_it_catc
     assert ros_graph.spin_until(lambda: len(stamps_after()) >= 9, 10.0)
     gaps_s = np.diff(np.concatenate([[before_s], np.sort(stamps_after())]))
     assert np.all((gaps_s > 0.01 - 1e-6) & (gaps_s < 0.02 + 1e-6)), gaps_s
+
+
+def hand_pose_message(stamp_s: float, x_m: float, frame_id: str = "world", w: float = 1.0):
+    from geometry_msgs.msg import PoseStamped
+
+    message = PoseStamped()
+    message.header.stamp, message.header.frame_id = _stamp(stamp_s), frame_id
+    message.pose.position.x, message.pose.position.z = x_m, 0.1
+    message.pose.orientation.w = w
+    return message
+
+
+@pytest.mark.parametrize("follow_hand_pose", [True, False])
+def test_a_hand_pose_moves_the_held_spring_and_publishes_its_state_at_once_on_the_wall_clock(ros_graph, follow_hand_pose):
+    """The physics takes the hand poses itself: a pose newer than the held spring moves the spring's target by the
+    hand's displacement and takes the steps due at once, before the controller's spring of it comes. A pose in
+    another frame or not a rotation moves nothing (the controller rejects it). With follow_hand_pose false, or on
+    simulated time, no pose is even heard."""
+    from geometry_msgs.msg import PoseStamped
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_POSE, HAND_SPRING
+
+    node = physics_node(ros_graph, scene="peg_in_hole", follow_hand_pose=follow_hand_pose)
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    poses = helper.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
+    states = listen(ros_graph, helper, PartStateArray, PART_STATES)
+    assert ros_graph.spin_until(lambda: len(states) >= 2 and springs.get_subscription_count() > 0, 10.0)
+    assert poses.get_subscription_count() == (1 if follow_hand_pose else 0)
+    for timer in node.timers:  # from here on only the inputs' callbacks can step
+        timer.cancel()
+    com_m = node.engine.com2world("peg")[:3, 3].copy()
+    poses.publish(hand_pose_message(5.0, 0.30))
+    assert ros_graph.spin_until(lambda: not follow_hand_pose or node.hand.hand_poses, 5.0)
+    springs.publish(hand_spring("peg", 5.0, com_m))  # the grasp: unstretched at pose 5.0
+    assert ros_graph.spin_until(lambda: node.springs, 5.0)
+    node.clock.wall_start_s = time.monotonic() - (node.steps_done + 3) * node.engine.timestep  # three steps due
+    steps_before = node.steps_done
+    poses.publish(hand_pose_message(5.01, 0.305, frame_id="map"))  # another frame
+    poses.publish(hand_pose_message(5.01, 0.305, w=0.5))  # not a unit quaternion
+    poses.publish(hand_pose_message(5.01, 0.305))  # 5 mm along x
+    if not follow_hand_pose:
+        assert not ros_graph.spin_until(lambda: node.steps_done > steps_before, 0.3)  # a deadline: nothing may step
+        np.testing.assert_allclose(node.springs["peg"][0].target_position_m, com_m, rtol=0, atol=0)
+        return
+    assert ros_graph.spin_until(lambda: node.springs["peg"][0].stamp_s == pytest.approx(5.01), 5.0)
+    moved = node.springs["peg"][0]
+    np.testing.assert_allclose(moved.target_position_m, com_m + [0.005, 0.0, 0.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(moved.hand_linear_velocity_m_s, [0.5, 0.0, 0.0], rtol=1e-6)
+    assert node.steps_done >= steps_before + 3  # stepped at once, no tick ran
+    answered_ns = int(round((node.time_origin_s + node.engine.time) * 1e9))
+    assert ros_graph.spin_until(lambda: any(abs(Time.from_msg(m.header.stamp).nanoseconds - answered_ns) < 1000
+                                            for m in states), 5.0)
+    # The controller's spring of that pose: held (its gains), no steps of its own.
+    steps_after_pose = node.steps_done
+    springs.publish(hand_spring("peg", 5.01, com_m + [0.005, 0.0, 0.0], stiffness=60.0))
+    assert ros_graph.spin_until(lambda: node.springs["peg"][0].force_stiffness_n_per_m == 60.0, 5.0)
+    assert node.steps_done == steps_after_pose
+
+
+def test_on_simulated_time_the_physics_does_not_hear_the_hand_poses(ros_graph):
+    from virdas_ros.ros.topics import HAND_POSE
+
+    node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True)
+    assert not node.hand.follow_hand_pose
+    assert node.resolve_topic_name(HAND_POSE) not in {s.topic_name for s in node.subscriptions}

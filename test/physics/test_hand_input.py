@@ -161,3 +161,75 @@ def test_the_drag_lines_run_from_the_com_by_the_wrench_s_displacement_or_to_the_
 def test_the_modules_import_neither_rclpy_nor_an_engine():
     assert modules_loaded_by(["virdas_ros.physics.hand_input", "virdas_ros.physics.interference_report"],
                              ("pybullet", "rclpy")) == []
+
+
+def pose_ns(k: int) -> int:
+    return 1_700_000_000_000_000_000 + k * 10_000_000  # epoch stamps every 10 ms: a float second cannot hold them
+
+
+def hand_pose(k: int, x_m: float) -> tuple[int, np.ndarray, np.ndarray]:
+    return pose_ns(k), np.array([x_m, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def test_a_hand_pose_moves_the_held_spring_on_and_the_controllers_spring_of_it_brings_nothing_new():
+    engine = FakeEngine()
+    held = hand(engine, follow_hand_pose=True)
+    assert not held.take_hand_pose(*hand_pose(0, 0.30))  # nothing held
+    assert held.take_spring(spring(pose_ns(0) * 1e-9), pose_ns(0))  # the grasp's spring, at pose 0
+    engine.time = 0.004
+    assert held.take_hand_pose(*hand_pose(1, 0.31))  # 10 mm along x: the target follows at once
+    (moved, received_s), = held.springs.values()
+    np.testing.assert_allclose(moved.target_position_m, [0.01, 0.0, 0.02], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(moved.hand_linear_velocity_m_s, [1.0, 0.0, 0.0], rtol=1e-9)  # 10 mm in 10 ms
+    assert received_s == 0.0  # a silent controller is still timed from its own spring
+    assert moved.force_stiffness_n_per_m == 50.0 and moved.stamp_s == pytest.approx(pose_ns(1) * 1e-9, abs=1e-6)
+    assert not held.take_hand_pose(*hand_pose(1, 0.31))  # the same pose again
+    # The controller's spring of pose 1 comes after: held as it came (its gains), nothing new to step for.
+    assert not held.take_spring(spring(pose_ns(1) * 1e-9, target_m=(0.01, 0.0, 0.02)), pose_ns(1))
+    assert held.springs["peg"][1] == 0.004
+    # Pose 3 comes before the spring of pose 2: that spring is moved on to pose 3 as it is taken.
+    assert held.take_hand_pose(*hand_pose(2, 0.32)) and held.take_hand_pose(*hand_pose(3, 0.33))
+    assert not held.take_spring(spring(pose_ns(2) * 1e-9, target_m=(0.02, 0.0, 0.02)), pose_ns(2))
+    np.testing.assert_allclose(held.springs["peg"][0].target_position_m, [0.03, 0.0, 0.02], rtol=0, atol=1e-15)
+    held.release_all()
+    assert not held.take_hand_pose(*hand_pose(4, 0.34)) and held.springs == {}
+
+
+def test_a_hand_pose_moves_no_spring_whose_own_pose_was_not_heard_nor_one_from_an_old_time_base():
+    engine = FakeEngine()
+    held = hand(engine, follow_hand_pose=True)
+    held.take_hand_pose(*hand_pose(5, 0.30))
+    assert held.take_spring(spring(pose_ns(4) * 1e-9), pose_ns(4))  # its pose was lost on the way here
+    assert not held.take_hand_pose(*hand_pose(6, 0.31))
+    np.testing.assert_allclose(held.springs["peg"][0].target_position_m, [0.0, 0.0, 0.02], rtol=0, atol=0)
+    held.take_hand_pose(*hand_pose(7, 0.31))
+    held.take_spring(spring(pose_ns(7) * 1e-9), pose_ns(7))
+    # The tracker restarts on a new time base: its poses are older than the spring; nothing moves until the
+    # controller sends a spring on the new base.
+    assert not held.take_hand_pose(*hand_pose(1, 0.50)) and not held.take_hand_pose(*hand_pose(2, 0.51))
+    np.testing.assert_allclose(held.springs["peg"][0].target_position_m, [0.0, 0.0, 0.02], rtol=0, atol=0)
+    assert held.take_spring(spring(pose_ns(2) * 1e-9), pose_ns(2)) is False  # older than the pose acted on ...
+    held.release_all()  # ... so the controller lets go (a new time base ends the grasp) and grasps again
+    assert held.take_spring(spring(pose_ns(2) * 1e-9), pose_ns(2))
+    assert held.take_hand_pose(*hand_pose(3, 0.52))
+    np.testing.assert_allclose(held.springs["peg"][0].target_position_m, [0.01, 0.0, 0.02], rtol=0, atol=1e-12)
+
+
+def test_hand_poses_keep_no_spring_past_its_timeout_and_move_nothing_unless_asked():
+    engine = FakeEngine()
+    held = hand(engine, follow_hand_pose=True)
+    held.spring_seen = True
+    held.take_hand_pose(*hand_pose(0, 0.30))
+    held.take_spring(spring(pose_ns(0) * 1e-9), pose_ns(0))
+    for k in range(1, 150):  # the tracker goes on, the controller is silent
+        engine.time = k * 0.01
+        held.take_hand_pose(*hand_pose(k, 0.30))
+        held.apply(0.0)
+    assert held.springs == {}  # let go 1 s after the controller's spring, whatever the poses did
+    assert not held.take_hand_pose(*hand_pose(150, 0.30))
+    still = hand(FakeEngine())  # follow_hand_pose off: poses are remembered, never acted on
+    still.take_hand_pose(*hand_pose(0, 0.30))
+    assert still.take_spring(spring(pose_ns(0) * 1e-9), pose_ns(0))
+    assert not still.take_hand_pose(*hand_pose(1, 0.40))
+    np.testing.assert_allclose(still.springs["peg"][0].target_position_m, [0.0, 0.0, 0.02], rtol=0, atol=0)
+    assert still.take_spring(spring(pose_ns(1) * 1e-9), pose_ns(1))  # each newer spring is new

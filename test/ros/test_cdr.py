@@ -20,7 +20,7 @@ from virdas_ros.core.stiffness import SpringCommand
 from virdas_ros.core.stiffness.records import SpringState, StiffnessState
 from virdas_ros.ros.cdr import (
     HandSpringEncoder, HandWrenchEncoder, PartStatesEncoder, StiffnessStateEncoder, decode_hand_spring, decode_part_states,
-    header_stamp,
+    decode_pose_stamped, header_stamp,
 )
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "virdas_msgs" / "msg"
@@ -215,6 +215,7 @@ def test_rclpys_bytes_of_a_spring_decode_to_its_values(part, frame_id) -> None:
         values = spring_values(seed)
         decoded = decode_hand_spring(serialize_message(rclpy_spring(7, 1000 + seed, frame_id, part, values)))
         assert (decoded.sec, decoded.nanosec, decoded.part, decoded.geometric) == (7, 1000 + seed, part, values["geometric"])
+        assert decoded.frame_id == frame_id
         expected = np.concatenate([values["target_position_m"], values["target_quat_xyzw"],
                                    [values[k] for k in ("force_stiffness_n_per_m", "torque_stiffness_nm_per_rad",
                                                         "force_damping_n_s_per_m", "torque_damping_nm_s_per_rad")],
@@ -227,6 +228,29 @@ def test_rclpys_bytes_of_a_spring_decode_to_its_values(part, frame_id) -> None:
 def test_bytes_that_are_not_a_spring_are_a_clear_error(data) -> None:
     with pytest.raises(InputError, match="hand spring"):
         decode_hand_spring(data)
+
+
+@pytest.mark.parametrize("frame_id", ["", "w", "world", "map_frame"])  # every padding the frame's length gives
+def test_rclpys_bytes_of_a_pose_stamped_decode_to_its_values(frame_id) -> None:
+    from geometry_msgs.msg import PoseStamped
+
+    rng = np.random.default_rng(len(frame_id))
+    for seed in range(3):
+        values = rng.normal(size=7)
+        message = PoseStamped()
+        message.header.stamp, message.header.frame_id = Time(sec=1_700_000_000 + seed, nanosec=999_999_999), frame_id
+        p, o = message.pose.position, message.pose.orientation
+        p.x, p.y, p.z, o.x, o.y, o.z, o.w = (float(v) for v in values)
+        decoded = decode_pose_stamped(serialize_message(message))
+        assert (decoded.sec, decoded.nanosec, decoded.frame_id) == (1_700_000_000 + seed, 999_999_999, frame_id)
+        assert decoded.stamp_ns == (1_700_000_000 + seed) * 1_000_000_000 + 999_999_999
+        np.testing.assert_array_equal(decoded.values, values)
+
+
+@pytest.mark.parametrize("data", [b"", b"\x00\x01\x00\x00", b"\x00\x00\x00\x00" + bytes(64), b"\x00\x01\x00\x00" + bytes(20)])
+def test_bytes_that_are_not_a_pose_stamped_are_a_clear_error(data) -> None:
+    with pytest.raises(InputError, match="pose"):
+        decode_pose_stamped(data)
 
 
 BANDS = ("not_evaluated", "below", "in", "above", "wrong_direction")

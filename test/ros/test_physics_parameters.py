@@ -15,7 +15,7 @@ DEFAULTS = PhysicsParameters(
     spring_timeout_s=1.0, spring_extrapolate=True, geometric_stiffness_n_per_m=100.0, geometric_stiffness_nm_per_rad=1.0,
     geometric_time_constant_s=0.05, interference=True, interference_tolerance_m=1e-4, interference_episode_gap_s=0.1,
     max_steps_per_tick=100, checkpoint_file="", checkpoint_period_s=0.1, checkpoint_max_age_s=60.0, resume_wait_s=20.0,
-    max_clock_jump_s=1.0, step_on_spring=True)
+    max_clock_jump_s=1.0, step_on_spring=True, follow_hand_pose=True)
 
 
 def test_steps_per_publish_and_the_marker_period_follow_from_the_rates():
@@ -45,7 +45,14 @@ def test_the_engine_options_name_an_engine_only_when_it_is_not_bullet_and_interf
 def test_the_hand_input_options_carry_the_timeouts_and_the_geometric_spring():
     assert DEFAULTS.hand_input_options() == {
         "wrench_timeout_s": 0.2, "spring_timeout_s": 1.0, "spring_extrapolate": True,
-        "geometric_time_constant_s": 0.05, "geometric_stiffness": (100.0, 1.0)}
+        "geometric_time_constant_s": 0.05, "geometric_stiffness": (100.0, 1.0), "follow_hand_pose": True}
+
+
+def test_hand_poses_move_the_spring_only_on_the_wall_clock():
+    assert not dataclasses.replace(DEFAULTS, use_clock_lockstep=True).hand_input_options()["follow_hand_pose"]
+    assert not dataclasses.replace(DEFAULTS, use_clock_lockstep=True, replay_inputs="s.mcap"
+                                   ).hand_input_options()["follow_hand_pose"]
+    assert not dataclasses.replace(DEFAULTS, follow_hand_pose=False).hand_input_options()["follow_hand_pose"]
 
 
 def test_a_re_simulation_needs_the_recorded_clock_and_starts_from_the_scene(ros_graph):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from virdas_ros.core.errors import InputError
 from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
 from virdas_ros.core.stiffness import as_positive, follower_kernel
+from virdas_ros.core.stiffness.law import rotation_displacement_rotvec
 
 EXTRAPOLATION_HORIZON_S = 0.1
 """Longest stretch [s] the target is moved on with the hand's velocity: a spring older than that
@@ -70,6 +71,30 @@ class HandSpring:
                    as_vector3(hand_linear_velocity_m_s, f"{what} hand linear velocity"),
                    as_vector3(hand_angular_velocity_rad_s, f"{what} hand angular velocity"),
                    as_vector3(carried_force_n, f"{what} carried force"), bool(geometric))
+
+
+def retargeted(spring: HandSpring, hand_at_spring: tuple[int, np.ndarray, np.ndarray],
+               hand_now: tuple[int, np.ndarray, np.ndarray]) -> HandSpring:
+    """``spring`` moved on to a newer hand pose, as the controller would send it for that pose with the same gains.
+
+    The hands are (stamp [ns], position (3,) [m], unit quaternion (4,) xyzw, scene frame): ``hand_at_spring`` the pose
+    the spring was computed for, ``hand_now`` a later one (stamp greater; integer nanoseconds, since a float second
+    of an epoch stamp holds no better than a quarter microsecond). The target moves by the hand's translation and
+    turns by its rotation between them (``x0 + P0`` and ``hand * hand_at_grasp^-1 * part_at_grasp`` taken on from
+    the spring's own target), the hand velocities are their finite difference, the gains and the carried force
+    stay: the stiffness and its tuning are the controller's."""
+    stamp_then_ns, position_then_m, quat_then_xyzw = hand_at_spring
+    stamp_now_ns, position_now_m, quat_now_xyzw = hand_now
+    if not stamp_now_ns > stamp_then_ns:
+        raise InputError(f"hand spring on {spring.part_name!r}: a newer hand pose must have a later stamp, "
+                         f"got {stamp_now_ns} ns after {stamp_then_ns} ns")
+    dt_s = (stamp_now_ns - stamp_then_ns) * 1e-9
+    translation_m = position_now_m - position_then_m
+    target_quat_xyzw, _ = follower_kernel.spring_target_rotation(quat_now_xyzw, quat_then_xyzw, spring.target_quat_xyzw,
+                                                               spring.target_quat_xyzw)
+    return replace(spring, stamp_s=stamp_now_ns * 1e-9, target_position_m=spring.target_position_m + translation_m,
+                   target_quat_xyzw=target_quat_xyzw, hand_linear_velocity_m_s=translation_m / dt_s,
+                   hand_angular_velocity_rad_s=rotation_displacement_rotvec(quat_now_xyzw, quat_then_xyzw) / dt_s)
 
 
 def extrapolated_s(elapsed_s: float, extrapolate: bool = True, horizon_s: float = EXTRAPOLATION_HORIZON_S) -> float:

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
@@ -23,6 +24,7 @@ from virdas_msgs.msg import (
     AssemblyEvent, ContactConstraintArray, HandSpring, HandWrench, JointSpecArray, PartStateArray, StiffnessState,
 )
 from virdas_ros.core.errors import InputError, VirdasError
+from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.core.replay_queue import ReplayQueue
@@ -33,7 +35,7 @@ from virdas_ros.physics.hand_input import HandInput
 from virdas_ros.physics.interface import PartOutputs, PhysicsEngine
 from virdas_ros.physics.interference_report import InterferenceReport
 from virdas_ros.physics.scene_loader import load_scene
-from virdas_ros.ros.cdr import DecodedHandSpring, decode_hand_spring
+from virdas_ros.ros.cdr import DecodedHandSpring, decode_hand_spring, decode_pose_stamped
 from virdas_ros.ros.conversions import seconds_to_time, time_to_seconds
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.log_gate import log_due
@@ -43,10 +45,11 @@ from virdas_ros.ros.physics_messages import (
     wrench_from_msg,
 )
 from virdas_ros.ros.physics_parameters import declare_physics_parameters
+from virdas_ros.ros.names import SCENE_FRAME
 from virdas_ros.ros.subscriptions import subscription_taking_waiting, take_each_waiting
 from virdas_ros.ros.topics import (
-    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS, PART_STATES,
-    STIFFNESS_STATE, STREAM_QOS,
+    ASSEMBLY_EVENTS, CLOCK, EVENT_QOS, HAND_POSE, HAND_SPRING, HAND_WRENCH, JOINT_SPECS, LATCHED_QOS, MARKERS, PART_CONTACTS,
+    PART_STATES, STIFFNESS_STATE, STREAM_QOS,
 )
 
 
@@ -99,14 +102,21 @@ class PhysicsNode(Node):
             (HandSpring, HAND_SPRING, "on_spring_data", STREAM_QOS, True),
             (HandWrench, HAND_WRENCH, "on_wrench_data", STREAM_QOS, True)]
         inputs.append((StiffnessState, STIFFNESS_STATE, "on_stiffness_state_data", STREAM_QOS, True))
+        if self.hand.follow_hand_pose:  # the held spring moves on with each hand pose (physics/hand_input.py)
+            inputs.append((PoseStamped, HAND_POSE, "on_hand_pose_data", STREAM_QOS, True))
         self._input_subscriptions = []
+        self.hand_moved = False  # a spring or a hand pose moved the held spring on since the last step for it
+        self.spring_frame_id = SCENE_FRAME  # the frame of the newest spring, which hand poses must be in
         step_on_spring = p.step_on_spring and not self.lockstep
         for message_type, topic, name, qos, raw in inputs:
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
-            after = self.step_for_new_spring if step_on_spring and name == "on_spring_data" else None
+            after = self.step_for_new_spring if step_on_spring and name in ("on_spring_data", "on_hand_pose_data") else None
             self._input_subscriptions.append(
                 (subscription_taking_waiting(self, message_type, topic, handle, qos, after, raw), handle))
+        # Taken before each step of a tick too: a pose that arrives during a tick's steps moves the rest of them,
+        # and the tick's state answers it (an empty take costs about 2 us).
+        self._hand_pose_input = [self._input_subscriptions[-1]] if self.hand.follow_hand_pose else []
         self.last_markers_s, self.publishes = -math.inf, 0
         self.steps_behind = self.steps_done = 0
         self.pace = PaceMonitor()
@@ -184,6 +194,20 @@ class PhysicsNode(Node):
         else:
             self.handle_spring(spring)
 
+    def on_hand_pose_data(self, data: bytes) -> None:
+        """A serialized hand pose: it moves the held spring on (``follow_hand_pose``). A pose that is not one, in
+        another frame or not finite is left alone here: the controller rejects it with an event."""
+        try:
+            pose = decode_pose_stamped(data)
+            if pose.frame_id and self.spring_frame_id and pose.frame_id != self.spring_frame_id:
+                return
+            position_m = as_vector3(pose.values[:3], "hand pose position")
+            quat_xyzw = as_unit_quaternion(pose.values[3:], "hand pose orientation")
+        except InputError:
+            return
+        if self.hand.take_hand_pose(pose.stamp_ns, position_m, quat_xyzw):
+            self.hand_moved = True
+
     def on_wrench_data(self, data: bytes) -> None:
         """A serialized hand wrench: the input until a spring has come, then the viewers' copy, not even deserialized."""
         if self.hand.spring_seen:
@@ -224,8 +248,14 @@ class PhysicsNode(Node):
             spring = spring_from_msg(message, self.engine.part_names)
         except VirdasError as error:
             self.reject(str(error), [part])
+            return
+        if isinstance(message, DecodedHandSpring):
+            stamp_ns, self.spring_frame_id = message.sec * 1_000_000_000 + message.nanosec, message.frame_id
         else:
-            self.hand.take_spring(spring)  # one part is held at a time
+            stamp = message.header.stamp
+            stamp_ns, self.spring_frame_id = stamp.sec * 1_000_000_000 + stamp.nanosec, message.header.frame_id
+        if self.hand.take_spring(spring, stamp_ns):  # one part is held at a time
+            self.hand_moved = True
 
     def on_stiffness_state(self, message: StiffnessState) -> None:
         if message.grasped:
@@ -298,10 +328,11 @@ class PhysicsNode(Node):
             self.maybe_checkpoint()
 
     def step_for_new_spring(self) -> None:
-        """As a spring arrives, take the steps due (and the next, if due within a step) and publish the part
-        states: the state that answers the hand leaves at once, not at the next tick (up to a publish period
-        later). Contacts and markers keep the ticks' rates."""
-        if not self.hand.springs or self.hold.active:
+        """As a spring or a hand pose moves the held spring on to a hand pose not yet acted on, take the steps due
+        (and the next, if due within a step) and publish the part states: the state that answers the hand leaves at
+        once, not at the next tick (up to a publish period later). Contacts and markers keep the ticks' rates."""
+        moved, self.hand_moved = self.hand_moved, False
+        if not moved or not self.hand.springs or self.hold.active:
             return
         steps = min(self.clock.steps_due_within(time.monotonic(), self.engine.timestep, self.steps_done,
                                                 self.steps_behind), self.max_steps_per_tick)
@@ -319,6 +350,7 @@ class PhysicsNode(Node):
     def advance(self, steps: int) -> None:
         """Step the engine ``steps`` times, applying the held input; rollbacks and interference become events."""
         for _ in range(steps):
+            take_each_waiting(self._hand_pose_input)
             self.apply_replay_inputs()
             for part in self.hand.apply(self.clock.origin_s):
                 self.get_logger().warning(f"hand spring on {part!r} older than spring_timeout_s "

@@ -9,6 +9,12 @@ The stiffness controller sends two inputs, of which the spring wins:
   and held until ``spring_timeout_s`` after it arrived (a silent controller lets go). One part is
   held at a time. Once a spring has come, a wrench is the viewers' copy of its wrench, not an input.
 
+With ``follow_hand_pose`` the physics also takes the hand poses (/hand/pose) itself and moves the held
+spring on to each one newer than the spring (``core/coupling.retargeted``): a pose moves the part without
+waiting for the controller's spring of it, one hop and one process wake-up later. The spring's gains stay the
+controller's; a pose moves only a spring whose own pose was heard here, and never keeps a silent controller's
+spring alive.
+
 In geometric mode neither pushes: the part is moved toward the pose they ask for
 (``core/geometric_goal.py``), and that pose is the hand's target an interference event measures.
 Times are the engine's [s] unless named scene times (engine time plus the scene time of engine time 0).
@@ -17,12 +23,13 @@ Times are the engine's [s] unless named scene times (engine time plus the scene 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Iterable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from virdas_ros.core.coupling import HandSpring, spring_target, spring_wrench_compiled
+from virdas_ros.core.coupling import HandSpring, retargeted, spring_target, spring_wrench_compiled
 from virdas_ros.core.stiffness import follower_kernel
 from virdas_ros.core.geometric_goal import approach_fraction, step_toward, wrench_goal
 from virdas_ros.physics.interface import PhysicsEngine
@@ -41,6 +48,13 @@ def usable_stiffness(force_n_per_m: float, torque_nm_per_rad: float) -> bool:
             and math.isfinite(torque_nm_per_rad) and torque_nm_per_rad > 0)
 
 
+HAND_POSES_KEPT = 256
+"""Hand poses remembered by stamp, to find the one a spring was computed for (2.56 s of poses at 100 Hz, a quarter
+second at 1 kHz: a spring later than that is held as it came)."""
+
+HandPose = tuple[int, np.ndarray, np.ndarray]  # stamp [ns], position (3,) [m], unit quaternion (4,) xyzw, scene frame
+
+
 class HandInput:
     """What the hand holds on the engine's parts, applied by :meth:`apply` before every step.
 
@@ -49,12 +63,12 @@ class HandInput:
     (wrenches are then ignored); ``targets``: part -> (position [m], Rotation) the hand asks the held
     part to be at (geometric mode). ``geometric_stiffness`` (Cf [N/m], Cs [N m/rad]) turns a wrench back
     into the displacement the controller's spring asked for; ``geometric_time_constant_s`` is the lag
-    of the approach to it.
+    of the approach to it. ``follow_hand_pose``: :meth:`take_hand_pose` moves the held spring on to newer poses.
     """
 
     def __init__(self, engine: PhysicsEngine, *, wrench_timeout_s: float, spring_timeout_s: float,
                  spring_extrapolate: bool, geometric_stiffness: tuple[float, float],
-                 geometric_time_constant_s: float) -> None:
+                 geometric_time_constant_s: float, follow_hand_pose: bool = False) -> None:
         self.engine = engine
         self.wrench_timeout_s = wrench_timeout_s
         self.spring_timeout_s = spring_timeout_s
@@ -67,6 +81,12 @@ class HandInput:
         self.goals: dict[str, tuple[np.ndarray, Rotation]] = {}
         self.grasp_poses: dict[str, np.ndarray] = {}  # part -> its (4, 4) COM pose when the wrenches began
         self.targets: dict[str, tuple[np.ndarray, Rotation]] = {}
+        self.follow_hand_pose = follow_hand_pose
+        self.hand_poses: OrderedDict[int, HandPose] = OrderedDict()  # stamp [ns] -> pose, oldest first
+        # The controller's newest spring (as it came) and the stamp [ns] of its hand pose; and the stamp [ns] of the
+        # newest hand pose the held spring has been moved to (None: none yet for this spring's grasp).
+        self.spring_base: tuple[HandSpring, int] | None = None
+        self.acted_pose_ns: int | None = None
         follower_kernel.warm_up()  # once per process: no step waits for numba
 
     def holds(self, part: str) -> bool:
@@ -89,19 +109,75 @@ class HandInput:
         self.goals.clear()
         self.grasp_poses = {}
 
-    def take_spring(self, spring: HandSpring) -> None:
-        """Hold ``spring`` (on ``spring.part_name``, alone) from now on."""
-        self.springs = {spring.part_name: (spring, self.engine.time)}
+    def take_spring(self, spring: HandSpring, stamp_ns: int | None = None) -> bool:
+        """Hold ``spring`` (on ``spring.part_name``, alone) from now on; ``stamp_ns``: its exact stamp [ns] (else
+        its ``stamp_s`` rounded). Moved on to the newest hand pose heard, if that is newer and its own pose was
+        heard. True when it brings the hand to a pose the held spring had not been moved to yet."""
+        stamp_ns = round(spring.stamp_s * 1e9) if stamp_ns is None else stamp_ns
+        base = self.spring_base
+        if base is None or base[0].part_name != spring.part_name:
+            self.acted_pose_ns = None  # a new grasp
+        self.spring_base = (spring, stamp_ns)
+        held, reached_ns = self._moved_on(spring, stamp_ns)
+        self.springs = {spring.part_name: (held, self.engine.time)}
+        if self.acted_pose_ns is not None and reached_ns <= self.acted_pose_ns:
+            return False
+        self.acted_pose_ns = reached_ns
+        return True
+
+    def take_hand_pose(self, stamp_ns: int, position_m: np.ndarray, quat_xyzw: np.ndarray) -> bool:
+        """Remember a checked hand pose (scene frame) and move the held spring on to it when it is newer than every
+        pose the spring has been moved to; True when it moved. A stamp older than the newest remembered starts
+        the memory afresh (a tracker on a new time base); the same stamp again is ignored."""
+        poses = self.hand_poses
+        if poses:
+            newest_ns = next(reversed(poses))
+            if stamp_ns == newest_ns:
+                return False
+            if stamp_ns < newest_ns:
+                poses.clear()
+        poses[stamp_ns] = (stamp_ns, position_m, quat_xyzw)
+        if len(poses) > HAND_POSES_KEPT:
+            poses.popitem(last=False)
+        base = self.spring_base
+        if base is None or base[0].part_name not in self.springs:
+            return False
+        spring, base_ns = base
+        if self.acted_pose_ns is not None and stamp_ns <= self.acted_pose_ns:
+            return False
+        moved, reached_ns = self._moved_on(spring, base_ns)
+        if reached_ns != stamp_ns:
+            return False
+        _, received_s = self.springs[spring.part_name]
+        self.springs = {spring.part_name: (moved, received_s)}  # the controller's silence is still timed from its spring
+        self.acted_pose_ns = stamp_ns
+        return True
+
+    def _moved_on(self, spring: HandSpring, stamp_ns: int) -> tuple[HandSpring, int]:
+        """``spring`` (stamped ``stamp_ns``) moved on to the newest remembered hand pose, and that pose's stamp [ns];
+        as it is, with its own stamp, without a newer pose, without its own pose remembered, or with a newer one
+        further than ``spring_timeout_s`` from it (a jump the controller answers by letting go)."""
+        poses = self.hand_poses
+        if not self.follow_hand_pose or not poses:
+            return spring, stamp_ns
+        newest_ns = next(reversed(poses))
+        then = poses.get(stamp_ns)
+        if then is None or not 0 < newest_ns - stamp_ns <= self.spring_timeout_s * 1e9:
+            return spring, stamp_ns
+        return retargeted(spring, then, poses[newest_ns]), newest_ns
 
     def release_all(self) -> None:
         self.springs.clear()
         self.wrenches.clear()
+        self.spring_base, self.acted_pose_ns = None, None
 
     def drop(self, parts: Iterable[str]) -> None:
         """Let go of ``parts`` (rolled back: the input that made them diverge must not go on)."""
         for part in parts:
             self.wrenches.pop(part, None)
             self.springs.pop(part, None)
+        if self.spring_base is not None and self.spring_base[0].part_name not in self.springs:
+            self.spring_base, self.acted_pose_ns = None, None
 
     def use_spring_stiffness(self, force_n_per_m: float, torque_nm_per_rad: float) -> None:
         """The controller's spring stiffnesses, when usable, for geometric mode's wrench goals."""

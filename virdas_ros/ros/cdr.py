@@ -1,5 +1,6 @@
 """CDR without rclpy message objects: a stamped message's header stamp, ``virdas_msgs/PartStateArray`` to and
-from bytes, and the stiffness controller's ``HandSpring`` and ``HandWrench`` to bytes, with ``struct``.
+from bytes, the stiffness controller's ``HandSpring`` and ``HandWrench`` to bytes, the spring and a
+``geometry_msgs/PoseStamped`` from bytes, with ``struct``.
 
 rclpy builds a Python object, set field by field through checking properties, for every nested message it
 serializes or deserializes. The physics publishes every part's state at its publish rate (up to 1 kHz). Built as rclpy message
@@ -291,6 +292,7 @@ class DecodedHandSpring:
     part: str
     values: np.ndarray
     geometric: bool
+    frame_id: str = ""
 
 
 _SPRING_VALUES = struct.Struct("<20d?")
@@ -303,14 +305,47 @@ def decode_hand_spring(data: bytes) -> DecodedHandSpring:
         if bytes(data[:2]) != _ENCAPSULATION_LE[:2]:
             raise InputError(f"hand spring: not a little-endian CDR message (representation {bytes(data[:2]).hex()})")
         sec, nanosec = _STAMP.unpack_from(data, 4)
-        _, offset = _string(data, 12)  # header.frame_id
+        frame_id, offset = _string(data, 12)
         offset += -(offset - 4) % 4
         part, offset = _string(data, offset)
         offset += -(offset - 4) % 8
         *values, geometric = _SPRING_VALUES.unpack_from(data, offset)
     except (struct.error, UnicodeDecodeError) as error:
         raise InputError(f"hand spring: not a HandSpring ({len(data)} bytes): {error}") from error
-    return DecodedHandSpring(sec, nanosec, part, np.array(values, dtype=float), bool(geometric))
+    return DecodedHandSpring(sec, nanosec, part, np.array(values, dtype=float), bool(geometric), frame_id)
+
+
+@dataclass(frozen=True)
+class DecodedPose:
+    """A serialized ``geometry_msgs/PoseStamped`` read back: its stamp, frame and ``values`` (7,): position (3) [m]
+    and orientation xyzw (4), unchecked."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    values: np.ndarray
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.sec * 1_000_000_000 + self.nanosec
+
+
+_POSE_VALUES = struct.Struct("<7d")
+
+
+def decode_pose_stamped(data: bytes) -> DecodedPose:
+    """Read a serialized (little-endian CDR) PoseStamped without rclpy's message objects (the physics takes every
+    hand pose); InputError for bytes that are not one."""
+    try:
+        if bytes(data[:2]) != _ENCAPSULATION_LE[:2]:
+            raise InputError(f"pose: not a little-endian CDR message (representation {bytes(data[:2]).hex()})")
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        frame_id, offset = _string(data, 12)
+        offset += -(offset - 4) % 8
+        values = _POSE_VALUES.unpack_from(data, offset)
+    except (struct.error, UnicodeDecodeError) as error:
+        raise InputError(f"pose: not a PoseStamped ({len(data)} bytes): {error}") from error
+    return DecodedPose(sec, nanosec, frame_id, np.array(values, dtype=float))
 
 
 def _string(data: bytes, offset: int) -> tuple[str, int]:

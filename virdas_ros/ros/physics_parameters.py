@@ -32,7 +32,9 @@ class PhysicsParameters:
     spring_timeout_s (1: a hand spring older than this gives no force, the controller is taken for
     gone; the controller itself sends an empty spring when the tracker falls silent), spring_extrapolate
     (true: the spring's target moves on with the hand's velocity since its stamp), step_on_spring (true: on
-    the wall clock a new spring takes the steps due at once and publishes their part states).
+    the wall clock a new spring takes the steps due at once and publishes their part states), follow_hand_pose
+    (true: on the wall clock the physics also takes /hand/pose and moves the held spring on to each newer hand
+    pose at once, without waiting for the controller's spring of it; see ``physics/hand_input.py``).
     """
 
     scene: str
@@ -62,6 +64,7 @@ class PhysicsParameters:
     resume_wait_s: float
     max_clock_jump_s: float
     step_on_spring: bool
+    follow_hand_pose: bool
 
     @property
     def timestep_s(self) -> float:
@@ -87,7 +90,10 @@ class PhysicsParameters:
         """``HandInput``'s keyword arguments beyond the engine."""
         return {"wrench_timeout_s": self.wrench_timeout_s, "spring_timeout_s": self.spring_timeout_s,
                 "spring_extrapolate": self.spring_extrapolate, "geometric_time_constant_s": self.geometric_time_constant_s,
-                "geometric_stiffness": (self.geometric_stiffness_n_per_m, self.geometric_stiffness_nm_per_rad)}
+                "geometric_stiffness": (self.geometric_stiffness_n_per_m, self.geometric_stiffness_nm_per_rad),
+                # On simulated time the spring moves with the controller's springs alone: the lockstep barrier
+                # orders those, not the poses' arrival here, so that a replay does not depend on the machine.
+                "follow_hand_pose": self.follow_hand_pose and not self.use_clock_lockstep and not self.replay_inputs}
 
     def engine_options(self) -> dict:
         """The engine factory's keyword arguments beyond the scene."""
@@ -138,6 +144,7 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
     resume_wait_s = float(declare("resume_wait_s", 20.0))
     max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
     step_on_spring = bool(declare("step_on_spring", True))
+    follow_hand_pose = bool(declare("follow_hand_pose", True))
     _check(bool(scene), "parameter scene must name a scene file (docs/scene-format.md)")
     _check(math.isfinite(tolerance_m) and tolerance_m >= 0.0,
            f"parameter interference_tolerance_m must be >= 0, got {tolerance_m}")
@@ -158,4 +165,4 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
         scene, rate_hz, mode, design, engine, lockstep, replay_inputs, publish_clock, publish_rate_hz, markers_rate_hz,
         contacts_rate_hz, wrench_timeout_s, spring_timeout_s, spring_extrapolate, stiffness_n_per_m, stiffness_nm_per_rad,
         time_constant_s, interference, tolerance_m, gap_s, max_steps_per_tick, checkpoint_file, checkpoint_period_s,
-        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s, step_on_spring)
+        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s, step_on_spring, follow_hand_pose)
