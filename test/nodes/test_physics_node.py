@@ -537,6 +537,7 @@ def test_a_hand_pose_moves_the_held_spring_and_publishes_its_state_at_once_on_th
     from geometry_msgs.msg import PoseStamped
     from virdas_msgs.msg import HandSpring
 
+    from virdas_ros.ros.subscriptions import message_waiting
     from virdas_ros.ros.topics import HAND_POSE, HAND_SPRING
 
     node = physics_node(ros_graph, scene="peg_in_hole", follow_hand_pose=follow_hand_pose)
@@ -575,6 +576,16 @@ def test_a_hand_pose_moves_the_held_spring_and_publishes_its_state_at_once_on_th
     springs.publish(hand_spring("peg", 5.01, com_m + [0.005, 0.0, 0.0], stiffness=60.0))
     assert ros_graph.spin_until(lambda: node.springs["peg"][0].force_stiffness_n_per_m == 60.0, 5.0)
     assert node.steps_done == steps_after_pose
+    # A pose waiting when a tick runs is taken before its first step, and the tick's state answers it.
+    ros_graph.executor.remove_node(node)
+    poses.publish(hand_pose_message(5.02, 0.31))
+    pose_subscription = next(s for s in node.subscriptions if s.topic_name == node.resolve_topic_name(HAND_POSE))
+    assert ros_graph.spin_until(lambda: message_waiting(pose_subscription, ros_graph.context), 5.0)
+    node.clock.wall_start_s = time.monotonic() - (node.steps_done + 10) * node.engine.timestep
+    node.on_tick()
+    assert node.steps_done >= steps_after_pose + 10
+    np.testing.assert_allclose(node.springs["peg"][0].target_position_m, com_m + [0.01, 0.0, 0.0], rtol=0, atol=1e-12)
+    assert not node.hand_moved  # answered: the spring of that pose will bring no steps of its own
 
 
 def test_on_simulated_time_the_physics_does_not_hear_the_hand_poses(ros_graph):

@@ -105,7 +105,7 @@ class PhysicsNode(Node):
         if self.hand.follow_hand_pose:  # the held spring moves on with each hand pose (physics/hand_input.py)
             inputs.append((PoseStamped, HAND_POSE, "on_hand_pose_data", STREAM_QOS, True))
         self._input_subscriptions = []
-        self.hand_moved = False  # a spring or a hand pose moved the held spring on since the last step for it
+        self.hand_moved = False  # a spring or a hand pose moved the held spring on since the last state published
         self.spring_frame_id = SCENE_FRAME  # the frame of the newest spring, which hand poses must be in
         step_on_spring = p.step_on_spring and not self.lockstep
         for message_type, topic, name, qos, raw in inputs:
@@ -383,6 +383,7 @@ class PhysicsNode(Node):
         outputs = self.engine.part_outputs()
         self.state_publisher.publish(states_cdr(stamp, outputs, self.hand.wrenches.keys() | self.hand.springs.keys()))
         self.last_states_stamp = stamp
+        self.hand_moved = False  # this state answers every input taken so far (a tick's too)
         return stamp, outputs
 
     def publish_outputs(self) -> None:
