@@ -676,17 +676,24 @@ def plot(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, 2, figsize=(10, 4.6), sharex=True, sharey=True)
+    rows = (len(results) + 1) // 2  # legend rows below the plots
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4.0 + 0.14 * rows), sharex=True, sharey=True)
+    # One colour per layout and rates; the baseline (the spring moved by the controller's springs only) dashed.
+    colours: dict[tuple, object] = {}
     for axis, key, title in ((axes[0], "pose_to_wrench_at_probe", "(a) hand pose -> /hand/wrench"),
                              (axes[1], "pose_to_state_received", "(b) hand pose -> /parts/states")):
         for result in results:
             values_ms = result["cdf_ms"][key]
             if not values_ms:
                 continue
-            axis.plot(values_ms, np.asarray(result["cdf_ms"]["percent"]) / 100.0,
-                      label=f"{result.get('transport', 'loopback')}, {result['layout']}, "
-                            f"poses {result['pose_rate_hz_nominal']:g} Hz, "
-                            f"states {result['publish_rate_hz']:g} Hz")
+            case = (result.get("transport", "loopback"), result["layout"], result["pose_rate_hz_nominal"],
+                    result["publish_rate_hz"])
+            colour = colours.setdefault(case, plt.get_cmap("tab10")(len(colours) % 10))
+            baseline = result.get("follow_hand_pose") is False
+            axis.plot(values_ms, np.asarray(result["cdf_ms"]["percent"]) / 100.0, color=colour,
+                      linestyle="--" if baseline else "-",
+                      label=f"{case[0]}, {case[1]}, poses {case[2]:g} Hz, states {case[3]:g} Hz"
+                            + (", spring only" if baseline else ""))
         targets: dict[float, list[str]] = {}
         for (layout, pose_rate), target in TARGET_P99_MS.items():
             targets.setdefault(target, []).append(f"{layout} {pose_rate:g} Hz")
@@ -701,7 +708,7 @@ def plot(results: list[dict], path: Path) -> None:
         axis.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("fraction of poses (CDF)")
     handles, labels = axes[1].get_legend_handles_labels()
-    figure.tight_layout(rect=(0, 0.16, 1, 1))
+    figure.tight_layout(rect=(0, 0.04 + 0.035 * rows * 4.6 / (4.0 + 0.14 * rows), 1, 1))
     figure.legend(handles, labels, fontsize=7, loc="lower center", ncol=2)  # below the plots: none covers a curve
     figure.savefig(path, dpi=80)
     plt.close(figure)
@@ -906,7 +913,7 @@ def discussion(results: list[dict]) -> list[str]:
             if word == "about the same":
                 word += " (the queue pins it near 1 s; the losses carry the difference)"
             out.append(f"  - {transport}, {layout}: states at 1000 Hz instead of 100 Hz made the end-to-end p50 {word} "
-                       f"({p_fast:.0f} ms against {p_slow:.0f} ms): {why}.")
+                       f"({p_fast:.2f} ms against {p_slow:.2f} ms): {why}.")
     for r in at_1khz:
         if r["layout"] != "separate":
             continue
@@ -932,9 +939,11 @@ def discussion(results: list[dict]) -> list[str]:
             "In the separate layout the controller takes every pose waiting and acts on the newest "
             "(`newest_pose_only`) and sends its spring before it reads the part states, and the physics applies "
             "every waiting spring in order, so neither works through a stale queue; the composed graph keeps one "
-            "update per pose, since it replays recordings on one executor. What would reach the stretch targets "
-            "(not done): a controller callback well under 1 ms at 1 kHz (its update compiled whole, not only its "
-            "rotations), and a core per busy node.", ""]
+            "update per pose, since it replays recordings on one executor. Where the physics follows the hand "
+            "pose itself (`spring moved by` pose) the part state no longer waits for the controller, so a "
+            "controller that queues at 1 kHz delays its wrench (a) and its gains, not (b). What would reach the "
+            "stretch targets (not done): fewer and cheaper wake-ups of the physics (its pose and state-publish "
+            "path in Python), and a core per busy node.", ""]
     return out
 
 
