@@ -69,3 +69,29 @@ def test_cdf_points_are_monotonic_and_end_at_the_max(gl):
     assert len(points) == len(gl.CDF_PERCENTS)
     assert np.all(np.diff(points) >= 0)
     assert gl.cdf_points([]) == []
+
+
+def test_the_hand_input_at_the_physics_is_the_first_of_the_pose_that_moved_the_spring_and_its_spring(gl, tmp_path):
+    """Records of three poses 10 ms apart: the first two moved the held spring at the physics (0.4 ms after they were
+    sent) before their springs came (1.5 ms); the third only came as a spring. The hand input is the earlier of the
+    two, and the state that answers is the first published after it."""
+    ms = 1_000_000
+    sent = np.array([100 * ms, 110 * ms, 120 * ms], dtype=np.int64)
+    np.savez(tmp_path / "driver.npz", stamps=sent, late=0)
+    pose_moved = np.array([[sent[0], sent[0] + 0.4 * ms], [sent[1], sent[1] + 0.4 * ms]], dtype=np.int64)
+    springs = np.array([[s, s + 1.5 * ms] for s in sent], dtype=np.int64)
+    # states published 0.5 ms after each pose moved the spring, and 0.3 ms after the third spring
+    states = np.array([[1, sent[0] + 0.9 * ms], [2, sent[1] + 0.9 * ms], [3, sent[2] + 1.8 * ms]], dtype=np.int64)
+    np.savez(tmp_path / "physics.npz", wrench=np.zeros((0, 2), dtype=np.int64), spring=springs, pose_moved=pose_moved,
+             state=states, tick=np.array([[300_000, 10]], dtype=np.int64), steps_behind=0)
+    controller = np.array([[s, s + 0.6 * ms] for s in sent], dtype=np.int64)
+    np.savez(tmp_path / "stiffness_controller.npz", pose=controller, pose_cost=np.array([500_000] * 3),
+             wrench=controller + [0, 0.3 * ms], spring=controller + [0, 0.2 * ms])
+    probe_states = states + [0, 0.1 * ms]
+    result = gl.analyse(tmp_path, controller + [0, ms], probe_states, 90 * ms, 130 * ms)
+    latency = result["latency"]
+    assert latency["pose_to_wrench_at_physics"]["p50_ms"] == pytest.approx(0.4)
+    assert latency["pose_to_wrench_at_physics"]["max_ms"] == pytest.approx(1.5)
+    assert latency["pose_to_state_received"]["max_ms"] == pytest.approx(1.9)
+    assert latency["pose_to_state_received"]["p50_ms"] == pytest.approx(1.0)
+    assert result["poses_moving_the_spring_percent"] == pytest.approx(200.0 / 3.0)
