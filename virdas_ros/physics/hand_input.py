@@ -11,8 +11,8 @@ The stiffness controller sends two inputs, of which the spring wins:
 
 With ``follow_hand_pose`` the physics also takes the hand poses (/hand/pose) itself and moves the held
 spring on to each one newer than the spring (``core/coupling.retargeted``): a pose moves the part without
-waiting for the controller's spring of it, one hop and one process wake-up later. The spring's gains stay the
-controller's; a pose moves only a spring whose own pose was heard here, and never keeps a silent controller's
+waiting for the controller's spring of it, which comes one hop and one process wake-up later. The spring's gains
+stay the controller's; a pose moves only a spring whose own pose was heard here, and never keeps a silent controller's
 spring alive.
 
 In geometric mode neither pushes: the part is moved toward the pose they ask for
