@@ -594,3 +594,25 @@ def test_on_simulated_time_the_physics_does_not_hear_the_hand_poses(ros_graph):
     node = physics_node(ros_graph, scene="peg_in_hole", use_clock_lockstep=True)
     assert not node.hand.follow_hand_pose
     assert node.resolve_topic_name(HAND_POSE) not in {s.topic_name for s in node.subscriptions}
+
+
+@pytest.mark.parametrize("mode", ["physical", "geometric"])
+def test_once_a_spring_has_come_the_physics_stops_hearing_the_copies_it_ignores(ros_graph, mode):
+    """The hand wrench is the viewers' copy once a spring has come, and so is the stiffness state outside geometric
+    mode: the tick unsubscribes them (each would wake the physics once a hand pose), and the spring still drives."""
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_SPRING, HAND_WRENCH, STIFFNESS_STATE
+
+    node = physics_node(ros_graph, scene="peg_in_hole", mode=mode)
+
+    def topics() -> set[str]:
+        return {subscription.topic_name for subscription in node.subscriptions}
+    assert {HAND_WRENCH, STIFFNESS_STATE} <= topics()
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: springs.get_subscription_count() > 0, 10.0)
+    springs.publish(hand_spring("peg", 0.0, node.engine.com2world("peg")[:3, 3] + [0.0, 0.0, 0.01]))
+    assert ros_graph.spin_until(lambda: HAND_WRENCH not in topics(), 5.0)  # at the next tick
+    assert (STIFFNESS_STATE in topics()) == (mode == "geometric")
+    assert HAND_SPRING in topics() and node.springs

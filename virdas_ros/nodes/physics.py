@@ -105,6 +105,8 @@ class PhysicsNode(Node):
         if self.hand.follow_hand_pose:  # the held spring moves on with each hand pose (physics/hand_input.py)
             inputs.append((PoseStamped, HAND_POSE, "on_hand_pose_data", STREAM_QOS, True))
         self._input_subscriptions = []
+        self._input_names: dict[object, str] = {}  # subscription -> its handler's name
+        self._copies_unheard = False  # the wrench and stiffness-state copies unsubscribed (stop_hearing_copies)
         self.hand_moved = False  # a spring or a hand pose moved the held spring on since the last state published
         self.spring_frame_id = SCENE_FRAME  # the frame of the newest spring, which hand poses must be in
         step_on_spring = p.step_on_spring and not self.lockstep
@@ -112,8 +114,9 @@ class PhysicsNode(Node):
             def handle(message, name=name) -> None:
                 getattr(self, name)(message)
             after = self.step_for_new_spring if step_on_spring and name in ("on_spring_data", "on_hand_pose_data") else None
-            self._input_subscriptions.append(
-                (subscription_taking_waiting(self, message_type, topic, handle, qos, after, raw), handle))
+            subscription = subscription_taking_waiting(self, message_type, topic, handle, qos, after, raw)
+            self._input_subscriptions.append((subscription, handle))
+            self._input_names[subscription] = name
         # Taken before each step of a tick too: a pose that arrives during a tick's steps moves the rest of them,
         # and the tick's state answers it (an empty take costs about 2 us).
         self._hand_pose_input = [self._input_subscriptions[-1]] if self.hand.follow_hand_pose else []
@@ -306,6 +309,7 @@ class PhysicsNode(Node):
         self.maybe_checkpoint()
 
     def on_tick(self) -> None:
+        self.stop_hearing_copies()
         if self.holding_for_resume():
             return
         wall_s = time.monotonic()
@@ -326,6 +330,22 @@ class PhysicsNode(Node):
                 self.advance(chunk)
                 self.publish_outputs()
             self.maybe_checkpoint()
+
+    def stop_hearing_copies(self) -> None:
+        """Once a spring has come, the hand wrench is the viewers' copy, and so is the stiffness state unless geometric
+        mode divides by it: unsubscribe them, so that they wake the physics no more (two wake-ups a hand pose). Called
+        from the tick, outside any loop over the inputs."""
+        if not self.hand.spring_seen or self._copies_unheard:
+            return
+        self._copies_unheard = True
+        unheard = {"on_wrench_data"} | ({"on_stiffness_state_data"} if self.engine.mode != "geometric" else set())
+        kept = []
+        for subscription, handle in self._input_subscriptions:
+            if self._input_names[subscription] in unheard:
+                self.destroy_subscription(subscription)
+            else:
+                kept.append((subscription, handle))
+        self._input_subscriptions = kept
 
     def step_for_new_spring(self) -> None:
         """As a spring or a hand pose moves the held spring on to a hand pose not yet acted on, take the steps due

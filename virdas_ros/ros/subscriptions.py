@@ -23,10 +23,15 @@ MAX_TAKEN = 1000
 
 
 def take_waiting(subscription: Subscription, limit: int = MAX_TAKEN) -> Iterator[Any]:
-    """The messages waiting on ``subscription`` (deserialized), oldest first, at most ``limit``."""
+    """The messages waiting on ``subscription`` (deserialized), oldest first, at most ``limit``; none once its
+    destruction was requested (rclpy's EventsExecutor still delivers a message it had queued for a subscription
+    its node has destroyed since, and the callback must not fail on taking the next)."""
     for _ in range(limit):
-        with subscription.handle:
-            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        try:
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        except _rclpy.InvalidHandle:
+            return
         if taken is None:
             return
         yield taken[0]
