@@ -253,7 +253,7 @@ class PhysicsNode(Node):
             self.reject(str(error), [part])
             return
         if isinstance(message, DecodedHandSpring):
-            stamp_ns, self.spring_frame_id = message.sec * 1_000_000_000 + message.nanosec, message.frame_id
+            stamp_ns, self.spring_frame_id = message.stamp_ns, message.frame_id
         else:
             stamp = message.header.stamp
             stamp_ns, self.spring_frame_id = stamp.sec * 1_000_000_000 + stamp.nanosec, message.header.frame_id

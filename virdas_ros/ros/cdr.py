@@ -294,6 +294,10 @@ class DecodedHandSpring:
     geometric: bool
     frame_id: str = ""
 
+    @property
+    def stamp_ns(self) -> int:
+        return self.sec * 1_000_000_000 + self.nanosec
+
 
 _SPRING_VALUES = struct.Struct("<20d?")
 
@@ -302,10 +306,7 @@ def decode_hand_spring(data: bytes) -> DecodedHandSpring:
     """Read a serialized (little-endian CDR) HandSpring without building rclpy message objects (the physics takes
     one per hand pose); InputError for bytes that are not one. The part state it was computed on is not read."""
     try:
-        if bytes(data[:2]) != _ENCAPSULATION_LE[:2]:
-            raise InputError(f"hand spring: not a little-endian CDR message (representation {bytes(data[:2]).hex()})")
-        sec, nanosec = _STAMP.unpack_from(data, 4)
-        frame_id, offset = _string(data, 12)
+        sec, nanosec, frame_id, offset = _header(data, "hand spring")
         offset += -(offset - 4) % 4
         part, offset = _string(data, offset)
         offset += -(offset - 4) % 8
@@ -337,15 +338,22 @@ def decode_pose_stamped(data: bytes) -> DecodedPose:
     """Read a serialized (little-endian CDR) PoseStamped without rclpy's message objects (the physics takes every
     hand pose); InputError for bytes that are not one."""
     try:
-        if bytes(data[:2]) != _ENCAPSULATION_LE[:2]:
-            raise InputError(f"pose: not a little-endian CDR message (representation {bytes(data[:2]).hex()})")
-        sec, nanosec = _STAMP.unpack_from(data, 4)
-        frame_id, offset = _string(data, 12)
+        sec, nanosec, frame_id, offset = _header(data, "pose")
         offset += -(offset - 4) % 8
         values = _POSE_VALUES.unpack_from(data, offset)
     except (struct.error, UnicodeDecodeError) as error:
         raise InputError(f"pose: not a PoseStamped ({len(data)} bytes): {error}") from error
     return DecodedPose(sec, nanosec, frame_id, np.array(values, dtype=float))
+
+
+def _header(data: bytes, what: str) -> tuple[int, int, str, int]:
+    """The ``std_msgs/Header`` a little-endian CDR message starts with: stamp (sec, nanosec), frame_id, and the
+    offset after it; InputError for another representation, struct.error for bytes too short."""
+    if bytes(data[:2]) != _ENCAPSULATION_LE[:2]:
+        raise InputError(f"{what}: not a little-endian CDR message (representation {bytes(data[:2]).hex()})")
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    frame_id, offset = _string(data, 12)
+    return sec, nanosec, frame_id, offset
 
 
 def _string(data: bytes, offset: int) -> tuple[str, int]:
