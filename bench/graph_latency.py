@@ -474,7 +474,8 @@ def host_bare_step_us(blocks: int = 30, steps: int = 10) -> float:
 
 
 def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path, env: dict[str, str],
-             probe: Probe, log, pose_rate_hz: float = POSE_RATE_HZ, follow_hand_pose: bool = True) -> dict:
+             probe: Probe, log, pose_rate_hz: float = POSE_RATE_HZ, follow_hand_pose: bool = True,
+             extra_physics_parameters: dict | None = None) -> dict:
     """One measurement: start the graph and the driver, grasp, measure ``duration_s``, stop, analyse.
     ``follow_hand_pose`` false: the physics moves the held spring only with the controller's springs (the baseline)."""
     import psutil
@@ -482,7 +483,7 @@ def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path,
     from virdas_ros.session.launch import ros_args
 
     case = f"{layout}_{int(publish_rate_hz)}hz_poses_{int(pose_rate_hz)}hz" + ("" if follow_hand_pose else "_springs_only")
-    physics_parameters = {"follow_hand_pose": follow_hand_pose}
+    physics_parameters = {"follow_hand_pose": follow_hand_pose, **(extra_physics_parameters or {})}
     record_dir = work / case
     record_dir.mkdir(parents=True, exist_ok=True)
     child_env = {**env, RECORD_DIR_ENV: str(record_dir)}

@@ -588,6 +588,56 @@ def test_a_hand_pose_moves_the_held_spring_and_publishes_its_state_at_once_on_th
     assert not node.hand_moved  # answered: the spring of that pose will bring no steps of its own
 
 
+@pytest.mark.parametrize("tick_lead_s", [0.002, 0.0])
+def test_after_answering_a_hand_pose_the_next_tick_comes_early_and_leaves_the_state_to_the_next_answer(
+        ros_graph, tick_lead_s):
+    """An answer to a hand pose brings the next tick forward to tick_lead_s before a publish period: that tick takes
+    the steps due and publishes no state of its own (the next pose's answer is due shortly), and its timer goes back to
+    the period. With tick_lead_s 0 the ticks keep their own phase."""
+    from geometry_msgs.msg import PoseStamped
+    from virdas_msgs.msg import HandSpring
+
+    from virdas_ros.ros.topics import HAND_POSE, HAND_SPRING
+
+    node = physics_node(ros_graph, scene="peg_in_hole", tick_lead_s=tick_lead_s)
+    period_ns = 10_000_000  # publish_rate_hz 100
+    helper = ros_graph.create_node("helper")
+    springs = helper.create_publisher(HandSpring, HAND_SPRING, STREAM_QOS)
+    poses = helper.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
+    assert ros_graph.spin_until(lambda: springs.get_subscription_count() > 0 and poses.get_subscription_count() > 0
+                                and node.steps_done > 0, 10.0)
+    com_m = node.engine.com2world("peg")[:3, 3].copy()
+    poses.publish(hand_pose_message(5.0, 0.30))
+    assert ros_graph.spin_until(lambda: node.hand.hand_poses, 5.0)
+    springs.publish(hand_spring("peg", 5.0, com_m))
+    assert ros_graph.spin_until(lambda: node.springs, 5.0)
+    # (the spring's own answer may have brought a tick forward already: let it pass)
+    assert ros_graph.spin_until(lambda: not node.tick_phase.early, 5.0)
+    # A pose that reaches the physics while a tick runs is answered by that tick, which brings nothing forward:
+    # a pose at a time until one is answered by its own callback.
+    for k in range(1, 21):
+        poses.publish(hand_pose_message(5.0 + 0.01 * k, 0.30 + 0.001 * k))
+        assert ros_graph.spin_until(lambda: node.hand.acted_pose_ns == 5_000_000_000 + 10_000_000 * k, 5.0)
+        if node.tick_phase.early or not tick_lead_s:
+            break
+    else:
+        raise AssertionError("no hand pose was answered by its own callback in 20 tries")
+    answered_stamp, answered_steps = node.last_states_stamp, node.steps_done
+    if not tick_lead_s:
+        assert not node.tick_phase.early and node.tick_timer.timer_period_ns == period_ns
+        return
+    assert node.tick_timer.timer_period_ns == period_ns - 2_000_000
+    assert ros_graph.spin_until(lambda: not node.tick_phase.early, 5.0)  # the early tick ran
+    assert node.steps_done > answered_steps  # it stepped ...
+    if node.steps_done - answered_steps <= 2 * node.steps_per_publish:
+        assert node.last_states_stamp == answered_stamp  # ... and left the state to the next answer
+    else:  # a stalled machine: a tick catching up publishes every whole period it steps (tick_chunks)
+        assert node.last_states_stamp != answered_stamp
+    assert node.tick_timer.timer_period_ns == period_ns
+    # Without a next answer the tick after it publishes as every tick does.
+    assert ros_graph.spin_until(lambda: node.last_states_stamp != answered_stamp, 5.0)
+
+
 def test_on_simulated_time_the_physics_does_not_hear_the_hand_poses(ros_graph):
     from virdas_ros.ros.topics import HAND_POSE
 

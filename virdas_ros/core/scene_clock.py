@@ -119,6 +119,43 @@ class SceneClock:
         self.wall_start_s = wall_s - engine_time_s
 
 
+class TickPhase:
+    """Where the wall-clock ticks fall against the hand's input.
+
+    A hand pose arrives at its own phase against the physics' ticks: with both at the publish rate, the
+    answer to a pose (its steps and state, ``PhysicsNode.step_for_new_spring``) found anything from none
+    to a whole period of steps still to take, and took them before its state could leave. After an answer
+    the next tick is brought forward to ``lead_s`` before a period has passed: it takes the steps up to
+    shortly before the next pose is due and publishes no state of its own unless one is owed, so that the
+    next answer finds only the last ``lead_s`` of steps to take, and one state leaves a period instead of two.
+
+    Hand input faster than that (answers less than a period less ``lead_s`` apart) leaves the ticks where they
+    are: the answers keep the simulation up to date, and a tick still comes every period for the contacts,
+    markers and clock. ``lead_s`` outside (0, ``period_s``) turns it off.
+    """
+
+    def __init__(self, period_s: float, lead_s: float) -> None:
+        self.period_s = float(period_s)
+        self.lead_s = float(lead_s) if 0.0 < lead_s < period_s else 0.0
+        self.early = False  # the next tick was brought forward
+        self._last_answer_s = -math.inf
+
+    def answered(self, wall_s: float) -> float | None:
+        """A state answered new hand input at ``wall_s`` [s, monotonic]: the period [s] to re-arm the tick timer
+        with from now (the next tick then comes ``lead_s`` before the next answer is due), or None to leave it."""
+        sparse = wall_s - self._last_answer_s >= self.period_s - self.lead_s
+        self._last_answer_s = wall_s
+        if not self.lead_s or not sparse:
+            return None
+        self.early = True
+        return self.period_s - self.lead_s
+
+    def ticked(self) -> bool:
+        """At a tick: whether it is a brought-forward one (the timer then goes back to ``period_s`` from now)."""
+        early, self.early = self.early, False
+        return early
+
+
 class ResumeHold:
     """A resumed simulation stands still until the hand's input is back, or for ``wait_s`` [s] of wall time at most.
 

@@ -17,6 +17,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
@@ -28,7 +29,7 @@ from virdas_ros.core.geometry import as_unit_quaternion, as_vector3
 from virdas_ros.core.joint_ranges import declared_joints
 from virdas_ros.core.pace import PaceMonitor, PaceReport
 from virdas_ros.core.replay_queue import ReplayQueue
-from virdas_ros.core.scene_clock import ResumeHold, SceneClock, tick_chunks
+from virdas_ros.core.scene_clock import ResumeHold, SceneClock, TickPhase, tick_chunks
 from virdas_ros.physics.checkpoint import Checkpointer
 from virdas_ros.physics.factory import make_engine
 from virdas_ros.physics.hand_input import HandInput
@@ -131,6 +132,9 @@ class PhysicsNode(Node):
             self.hold.start(time.monotonic(), p.resume_wait_s)
         self.last_states_stamp = Time()  # of the newest part states published
         self.last_clock_s: float | None = None
+        self.tick_timer: Timer | None = None  # wall clock only
+        self.tick_phase = TickPhase(1.0 / p.publish_rate_hz if p.publish_rate_hz > 0 else 0.0,
+                                    p.tick_lead_s if step_on_spring else 0.0)
         if self.lockstep:
             clock_subscription = self.create_subscription(Clock, CLOCK, self.on_clock, 10)
             self._clock_topic = clock_subscription.topic_name
@@ -140,7 +144,7 @@ class PhysicsNode(Node):
                 # Stamps go on from the wall time now: the outage is a gap, not a rewind.
                 self.clock.origin_s += resumed_outage_s
             self.clock.start_wall(time.monotonic(), self.engine.time)
-            self.create_timer(1.0 / p.publish_rate_hz, self.on_tick)
+            self.tick_timer = self.create_timer(1.0 / p.publish_rate_hz, self.on_tick)
         self.get_logger().info(f"scene {self.scene.spec.name!r}: {len(self.engine.part_names)} parts, "
                                f"{len(self.engine.joints)} joints, {p.rate_hz:g} Hz, {p.mode}, {p.engine} engine, "
                                f"{p.joint_design} joints")
@@ -310,6 +314,11 @@ class PhysicsNode(Node):
 
     def on_tick(self) -> None:
         self.stop_hearing_copies()
+        # A tick brought forward after an answer (TickPhase) goes back to the period and publishes no state of its own:
+        # the next answer is due shortly and brings it.
+        early = self.tick_phase.ticked()
+        if early:
+            self.rearm_tick(self.tick_phase.period_s)
         if self.holding_for_resume():
             return
         wall_s = time.monotonic()
@@ -324,12 +333,22 @@ class PhysicsNode(Node):
         if pace is not None:
             self.report_pace(pace)
         if steps > 0:
-            for index, chunk in enumerate(tick_chunks(steps, self.steps_per_publish)):  # a state every publish period
+            chunks = tick_chunks(steps, self.steps_per_publish)
+            for index, chunk in enumerate(chunks):  # a state every publish period
                 if index:  # a tick of many steps (catching up) takes new input between them, as the executor would
                     take_each_waiting(self._input_subscriptions)
                 self.advance(chunk)
-                self.publish_outputs()
+                # (a hand pose taken during the steps is owed its state)
+                self.publish_outputs(with_states=not early or index < len(chunks) - 1 or self.hand_moved)
             self.maybe_checkpoint()
+
+    def rearm_tick(self, period_s: float) -> None:
+        """The next tick ``period_s`` from now, and every period after it (a cancelled timer stays cancelled: a reset
+        would start it again)."""
+        timer = self.tick_timer
+        if timer is not None and not timer.is_canceled():
+            timer.timer_period_ns = round(period_s * 1e9)
+            timer.reset()
 
     def stop_hearing_copies(self) -> None:
         """Once a spring has come, the hand wrench is the viewers' copy, and so is the stiffness state unless geometric
@@ -360,6 +379,9 @@ class PhysicsNode(Node):
             self.advance(steps)
             self.publish_states()
             self.maybe_checkpoint()
+            period_s = self.tick_phase.answered(time.monotonic())
+            if period_s is not None:
+                self.rearm_tick(period_s)
 
     def report_pace(self, pace: PaceReport) -> None:
         if pace.behind:
@@ -406,8 +428,13 @@ class PhysicsNode(Node):
         self.hand_moved = False  # this state answers every input taken so far (a tick's too)
         return stamp, outputs
 
-    def publish_outputs(self) -> None:
-        stamp, outputs = self.publish_states()
+    def publish_outputs(self, with_states: bool = True) -> None:
+        """A tick's outputs: the part states (unless ``with_states`` is false), the contacts and /clock at their
+        rates, the markers at theirs."""
+        if with_states:
+            stamp, outputs = self.publish_states()
+        else:
+            stamp, outputs = seconds_to_time(self.clock.scene_time_s(self.engine.time)), None
         if self.publishes % self.publishes_per_contacts == 0:  # the first publish classifies them
             self.contacts = self.engine.contacts()
             if self.contacts.changed:
@@ -417,6 +444,8 @@ class PhysicsNode(Node):
             self.clock_publisher.publish(Clock(clock=stamp))
         if self.engine.time - self.last_markers_s >= self.markers_period_s:
             self.last_markers_s = self.engine.time
+            if outputs is None:  # a tick without states of its own
+                outputs = self.engine.part_outputs()
             self.marker_publisher.publish(markers_message(
                 stamp, self.scene.parts, self.mesh_uris, outputs, self.engine, self.contacts.records, self.hand.drag_lines_m()))
 

@@ -34,7 +34,10 @@ class PhysicsParameters:
     (true: the spring's target moves on with the hand's velocity since its stamp), step_on_spring (true: on
     the wall clock a new spring takes the steps due at once and publishes their part states), follow_hand_pose
     (true: on the wall clock the physics also takes /hand/pose and moves the held spring on to each newer hand
-    pose at once, without waiting for the controller's spring of it; see ``physics/hand_input.py``).
+    pose at once, without waiting for the controller's spring of it; see ``physics/hand_input.py``), tick_lead_s
+    (0.002: on the wall clock, after a state that answered new hand input, the next tick comes this long before a
+    publish period has passed, so that the next answer has little left to step; 0 keeps the ticks on their own
+    phase; ``core/scene_clock.TickPhase``).
     """
 
     scene: str
@@ -65,6 +68,7 @@ class PhysicsParameters:
     max_clock_jump_s: float
     step_on_spring: bool
     follow_hand_pose: bool
+    tick_lead_s: float
 
     @property
     def timestep_s(self) -> float:
@@ -145,6 +149,8 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
     max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
     step_on_spring = bool(declare("step_on_spring", True))
     follow_hand_pose = bool(declare("follow_hand_pose", True))
+    tick_lead_s = float(declare("tick_lead_s", 0.002))
+    _check(math.isfinite(tick_lead_s) and tick_lead_s >= 0.0, f"parameter tick_lead_s must be >= 0, got {tick_lead_s}")
     _check(bool(scene), "parameter scene must name a scene file (docs/scene-format.md)")
     _check(math.isfinite(tolerance_m) and tolerance_m >= 0.0,
            f"parameter interference_tolerance_m must be >= 0, got {tolerance_m}")
@@ -165,4 +171,4 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
         scene, rate_hz, mode, design, engine, lockstep, replay_inputs, publish_clock, publish_rate_hz, markers_rate_hz,
         contacts_rate_hz, wrench_timeout_s, spring_timeout_s, spring_extrapolate, stiffness_n_per_m, stiffness_nm_per_rad,
         time_constant_s, interference, tolerance_m, gap_s, max_steps_per_tick, checkpoint_file, checkpoint_period_s,
-        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s, step_on_spring, follow_hand_pose)
+        checkpoint_max_age_s, resume_wait_s, max_clock_jump_s, step_on_spring, follow_hand_pose, tick_lead_s)
