@@ -204,6 +204,7 @@ def _instrumented_classes():
             self.pose_moved_rows: list[tuple[int, int]] = []  # hand poses that moved the held spring on
             self.state_rows: list[tuple[int, int]] = []
             self.tick_rows: list[tuple[int, int]] = []  # (duration [ns], steps) of each wall-time tick
+            self.phase_rows: list[tuple[int, int, int]] = []  # (start [ns, wall], steps, 1 for an answer / 0 a tick)
             super().__init__(*args, **kwargs)
             self.state_publisher = _RecordingPublisher(self.state_publisher, self.state_rows)
 
@@ -223,15 +224,17 @@ def _instrumented_classes():
                 self.pose_moved_rows.append((stamp_to_ns(*header_stamp(data)), received_ns))
 
         def on_tick(self) -> None:
-            started_ns, steps_before = time.perf_counter_ns(), self.steps_done
+            started_ns, steps_before, wall_ns = time.perf_counter_ns(), self.steps_done, time.time_ns()
             super().on_tick()
             self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
+            self.phase_rows.append((wall_ns, self.steps_done - steps_before, 0))
 
         def step_for_new_spring(self) -> None:  # a step taken as a spring arrives counts as a tick's
-            started_ns, steps_before = time.perf_counter_ns(), self.steps_done
+            started_ns, steps_before, wall_ns = time.perf_counter_ns(), self.steps_done, time.time_ns()
             super().step_for_new_spring()
             if self.steps_done > steps_before:
                 self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
+                self.phase_rows.append((wall_ns, self.steps_done - steps_before, 1))
 
         def destroy_node(self) -> None:
             path = _record_path("physics")
@@ -241,6 +244,7 @@ def _instrumented_classes():
                          pose_moved=np.array(self.pose_moved_rows, dtype=np.int64).reshape(-1, 2),
                          state=np.array(self.state_rows, dtype=np.int64).reshape(-1, 2),
                          tick=np.array(self.tick_rows, dtype=np.int64).reshape(-1, 2),
+                         phase=np.array(self.phase_rows, dtype=np.int64).reshape(-1, 3),
                          steps_behind=self.steps_behind)
             super().destroy_node()
 
@@ -627,12 +631,17 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
     states_seen = np.isin(states_in_window[:, 0], probe_states[:, 0]).sum()
 
     tick = physics["tick"] if "tick" in physics.files else np.zeros((0, 2), dtype=np.int64)
+    phase = physics["phase"] if "phase" in physics.files else np.zeros((0, 3), dtype=np.int64)
+    answer_steps = phase[phase[:, 2] == 1, 1]
     pose_cost = stiffness["pose_cost"]
     cost = {
         "controller_pose_callback": latency_table(pose_cost),
         "controller_max_pose_rate_hz": float(1e9 / pose_cost.mean()) if pose_cost.size else math.nan,
         "physics_ms_per_step": float(tick[:, 0].sum() / max(1, tick[:, 1].sum()) * 1e-6) if tick.size else math.nan,
         "physics_tick": latency_table(tick[:, 0]) if tick.size else latency_table([]),
+        # the steps an answer to new hand input took before its state could leave (core/scene_clock.TickPhase)
+        "physics_steps_per_answer_p50_p90": (np.percentile(answer_steps, [50, 90]).tolist() if answer_steps.size
+                                             else [math.nan, math.nan]),
     }
     return {
         "cost": cost,
@@ -780,17 +789,21 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
               "`pose -> ...` columns run from the pose's stamp.", "",
               markdown_table(hop_header, hop_rows), ""]
     cost_header = [*LABEL, "controller per pose p50 / p99 [ms]", "controller max pose rate [Hz]",
-                   "physics per step [ms]", "physics steps behind"]
+                   "physics per step [ms]", "physics steps per answer p50 / p90", "physics steps behind"]
     cost_rows = []
     for r in results:
         c = r["cost"]
         cost_rows.append([*_label(r), f"{c['controller_pose_callback']['p50_ms']:.3f} / "
                           f"{c['controller_pose_callback']['p99_ms']:.3f}", f"{c['controller_max_pose_rate_hz']:.0f}",
-                          c["physics_ms_per_step"], r["physics_steps_behind"]])
+                          c["physics_ms_per_step"], "{:.0f} / {:.0f}".format(*c.get("physics_steps_per_answer_p50_p90",
+                                                                                     [math.nan, math.nan])),
+                          r["physics_steps_behind"]])
     lines += ["## Service times", "", "Time inside the stiffness controller's hand-pose callback (the wrench and "
               "the stiffness state are published from it) and the physics' wall time per engine step (ticks "
               "included, publishing included). `max pose rate` is 1 / mean callback time: the highest input rate "
-              "the controller could follow with a core to itself.", "", markdown_table(cost_header, cost_rows), ""]
+              "the controller could follow with a core to itself. `steps per answer`: the steps the physics took "
+              "after new hand input before the state answering it could leave (`tick_lead_s` brings the tick "
+              "before it forward, so that most were taken already).", "", markdown_table(cost_header, cost_rows), ""]
     loss_header = [*LABEL, "poses sent", "pose rate [Hz]", "poses -> wrenches published",
                    "wrenches published -> physics", "wrenches published -> probe", "states published -> probe",
                    "poses per state", "held at the end"]

@@ -123,27 +123,28 @@ def test_the_modules_import_neither_rclpy_nor_an_engine():
                               "virdas_ros.core.geometric_goal"], ("pybullet", "rclpy")) == []
 
 
-def test_after_an_answer_the_next_tick_comes_the_lead_before_a_period():
+def test_after_an_answer_the_next_tick_comes_the_lead_before_a_period_after_the_input():
     phase = TickPhase(period_s=0.01, lead_s=0.002)
-    assert phase.answered(1.000) == pytest.approx(0.008)
+    assert phase.answered(1.000, 1.0012) == pytest.approx(0.0068)  # the answer's own steps took 1.2 ms
     assert phase.ticked()          # the brought-forward tick
     assert not phase.ticked()      # the next is a tick on the period again
-    assert phase.answered(1.010) == pytest.approx(0.008)  # a period later: brought forward again
+    assert phase.answered(1.010, 1.0105) == pytest.approx(0.0075)  # a period later: brought forward again
+    assert phase.answered(1.030, 1.039) is None  # an answer that ran past the lead: the ticks stay
 
 
 def test_answers_faster_than_a_period_less_the_lead_leave_the_ticks_where_they_are():
     phase = TickPhase(period_s=0.01, lead_s=0.002)
-    assert phase.answered(1.000) is not None
+    assert phase.answered(1.000, 1.0001) is not None
     assert phase.ticked()
     for k in range(1, 10):  # hand input at 1 kHz: a tick still comes every period
-        assert phase.answered(1.000 + k * 0.001) is None
+        assert phase.answered(1.000 + k * 0.001, 1.0001 + k * 0.001) is None
         assert not phase.early
-    assert phase.answered(1.009 + 0.008) is not None  # input slows down again
+    assert phase.answered(1.009 + 0.008, 1.0171) is not None  # input slows down again
 
 
 @pytest.mark.parametrize("lead_s", [0.0, -0.001, 0.01, 0.02, math.nan])
 def test_a_lead_outside_zero_to_the_period_turns_the_phase_off(lead_s):
     phase = TickPhase(period_s=0.01, lead_s=lead_s)
     assert phase.lead_s == 0.0
-    assert phase.answered(1.0) is None and phase.answered(2.0) is None
+    assert phase.answered(1.0, 1.0) is None and phase.answered(2.0, 2.0) is None
     assert not phase.ticked()

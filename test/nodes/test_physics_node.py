@@ -626,7 +626,7 @@ def test_after_answering_a_hand_pose_the_next_tick_comes_early_and_leaves_the_st
     if not tick_lead_s:
         assert not node.tick_phase.early and node.tick_timer.timer_period_ns == period_ns
         return
-    assert node.tick_timer.timer_period_ns == period_ns - 2_000_000
+    assert 0 < node.tick_timer.timer_period_ns <= period_ns - 2_000_000  # less the answer's own time
     assert ros_graph.spin_until(lambda: not node.tick_phase.early, 5.0)  # the early tick ran
     assert node.steps_done > answered_steps  # it stepped ...
     if node.steps_done - answered_steps <= 2 * node.steps_per_publish:

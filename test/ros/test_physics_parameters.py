@@ -15,7 +15,7 @@ DEFAULTS = PhysicsParameters(
     spring_timeout_s=1.0, spring_extrapolate=True, geometric_stiffness_n_per_m=100.0, geometric_stiffness_nm_per_rad=1.0,
     geometric_time_constant_s=0.05, interference=True, interference_tolerance_m=1e-4, interference_episode_gap_s=0.1,
     max_steps_per_tick=100, checkpoint_file="", checkpoint_period_s=0.1, checkpoint_max_age_s=60.0, resume_wait_s=20.0,
-    max_clock_jump_s=1.0, step_on_spring=True, follow_hand_pose=True, tick_lead_s=0.002)
+    max_clock_jump_s=1.0, step_on_spring=True, follow_hand_pose=True, tick_lead_s=0.003)
 
 
 def test_steps_per_publish_and_the_marker_period_follow_from_the_rates():
@@ -75,7 +75,7 @@ def test_a_re_simulation_needs_the_recorded_clock_and_starts_from_the_scene(ros_
         declared(replay_inputs="session.mcap", use_clock_lockstep=True, checkpoint_file="c.json")
     with pytest.raises(InputError, match="parameter scene must name a scene file"):
         declared(scene="")
-    assert declared().tick_lead_s == pytest.approx(0.002)
+    assert declared().tick_lead_s == pytest.approx(0.003)
     assert declared(tick_lead_s=0.0).tick_lead_s == 0.0
     with pytest.raises(InputError, match="parameter tick_lead_s must be >= 0, got -0.001"):
         declared(tick_lead_s=-0.001)

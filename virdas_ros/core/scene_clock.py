@@ -140,15 +140,17 @@ class TickPhase:
         self.early = False  # the next tick was brought forward
         self._last_answer_s = -math.inf
 
-    def answered(self, wall_s: float) -> float | None:
-        """A state answered new hand input at ``wall_s`` [s, monotonic]: the period [s] to re-arm the tick timer
-        with from now (the next tick then comes ``lead_s`` before the next answer is due), or None to leave it."""
-        sparse = wall_s - self._last_answer_s >= self.period_s - self.lead_s
-        self._last_answer_s = wall_s
-        if not self.lead_s or not sparse:
+    def answered(self, started_s: float, now_s: float) -> float | None:
+        """A state answered new hand input: the answer began at ``started_s`` (the input had come) and ended at
+        ``now_s`` [s, monotonic]. The time [s] from now to re-arm the tick timer with (the next tick then comes
+        ``lead_s`` before a period after the input), or None to leave the ticks where they are."""
+        sparse = started_s - self._last_answer_s >= self.period_s - self.lead_s
+        self._last_answer_s = started_s
+        delay_s = started_s + self.period_s - self.lead_s - now_s
+        if not self.lead_s or not sparse or delay_s <= 0.0:  # (an answer longer than that: a starved machine)
             return None
         self.early = True
-        return self.period_s - self.lead_s
+        return delay_s
 
     def ticked(self) -> bool:
         """At a tick: whether it is a brought-forward one (the timer then goes back to ``period_s`` from now)."""

@@ -343,8 +343,8 @@ class PhysicsNode(Node):
             self.maybe_checkpoint()
 
     def rearm_tick(self, period_s: float) -> None:
-        """The next tick ``period_s`` from now, and every period after it (a cancelled timer stays cancelled: a reset
-        would start it again)."""
+        """The next tick ``period_s`` from now, and every ``period_s`` after it until re-armed (a cancelled timer stays
+        cancelled: a reset would start it again)."""
         timer = self.tick_timer
         if timer is not None and not timer.is_canceled():
             timer.timer_period_ns = round(period_s * 1e9)
@@ -373,15 +373,16 @@ class PhysicsNode(Node):
         moved, self.hand_moved = self.hand_moved, False
         if not moved or not self.hand.springs or self.hold.active:
             return
-        steps = min(self.clock.steps_due_within(time.monotonic(), self.engine.timestep, self.steps_done,
-                                                self.steps_behind), self.max_steps_per_tick)
+        started_s = time.monotonic()
+        steps = min(self.clock.steps_due_within(started_s, self.engine.timestep, self.steps_done, self.steps_behind),
+                    self.max_steps_per_tick)
         if steps > 0:
             self.advance(steps)
             self.publish_states()
             self.maybe_checkpoint()
-            period_s = self.tick_phase.answered(time.monotonic())
-            if period_s is not None:
-                self.rearm_tick(period_s)
+            delay_s = self.tick_phase.answered(started_s, time.monotonic())
+            if delay_s is not None:
+                self.rearm_tick(delay_s)
 
     def report_pace(self, pace: PaceReport) -> None:
         if pace.behind:

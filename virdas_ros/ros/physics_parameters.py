@@ -35,7 +35,7 @@ class PhysicsParameters:
     the wall clock a new spring takes the steps due at once and publishes their part states), follow_hand_pose
     (true: on the wall clock the physics also takes /hand/pose and moves the held spring on to each newer hand
     pose at once, without waiting for the controller's spring of it; see ``physics/hand_input.py``), tick_lead_s
-    (0.002: on the wall clock, after a state that answered new hand input, the next tick comes this long before a
+    (0.003: on the wall clock, after a state that answered new hand input, the next tick comes this long before a
     publish period has passed, so that the next answer has little left to step; 0 keeps the ticks on their own
     phase; ``core/scene_clock.TickPhase``).
     """
@@ -149,7 +149,7 @@ def declare_physics_parameters(node: Node) -> PhysicsParameters:
     max_clock_jump_s = float(declare("max_clock_jump_s", 1.0))
     step_on_spring = bool(declare("step_on_spring", True))
     follow_hand_pose = bool(declare("follow_hand_pose", True))
-    tick_lead_s = float(declare("tick_lead_s", 0.002))
+    tick_lead_s = float(declare("tick_lead_s", 0.003))
     _check(math.isfinite(tick_lead_s) and tick_lead_s >= 0.0, f"parameter tick_lead_s must be >= 0, got {tick_lead_s}")
     _check(bool(scene), "parameter scene must name a scene file (docs/scene-format.md)")
     _check(math.isfinite(tolerance_m) and tolerance_m >= 0.0,
