@@ -134,9 +134,11 @@ def run_session(scene: Path, *, bag: Path | None = None, mode: str = "physical",
         with _interrupt_sets(interrupted, received):
             graph = ComposedGraph(options, context)
             graph.interrupted = interrupted
+            physics = graph.node("physics", PhysicsNode)
+            # Over the wall time spun: on the wall clock the physics ticks while the graph is built too.
+            engine_start_s = physics.engine.time
             wall_s, complete = _run(graph, progress)
-        physics = graph.node("physics", PhysicsNode)
-        simulated_s = physics.engine.time
+        simulated_s = physics.engine.time - engine_start_s
         summary = {} if complete else {"stopped": f"{received[0]} after {wall_s:.1f} s"}
         summary |= {
             "clock": "simulated (lockstep)" if options.lockstep else "wall (real time)",
