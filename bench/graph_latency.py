@@ -64,6 +64,8 @@ HAND_SWAY_HZ = 0.5
 # stretch targets at 1 kHz input (2 ms across processes, 1 ms composed).
 TARGET_P99_MS = {("separate", 100.0): 5.0, ("separate", 1000.0): 10.0, ("composed", 100.0): 10.0}
 STRETCH_P99_MS = {("separate", 1000.0): 2.0, ("composed", 1000.0): 1.0}
+HOP_TOPIC = "/latency_probe/hop"  # the bare hop's topic (bare_hop), private to the benchmark
+HOP_RATE_HZ, HOP_SECONDS = 100.0, 12.0
 
 
 def _target(r: dict, table: dict) -> float | None:
@@ -378,6 +380,39 @@ def _child_driver(args: list[str]) -> int:
     return 0
 
 
+def _child_hop_reader(args: list[str]) -> int:
+    """Receive ``HOP_TOPIC`` on a node process's executor and record stamp -> callback [ns] of each message, until SIGINT."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from virdas_ros.ros.executors import NODE_PROCESS_EXECUTOR, make_executor
+    from virdas_ros.ros.topics import STREAM_QOS
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--out", required=True)
+    options = parser.parse_args(args)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("latency_hop_reader", context=context)
+    latencies_ns: list[int] = []
+    node.create_subscription(PoseStamped, HOP_TOPIC, lambda m: latencies_ns.append(
+        time.time_ns() - stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec)), STREAM_QOS)
+    executor = make_executor(context, NODE_PROCESS_EXECUTOR)
+    executor.add_node(node)
+    while not stop:
+        executor.spin_once(timeout_sec=0.05)
+    np.savez(options.out, latencies_ns=np.array(latencies_ns, dtype=np.int64))
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return 0
+
+
 def _child_node(name: str, args: list[str]) -> int:
     from virdas_ros.ros.node_main import run_node
 
@@ -475,6 +510,39 @@ def host_bare_step_us(blocks: int = 30, steps: int = 10) -> float:
         return float(np.median(times_s)) * 1e6
     finally:
         engine.close()
+
+
+def bare_hop(probe: Probe, env: dict[str, str], work: Path, seconds: float = HOP_SECONDS) -> dict[str, float]:
+    """The floor of one hop of the graph on this host now: a PoseStamped at 100 Hz from this process to an otherwise
+    idle process spinning a node process's executor, stamp to callback (as the driver's pose reaches the physics);
+    latency_table of it, the first second left out."""
+    from geometry_msgs.msg import PoseStamped
+
+    from virdas_ros.ros.topics import STREAM_QOS
+
+    out = work / "bare_hop.npz"
+    reader = subprocess.Popen([_python(), str(Path(__file__).resolve()), "--child", "hop_reader", "--out", str(out)],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    publisher = probe.node.create_publisher(PoseStamped, HOP_TOPIC, STREAM_QOS)
+    try:
+        if not probe.spin_until(lambda: publisher.get_subscription_count() > 0, 60.0):
+            raise RuntimeError("the bare hop's reader did not subscribe within 60 s")
+        probe.spin_for(0.5)  # its reliable reader brought up to date
+        message = PoseStamped()
+        next_s = time.monotonic()
+        end_s = next_s + seconds
+        while next_s < end_s:
+            next_s += 1.0 / HOP_RATE_HZ
+            time.sleep(max(0.0, next_s - time.monotonic()))
+            message.header.stamp.sec, message.header.stamp.nanosec = ns_to_stamp(time.time_ns())
+            publisher.publish(message)
+        probe.spin_for(0.2)
+    finally:
+        reader.send_signal(signal.SIGINT)
+        reader.wait(timeout=30)
+        probe.node.destroy_publisher(publisher)
+    latencies_ns = np.load(out)["latencies_ns"]
+    return latency_table(latencies_ns[int(HOP_RATE_HZ):])
 
 
 def run_case(layout: str, publish_rate_hz: float, duration_s: float, work: Path, env: dict[str, str],
@@ -732,6 +800,18 @@ def _label(r: dict) -> list[object]:
 LABEL = ["transport", "layout", "poses [Hz]", "states [Hz]", "spring moved by"]
 
 
+def _bare_hop_text(meta: dict) -> list[str]:
+    """The bare hop's figures (bare_hop) as a paragraph; none for a report measured without them."""
+    hops = meta.get("bare_hop")
+    if not hops:
+        return []
+    figures = "; ".join(f"{when} the cases p50 {h['p50_ms']:.2f} / p99 {h['p99_ms']:.2f} / max {h['max_ms']:.2f} ms"
+                        for when, h in hops.items())
+    return ["", f"The floor of one hop on this host: a PoseStamped at {HOP_RATE_HZ:g} Hz from the probe to an otherwise "
+            f"idle process on a node's executor, stamp to callback, {HOP_SECONDS:g} s each ({figures}). The path from "
+            "the hand to the part crosses two such hops (driver to physics, physics to reader)."]
+
+
 def write_report(results: list[dict], meta: dict, path: Path) -> None:
     lines = ["# Graph latency: hand pose in at 1 kHz, hand wrench and part state out", "",
              "Written by `bench/graph_latency.py`. Reproduce with", "",
@@ -739,7 +819,7 @@ def write_report(results: list[dict], meta: dict, path: Path) -> None:
              f"Machine: {meta['machine']}. Measured {meta['date']}; each 1 kHz case measures {meta['duration_s']:g} s "
              "of hand poses with the peg held (after the grasp and 2 s of settling); the reference cases at "
              f"{meta['reference_rate']:g} Hz measure {min(meta['duration_s'], 20.0):g} s. Load average before "
-             f"the run: {meta['load_before']} (other jobs shared the machine).", "",
+             f"the run: {meta['load_before']} (other jobs shared the machine).", *_bare_hop_text(meta), "",
              "Layouts: `composed` is `virdas_ros.session.graph.ComposedGraph` (constraint manager, stiffness controller "
              "and physics on one executor in one process, rclpy's EventsExecutor) without its synthetic drivers; "
              "`separate` is one process per node, as `virdas_ros.session.launch` starts them. In both, a driver process "
@@ -969,6 +1049,8 @@ def main(argv: list[str] | None = None) -> int:
             return _child_composed(rest)
         if name == "driver":
             return _child_driver(rest)
+        if name == "hop_reader":
+            return _child_hop_reader(rest)
         return _child_node(name, rest)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0, help="measured seconds per case (default 60)")
@@ -1027,6 +1109,8 @@ def main(argv: list[str] | None = None) -> int:
                         cases.append((layout, rate, options.reference_rate, min(options.duration, 20.0), True))
                         if options.spring_only_baseline:  # right after: the host's phase is the same
                             cases.append((layout, rate, options.reference_rate, min(options.duration, 20.0), False))
+            hops = {"before": bare_hop(probe, env, Path(tmp))}
+            print(f"bare hop: p50 {hops['before']['p50_ms']:.2f} p99 {hops['before']['p99_ms']:.2f} ms", flush=True)
             for layout, rate, pose_rate, duration, follow in cases:
                 print(f"{layout}, physics publish_rate_hz {rate:g}, hand poses at {pose_rate:g} Hz"
                       + ("" if follow else ", the spring moved only by the controller's springs"), flush=True)
@@ -1039,6 +1123,7 @@ def main(argv: list[str] | None = None) -> int:
                     a = results[-1]["latency"]["pose_to_wrench_at_probe"]
                     print(f"  (a) p50 {a['p50_ms']:.3f} p99 {a['p99_ms']:.3f} max {a['max_ms']:.2f} ms; "
                           f"(b) p50 {b['p50_ms']:.3f} p99 {b['p99_ms']:.3f} max {b['max_ms']:.2f} ms", flush=True)
+            hops["after"] = bare_hop(probe, env, Path(tmp))
         finally:
             probe.node.destroy_node()
             rclpy.try_shutdown(context=context)
@@ -1050,7 +1135,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = {"command": command, "duration_s": options.duration, "date": time.strftime("%Y-%m-%d %H:%M"),
             "machine": f"{psutil.cpu_count()} cores ({platform.processor() or platform.machine()}), "
                        f"{platform.system()} {platform.release()}, Python {platform.python_version()}, rclpy with Fast DDS",
-            "load_before": load_before, "reference_rate": options.reference_rate}
+            "load_before": load_before, "reference_rate": options.reference_rate, "bare_hop": hops}
     options.out.mkdir(parents=True, exist_ok=True)
     (options.out / "graph_latency.json").write_text(json.dumps({"meta": meta, "cases": results}, indent=1),
                                                     encoding="utf-8")

@@ -95,3 +95,11 @@ def test_the_hand_input_at_the_physics_is_the_first_of_the_pose_that_moved_the_s
     assert latency["pose_to_state_received"]["max_ms"] == pytest.approx(1.9)
     assert latency["pose_to_state_received"]["p50_ms"] == pytest.approx(1.0)
     assert result["poses_moving_the_spring_percent"] == pytest.approx(200.0 / 3.0)
+
+
+def test_the_bare_hop_paragraph_gives_each_measurement_and_nothing_without_them(gl):
+    assert gl._bare_hop_text({}) == []
+    hop = {"p50_ms": 0.87, "p99_ms": 1.34, "max_ms": 3.87}
+    text = " ".join(gl._bare_hop_text({"bare_hop": {"before": hop, "after": {**hop, "p99_ms": 2.73}}}))
+    assert "before the cases p50 0.87 / p99 1.34 / max 3.87 ms" in text
+    assert "after the cases p50 0.87 / p99 2.73" in text
