@@ -292,12 +292,25 @@ def _patch_node_modules() -> None:
     physics_module.PhysicsNode, stiffness_module.StiffnessControllerNode = _instrumented_classes()
 
 
+def _child_context():
+    """A child's rclpy context and its stop flag (a list, non-empty once SIGINT or SIGTERM came): own handlers,
+    since rclpy's SIGINT handling did not always end the spin loop in time."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list[bool] = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    return context, stop
+
+
 def _child_composed(args: list[str]) -> int:
     """The graph of ComposedGraph without its drivers (the benchmark's driver feeds it), until SIGINT."""
     import rclpy
-    from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
 
     from virdas_ros.session.graph import ComposedGraph, GraphOptions
 
@@ -307,11 +320,7 @@ def _child_composed(args: list[str]) -> int:
     parser.add_argument("--physics-parameters", default="{}", help="more physics parameters (JSON)")
     options = parser.parse_args(args)
     _patch_node_modules()
-    stop = []  # own handlers: rclpy's SIGINT handling did not always end the spin loop in time
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    context, stop = _child_context()
     graph = ComposedGraph(GraphOptions(scene=SCENE, duration_s=1e9, experience_table=Path(options.experience_table),
                                        extra_parameters={"physics": {"publish_rate_hz": options.publish_rate,
                                                                      **json.loads(options.physics_parameters)}}),
@@ -335,8 +344,6 @@ def _child_driver(args: list[str]) -> int:
     """Publish /hand/pose at 1 kHz, stamped with time.time_ns() just before publishing, until SIGINT."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
 
     from virdas_ros.ros.topics import HAND_POSE, SCENE_FRAME, STREAM_QOS
 
@@ -344,11 +351,7 @@ def _child_driver(args: list[str]) -> int:
     parser.add_argument("--out", required=True)
     parser.add_argument("--rate", type=float, default=POSE_RATE_HZ)
     options = parser.parse_args(args)
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    context, stop = _child_context()
     node = rclpy.create_node("latency_driver", context=context)
     publisher = node.create_publisher(PoseStamped, HAND_POSE, STREAM_QOS)
     message = PoseStamped()
@@ -384,8 +387,6 @@ def _child_hop_reader(args: list[str]) -> int:
     """Receive ``HOP_TOPIC`` on a node process's executor and record stamp -> callback [ns] of each message, until SIGINT."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
 
     from virdas_ros.ros.executors import NODE_PROCESS_EXECUTOR, make_executor
     from virdas_ros.ros.topics import STREAM_QOS
@@ -393,11 +394,7 @@ def _child_hop_reader(args: list[str]) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", required=True)
     options = parser.parse_args(args)
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    context, stop = _child_context()
     node = rclpy.create_node("latency_hop_reader", context=context)
     latencies_ns: list[int] = []
     node.create_subscription(PoseStamped, HOP_TOPIC, lambda m: latencies_ns.append(
