@@ -205,8 +205,9 @@ def _instrumented_classes():
             self.spring_rows: list[tuple[int, int]] = []
             self.pose_moved_rows: list[tuple[int, int]] = []  # hand poses that moved the held spring on
             self.state_rows: list[tuple[int, int]] = []
-            self.tick_rows: list[tuple[int, int]] = []  # (duration [ns], steps) of each wall-time tick
-            self.phase_rows: list[tuple[int, int, int]] = []  # (start [ns, wall], steps, 1 for an answer / 0 a tick)
+            # (start [ns, wall], duration [ns], steps, 1 for an answer to new hand input / 0 for a tick) of each
+            # wall-time tick and of each answer that stepped
+            self.tick_rows: list[tuple[int, int, int, int]] = []
             super().__init__(*args, **kwargs)
             self.state_publisher = _RecordingPublisher(self.state_publisher, self.state_rows)
 
@@ -225,18 +226,18 @@ def _instrumented_classes():
             if self.hand.acted_pose_ns != acted_ns:
                 self.pose_moved_rows.append((stamp_to_ns(*header_stamp(data)), received_ns))
 
+        def _timed(self, stepping, answer: bool) -> None:
+            wall_ns, started_ns, steps_before = time.time_ns(), time.perf_counter_ns(), self.steps_done
+            stepping()
+            if not answer or self.steps_done > steps_before:
+                self.tick_rows.append((wall_ns, time.perf_counter_ns() - started_ns, self.steps_done - steps_before,
+                                       int(answer)))
+
         def on_tick(self) -> None:
-            started_ns, steps_before, wall_ns = time.perf_counter_ns(), self.steps_done, time.time_ns()
-            super().on_tick()
-            self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
-            self.phase_rows.append((wall_ns, self.steps_done - steps_before, 0))
+            self._timed(super().on_tick, answer=False)
 
         def step_for_new_spring(self) -> None:  # a step taken as a spring arrives counts as a tick's
-            started_ns, steps_before, wall_ns = time.perf_counter_ns(), self.steps_done, time.time_ns()
-            super().step_for_new_spring()
-            if self.steps_done > steps_before:
-                self.tick_rows.append((time.perf_counter_ns() - started_ns, self.steps_done - steps_before))
-                self.phase_rows.append((wall_ns, self.steps_done - steps_before, 1))
+            self._timed(super().step_for_new_spring, answer=True)
 
         def destroy_node(self) -> None:
             path = _record_path("physics")
@@ -245,8 +246,7 @@ def _instrumented_classes():
                          spring=np.array(self.spring_rows, dtype=np.int64).reshape(-1, 2),
                          pose_moved=np.array(self.pose_moved_rows, dtype=np.int64).reshape(-1, 2),
                          state=np.array(self.state_rows, dtype=np.int64).reshape(-1, 2),
-                         tick=np.array(self.tick_rows, dtype=np.int64).reshape(-1, 2),
-                         phase=np.array(self.phase_rows, dtype=np.int64).reshape(-1, 3),
+                         tick=np.array(self.tick_rows, dtype=np.int64).reshape(-1, 4),
                          steps_behind=self.steps_behind)
             super().destroy_node()
 
@@ -695,9 +695,8 @@ def analyse(record_dir: Path, probe_wrenches: np.ndarray, probe_states: np.ndarr
     states_in_window = state_publish[in_window(state_publish[:, 1], start_ns, end_ns)]
     states_seen = np.isin(states_in_window[:, 0], probe_states[:, 0]).sum()
 
-    tick = physics["tick"] if "tick" in physics.files else np.zeros((0, 2), dtype=np.int64)
-    phase = physics["phase"] if "phase" in physics.files else np.zeros((0, 3), dtype=np.int64)
-    answer_steps = phase[phase[:, 2] == 1, 1]
+    tick = physics["tick"][:, 1:] if "tick" in physics.files else np.zeros((0, 3), dtype=np.int64)  # duration, steps, answer
+    answer_steps = tick[tick[:, 2] == 1, 1]
     pose_cost = stiffness["pose_cost"]
     cost = {
         "controller_pose_callback": latency_table(pose_cost),

@@ -83,7 +83,7 @@ def test_the_hand_input_at_the_physics_is_the_first_of_the_pose_that_moved_the_s
     # states published 0.5 ms after each pose moved the spring, and 0.3 ms after the third spring
     states = np.array([[1, sent[0] + 0.9 * ms], [2, sent[1] + 0.9 * ms], [3, sent[2] + 1.8 * ms]], dtype=np.int64)
     np.savez(tmp_path / "physics.npz", wrench=np.zeros((0, 2), dtype=np.int64), spring=springs, pose_moved=pose_moved,
-             state=states, tick=np.array([[300_000, 10]], dtype=np.int64), steps_behind=0)
+             state=states, tick=np.array([[0, 300_000, 10, 0]], dtype=np.int64), steps_behind=0)
     controller = np.array([[s, s + 0.6 * ms] for s in sent], dtype=np.int64)
     np.savez(tmp_path / "stiffness_controller.npz", pose=controller, pose_cost=np.array([500_000] * 3),
              wrench=controller + [0, 0.3 * ms], spring=controller + [0, 0.2 * ms])
