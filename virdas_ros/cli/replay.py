@@ -104,11 +104,12 @@ def part_state_series(path: Path) -> dict[int, dict[str, tuple]]:
 
     from virdas_msgs.msg import PartStateArray
     from virdas_ros.bag.reader import BagReader
+    from virdas_ros.ros.conversions import time_to_ns
 
     series = {}
     for m in BagReader(path).messages(topics=["/parts/states"]):
         message = deserialize_message(m.data, PartStateArray)
-        stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        stamp_ns = time_to_ns(message.header.stamp)
         series[stamp_ns] = {p.name: (p.pose.position.x, p.pose.position.y, p.pose.position.z,
                                      p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
                                      p.pose.orientation.w) for p in message.parts}

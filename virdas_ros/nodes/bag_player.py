@@ -22,6 +22,7 @@ from virdas_ros.bag.playback import ClockTicker, PlaybackClock, parse_remaps
 from virdas_ros.bag.qos import playback_qos
 from virdas_ros.bag.reader import BagReader
 from virdas_ros.core.errors import BagError, InputError, VirdasError
+from virdas_ros.ros.conversions import time_to_ns
 from virdas_ros.ros.messages import message_type_from_name
 from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.node_main import run_node
@@ -32,10 +33,6 @@ from virdas_ros.ros.topics import CLOCK, LOCKSTEP_ACK, LOCKSTEP_QOS, PART_STATES
 MAX_SLEEP_S = 0.1
 # The nodes of a session that a lockstep replay waits to hear from before it starts.
 LOCKSTEP_NODES = ["physics", "constraint_manager", "stiffness_controller"]
-
-
-def _stamp_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class BagPlayer(Node):
@@ -241,8 +238,8 @@ class BagPlayer(Node):
     # ------------------------------------------------------------------ lockstep (simulated time)
 
     def _on_ack(self, message: LockstepAck) -> None:
-        self.acks.record(Acknowledgement(message.node, message.topic, _stamp_ns(message.stamp),
-                                         _stamp_ns(message.part_states_stamp)))
+        self.acks.record(Acknowledgement(message.node, message.topic, time_to_ns(message.stamp),
+                                         time_to_ns(message.part_states_stamp)))
 
     def hold_inputs(self, duration_s: float) -> None:
         """Lockstep: let the clock run ``duration_s`` on while the recorded messages wait (a tracker and
@@ -267,7 +264,7 @@ class BagPlayer(Node):
         if not self.acks.nodes(publisher.topic_name):
             return True
         stamp = getattr(deserialize_message(message.data, self._types[message.topic]), "header", None)
-        return self.barrier.wait(publisher.topic_name, 0 if stamp is None else _stamp_ns(stamp.stamp), publish)
+        return self.barrier.wait(publisher.topic_name, 0 if stamp is None else time_to_ns(stamp.stamp), publish)
 
     def _play_lockstep(self) -> None:
         """Play the recording on simulated time, in steps acknowledged by the graph (see the class docstring)."""

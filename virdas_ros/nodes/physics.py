@@ -37,7 +37,7 @@ from virdas_ros.physics.interface import PartOutputs, PhysicsEngine
 from virdas_ros.physics.interference_report import InterferenceReport
 from virdas_ros.physics.scene_loader import load_scene
 from virdas_ros.ros.cdr import DecodedHandSpring, decode_hand_spring, decode_pose_stamped
-from virdas_ros.ros.conversions import seconds_to_time, time_to_seconds
+from virdas_ros.ros.conversions import seconds_to_time, time_to_ns, time_to_seconds
 from virdas_ros.ros.lockstep import LockstepAcknowledger
 from virdas_ros.ros.log_gate import log_due
 from virdas_ros.ros.node_main import run_node
@@ -260,7 +260,7 @@ class PhysicsNode(Node):
             stamp_ns, self.spring_frame_id = message.stamp_ns, message.frame_id
         else:
             stamp = message.header.stamp
-            stamp_ns, self.spring_frame_id = stamp.sec * 1_000_000_000 + stamp.nanosec, message.header.frame_id
+            stamp_ns, self.spring_frame_id = time_to_ns(stamp), message.header.frame_id
         if self.hand.take_spring(spring, stamp_ns):  # one part is held at a time
             self.hand_moved = True
 

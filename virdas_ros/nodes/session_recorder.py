@@ -19,6 +19,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from virdas_ros.bag.qos import dump_offered_qos, recording_qos
 from virdas_ros.bag.writer import DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, BagWriter
 from virdas_ros.core.errors import InputError, VirdasError
+from virdas_ros.ros.conversions import time_to_ns
 from virdas_ros.ros.messages import message_type_from_name
 from virdas_ros.ros.parameters import declare_number
 from virdas_ros.ros.node_main import run_node
@@ -176,8 +177,7 @@ class SessionRecorder(Node):
             if self.writer.closed:
                 break
             if self._use_sim_time and topic == CLOCK:
-                clock = deserialize_message(data, ClockMessage).clock
-                self._polled_clock_ns = clock.sec * 1_000_000_000 + clock.nanosec
+                self._polled_clock_ns = time_to_ns(deserialize_message(data, ClockMessage).clock)
             log_time_ns = self._polled_clock_ns if self._use_sim_time else received_ns or time.time_ns()
             self._write(topic, channel_id, log_time_ns, data, info)
         return len(batch)

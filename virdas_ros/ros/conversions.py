@@ -75,6 +75,11 @@ def time_to_seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def time_to_ns(stamp) -> int:
+    """Nanoseconds of a builtin_interfaces/Time (or of anything with ``sec`` and ``nanosec``), exact."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def seconds_to_time(time_s: float) -> Time:
     """A builtin_interfaces/Time from seconds, rounded to the nanosecond."""
     total_ns = int(round(time_s * 1e9))
